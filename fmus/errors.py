@@ -1,0 +1,75 @@
+"""Typed exceptions of flexrobot, one module for the whole project.
+
+Every exception subclasses a built-in so callers may catch either. Messages name
+the component (or file), the field (or variable) and the offending value.
+"""
+
+from __future__ import annotations
+
+
+class FlexrobotError(Exception):
+    """Mixin base of every flexrobot error (the CLI prints these without a traceback)."""
+
+
+# --- physics / core library -------------------------------------------------------
+class InvalidParameter(FlexrobotError, ValueError):
+    """A model or controller parameter is out of its domain (names field and value)."""
+
+    def __init__(self, field: str, value, reason: str, where: str = ""):
+        self.field, self.value, self.reason, self.where = field, value, reason, where
+        prefix = f"{where}: " if where else ""
+        super().__init__(f"{prefix}parameter {field!r} = {value!r}: {reason}")
+
+
+class SingularConfiguration(FlexrobotError, ArithmeticError):
+    """A Jacobian or mass matrix is (numerically) singular at time ``t``."""
+
+    def __init__(self, message: str, t: float | None = None):
+        self.t = t
+        super().__init__(message if t is None else f"t = {t:.6g} s: {message}")
+
+
+class IntegrationFailed(FlexrobotError, RuntimeError):
+    """An integration step failed or diverged (non-finite state, solver failure)."""
+
+    def __init__(self, message: str, t: float | None = None):
+        self.t = t
+        super().__init__(message if t is None else f"t = {t:.6g} s: {message}")
+
+
+class NonFiniteInput(FlexrobotError, ValueError):
+    """An input or parameter is NaN or Inf."""
+
+
+# --- scenes / runner --------------------------------------------------------------
+class InvalidSystemStructure(FlexrobotError, ValueError):
+    """An SSD/SSP scene is malformed or inconsistent; ``problems`` lists every one found."""
+
+    def __init__(self, source: str, problems: list[str] | str):
+        self.source = source
+        self.problems = [problems] if isinstance(problems, str) else list(problems)
+        body = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{source}: {len(self.problems)} problem(s):\n{body}")
+
+
+class SignatureMismatch(FlexrobotError, ValueError):
+    """Two connected components carry different ``model_signature`` values."""
+
+
+class StepFailed(FlexrobotError, RuntimeError):
+    """A component returned fmi2Discard/fmi2Error during a co-simulation step."""
+
+    def __init__(self, component: str, t: float, status: str, log: str = ""):
+        self.component, self.t, self.status, self.log = component, t, status, log
+        msg = f"component {component!r} failed at t = {t:.6g} s with {status}"
+        if log:
+            msg += f": {log}"
+        super().__init__(msg)
+
+
+class UnsafeArchive(FlexrobotError, ValueError):
+    """An .ssp archive has entries escaping the target directory, absolute paths or links."""
+
+
+class BuildFailed(FlexrobotError, RuntimeError):
+    """Building an FMU failed."""

@@ -73,3 +73,7 @@ class UnsafeArchive(FlexrobotError, ValueError):
 
 class BuildFailed(FlexrobotError, RuntimeError):
     """Building an FMU failed."""
+
+
+class MetricsFailed(FlexrobotError, RuntimeError):
+    """A scene's metrics hook (``flexrobot:Metrics``) could not be imported or failed."""

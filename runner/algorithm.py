@@ -1,0 +1,322 @@
+r"""Algorithm: order and step the components, move values along the connections.
+
+Ticks
+-----
+Time is an integer tick count ``k``: ``t_k = start + k * h`` with the base step ``h``; it is
+never accumulated with ``+=``. Component ``i`` has a decimation factor ``d_i`` (from
+``osp:StepSizeHint`` = ``d_i * h``, or our ``flexrobot:Decimation factor="d_i"``). It steps at
+the ticks with ``k % d_i == 0``, with ``do_step(t_k, d_i * h)``. Inputs are held by
+zero-order hold: an input keeps the last value transferred to it.
+
+Time semantics of a step (every FMU of this project follows it)
+----------------------------------------------------------------
+- A **discrete-time** component (controller, maneuver generator, target, sampler) reads its
+  inputs at ``t_k`` in ``do_step(t_k, h)``; it publishes the output it holds over
+  ``[t_k, t_k + h)``, computed from those inputs and from ``t_k``.
+- A **continuous-time** component (plant, actuator lag) integrates over ``[t_k, t_k + h]``
+  with its inputs held, and publishes its state at ``t_k + h``.
+- Components compute ``k = round(t / T)`` rather than comparing floats.
+
+The CSV row of tick ``k`` holds the values published after the macro step that ends at
+``t_k`` (row 0: after initialization).
+
+Gauss--Seidel (default, ``--algorithm gauss-seidel``)
+-----------------------------------------------------
+Components step one after another in the declared order (the scene's
+``flexrobot:StepOrder components="a,b,c"`` annotation or ``--order a,b,c``; components not
+named follow in SSD order). Right after a component steps, its outputs are transferred to
+the inputs they feed, so a component later in the order sees them in the *same* macro step::
+
+    macro step k:  t_k ─────────────────────────────────────► t_k+1
+                   source.do_step(t_k) ─► y_k
+                                           └─► ctrl.do_step(t_k, u=y_k) ─► c_k
+                                                                 └─► plant.do_step(t_k, u=c_k)
+                                                                         ─► x(t_k+1)
+
+With sources and controllers first, actuators next and the plant last, the controller acts
+on the plant with **no computational delay**. A component placed *before* the one it reads
+from sees last step's value: a feedback path against the order carries one step of delay.
+
+Jacobi (``--algorithm jacobi``, libcosim's semantics)
+-----------------------------------------------------
+All components due at tick ``k`` step from the values transferred at the end of the previous
+macro step; transfers happen only after all have stepped. A connection from ``a`` (factor
+``d_a``) to ``b`` (``d_b``) transfers when ``(k + 1) % lcm(d_a, d_b) == 0``, exactly as
+libcosim's ``fixed_step_algorithm``::
+
+    macro step k:  source.do_step(t_k) ─┐   ctrl.do_step(t_k) ─┐   plant.do_step(t_k) ─┐
+                   (inputs from k-1)    │   (inputs from k-1)  │   (inputs from k-1)   │
+                   ─────────────────────┴──────────────────────┴───────────────────────┴─►
+                   transfer all outputs                                       k ─► k + 1
+
+Every connection therefore carries **one sample of delay**: a chain controller → actuator →
+plant lags two samples behind Gauss--Seidel. Initialization is the same for both: while the
+FMUs are in initialization mode the connections are propagated ``n_components`` times (as
+libcosim does), and the outputs after ``fmi2ExitInitializationMode`` are transferred before
+the first step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from flexrobot.errors import StepFailed
+from flexrobot.runner.execution import Execution, Instance, status_name
+from flexrobot.runner.structure import SystemStructure
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_C = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Enumeration": ctypes.c_int,
+      "Boolean": ctypes.c_int}
+_KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+
+
+@dataclass
+class RawSeries:
+    """Recorded values: ``time[k]`` and one column per recorded variable."""
+
+    time: np.ndarray
+    names: list[str]
+    columns: list[np.ndarray]
+    steps: int
+
+
+class _Port:
+    """Per component and kind (Real/Integer/Boolean): value references and buffers."""
+
+    def __init__(self, kind: str, vrs: Sequence[int], buf=None):
+        ct = ctypes.c_double if kind == "Real" else ctypes.c_int
+        self.n = len(vrs)
+        self.vr = (ctypes.c_uint * self.n)(*vrs)
+        self.buf = buf if buf is not None else (ct * self.n)()
+
+
+def _plan(structure: SystemStructure, ex: Execution, record: Sequence[tuple[str, str]]):
+    """Build buses, ports and connection lists."""
+    comps = {c.name: c for c in structure.components}
+    # outputs to read per component and kind: connected outputs + recorded variables
+    outs: dict[str, dict[str, list[str]]] = {n: {"Real": [], "Integer": [], "Boolean": []} for n in comps}
+    ins: dict[str, dict[str, list[str]]] = {n: {"Real": [], "Integer": [], "Boolean": []} for n in comps}
+    string_conns = []
+    for con in structure.connections:
+        v = comps[con.start].fmu.variables[con.start_var]
+        if v.type == "String":
+            string_conns.append(con)
+            continue
+        kind = _KIND[v.type]
+        if con.start_var not in outs[con.start][kind]:
+            outs[con.start][kind].append(con.start_var)
+        ins[con.end][kind].append(con.end_var)
+    for comp, var in record:
+        v = comps[comp].fmu.variables[var]
+        kind = _KIND[v.type]
+        if var not in outs[comp][kind]:
+            outs[comp][kind].append(var)
+    # one contiguous bus per kind, sliced per component
+    buses, views, offsets = {}, {}, {}
+    for kind in ("Real", "Integer", "Boolean"):
+        total = sum(len(outs[n][kind]) for n in comps)
+        ct = ctypes.c_double if kind == "Real" else ctypes.c_int
+        bus = (ct * max(total, 1))()
+        buses[kind] = bus
+        views[kind] = np.frombuffer(bus, dtype=np.float64 if kind == "Real" else np.intc)[:total]
+        off = 0
+        for n in comps:
+            offsets[(n, kind)] = off
+            off += len(outs[n][kind])
+    out_ports, in_ports = {}, {}
+    index = {}  # (comp, var) -> (kind, bus index)
+    for n, comp in comps.items():
+        for kind in ("Real", "Integer", "Boolean"):
+            names = outs[n][kind]
+            off = offsets[(n, kind)]
+            ct = ctypes.c_double if kind == "Real" else ctypes.c_int
+            buf = (ct * len(names)).from_buffer(buses[kind], off * ctypes.sizeof(ct)) if names else None
+            out_ports[(n, kind)] = _Port(kind, [comp.fmu.variables[v].vr for v in names], buf)
+            for i, v in enumerate(names):
+                index[(n, v)] = (kind, off + i)
+            in_ports[(n, kind)] = _Port(kind, [comp.fmu.variables[v].vr for v in ins[n][kind]])
+    # connections: (target buffer, target index, source bus, source index, factor, offset, L)
+    transfers = []
+    for con in structure.connections:
+        if con in string_conns:
+            continue
+        kind, si = index[(con.start, con.start_var)]
+        tj = ins[con.end][kind].index(con.end_var)
+        d = math.lcm(comps[con.start].decimation, comps[con.end].decimation)
+        transfers.append((con, in_ports[(con.end, kind)].buf, tj, buses[kind], si, con.factor,
+                          con.offset, d, kind))
+    return outs, buses, views, out_ports, in_ports, index, transfers, string_conns
+
+
+def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gauss-seidel",
+             record: Sequence[tuple[str, str]] = (),
+             progress: Callable[[int], None] | None = None, chunk: int = 2000) -> RawSeries:
+    """Initialize and run the co-simulation from start to stop.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+        The validated scene.
+    ex : Execution
+        Instantiated (not yet initialized) FMUs.
+    algorithm : {"gauss-seidel", "jacobi"}
+        Ordering (see the module docstring).
+    record : sequence of (component, variable)
+        Variables to record at every tick.
+    progress : callable, optional
+        Called with the tick count after every ``chunk`` macro steps.
+    chunk : int
+        Progress granularity.
+
+    Returns
+    -------
+    RawSeries
+
+    Raises
+    ------
+    StepFailed
+        A component returned fmi2Discard, fmi2Error or fmi2Fatal.
+    """
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {ALGORITHMS}, not {algorithm!r}")
+    outs, buses, views, out_ports, in_ports, index, transfers, string_conns = _plan(structure, ex, record)
+    h, t0, n = structure.base_step, structure.start_time, structure.n_steps
+    insts = ex.instances
+
+    by_source: dict[str, list] = {c.name: [] for c in structure.components}
+    for tr in transfers:
+        by_source[tr[0].start].append(tr)
+
+    def compact(trs):
+        return [(tb, tj, sb, si, f, o, f == 1.0 and o == 0.0) for (_c, tb, tj, sb, si, f, o, _d, _k) in trs]
+
+    def get_outputs(inst: Instance, t: float):
+        for kind, fname in (("Real", "fmi2GetReal"), ("Integer", "fmi2GetInteger"),
+                            ("Boolean", "fmi2GetBoolean")):
+            p = out_ports[(inst.name, kind)]
+            if p.n:
+                inst.check(inst.fn[fname](inst.handle, p.vr, p.n, p.buf), fname, t)
+
+    def set_inputs(inst: Instance, t: float):
+        for kind, fname in (("Real", "fmi2SetReal"), ("Integer", "fmi2SetInteger"),
+                            ("Boolean", "fmi2SetBoolean")):
+            p = in_ports[(inst.name, kind)]
+            if p.n:
+                inst.check(inst.fn[fname](inst.handle, p.vr, p.n, p.buf), fname, t)
+
+    def transfer_all():
+        for (_c, tb, tj, sb, si, f, o, _d, _k) in transfers:
+            tb[tj] = sb[si] * f + o if (f != 1.0 or o != 0.0) else sb[si]
+
+    def strings(t: float, only_due=None):
+        for con in string_conns:
+            src, dst = insts[con.start], insts[con.end]
+            vs = src.component.fmu.variables[con.start_var].vr
+            vd = dst.component.fmu.variables[con.end_var].vr
+            try:
+                dst.slave.setString([vd], [src.slave.getString([vs])[0].decode("utf-8")])
+            except Exception as exc:  # fmpy raises FMICallException
+                raise StepFailed(con.end, t, f"String transfer failed ({exc})", dst.last_message()) from None
+
+    def init_pass():
+        for inst in insts.values():
+            get_outputs(inst, t0)
+        transfer_all()
+        strings(t0)
+        for inst in insts.values():
+            set_inputs(inst, t0)
+
+    ex.initialize(connections_pass=init_pass)
+    for inst in insts.values():
+        get_outputs(inst, t0)
+    transfer_all()
+    strings(t0)
+
+    # recording buffers: one row per tick
+    rec_kinds = [k for k in ("Real", "Integer", "Boolean") if views[k].size]
+    rec = {k: np.empty((n + 1, views[k].size), dtype=views[k].dtype) for k in rec_kinds}
+    for k in rec_kinds:
+        rec[k][0] = views[k]
+
+    # the per-step plan, in stepping order
+    plan = []
+    for name in structure.order:
+        inst = insts[name]
+        d = inst.component.decimation
+        ports = []
+        for kind, sname, gname in (("Real", "fmi2SetReal", "fmi2GetReal"),
+                                   ("Integer", "fmi2SetInteger", "fmi2GetInteger"),
+                                   ("Boolean", "fmi2SetBoolean", "fmi2GetBoolean")):
+            ip, op = in_ports[(name, kind)], out_ports[(name, kind)]
+            if ip.n or op.n:
+                ports.append((inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
+        plan.append((inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
+                     compact(by_source[name])))
+    gauss_seidel = algorithm == "gauss-seidel"
+    groups: dict[int, list] = {}
+    for tr in transfers:
+        groups.setdefault(tr[7], []).append(tr)
+    jacobi_groups = [(d, compact(trs)) for d, trs in sorted(groups.items())]
+    real_view = views["Real"] if "Real" in rec else None
+    rec_real = rec.get("Real")
+    other = [(rec[k], views[k]) for k in rec_kinds if k != "Real"]
+    has_strings = bool(string_conns)
+
+    def fail(inst, what, code, t):
+        raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
+
+    def run(k0: int, k1: int):
+        for k in range(k0, k1):
+            t = t0 + k * h
+            for inst, c, d, hc, dostep, ports, outs_ in plan:
+                if d != 1 and k % d:
+                    continue
+                for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
+                    if ni:
+                        st = setf(c, ivr, ni, ibuf)
+                        if st > 1:
+                            fail(inst, "fmi2SetReal/Integer/Boolean", st, t)
+                st = dostep(c, t, hc, 1)
+                if st > 1:
+                    fail(inst, "fmi2DoStep", st, t)
+                for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
+                    if no:
+                        st = getf(c, ovr, no, obuf)
+                        if st > 1:
+                            fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
+                if gauss_seidel:
+                    for tb, tj, sb, si, f, o, ident in outs_:
+                        tb[tj] = sb[si] if ident else sb[si] * f + o
+            if not gauss_seidel:
+                kk = k + 1
+                for d, trs in jacobi_groups:
+                    if d == 1 or kk % d == 0:
+                        for tb, tj, sb, si, f, o, ident in trs:
+                            tb[tj] = sb[si] if ident else sb[si] * f + o
+            if has_strings:
+                strings(t)
+            if rec_real is not None:
+                rec_real[k + 1] = real_view
+            for arr, view in other:
+                arr[k + 1] = view
+
+    k = 0
+    while k < n:
+        k1 = min(n, k + chunk)
+        run(k, k1)
+        k = k1
+        if progress is not None:
+            progress(k)
+
+    time = t0 + np.arange(n + 1) * h
+    names, columns = [], []
+    for comp, var in record:
+        kind, i = index[(comp, var)]
+        names.append(f"{comp}.{var}")
+        columns.append(rec[kind][:, i])
+    return RawSeries(time, names, columns, n)

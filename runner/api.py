@@ -1,0 +1,220 @@
+"""The runner's Python API: :func:`run_scene`, :func:`load_scene`, :func:`validate_path`, :func:`pack_scene`.
+
+Examples
+--------
+>>> from flexrobot.runner import run_scene                          # doctest: +SKIP
+>>> r = run_scene("maneuver", stop=2.0, params={"ctrl.alpha": 1.0})  # doctest: +SKIP
+>>> r.time, r.series["plant.theta"]                                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import time as _time
+from pathlib import Path
+from typing import Iterator, Mapping, Sequence
+
+from flexrobot.errors import FlexrobotError, InvalidSystemStructure
+from flexrobot.runner.algorithm import simulate
+from flexrobot.runner.execution import Execution
+from flexrobot.runner.results import (Progress, Result, call_metrics, plot, select, write_csv,
+                                      write_json)
+from flexrobot.runner.scenes import SceneRef, resolve_scene
+from flexrobot.runner.structure import (Resolver, SystemStructure, load_structure, parse_ssd,
+                                        read_fmu)
+
+
+@contextlib.contextmanager
+def open_scene(scene: str | os.PathLike | SceneRef) -> Iterator[SceneRef]:
+    """Resolve a scene reference; an ``.ssp`` is extracted to a temporary folder for the block."""
+    if isinstance(scene, SceneRef):
+        yield scene
+        return
+    with tempfile.TemporaryDirectory(prefix="flexrobot-ssp-") as tmp:
+        yield resolve_scene(scene, extract_dir=Path(tmp))
+
+
+def load_scene(ref: SceneRef, *, params: Mapping[str, object] | None = None,
+               parameter_set: str | None = None, replace: Mapping[str, str | os.PathLike] | None = None,
+               stop: float | None = None, step: float | None = None,
+               order: Sequence[str] | None = None, resolver: Resolver | None = None) -> SystemStructure:
+    """Load and validate a resolved scene (see :func:`flexrobot.runner.structure.load_structure`)."""
+    overrides = {k: (v if isinstance(v, str) else repr(v) if isinstance(v, float) else str(v))
+                 for k, v in (params or {}).items()}
+    return load_structure(ref, parameter_set=parameter_set, overrides=overrides, replace=replace,
+                          resolver=resolver, stop=stop, step=step,
+                          order=list(order) if order is not None else None)
+
+
+def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel",
+                  record: Sequence[str] | None = None, out_dir: str | os.PathLike | None = None,
+                  plot_pattern: str | None = None, quiet: bool = True,
+                  write_summary: bool = True) -> Result:
+    """Run a validated structure; write results if ``out_dir`` is given.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+    algorithm : {"gauss-seidel", "jacobi"}
+    record : sequence of str, optional
+        fnmatch patterns over ``<instance>.<variable>`` (default: connected outputs + metrics).
+    out_dir : path-like, optional
+        Folder for ``<scene>.csv``, ``<scene>.json`` and plots; nothing is written if None.
+    plot_pattern : str, optional
+        Comma-separated patterns of the series to plot (also recorded).
+    quiet : bool
+        Suppress the progress bar.
+    write_summary : bool
+        Also write ``<scene>.json``.
+
+    Returns
+    -------
+    Result
+    """
+    chosen = select(structure, list(record) if record is not None else None)
+    if plot_pattern:
+        for cv in select(structure, plot_pattern.split(",")):
+            if cv not in chosen:
+                chosen.append(cv)
+    bar = Progress(structure.n_steps, quiet=quiet, desc=structure.name)
+    t_start = _time.perf_counter()
+    try:
+        with Execution(structure) as ex:
+            raw = simulate(structure, ex, algorithm=algorithm, record=chosen, progress=bar)
+    finally:
+        bar.close()
+    wall = _time.perf_counter() - t_start
+    result = Result(structure.name, raw.time, dict(zip(raw.names, raw.columns)), raw.steps, wall,
+                    algorithm, structure)
+    result.metrics = call_metrics(result)
+    if out_dir is not None:
+        out = Path(out_dir)
+        if plot_pattern:
+            for i, p in enumerate(plot(out / f"{structure.name}", result, plot_pattern)):
+                result.files[f"plot{i + 1}" if i else "plot"] = str(p)
+        result.files["csv"] = str(write_csv(out / f"{structure.name}.csv", result.time, result.series))
+        if write_summary:
+            result.files["json"] = str(out / f"{structure.name}.json")
+            write_json(out / f"{structure.name}.json", result.summary())
+    return result
+
+
+def run_scene(scene: str | os.PathLike | SceneRef, *, stop: float | None = None,
+              step: float | None = None, params: Mapping[str, object] | None = None,
+              parameter_set: str | None = None, replace: Mapping[str, str | os.PathLike] | None = None,
+              algorithm: str = "gauss-seidel", order: Sequence[str] | None = None,
+              record: Sequence[str] | None = None, out_dir: str | os.PathLike | None = None,
+              plot_pattern: str | None = None, quiet: bool = True,
+              resolver: Resolver | None = None) -> Result:
+    """Run a scene from Python.
+
+    Parameters
+    ----------
+    scene : str, path-like or SceneRef
+        Scene name under ``ssp/``, folder, ``.ssd`` or ``.ssp``.
+    stop, step : float, optional
+        Stop time and base step (default: the SSD's DefaultExperiment / OSP annotation).
+    params : Mapping[str, object], optional
+        ``{"comp.var": value}`` overrides (highest precedence, like ``--set``).
+    parameter_set : str, optional
+        Named parameter set (``.ssv`` in the scene folder).
+    replace : Mapping[str, path], optional
+        ``{"comp": "other.fmu"}`` swaps a component's FMU.
+    algorithm : {"gauss-seidel", "jacobi"}
+    order : sequence of str, optional
+        Gauss--Seidel stepping order.
+    record : sequence of str, optional
+        Patterns of the recorded variables.
+    out_dir : path-like, optional
+        Write CSV/JSON/plots there (default: write nothing).
+    plot_pattern : str, optional
+    quiet : bool
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None`` for FMU lookup.
+
+    Returns
+    -------
+    Result
+        ``.time``, ``.series``, ``.final``, ``.metrics``, ``.summary()``.
+    """
+    with open_scene(scene) as ref:
+        structure = load_scene(ref, params=params, parameter_set=parameter_set, replace=replace,
+                               stop=stop, step=step, order=order, resolver=resolver)
+        return run_structure(structure, algorithm=algorithm, record=record, out_dir=out_dir,
+                             plot_pattern=plot_pattern, quiet=quiet)
+
+
+# --------------------------------------------------------------------------- validate
+def our_fmu_checks(path: Path) -> list[str]:
+    """Project checks on an FMU beyond fmpy's validation."""
+    info = read_fmu(path)
+    if isinstance(info, str):
+        return [info]
+    problems = []
+    for v in info.variables.values():
+        if "." in v.name:
+            problems.append(f"variable {v.name!r}: '.' in FMI names breaks pythonfmu (use q[1] style)")
+        if v.type == "String" and v.causality == "output" and v.variability != "discrete":
+            problems.append(f"variable {v.name!r}: a String output needs variability='discrete'")
+    return problems
+
+
+def validate_path(path: str | os.PathLike, resolver: Resolver | None = None) -> list[str]:
+    """Validate an FMU (fmpy's validation + ours) or a scene; return the problems found.
+
+    A scene is fully loaded (schema + all structural checks); its problems are returned
+    rather than raised.
+    """
+    p = Path(path)
+    if p.suffix == ".fmu" and p.is_file():
+        from fmpy.validation import validate_fmu
+
+        try:
+            problems = list(validate_fmu(str(p)))
+        except Exception as exc:  # fmpy raises bare exceptions on unreadable files
+            problems = [f"cannot validate {p.name}: {exc}"]
+        return [str(x) for x in problems] + our_fmu_checks(p)
+    try:
+        with open_scene(path) as ref:
+            load_structure(ref, resolver=resolver)
+    except InvalidSystemStructure as exc:
+        return exc.problems
+    except FlexrobotError as exc:
+        return [str(exc)]
+    return []
+
+
+# --------------------------------------------------------------------------- pack
+def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
+               resolver: Resolver | None = None) -> Path:
+    """Write a self-contained ``.ssp``: the SSD as ``SystemStructure.ssd``, the scene's
+    ``.ssv``/``.ssm`` files, and every component's FMU at its ``source`` path.
+
+    Returns
+    -------
+    pathlib.Path
+        The archive.
+    """
+    from flexrobot.runner.archive import write_archive
+
+    with open_scene(scene) as ref:
+        structure = load_structure(ref, resolver=resolver)
+        members: dict[str, bytes | Path] = {"SystemStructure.ssd": Path(ref.ssd).read_bytes()}
+        root = Path(ref.root)
+        for ext in ("*.ssv", "*.ssm", "*.ssb"):
+            for f in sorted(root.rglob(ext)):
+                members[f.relative_to(root).as_posix()] = f.read_bytes()
+        problems = []
+        for c in structure.components:
+            arc = os.path.normpath(c.source).replace(os.sep, "/")
+            if arc.startswith("../") or os.path.isabs(arc) or "://" in c.source:
+                problems.append(f"component {c.name!r}: source {c.source!r} must be a relative path "
+                                f"inside the archive, like resources/{c.fmu.path.name}")
+                continue
+            members[arc] = c.fmu.path.read_bytes()
+        if problems:
+            raise InvalidSystemStructure(str(ref.ssd), problems)
+        parse_ssd(ref)
+        return write_archive(out, members)

@@ -1,0 +1,263 @@
+"""Observers: results (CSV, JSON summary), plots, progress bar, the metrics hook.
+
+- CSV: header ``time`` then ``<instance>.<variable>``, one row per base tick, written to a
+  temporary file in the output folder and moved into place with :func:`os.replace` only
+  after the run succeeded -- a failed run leaves no partial file.
+- JSON summary (:meth:`Result.summary`): ``scene``, ``wall_s``, ``steps``, ``final`` (last
+  value of every recorded variable), ``files`` (written paths) and ``metrics``.
+- Metrics hook: a scene may declare, in the ``ssd:System`` annotations of type
+  ``org.flexrobot``::
+
+      <flexrobot:Metrics module="flexrobot.controllers.metrics" function="maneuver"
+                         record="plant.theta*,ctrl.u*"/>
+
+  After the run the master calls ``module.function(result)`` with the :class:`Result`
+  (``.time``, ``.series``, ``.parameters``...) and stores the returned dict under
+  ``metrics``. ``record`` (optional, comma-separated patterns) adds variables to the default
+  CSV selection. The generic master only calls the hook; it knows nothing of the metrics.
+- Progress: a tqdm bar on stderr that shows after about one second, only when stderr is a
+  terminal and ``--quiet`` is not given.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import importlib
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from flexrobot.errors import MetricsFailed
+from flexrobot.runner.structure import SystemStructure
+
+
+@dataclass
+class Result:
+    """The outcome of one run.
+
+    Attributes
+    ----------
+    scene : str
+        Scene name.
+    time : numpy.ndarray
+        ``t_k`` for k = 0..steps.
+    series : dict of str to numpy.ndarray
+        ``"<instance>.<variable>"`` -> values at every tick.
+    steps : int
+        Number of base steps.
+    wall_s : float
+        Wall-clock time of initialization + stepping.
+    algorithm : str
+        ``gauss-seidel`` or ``jacobi``.
+    structure : SystemStructure
+        The validated structure that ran.
+    files : dict of str to str
+        Written files (``csv``, ``json``, ``plot...``).
+    metrics : dict
+        What the scene's metrics hook returned (empty without a hook).
+    """
+
+    scene: str
+    time: np.ndarray
+    series: dict[str, np.ndarray]
+    steps: int
+    wall_s: float
+    algorithm: str
+    structure: SystemStructure
+    files: dict[str, str] = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def parameters(self) -> dict[str, object]:
+        """Every value the master set: ``"<instance>.<variable>"`` -> value."""
+        return {f"{c.name}.{k}": v for c in self.structure.components for k, v in c.parameters.items()}
+
+    @property
+    def final(self) -> dict[str, float]:
+        """Last value of every recorded variable."""
+        return {k: _jsonable(v[-1]) for k, v in self.series.items()}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.series[name]
+
+    def summary(self) -> dict:
+        """The JSON summary (see the module docstring)."""
+        return {
+            "scene": self.scene,
+            "algorithm": self.algorithm,
+            "start": float(self.time[0]),
+            "stop": float(self.time[-1]),
+            "step": self.structure.base_step,
+            "wall_s": round(self.wall_s, 6),
+            "steps": self.steps,
+            "final": self.final,
+            "files": dict(self.files),
+            "metrics": self.metrics,
+        }
+
+
+def _jsonable(v):
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else str(f)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple[str, str]]:
+    """Choose the recorded variables.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+    patterns : list of str or None
+        fnmatch patterns over ``<instance>.<variable>``; None: every connected output, every
+        declared output connector, plus the metrics hook's ``record`` patterns.
+
+    Returns
+    -------
+    list of (component, variable)
+    """
+    allv = [(c.name, v.name) for c in structure.components for v in c.fmu.variables.values()
+            if v.type in ("Real", "Integer", "Enumeration", "Boolean")]
+    chosen: list[tuple[str, str]] = []
+    if patterns is None:
+        for con in structure.connections:
+            if con.type != "String" and (con.start, con.start_var) not in chosen:
+                chosen.append((con.start, con.start_var))
+        for c in structure.components:
+            for cname, kind in c.connectors:
+                v = c.fmu.variables.get(cname)
+                if kind == "output" and v is not None and v.type != "String" and (c.name, cname) not in chosen:
+                    chosen.append((c.name, cname))
+        patterns = list(structure.metrics.record) if structure.metrics else []
+    for pat in patterns:
+        for cv in allv:
+            if fnmatch.fnmatchcase(f"{cv[0]}.{cv[1]}", pat) and cv not in chosen:
+                chosen.append(cv)
+    return chosen
+
+
+def write_csv(path: Path, time: np.ndarray, series: Mapping[str, np.ndarray]) -> Path:
+    """Write ``time`` + series as CSV atomically (temp file + ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cols = [time] + [np.asarray(v, dtype=float) for v in series.values()]
+    data = np.column_stack(cols) if cols else np.empty((0, 0))
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(",".join(["time", *series.keys()]) + "\n")
+            np.savetxt(fh, data, delimiter=",", fmt="%.17g")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def write_json(path: Path, obj: dict) -> Path:
+    """Write a JSON file atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(_jsonable(obj), fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 8) -> list[Path]:
+    """Plot time histories of the series matching ``pattern`` into PNG files.
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``<stem>.png`` (or ``<stem>-2.png``, ... when more than ``per_figure`` series).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n in result.series if any(fnmatch.fnmatchcase(n, p) for p in pattern.split(","))]
+    out = []
+    for i in range(0, len(names), per_figure):
+        chunk = names[i:i + per_figure]
+        fig, axes = plt.subplots(len(chunk), 1, sharex=True, squeeze=False,
+                                 figsize=(8, 1.8 * len(chunk) + 0.8))
+        for ax, name in zip(axes[:, 0], chunk):
+            ax.plot(result.time, result.series[name], lw=1)
+            ax.set_ylabel(name, rotation=0, ha="right", fontsize=8)
+            ax.grid(True, alpha=0.3)
+        axes[-1, 0].set_xlabel("time [s]")
+        fig.suptitle(f"{result.scene} ({result.algorithm})", fontsize=10)
+        fig.tight_layout()
+        p = Path(f"{path_stem}{'' if i == 0 else '-%d' % (i // per_figure + 1)}.png")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+    return out
+
+
+def call_metrics(result: Result) -> dict:
+    """Call the scene's metrics hook, if any (see the module docstring)."""
+    hook = result.structure.metrics
+    if hook is None:
+        return {}
+    try:
+        fn = getattr(importlib.import_module(hook.module), hook.function)
+    except (ImportError, AttributeError) as exc:
+        raise MetricsFailed(f"{result.scene}: metrics hook {hook.module}:{hook.function} "
+                            f"cannot be loaded: {exc}") from None
+    try:
+        out = fn(result)
+    except (ArithmeticError, ValueError, KeyError, TypeError, IndexError) as exc:
+        raise MetricsFailed(f"{result.scene}: metrics hook {hook.module}:{hook.function} failed: "
+                            f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(out, Mapping):
+        raise MetricsFailed(f"{result.scene}: metrics hook returned {type(out).__name__}, not a dict")
+    return _jsonable(dict(out))
+
+
+class Progress:
+    """tqdm bar on stderr; silent when quiet, when stderr is no terminal, or for short runs."""
+
+    def __init__(self, total: int, quiet: bool = False, desc: str = ""):
+        self.bar = None
+        self.last = 0
+        if quiet or not getattr(sys.stderr, "isatty", lambda: False)():
+            return
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, file=sys.stderr, delay=1.0, unit="step", desc=desc,
+                        leave=False, mininterval=0.25)
+
+    def __call__(self, k: int) -> None:
+        if self.bar is not None:
+            self.bar.update(k - self.last)
+            self.last = k
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

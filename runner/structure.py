@@ -1,0 +1,721 @@
+"""Structure: parse and validate an SSD into frozen plain data.
+
+:func:`load_structure` reads a scene with :func:`fmpy.ssp.ssd.read_ssd` (with its XML schema),
+then checks everything the schema cannot and raises one
+:class:`~flexrobot.errors.InvalidSystemStructure` listing **every** problem:
+
+- each component's FMU exists and is FMI 2.0 co-simulation;
+- each connector maps to a variable of the right type and causality;
+- each connection's ends exist (only component-to-component connections), are an output
+  and an input of the same type, and no input has two sources; every declared input is
+  connected (our SSP dialect, see ``SSP_DIALECT.md``);
+- parameter values name settable variables, have the right type and are finite;
+- the base step, stop time and step-size hints are consistent (integer decimation);
+- the step order and ``--replace`` / ``--set`` name existing components and variables.
+
+Connected components that both carry a ``model_signature`` parameter must agree, else
+:class:`~flexrobot.errors.SignatureMismatch`.
+
+Parameter precedence (rising)
+-----------------------------
+1. FMU start values (left untouched: nothing is set);
+2. the SSD's ParameterBindings, inline or external ``.ssv`` -- on a component, names are the
+   component's variable names (after the binding's ``prefix``); on the system, names are
+   ``<instance>.<variable>``;
+3. the named parameter set (``--parameter-set NAME``: ``<root>/NAME.ssv`` or the ``.ssv`` of
+   the scene folder whose ``ssv:ParameterSet name`` is NAME; names ``<instance>.<variable>``);
+4. ``--set comp.var=value`` overrides.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import io
+import math
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Callable, Mapping
+
+from lxml import etree
+
+from flexrobot.errors import InvalidSystemStructure, SignatureMismatch
+from flexrobot.runner.scenes import SceneRef
+
+NS = {
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+}
+#: annotation type of the Open Simulation Platform (libcosim) annotations
+OSP_ANNOTATION = "com.opensimulationplatform"
+#: annotation type of our own annotations (``flexrobot:StepOrder``, ``flexrobot:Metrics``, ...)
+FLEXROBOT_ANNOTATION = "org.flexrobot"
+#: namespace URI bound to the ``flexrobot:`` prefix in our SSDs
+FLEXROBOT_NS = "urn:flexrobot:ssp:1"
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+
+_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+
+#: ``resolver(source, root) -> Path | None`` finds the FMU file of a component's ``source``
+Resolver = Callable[[str, Path], "Path | None"]
+
+
+# --------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class VariableInfo:
+    """One FMU variable (from ``modelDescription.xml``)."""
+
+    name: str
+    vr: int
+    type: str
+    causality: str
+    variability: str
+    start: str | None = None
+
+
+@dataclass(frozen=True)
+class FmuInfo:
+    """What the runner needs of one FMU file."""
+
+    path: Path
+    guid: str
+    model_identifier: str
+    variables: Mapping[str, VariableInfo]
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Component:
+    """A component (FMU instance) of the system.
+
+    Attributes
+    ----------
+    name : str
+        Instance name (from the SSD).
+    source : str
+        ``source`` attribute in the SSD (``resources/<name>.fmu``).
+    fmu : FmuInfo
+        The resolved FMU.
+    decimation : int
+        Communication step = ``decimation * base_step``.
+    connectors : tuple of (name, kind)
+        Declared connectors.
+    parameters : Mapping[str, object]
+        Values to set before initialization (variable -> typed value).
+    origins : Mapping[str, str]
+        Where each value came from (``ssd``, ``parameter set X``, ``--set``).
+    """
+
+    name: str
+    source: str
+    fmu: FmuInfo
+    decimation: int
+    connectors: tuple[tuple[str, str], ...]
+    parameters: Mapping[str, object] = field(default_factory=lambda: MappingProxyType({}))
+    origins: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``end.end_var := factor * start.start_var + offset``."""
+
+    start: str
+    start_var: str
+    end: str
+    end_var: str
+    type: str = "Real"
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class MetricsHook:
+    """A scene's post-processing entry point (``flexrobot:Metrics``).
+
+    ``module.function(result)`` receives the :class:`~flexrobot.runner.results.Result` and
+    returns a JSON-able dict. ``record`` patterns are added to the default CSV selection.
+    """
+
+    module: str
+    function: str
+    record: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class SystemStructure:
+    """A validated scene: frozen plain data, no FMU loaded."""
+
+    name: str
+    description: str
+    ssd: Path
+    root: Path
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...]
+    start_time: float
+    stop_time: float
+    base_step: float
+    order: tuple[str, ...]
+    metrics: MetricsHook | None = None
+    parameter_set: str | None = None
+
+    @property
+    def n_steps(self) -> int:
+        """Number of base steps from start to stop."""
+        return int(round((self.stop_time - self.start_time) / self.base_step))
+
+    def component(self, name: str) -> Component:
+        """Return the component called ``name``."""
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+# --------------------------------------------------------------------------- resolvers
+def local_resolver(source: str, root: Path) -> Path | None:
+    """Find ``source`` relative to the scene folder (archives carry their FMUs)."""
+    p = (Path(root) / source)
+    return p if p.is_file() else None
+
+
+def repository_resolver(source: str, root: Path) -> Path | None:
+    """Map ``resources/<name>.fmu`` to ``flexrobot.build.ensure_built(name)``.
+
+    Builds the FMU if it is missing or older than its sources. Returns None when the build
+    module does not exist (yet) or does not know the name.
+    """
+    p = Path(source)
+    if p.suffix != ".fmu":
+        return None
+    try:
+        from flexrobot.build import ensure_built
+    except ImportError:
+        return None
+    try:
+        return Path(ensure_built(p.stem))
+    except KeyError:
+        return None
+
+
+def default_resolver(source: str, root: Path) -> Path | None:
+    """The scene folder first, then the repository's built FMUs."""
+    return local_resolver(source, root) or repository_resolver(source, root)
+
+
+# --------------------------------------------------------------------------- helpers
+def _annotation_children(el, type_: str):
+    if el is None:
+        return []
+    out = []
+    for ann in el.findall("ssd:Annotations/ssc:Annotation", NS):
+        if ann.get("type") == type_:
+            out.extend(c for c in ann if isinstance(c.tag, str))
+    return out
+
+
+def _local(el) -> str:
+    return etree.QName(el).localname
+
+
+def _connector_type(el) -> str | None:
+    for child in el:
+        if isinstance(child.tag, str) and etree.QName(child).namespace == NS["ssc"] \
+                and _local(child) in _TYPES:
+            return _local(child)
+    return None
+
+
+def _same_type(a: str, b: str) -> bool:
+    norm = {"Enumeration": "Integer"}
+    return norm.get(a, a) == norm.get(b, b)
+
+
+def _parse_value(raw, vtype: str):
+    """Convert a textual value to the Python type of an FMI variable (ValueError if bad)."""
+    if vtype == "Real":
+        v = float(raw)
+        if not math.isfinite(v):
+            raise ValueError("not finite")
+        return v
+    if vtype in ("Integer", "Enumeration"):
+        if isinstance(raw, str) and raw.strip().lower() in ("true", "false"):
+            raise ValueError("not an integer")
+        f = float(raw)
+        if not math.isfinite(f) or f != int(f):
+            raise ValueError("not an integer")
+        return int(f)
+    if vtype == "Boolean":
+        s = str(raw).strip().lower()
+        if s in ("true", "1"):
+            return True
+        if s in ("false", "0"):
+            return False
+        raise ValueError("not a Boolean (true/false/1/0)")
+    if vtype == "String":
+        return "" if raw is None else str(raw)
+    raise ValueError(f"variables of type {vtype} cannot be set")
+
+
+_FMU_CACHE: dict[tuple[str, float], FmuInfo | str] = {}
+
+
+def read_fmu(path: Path) -> FmuInfo | str:
+    """Read an FMU's model description; return FmuInfo or a problem string (cached)."""
+    from fmpy import read_model_description
+
+    path = Path(path).resolve()
+    try:
+        key = (str(path), path.stat().st_mtime)
+    except OSError as exc:
+        return f"cannot read FMU {path}: {exc}"
+    if key in _FMU_CACHE:
+        return _FMU_CACHE[key]
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises bare Exception / zip / XML errors: convert
+        info: FmuInfo | str = f"cannot read FMU {path.name}: {exc}"
+    else:
+        if md.fmiVersion != "2.0":
+            info = f"FMU {path.name} is FMI {md.fmiVersion}, not FMI 2.0"
+        elif md.coSimulation is None:
+            info = f"FMU {path.name} does not support co-simulation"
+        else:
+            variables = {v.name: VariableInfo(v.name, int(v.valueReference), v.type, v.causality,
+                                              v.variability, None if v.start is None else str(v.start))
+                         for v in md.modelVariables}
+            info = FmuInfo(path, md.guid, md.coSimulation.modelIdentifier,
+                           MappingProxyType(variables), md.description or "")
+    _FMU_CACHE[key] = info
+    return info
+
+
+def _zip_scene(ref: SceneRef) -> io.BytesIO:
+    """In-memory SSP of the scene: the chosen SSD as SystemStructure.ssd plus its .ssv/.ssm."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(ref.ssd, "SystemStructure.ssd")
+        root = Path(ref.root)
+        for ext in ("*.ssv", "*.ssm", "*.ssb"):
+            for f in root.rglob(ext):
+                zf.write(f, f.relative_to(root).as_posix())
+    buf.seek(0)
+    return buf
+
+
+def parse_ssd(ref: SceneRef):
+    """Parse and schema-validate a scene's SSD with fmpy.
+
+    Returns
+    -------
+    (fmpy.ssp.ssd.SystemStructureDescription, lxml root element)
+
+    Raises
+    ------
+    InvalidSystemStructure
+        Malformed XML, schema violation or a missing referenced ``.ssv``.
+    """
+    from fmpy.ssp.ssd import read_ssd
+
+    src = str(ref.ssd)
+    try:
+        root = etree.parse(src).getroot()
+    except etree.XMLSyntaxError as exc:
+        raise InvalidSystemStructure(src, f"malformed XML: {exc}") from None
+    except OSError as exc:
+        raise InvalidSystemStructure(src, f"cannot read: {exc}") from None
+    try:
+        ssd = read_ssd(_zip_scene(ref), validate=True)
+    except etree.XMLSyntaxError as exc:
+        raise InvalidSystemStructure(src, f"malformed XML in a referenced file: {exc}") from None
+    except KeyError as exc:
+        raise InvalidSystemStructure(src, f"referenced file not found: {exc}") from None
+    except Exception as exc:  # fmpy's schema check raises a bare Exception
+        lines = [ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()] or [str(exc)]
+        raise InvalidSystemStructure(src, [f"schema violation: {ln}" for ln in lines]) from None
+    return ssd, root
+
+
+def _find_parameter_set(ref: SceneRef, name: str) -> Path | None:
+    root = Path(ref.root)
+    direct = root / (name if name.endswith(".ssv") else name + ".ssv")
+    if direct.is_file():
+        return direct
+    for f in sorted(root.glob("*.ssv")):
+        try:
+            if etree.parse(str(f)).getroot().get("name") == name:
+                return f
+        except etree.XMLSyntaxError:
+            continue
+    return None
+
+
+def parameter_sets(ref: SceneRef) -> list[str]:
+    """Names (file stems) of the ``.ssv`` files in a scene's folder."""
+    return sorted(f.stem for f in Path(ref.root).glob("*.ssv"))
+
+
+# --------------------------------------------------------------------------- loading
+def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
+                   overrides: Mapping[str, str] | None = None,
+                   replace: Mapping[str, str | os.PathLike] | None = None,
+                   resolver: Resolver | None = None,
+                   stop: float | None = None, step: float | None = None,
+                   order: list[str] | tuple[str, ...] | None = None) -> SystemStructure:
+    """Parse, resolve and validate a scene.
+
+    Parameters
+    ----------
+    ref : SceneRef
+        The scene (see :func:`flexrobot.runner.scenes.resolve_scene`).
+    parameter_set : str, optional
+        Named parameter set (overrides the one implied by the scene name).
+    overrides : Mapping[str, str], optional
+        ``{"comp.var": "value"}`` from ``--set``.
+    replace : Mapping[str, path], optional
+        ``{"comp": "path/to.fmu"}`` from ``--replace``.
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None``; default :func:`default_resolver`.
+    stop, step : float, optional
+        Override the DefaultExperiment stop time and the base step.
+    order : sequence of str, optional
+        Gauss--Seidel order (overrides the scene's ``flexrobot:StepOrder``).
+
+    Returns
+    -------
+    SystemStructure
+
+    Raises
+    ------
+    InvalidSystemStructure
+        Listing every problem found.
+    SignatureMismatch
+        Connected components carry different ``model_signature`` values.
+    """
+    resolver = default_resolver if resolver is None else resolver
+    overrides = dict(overrides or {})
+    replace = dict(replace or {})
+    parameter_set = parameter_set if parameter_set is not None else ref.parameter_set
+    ssd, root = parse_ssd(ref)
+    problems: list[str] = []
+    src = str(ref.ssd)
+
+    from fmpy.ssp.ssd import Component as SsdComponent
+    system = ssd.system
+    sys_el = root.find("ssd:System", NS)
+
+    # ---- elements
+    comps = []
+    for el in system.elements:
+        if isinstance(el, SsdComponent):
+            comps.append(el)
+        else:
+            problems.append(f"element {el.name!r}: only ssd:Component elements are supported "
+                            f"(no nested systems or signal dictionaries)")
+    comp_els = {c.get("name"): c for c in sys_el.findall("ssd:Elements/ssd:Component", NS)}
+    names = [c.name for c in comps]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        problems.append(f"duplicate component names: {dup}")
+    for unknown in sorted(set(replace) - set(names)):
+        problems.append(f"--replace {unknown}=...: no component {unknown!r} (have {names})")
+
+    # ---- experiment
+    de = root.find("ssd:DefaultExperiment", NS)
+    start_time = float(de.get("startTime", 0.0)) if de is not None else 0.0
+    stop_time = stop if stop is not None else (
+        float(de.get("stopTime")) if de is not None and de.get("stopTime") else None)
+    base = None
+    for a in _annotation_children(de, OSP_ANNOTATION):
+        if _local(a) == "Algorithm":
+            for alg in a:
+                if isinstance(alg.tag, str) and _local(alg) == "FixedStepAlgorithm":
+                    base = float(alg.get("baseStepSize"))
+    base_step = step if step is not None else base
+    if base_step is None:
+        problems.append("no base step: add the OSP FixedStepAlgorithm baseStepSize annotation under "
+                        "ssd:DefaultExperiment or pass --step")
+    elif not (math.isfinite(base_step) and base_step > 0):
+        problems.append(f"base step {base_step!r} must be positive and finite")
+        base_step = None
+    if stop_time is None:
+        problems.append("no stop time: set ssd:DefaultExperiment stopTime or pass --stop")
+    elif not (math.isfinite(stop_time) and stop_time > start_time):
+        problems.append(f"stop time {stop_time!r} must be finite and after the start time {start_time}")
+        stop_time = None
+    if base_step and stop_time is not None:
+        n = (stop_time - start_time) / base_step
+        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+            problems.append(f"stop time {stop_time} - start {start_time} is not a whole number of "
+                            f"base steps {base_step}")
+
+    # ---- FMUs
+    fmus: dict[str, FmuInfo] = {}
+    for c in comps:
+        if c.name in replace:
+            path = Path(replace[c.name])
+            if not path.is_file():
+                problems.append(f"component {c.name!r}: replacement FMU {str(path)!r} not found")
+                continue
+        else:
+            try:
+                path = resolver(c.source, Path(ref.root))
+            except Exception as exc:  # a failing build must become one problem, not a traceback
+                problems.append(f"component {c.name!r}: cannot build FMU {c.source!r}: {exc}")
+                continue
+            if path is None:
+                problems.append(f"component {c.name!r}: FMU {c.source!r} not found (looked in "
+                                f"{ref.root} and the repository's FMU builder)")
+                continue
+        info = read_fmu(path)
+        if isinstance(info, str):
+            problems.append(f"component {c.name!r}: {info}")
+        else:
+            fmus[c.name] = info
+
+    # ---- connectors
+    declared: dict[str, dict[str, str]] = {}
+    for c in comps:
+        declared[c.name] = {}
+        cel = comp_els.get(c.name)
+        conn_els = {e.get("name"): e for e in cel.findall("ssd:Connectors/ssd:Connector", NS)} \
+            if cel is not None else {}
+        for con in c.connectors:
+            declared[c.name][con.name] = con.kind
+            info = fmus.get(c.name)
+            if info is None:
+                continue
+            var = info.variables.get(con.name)
+            if var is None:
+                problems.append(f"component {c.name!r}: connector {con.name!r} is not a variable of "
+                                f"{info.path.name} (unknown variable)")
+                continue
+            kind = "output" if con.kind == "output" else con.kind
+            if kind in ("input", "output", "parameter", "calculatedParameter") and var.causality != kind:
+                problems.append(f"component {c.name!r}: connector {con.name!r} has kind {con.kind!r} "
+                                f"but the variable's causality is {var.causality!r}")
+            ctype = _connector_type(conn_els[con.name]) if con.name in conn_els else None
+            if ctype is not None and not _same_type(ctype, var.type):
+                problems.append(f"component {c.name!r}: connector {con.name!r} is declared {ctype} "
+                                f"but the variable is {var.type} (type mismatch)")
+
+    # ---- connections
+    connections: list[Connection] = []
+    sources_of: dict[tuple[str, str], str] = {}
+    conn_els = sys_el.findall("ssd:Connections/ssd:Connection", NS)
+    for cel in conn_els:
+        se, sc, ee, ec = (cel.get("startElement"), cel.get("startConnector"),
+                          cel.get("endElement"), cel.get("endConnector"))
+        label = f"connection {se}.{sc} -> {ee}.{ec}"
+        if se is None or ee is None:
+            problems.append(f"{label}: connections to the system boundary are not supported "
+                            f"(connect components only)")
+            continue
+        ok = True
+        for end, cname, conn in (("start", se, sc), ("end", ee, ec)):
+            if cname not in declared:
+                problems.append(f"{label}: {end} element {cname!r} does not exist")
+                ok = False
+            elif conn not in declared[cname]:
+                problems.append(f"{label}: {end} connector {conn!r} is not declared on {cname!r}")
+                ok = False
+        if not ok:
+            continue
+        lt = cel.find("ssc:LinearTransformation", NS)
+        factor, offset = 1.0, 0.0
+        if lt is not None:
+            factor, offset = float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0))
+            if not (math.isfinite(factor) and math.isfinite(offset)):
+                problems.append(f"{label}: LinearTransformation factor/offset must be finite")
+        key = (ee, ec)
+        if key in sources_of:
+            problems.append(f"input {ee}.{ec} has two sources: {sources_of[key]} and {se}.{sc}")
+            continue
+        sources_of[key] = f"{se}.{sc}"
+        sv = fmus[se].variables.get(sc) if se in fmus else None
+        ev = fmus[ee].variables.get(ec) if ee in fmus else None
+        vtype = "Real"
+        if sv is not None and ev is not None:
+            vtype = sv.type
+            if sv.causality != "output":
+                problems.append(f"{label}: start {se}.{sc} is not an output (causality {sv.causality})")
+            if ev.causality != "input":
+                problems.append(f"{label}: end {ee}.{ec} is not an input (causality {ev.causality})")
+            if not _same_type(sv.type, ev.type):
+                problems.append(f"{label}: type mismatch, {sv.type} output to {ev.type} input")
+            if lt is not None and sv.type != "Real":
+                problems.append(f"{label}: LinearTransformation needs Real variables, not {sv.type}")
+        connections.append(Connection(se, sc, ee, ec, vtype, factor, offset))
+    for c in comps:
+        for con, kind in declared[c.name].items():
+            if kind == "input" and (c.name, con) not in sources_of:
+                problems.append(f"input connector {c.name}.{con} is not connected (our SSP dialect "
+                                f"requires every declared input to be connected)")
+
+    # ---- parameters
+    values: dict[str, dict[str, object]] = {n: {} for n in names}
+    origins: dict[str, dict[str, str]] = {n: {} for n in names}
+
+    def assign(comp: str, var: str, raw, ptype: str | None, origin: str):
+        if comp not in values:
+            problems.append(f"{origin}: no component {comp!r} (for {comp}.{var} = {raw!r})")
+            return
+        info = fmus.get(comp)
+        if info is None:
+            return
+        v = info.variables.get(var)
+        if v is None:
+            near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
+            problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
+                            + (f"; similar: {near}" if near else ""))
+            return
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            problems.append(f"{origin}: {comp}.{var} cannot be set (causality {v.causality}, "
+                            f"variability {v.variability})")
+            return
+        if ptype is not None and not _same_type(ptype, v.type):
+            problems.append(f"{origin}: {comp}.{var} is {v.type} but the value is given as {ptype} "
+                            f"(type mismatch)")
+            return
+        try:
+            values[comp][var] = _parse_value(raw, v.type)
+        except (TypeError, ValueError) as exc:
+            problems.append(f"{origin}: {comp}.{var} = {raw!r}: {exc}")
+            return
+        origins[comp][var] = origin
+
+    def bindings(element, scope: str | None):
+        for b in element.parameterBindings:
+            prefix = b.prefix or ""
+            for pset in b.parameterValues:
+                where = f"SSD ParameterBinding {b.source or 'inline'} ({pset.name})"
+                for p in pset.parameters:
+                    name = prefix + p.name
+                    if scope is None:
+                        comp, _, var = name.partition(".")
+                    else:
+                        comp, var = scope, name
+                    assign(comp, var, p.value, p.type, where)
+
+    bindings(system, None)
+    for c in comps:
+        bindings(c, c.name)
+    if parameter_set:
+        path = _find_parameter_set(ref, parameter_set)
+        if path is None:
+            avail = parameter_sets(ref)
+            problems.append(f"--parameter-set {parameter_set!r}: no such parameter set in {ref.root} "
+                            f"(have {avail})")
+        else:
+            from fmpy.ssp.ssd import read_ssv
+            try:
+                pset = read_ssv(str(path), validate=True)
+            except etree.XMLSyntaxError as exc:
+                problems.append(f"parameter set {path.name}: malformed XML: {exc}")
+                pset = None
+            except Exception as exc:  # schema violation (bare Exception from fmpy)
+                problems.append(f"parameter set {path.name}: {exc}")
+                pset = None
+            for p in (pset.parameters if pset else []):
+                comp, _, var = p.name.partition(".")
+                assign(comp, var, p.value, p.type, f"parameter set {parameter_set!r}")
+    for key, raw in overrides.items():
+        comp, dot, var = key.partition(".")
+        if not dot or not var:
+            problems.append(f"--set {key}={raw}: expected comp.var=value")
+            continue
+        assign(comp, var, raw, None, "--set")
+
+    # ---- rates
+    decim: dict[str, int] = {}
+    for c in comps:
+        cel = comp_els.get(c.name)
+        d = 1
+        hint = None
+        for a in _annotation_children(cel, OSP_ANNOTATION):
+            if _local(a) == "StepSizeHint":
+                hint = float(a.get("value"))
+        factor = None
+        for a in _annotation_children(cel, FLEXROBOT_ANNOTATION):
+            if _local(a) == "Decimation":
+                factor = a.get("factor")
+        if factor is not None:
+            try:
+                d = int(factor)
+                if d < 1:
+                    raise ValueError
+            except ValueError:
+                problems.append(f"component {c.name!r}: flexrobot:Decimation factor {factor!r} must "
+                                f"be a positive integer")
+                d = 1
+        elif hint is not None and base_step:
+            q = hint / base_step
+            if q < 1 - 1e-9 or abs(q - round(q)) > 1e-9 * q:
+                problems.append(f"component {c.name!r}: osp:StepSizeHint {hint} is not an integer "
+                                f"multiple of the base step {base_step}")
+            else:
+                d = int(round(q))
+        decim[c.name] = d
+
+    # ---- order
+    declared_order = [c.name for c in comps]
+    wanted: list[str] = []
+    if order is not None:
+        wanted, origin = [o for o in order if o], "--order"
+    else:
+        origin = "flexrobot:StepOrder"
+        for a in _annotation_children(sys_el, FLEXROBOT_ANNOTATION):
+            if _local(a) == "StepOrder":
+                wanted = [s.strip() for s in (a.get("components") or "").split(",") if s.strip()]
+    for w in wanted:
+        if w not in declared_order:
+            problems.append(f"{origin}: no component {w!r} (have {declared_order})")
+    if len(set(wanted)) != len(wanted):
+        problems.append(f"{origin}: a component is named twice: {wanted}")
+    named = [w for w in dict.fromkeys(wanted) if w in declared_order]
+    final_order = tuple(named + [n for n in declared_order if n not in named])
+
+    # ---- metrics hook
+    metrics = None
+    for el in (sys_el, root):
+        for a in _annotation_children(el, FLEXROBOT_ANNOTATION):
+            if _local(a) == "Metrics":
+                mod, fun = a.get("module"), a.get("function")
+                if not mod or not fun:
+                    problems.append("flexrobot:Metrics needs module= and function= attributes")
+                else:
+                    rec = tuple(s.strip() for s in (a.get("record") or "").split(",") if s.strip())
+                    metrics = MetricsHook(mod, fun, rec)
+
+    if problems:
+        raise InvalidSystemStructure(src, problems)
+
+    # ---- signatures (after values are known)
+    def signature(comp: str):
+        info = fmus[comp]
+        if "model_signature" not in info.variables:
+            return None
+        if "model_signature" in values[comp]:
+            return values[comp]["model_signature"]
+        return info.variables["model_signature"].start or ""
+
+    mism = []
+    for con in connections:
+        a, b = signature(con.start), signature(con.end)
+        if a is not None and b is not None and a != b:
+            mism.append(f"{con.start} ({a!r}) -> {con.end} ({b!r}) via {con.start}.{con.start_var}")
+    if mism:
+        raise SignatureMismatch(f"{src}: model_signature of connected components differ: "
+                                + "; ".join(sorted(set(mism))))
+
+    components = tuple(
+        Component(c.name, c.source, fmus[c.name], decim[c.name],
+                  tuple(declared[c.name].items()),
+                  MappingProxyType(dict(values[c.name])), MappingProxyType(dict(origins[c.name])))
+        for c in comps)
+    desc = (sys_el.get("description") or root.get("description") or ref.description or "").strip()
+    return SystemStructure(ref.name, " ".join(desc.split()), Path(ref.ssd), Path(ref.root), components,
+                           tuple(connections), start_time, float(stop_time), float(base_step),
+                           final_order, metrics, parameter_set)

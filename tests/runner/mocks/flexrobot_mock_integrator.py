@@ -1,0 +1,28 @@
+"""Mock integrator: ``x' = u`` with u held over the step, so ``x(t+h) = x(t) + h*u`` exactly.
+
+Continuous-time: integrates over [t_k, t_k + h] and publishes x(t_k + h).
+"""
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class FlexrobotMockIntegrator(Fmi2Slave):
+    """Integrator. Parameter x0; input u; output x."""
+
+    author = "flexrobot tests"
+    description = "integrator x' = u (continuous, exact under ZOH)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.x0 = 0.0
+        self.u = 0.0
+        self.x = 0.0
+        self.register_variable(Real("x0", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed))
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Real("x", causality=Fmi2Causality.output))
+
+    def exit_initialization_mode(self):
+        self.x = self.x0
+
+    def do_step(self, current_time, step_size):
+        self.x = self.x + step_size * self.u
+        return True

@@ -5,8 +5,10 @@ Ticks
 Time is an integer tick count ``k``: ``t_k = start + k * h`` with the base step ``h``; it is
 never accumulated with ``+=``. Component ``i`` has a decimation factor ``d_i`` (from
 ``osp:StepSizeHint`` = ``d_i * h``, or our ``flexrobot:Decimation factor="d_i"``). It steps at
-the ticks with ``k % d_i == 0``, with ``do_step(t_k, d_i * h)``. Inputs are held by
-zero-order hold: an input keeps the last value transferred to it.
+the ticks with ``k % d_i == 0``, with ``do_step(t_k, d_i * h)``, and *publishes* (its outputs
+are read, recorded and transferred) when that step ends, after the macro step that ends at
+``t_{k+d_i}`` -- as libcosim does. Inputs are held by zero-order hold: an input keeps the
+last value transferred to it.
 
 Time semantics of a step (every FMU of this project follows it)
 ----------------------------------------------------------------
@@ -270,6 +272,18 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     def fail(inst, what, code, t):
         raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
 
+    deferred = [entry for entry in plan if entry[2] != 1]
+
+    def publish(inst, c, ports, outs_, t):
+        for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
+            if no:
+                st = getf(c, ovr, no, obuf)
+                if st > 1:
+                    fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
+        if gauss_seidel:
+            for tb, tj, sb, si, f, o, ident in outs_:
+                tb[tj] = sb[si] if ident else sb[si] * f + o
+
     def run(k0: int, k1: int):
         for k in range(k0, k1):
             t = t0 + k * h
@@ -284,16 +298,20 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
                 st = dostep(c, t, hc, 1)
                 if st > 1:
                     fail(inst, "fmi2DoStep", st, t)
-                for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
-                    if no:
-                        st = getf(c, ovr, no, obuf)
-                        if st > 1:
-                            fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
-                if gauss_seidel:
-                    for tb, tj, sb, si, f, o, ident in outs_:
-                        tb[tj] = sb[si] if ident else sb[si] * f + o
+                if d == 1:  # publish now (a decimated component publishes when its step ends)
+                    for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
+                        if no:
+                            st = getf(c, ovr, no, obuf)
+                            if st > 1:
+                                fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
+                    if gauss_seidel:
+                        for tb, tj, sb, si, f, o, ident in outs_:
+                            tb[tj] = sb[si] if ident else sb[si] * f + o
+            kk = k + 1
+            for inst, c, d, hc, dostep, ports, outs_ in deferred:
+                if kk % d == 0:
+                    publish(inst, c, ports, outs_, t)
             if not gauss_seidel:
-                kk = k + 1
                 for d, trs in jacobi_groups:
                     if d == 1 or kk % d == 0:
                         for tb, tj, sb, si, f, o, ident in trs:
@@ -301,9 +319,9 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             if has_strings:
                 strings(t)
             if rec_real is not None:
-                rec_real[k + 1] = real_view
+                rec_real[kk] = real_view
             for arr, view in other:
-                arr[k + 1] = view
+                arr[kk] = view
 
     k = 0
     while k < n:

@@ -102,15 +102,17 @@ def test_decimation_hits_the_right_ticks(scene):
         assert ticks == {0, 3, 6, 9}, alg
         assert {int(round(t / h)) for t in r["slower.last_t"] if t >= 0} == {0, 4, 8}
         assert r.final["slow.n"] == 4 and r.final["slower.n"] == 3
-        np.testing.assert_allclose(r["slow.last_h"][1:], 0.3, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(r["slower.last_h"][1:], 0.4, rtol=0, atol=1e-15)
+        # a decimated component publishes when its step ends: rows k + d
+        np.testing.assert_allclose(r["slow.last_h"][3:], 0.3, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(r["slower.last_h"][4:], 0.4, rtol=0, atol=1e-15)
         # step times are exact multiples k*h (integer ticks, no accumulation)
-        assert set(r["slow.last_t"][1:]) == {k * h for k in (0, 3, 6, 9)}
+        assert set(r["slow.last_t"][3:]) == {k * h for k in (0, 3, 6, 9)}
         # zero-order hold: between its steps the counter's output does not change
-        n = r["slow.n"]
-        assert list(n[:7]) == [0, 1, 1, 1, 2, 2, 2]
-        # the input read at tick 6 is the source's value at t_6 (GS) or t_5 (Jacobi)
-        held = r["slow.held_u"][7]
+        assert list(r["slow.n"][:10]) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3]
+        assert list(r["slower.n"][:9]) == [0, 0, 0, 0, 1, 1, 1, 1, 2]
+        # the input read at tick 6 (published at row 9) is the source's value at t_6 (GS)
+        # or t_5 (Jacobi: one step of delay on the connection)
+        held = r["slow.held_u"][9]
         assert held == pytest.approx(6 * h if alg == "gauss-seidel" else 5 * h, abs=1e-12)
 
 

@@ -242,3 +242,29 @@ def test_scene_names(scene, tmp_path):
     assert names["maneuver"].description == "demo scene"
     from flexrobot.runner import run_scene
     assert run_scene(names["maneuver-alpha1"]).final["gain.y"] == 2.0
+
+
+def test_repository_resolver_uses_ensure_built(scene, mock_fmus, monkeypatch, capsys):
+    import shutil
+    import types
+
+    folder = basic(scene, name="repo")
+    shutil.rmtree(folder / "resources")  # as in ssp/<scene>/: no FMUs next to the SSD
+    calls = []
+
+    def ensure_built(name, out_dir=None):
+        calls.append(name)
+        if name not in mock_fmus:
+            raise KeyError(name)
+        return mock_fmus[name]
+
+    fake = types.ModuleType("flexrobot.build")
+    fake.ensure_built = ensure_built
+    fake.register = lambda subparsers: None
+    monkeypatch.setitem(__import__("sys").modules, "flexrobot.build", fake)
+    from flexrobot.runner import run_scene
+    assert run_scene(folder).final["gain.y"] == 6.0
+    assert sorted(calls) == ["gain", "source"]
+    p = folder / "SystemStructure.ssd"
+    p.write_text(p.read_text().replace("resources/gain.fmu", "resources/unknown_thing.fmu"))
+    assert_clean_error(*cli(capsys, "run", folder)[::2], "resources/unknown_thing.fmu", "not found")

@@ -140,8 +140,10 @@ def ssd_xml(name: str, *, components: list[Comp], connections: list[tuple],
         attrs = " ".join(f"{k}={quoteattr(str(v))}" for k, v in metrics.items())
         sys_anns.append(f"<flexrobot:Metrics {attrs}/>")
     if sys_anns:
-        o += ["    <ssd:Annotations>", '      <ssc:Annotation type="org.flexrobot">',
-              *[f"        {a}" for a in sys_anns], "      </ssc:Annotation>", "    </ssd:Annotations>"]
+        # the SSP 1.0 schema allows one element per ssc:Annotation: one annotation each
+        o += ["    <ssd:Annotations>",
+              *[f'      <ssc:Annotation type="org.flexrobot">{a}</ssc:Annotation>' for a in sys_anns],
+              "    </ssd:Annotations>"]
     o.append("  </ssd:System>")
     de = f'startTime="{start!r}"' + (f' stopTime="{stop!r}"' if stop is not None else "")
     if base_step is not None:

@@ -190,7 +190,7 @@ def test_metrics_hook(scene, tmp_path, monkeypatch):
     mod.write_text("def peak(result):\n"
                    "    return {'peak': float(abs(result.series['integ.x']).max()), 'n': len(result.time)}\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    folder = scene("met", base_step=0.1, stop=1.0,
+    folder = scene("met", base_step=0.1, stop=1.0, order=["src", "integ"],
                    metrics={"module": "flexrobot_test_metrics_mod", "function": "peak", "record": "integ.*"},
                    components=[Comp("src", "resources/source.fmu", outputs={"y": R}, params={"offset": 1.0}),
                                Comp("integ", "resources/integrator.fmu", inputs={"u": R})],

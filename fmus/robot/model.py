@@ -495,6 +495,13 @@ class RobotModel:
         JE[2, 5] = 1.0
         return JE
 
+    def ee_acceleration_vp(self, q, qd) -> np.ndarray:
+        """J̇ q̇ of the end-effector pose: its acceleration at q̈ = 0 (3-vector)."""
+        _, _, c, s, a = self._origins(np.asarray(q, float), np.asarray(qd, float), positions=False)
+        w = float(qd[5])
+        Le = self.params.ee_length
+        return np.array([a[3][0] - w * w * Le * c[3], a[3][1] - w * w * Le * s[3], 0.0])
+
     def jacobians_rigid_tip(self, q):
         """J_r (3 × 6) and J_u (3 × 2) of paper 2, Eqs. 35–36: the end-effector pose as a
         function of q̄ = [q_r, u12, u23] (tip deflections as coordinates)."""

@@ -74,7 +74,7 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 from .errors import FlexrobotError, IntegrationFailed, InvalidParameter, NonFiniteInput
 
-__all__ = ["Port", "FlexrobotSlave", "instantiate", "STEP_REL_TOL"]
+__all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "STEP_REL_TOL"]
 
 #: relative tolerance used when comparing a step size or a time with a sampling period
 STEP_REL_TOL = 1e-9
@@ -561,6 +561,40 @@ class FlexrobotSlave(Fmi2Slave):
     @staticmethod
     def _fmu_state_from_bytes(state: bytes):
         return json.loads(state.decode("utf-8"))
+
+
+_ELEMENT_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[([0-9]+)\]$")
+
+
+def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequence[str] | None = None,
+                     type: str = "Real", start=None) -> list[Port]:
+    """Ports for a list of FMI names, grouping runs ``a[1]``, ``a[2]``, ... into vector ports.
+
+    ``names`` keep their order: ``["Fx", "M0", "tau1[1]", "tau1[2]"]`` gives scalar ports
+    ``Fx``, ``M0`` and a vector port ``tau1`` of size 2. ``descriptions`` has one entry per name.
+    """
+    descriptions = list(descriptions) if descriptions is not None else [""] * len(names)
+    if len(descriptions) != len(names):
+        raise InvalidParameter("descriptions", len(descriptions), f"need one per name ({len(names)})",
+                               "ports_from_names")
+    ports: list[Port] = []
+    i = 0
+    while i < len(names):
+        m = _ELEMENT_RE.match(names[i])
+        if m is None:
+            ports.append(Port(names[i], causality, type=type, start=start, description=descriptions[i]))
+            i += 1
+            continue
+        base, j = m.group(1), i
+        while j < len(names) and (mm := _ELEMENT_RE.match(names[j])) and mm.group(1) == base \
+                and int(mm.group(2)) == j - i + 1:
+            j += 1
+        if int(m.group(2)) != 1:
+            raise InvalidParameter("names", names[i], "vector elements must start at [1] and be consecutive",
+                                   "ports_from_names")
+        ports.append(Port(base, causality, type=type, start=start, size=j - i, description=descriptions[i:j]))
+        i = j
+    return ports
 
 
 def instantiate(adapter: type[FlexrobotSlave], constants: Mapping[str, Any] | None = None,

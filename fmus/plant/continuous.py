@@ -27,7 +27,7 @@ from typing import ClassVar, Sequence
 
 import numpy as np
 
-from ..errors import InvalidParameter
+from ..errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from ..fmi import STEP_REL_TOL, FlexrobotSlave, Port
 from .integrator import METHODS, Stepper
 
@@ -108,8 +108,20 @@ class ContinuousSlave(FlexrobotSlave):
             return False
         st.t = t  # the master's time is authoritative (no accumulated round-off)
         u = np.array(self._input_vector(), dtype=float)
-        x = st.step(h, u)
-        self._publish(t + h, x, u)
+        saved = (st.t, st.x, st.h_abs)  # step() replaces, never mutates, these
+        try:
+            # overflow on the way to a non-finite state is detected and reported as a discard;
+            # numpy's RuntimeWarnings would only be noise on the host's stderr
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                x = st.step(h, u)
+                self._publish(t + h, x, u)
+        except IntegrationFailed:
+            st.t, st.x, st.h_abs = saved
+            raise
+        except (FlexrobotError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            st.t, st.x, st.h_abs = saved  # transactional: outputs and state stay at t
+            raise IntegrationFailed(f"outputs at t + h = {t + h:.9g} s failed: {type(exc).__name__}: {exc}",
+                                    t) from exc
         return True
 
     def _get_extra_state(self):

@@ -1,0 +1,159 @@
+"""Plant FMU: the planar flexible space robot of paper 1 (``lim1992``) or paper 2 (``chen1993``).
+
+A thin adapter over :class:`flexrobot.robot.model.RobotModel`: the equations of motion
+``M(q) q̈ + h(q, q̇) + K q = E(q) F`` (paper 1, Eq. 28; paper 2, Eq. 21) are integrated over
+each communication step with the input F held (continuous-time rule: restart at every
+communication point, publish the state at t_k + h).
+
+Build-time constants (fixed structure, encoded in the FMU name
+``plant_<preset>_n<modes>_<family>``): ``preset`` (lim1992 | chen1993), ``modes`` (shape
+functions per arm), ``family`` (clamped-free | quasi-comparison | interleaved). At build time
+:meth:`PlantFmu.resolve_constants` evaluates the model once and embeds its port data (names,
+descriptions, default state, signature), so instantiation is cheap; the model itself is
+constructed in ``exit_initialization_mode`` and its signature is checked against the embedded
+one.
+
+Ports
+-----
+Inputs (Real, held over each step; meaning, frame and unit in each description):
+    lim1992: ``Fx1``, ``Fy1`` (platform thrusters along the *platform body* axes, N),
+    ``M1`` ... ``M8`` (torquers, N m) -- paper 1, Eqs. 19-24.
+    chen1993: ``Fx``, ``Fy`` (base thrust along the *inertial* axes, N), ``M0`` ... ``M3``
+    (N m), ``tau1[1..m]``, ``tau2[1..m]`` (piezoelectric actuators) -- paper 2, Eq. 18.
+Outputs (Real):
+    ``q[i]``, ``qd[i]``, ``qdd[i]``   configuration vector in the seed's order, its rates and
+                                      accelerations (at the held input), i = 1..N
+    ``xe``, ``ye``, ``thetae``, ``xe_dot``, ``ye_dot``, ``thetae_dot``   end-effector pose and
+                                      rates, inertial (m, rad, m/s, rad/s)
+    ``u12``, ``u23`` (+ ``_dot``, ``_ddot``)   elastic tip deflections of the arms, m
+    ``body_x[j]``, ``body_y[j]``      inertial points along every body (for drawing), m
+    ``energy`` (J), ``px``, ``py`` (kg m/s), ``hz`` (kg m^2/s, about the inertial origin)
+Parameters:
+    ``q0[i]``, ``qd0[i]``   initial state (defaults: the preset's initial configuration at rest)
+    ``method`` (String), ``rtol``, ``atol``, ``max_step`` (s; 0 = unlimited)   integrator
+    ``model_signature`` (String, fixed)   preset, basis, modes, parameter hash, core version;
+                                          the runner refuses to wire mismatched components
+Hidden state:
+    the integrator's ``(t, [q, q̇], h_abs)`` (part of get/set FMU state).
+
+Failures: a NaN/Inf input or parameter -> error (logged with status fmi2Error, the step is
+refused); a non-finite state, a singular mass matrix or a solver failure -> fmi2Discard. See
+:mod:`flexrobot.fmi` for how pythonfmu 0.7 reports these.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import SignatureMismatch
+from ..fmi import Port, ports_from_names
+from .continuous import ContinuousSlave
+
+__all__ = ["PlantFmu", "SCALAR_OUTPUTS", "model_for"]
+
+#: scalar outputs, in port order
+SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
+                  "u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")
+DIAGNOSTICS = ("energy", "px", "py", "hz")
+
+
+def model_for(preset_name: str, modes: int, family: str):
+    """The core model of a plant variant (imports the physics lazily)."""
+    from ..robot.model import RobotModel
+    from ..robot.presets import preset
+
+    return RobotModel(preset(preset_name, modes=int(modes), family=family))
+
+
+class PlantFmu(ContinuousSlave):
+    """Planar flexible space robot plant (flexrobot)."""
+
+    DEFAULT_METHOD = "DOP853"
+    DEFAULT_RTOL = 1e-8
+    DEFAULT_ATOL = 1e-10
+    HAS_JACOBIAN = True
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        c = dict(constants)
+        for key in ("preset", "modes", "family"):
+            if key not in c:
+                raise KeyError(f"plant FMU needs build constant {key!r}")
+        m = model_for(c["preset"], c["modes"], c["family"])
+        c["model"] = {
+            "n": int(m.n),
+            "coord_names": list(m.coord_names),
+            "input_names": list(m.input_names),
+            "input_descriptions": list(m.input_descriptions),
+            "q0": [float(v) for v in m.q0],
+            "qd0": [float(v) for v in m.qd0],
+            "signature": str(m.signature),
+            "n_body_points": int(m.n_body_points),
+            "output_descriptions": {k: str(v) for k, v in m.output_descriptions.items()},
+        }
+        return c
+
+    # ------------------------------------------------------------------ ports
+    def ports(self):
+        md = self.constants["model"]
+        n, names, od = md["n"], md["coord_names"], md["output_descriptions"]
+
+        def per_coord(key, what):
+            return [f"{what} of {names[i]}: {od[key]}" for i in range(n)]
+
+        inputs = ports_from_names(md["input_names"], "input", md["input_descriptions"])
+        self._input_ports = [p.name for p in inputs]
+        nb = md["n_body_points"]
+        return (
+            *inputs,
+            Port("q", "output", size=n, description=per_coord("q", "coordinate")),
+            Port("qd", "output", size=n, description=per_coord("qd", "rate")),
+            Port("qdd", "output", size=n, description=per_coord("qdd", "acceleration")),
+            *(Port(k, "output", description=od[k]) for k in SCALAR_OUTPUTS),
+            Port("body_x", "output", size=nb, description=od["body_x"]),
+            Port("body_y", "output", size=nb, description=od["body_y"]),
+            *(Port(k, "output", description=od[k]) for k in DIAGNOSTICS),
+            Port("q0", "parameter", size=n, start=md["q0"],
+                 description=[f"initial value of {names[i]} (units of q)" for i in range(n)]),
+            Port("qd0", "parameter", size=n, start=md["qd0"],
+                 description=[f"initial rate of {names[i]} (units of q per s)" for i in range(n)]),
+            *self.integrator_ports(),
+            Port("model_signature", "parameter", type="String", start=md["signature"],
+                 description="model signature: preset, basis, mode counts, parameter hash and core "
+                             "version (fixed; the runner refuses mismatched components)"),
+        )
+
+    # ------------------------------------------------------------------ hooks
+    def _setup_model(self):
+        c = self.constants
+        expected = c["model"]["signature"]
+        if self.model_signature != expected:
+            raise SignatureMismatch(f"parameter 'model_signature' was set to {self.model_signature!r}; "
+                                    f"this FMU is {expected!r}")
+        self.model = model_for(c["preset"], c["modes"], c["family"])
+        if self.model.signature != expected:
+            raise SignatureMismatch(f"bundled core gives signature {self.model.signature!r}, the FMU was "
+                                    f"built as {expected!r}")
+        self._n = self.model.n
+
+    def _x0(self):
+        return np.concatenate([self.q0, self.qd0])
+
+    def _input_vector(self):
+        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
+
+    def _rhs(self, t, x, u):
+        return self.model.derivatives(t, x, u)
+
+    def _jacobian(self, t, x, u):
+        return self.model.jacobian(t, x, u)
+
+    def _publish(self, t, x, u):
+        out = self.model.outputs(t, x, u)
+        self.q = np.array(out["q"], dtype=float)
+        self.qd = np.array(out["qd"], dtype=float)
+        self.qdd = np.array(out["qdd"], dtype=float)
+        for k in SCALAR_OUTPUTS + DIAGNOSTICS:
+            setattr(self, k, float(out[k]))
+        self.body_x = np.array(out["body_x"], dtype=float)
+        self.body_y = np.array(out["body_y"], dtype=float)

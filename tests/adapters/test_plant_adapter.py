@@ -1,0 +1,84 @@
+"""PlantFmu instantiated directly (no FMU): ports, signature guard, transactional steps."""
+
+import numpy as np
+import pytest
+from pythonfmu.enums import Fmi2Status
+
+from flexrobot.errors import InvalidParameter
+from flexrobot.fmi import instantiate, ports_from_names
+from flexrobot.plant.plant_fmu import PlantFmu, model_for
+
+LIM = {"preset": "lim1992", "modes": 3, "family": "quasi-comparison"}
+
+
+@pytest.fixture(scope="module")
+def lim_constants():
+    return PlantFmu.resolve_constants(LIM)
+
+
+def make(constants, name="plant"):
+    s = instantiate(PlantFmu, constants, instance_name=name)
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    return s
+
+
+def vr(s, name):
+    return next(v.value_reference for v in s.vars.values() if v.name == name)
+
+
+def test_ports_from_names_groups_vectors():
+    ports = ports_from_names(["Fx", "M0", "tau1[1]", "tau1[2]", "tau2[1]"], "input", ["a", "b", "c", "d", "e"])
+    assert [(p.name, p.size) for p in ports] == [("Fx", None), ("M0", None), ("tau1", 2), ("tau2", 1)]
+    assert ports[2].element_names() == ["tau1[1]", "tau1[2]"]
+    with pytest.raises(InvalidParameter):
+        ports_from_names(["a[2]"], "input")
+
+
+def test_port_names_and_defaults(lim_constants):
+    s = make(lim_constants)
+    m = model_for("lim1992", 3, "quasi-comparison")
+    names = [v.name for v in s.vars.values()]
+    assert names[:len(m.input_names)] == list(m.input_names)
+    assert f"q[{m.n}]" in names and f"body_y[{m.n_body_points}]" in names
+    assert np.array_equal(s.q0, m.q0) and s.model_signature == m.signature
+    s.exit_initialization_mode()
+    assert s.failure is None
+    assert np.array_equal(s.q, m.q0)  # outputs at t0 are published at initialization
+
+
+def test_signature_parameter_cannot_be_changed(lim_constants):
+    s = make(lim_constants)
+    s.set_string([vr(s, "model_signature")], ["something else"])
+    s.exit_initialization_mode()
+    assert s.failure and "model_signature" in s.failure
+    assert s.do_step(0.0, 0.01) is False
+
+
+def test_bad_integrator_setting_latches(lim_constants):
+    s = make(lim_constants)
+    s.set_real([vr(s, "rtol")], [-1.0])
+    s.exit_initialization_mode()
+    assert s.failure and "'rtol'" in s.failure
+
+
+def test_failed_step_leaves_state_and_outputs_at_t(lim_constants):
+    s = make(lim_constants)
+    s.set_string([vr(s, "method")], ["RK4"])
+    s.q0[6:] = 1e-2
+    s.exit_initialization_mode()
+    t, ok = 0.0, True
+    for k in range(200):
+        before = (s.stepper.t, s.stepper.x.copy(), s.xe)
+        ok = s.do_step(k * 0.1, 0.1)
+        if not ok:
+            break
+    assert not ok, "RK4 at 0.1 s should diverge"
+    assert s.stepper.t == before[0] and np.array_equal(s.stepper.x, before[1]) and s.xe == before[2]
+    msg = [m.msg for m in s.log_queue if m.status == Fmi2Status.discard][-1]
+    assert "plant: t = " in msg and "discarded" in msg
+
+
+def test_unknown_preset_fails_at_build_time():
+    with pytest.raises((InvalidParameter, KeyError, ValueError)):
+        PlantFmu.resolve_constants({"preset": "nope", "modes": 5, "family": "interleaved"})

@@ -533,3 +533,11 @@ add_plant("lim1992", 5, "quasi-comparison")
 add_plant("chen1993", 5, "interleaved")
 add_fmu("demo_oscillator", "flexrobot.plant.oscillator_fmu:OscillatorFmu", default=False,
         description="damped mass-spring oscillator (demo and test of the FMU machinery)")
+add_fmu("actuator_lim1992", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=10,
+        description="actuator dynamics, 10 channels (lim1992 inputs Fx1, Fy1, M1..M8)")
+add_fmu("actuator_chen1993", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=16,
+        description="actuator dynamics, 16 channels (chen1993 n5 inputs Fx, Fy, M0..M3, tau1[1..5], tau2[1..5])")
+add_fmu("sampler_lim1992", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
+        description="ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])")
+add_fmu("sampler_chen1993", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
+        description="ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])")

@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "flexrobot.runner.commands",   # run, scenes, validate, pack
     "flexrobot.robot.commands",    # modes
     "flexrobot.build",             # build
+    "flexrobot.runner.sweep",      # sweep
 ]
 
 #: ``flexrobot bench TARGET [args]`` -> "module:function(argv) -> int"

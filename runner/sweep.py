@@ -1,0 +1,632 @@
+"""``flexrobot sweep``: run a scene over a Cartesian grid of parameters, locally or on Dask.
+
+::
+
+    flexrobot sweep SCENE --grid comp.var=v1,v2,... [--grid ...] [--set comp.var=v ...]
+                    [--metric NAME ...] [--workers N] [--scheduler ADDRESS] [--out DIR]
+                    [--retry-failed] [--json] [--quiet]
+    flexrobot sweep --study NAME [--workers N] [--scheduler ADDRESS] [--out DIR] [--json]
+
+Grid keys
+---------
+``comp.var``        a parameter (or input) of a component, as ``--set`` in ``flexrobot run``;
+                    values must be numbers (the variable's type decides the parsing)
+``@step``           the base step, s
+``@stop``           the stop time, s
+``@algorithm``      ``gauss-seidel`` or ``jacobi`` (the zero or one-sample computational delay)
+``comp.@period``    the communication step of ``comp``, s: its decimation becomes
+                    ``period / base step`` (must be a whole number)
+
+Every point is checked before any run starts (unknown component or variable, empty grid,
+non-numeric value, a value the variable's type refuses, a period that is not a whole number
+of base steps): a :class:`~flexrobot.errors.InvalidSystemStructure` lists every problem.
+
+Outputs (in ``--out``, default ``results/sweeps/<scene>/``)
+----------------------------------------------------------
+- ``sweep.jsonl`` -- the journal: one JSON record per finished point (appended and flushed as
+  each point finishes). Re-running the same command skips the points already in the journal
+  (failed points too, unless ``--retry-failed``). A record belongs to a *context* (scene, fixed
+  ``--set`` values, study): points of another context are never reused.
+- ``sweep.csv`` -- one row per point in grid order: the grid values, ``status`` (``ok`` /
+  ``failed``), ``error`` (message), ``wall_s``, then the metrics (the scene's metrics hook,
+  :attr:`flexrobot.runner.Result.metrics`, filtered by ``--metric`` if given). Floats are
+  written with ``repr`` (round-trip exact), so two engines give the same file bit for bit
+  apart from ``wall_s``.
+- ``sweep.png`` -- one heat map per metric for two swept keys (more keys: one figure per
+  combination of the others, ``sweep-<i>.png``), or curves for one.
+
+Where points run
+----------------
+``--workers N`` local processes (``concurrent.futures.ProcessPoolExecutor``, spawned; default
+the CPU count; ``--workers 1`` runs in this process). ``--scheduler ADDRESS`` submits the
+points to an existing Dask distributed scheduler (``tcp://host:8786``; ``local`` starts a
+``LocalCluster`` of ``--workers`` processes). A failing point (the run raised, a component
+failed, the metrics hook failed) is recorded with its message and does not stop the sweep.
+A tqdm bar on stderr shows points done / total with an estimate of the time left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import sys
+import time as _time
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+from flexrobot.errors import FlexrobotError, InvalidSystemStructure
+
+__all__ = ["Grid", "parse_grid", "points", "RunSpec", "run_point", "sweep", "register", "cmd_sweep",
+           "write_csv", "read_journal"]
+
+PSEUDO = ("@step", "@stop", "@algorithm")
+ALGORITHMS = ("gauss-seidel", "jacobi")
+JOURNAL, CSV_NAME, PNG_NAME = "sweep.jsonl", "sweep.csv", "sweep.png"
+
+
+class GridError(InvalidSystemStructure):
+    """Bad ``--grid`` / ``--set`` input (lists every problem)."""
+
+
+# --------------------------------------------------------------------------- grid
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """Swept keys and their values (strings, as given), in command-line order."""
+
+    keys: tuple[str, ...]
+    values: tuple[tuple[str, ...], ...]
+
+    @property
+    def size(self) -> int:
+        return math.prod(len(v) for v in self.values) if self.keys else 0
+
+
+def _split_kv(item: str, flag: str, problems: list[str]):
+    key, eq, raw = item.partition("=")
+    key = key.strip()
+    if not eq or not key:
+        problems.append(f"{flag} {item!r}: expected KEY=VALUE[,VALUE...]")
+        return None, []
+    return key, [v.strip() for v in raw.split(",")]
+
+
+def _check_key_value(key: str, v: str, flag: str, problems: list[str]) -> None:
+    if v == "":
+        problems.append(f"{flag} {key}: empty value")
+        return
+    if key == "@algorithm":
+        if v not in ALGORITHMS:
+            problems.append(f"{flag} {key}={v!r}: expected one of {list(ALGORITHMS)}")
+        return
+    try:
+        x = float(v)
+    except ValueError:
+        problems.append(f"{flag} {key}={v!r}: not a number")
+        return
+    if not math.isfinite(x):
+        problems.append(f"{flag} {key}={v!r}: not finite")
+    elif key in ("@step", "@stop") or key.endswith(".@period"):
+        if not x > 0:
+            problems.append(f"{flag} {key}={v!r}: must be > 0")
+
+
+def _check_key(key: str, flag: str, problems: list[str]) -> bool:
+    if key.startswith("@"):
+        if key not in PSEUDO:
+            problems.append(f"{flag} {key!r}: unknown setting (have {list(PSEUDO)} and comp.@period)")
+            return False
+        return True
+    comp, dot, var = key.partition(".")
+    if not dot or not comp or not var:
+        problems.append(f"{flag} {key!r}: expected comp.var")
+        return False
+    if var.startswith("@") and var != "@period":
+        problems.append(f"{flag} {key!r}: unknown component setting {var!r} (have @period)")
+        return False
+    return True
+
+
+def parse_grid(items: Sequence[str], source: str = "sweep") -> Grid:
+    """Parse ``--grid`` items ``key=v1,v2,...`` (a key given twice is an error)."""
+    problems: list[str] = []
+    keys, values = [], []
+    if not items:
+        problems.append("empty grid: give at least one --grid comp.var=v1,v2,...")
+    for item in items:
+        key, vals = _split_kv(item, "--grid", problems)
+        if key is None:
+            continue
+        if not _check_key(key, "--grid", problems):
+            continue
+        if key in keys:
+            problems.append(f"--grid {key}: given twice")
+            continue
+        vals = [v for v in vals if v != ""] if any(v != "" for v in vals) else []
+        if not vals:
+            problems.append(f"--grid {key}: empty list of values")
+            continue
+        for v in vals:
+            _check_key_value(key, v, "--grid", problems)
+        if len(set(vals)) != len(vals):
+            problems.append(f"--grid {key}: repeated value in {vals}")
+        keys.append(key)
+        values.append(tuple(vals))
+    if problems:
+        raise GridError(source, problems)
+    return Grid(tuple(keys), tuple(values))
+
+
+def parse_fixed(items: Sequence[str] | None, grid: Grid, source: str = "sweep") -> dict[str, str]:
+    """``--set`` items (any value the variable accepts; not also swept)."""
+    problems: list[str] = []
+    out: dict[str, str] = {}
+    for item in items or ():
+        key, vals = _split_kv(item, "--set", problems)
+        if key is None or not _check_key(key, "--set", problems):
+            continue
+        if key in grid.keys:
+            problems.append(f"--set {key}: also swept by --grid")
+            continue
+        v = ",".join(vals)
+        if key.startswith("@") or key.endswith(".@period"):
+            _check_key_value(key, v, "--set", problems)
+        out[key] = v
+    if problems:
+        raise GridError(source, problems)
+    return out
+
+
+def points(grid: Grid) -> list[dict[str, str]]:
+    """The Cartesian product in grid order (last key fastest)."""
+    return [dict(zip(grid.keys, combo)) for combo in itertools.product(*grid.values)]
+
+
+# --------------------------------------------------------------------------- one point
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs (picklable: it travels to worker processes)."""
+
+    scene: str
+    point: Mapping[str, str]
+    fixed: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    metrics: tuple[str, ...] = ()
+    expand: str | None = None  # "module:function" mapping a point to extra settings (studies)
+
+    def settings(self) -> dict[str, str]:
+        """Fixed settings, then the point, then what the study's expand function derives."""
+        s = dict(self.fixed)
+        s.update(self.point)
+        if self.expand:
+            import importlib
+            mod, fn = self.expand.split(":")
+            s.update({k: str(v) for k, v in getattr(importlib.import_module(mod), fn)(dict(s)).items()})
+        return s
+
+
+def prepare(spec: RunSpec):
+    """Load and validate the structure of one point; returns ``(structure, algorithm)``.
+
+    Raises :class:`InvalidSystemStructure` (every problem of this point).
+    """
+    from flexrobot.runner.api import load_scene, open_scene
+
+    s = spec.settings()
+    params = {k: v for k, v in s.items() if not k.startswith("@") and ".@" not in k}
+    step = float(s["@step"]) if "@step" in s else None
+    stop = float(s["@stop"]) if "@stop" in s else None
+    algorithm = s.get("@algorithm", "gauss-seidel")
+    with open_scene(spec.scene) as ref:
+        structure = load_scene(ref, params=params, step=step, stop=stop)
+    periods = {k[: -len(".@period")]: float(v) for k, v in s.items() if k.endswith(".@period")}
+    if periods:
+        problems = []
+        comps = list(structure.components)
+        names = [c.name for c in comps]
+        for comp, period in periods.items():
+            if comp not in names:
+                problems.append(f"{comp}.@period: no component {comp!r} (have {names})")
+                continue
+            q = period / structure.base_step
+            if abs(q - round(q)) > 1e-9 * max(1.0, q) or round(q) < 1:
+                problems.append(f"{comp}.@period = {period!r} s is not a whole number of base steps "
+                                f"{structure.base_step!r} s")
+                continue
+            i = names.index(comp)
+            comps[i] = dataclasses.replace(comps[i], decimation=int(round(q)))
+        if problems:
+            raise InvalidSystemStructure(str(structure.ssd), problems)
+        structure = dataclasses.replace(structure, components=tuple(comps))
+    return structure, algorithm
+
+
+def _flatten(metrics: Mapping, prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for k, v in metrics.items():
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        elif isinstance(v, (list, tuple)):
+            continue  # series do not go into a table
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def run_point(spec: RunSpec) -> dict:
+    """Run one point; never raises: returns the journal record."""
+    from flexrobot.runner.api import run_structure
+
+    rec = {"point": dict(spec.point), "status": "ok", "error": "", "wall_s": None, "metrics": {}}
+    t0 = _time.perf_counter()
+    try:
+        structure, algorithm = prepare(spec)
+        result = run_structure(structure, algorithm=algorithm, quiet=True)
+        m = _flatten(result.metrics or {})
+        if spec.metrics:
+            missing = [k for k in spec.metrics if k not in m]
+            if missing:
+                raise FlexrobotError(f"metric(s) {missing} not produced by the scene's metrics hook "
+                                     f"(have {sorted(m)})")
+            m = {k: m[k] for k in spec.metrics}
+        rec["metrics"] = m
+        rec["wall_s"] = result.wall_s
+    except Exception as exc:  # noqa: BLE001 -- a failing point is recorded, never fatal
+        rec["status"] = "failed"
+        rec["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        rec["wall_s"] = _time.perf_counter() - t0
+    return rec
+
+
+# --------------------------------------------------------------------------- journal / CSV
+def _key(point: Mapping[str, str]) -> str:
+    return json.dumps(sorted(point.items()))
+
+
+def context_id(scene: str, fixed: Mapping[str, str], study: str | None, metrics: Sequence[str]) -> str:
+    blob = json.dumps({"scene": scene, "fixed": sorted(fixed.items()), "study": study,
+                       "metrics": list(metrics)}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def read_journal(path: Path, context: str) -> dict[str, dict]:
+    """Records of ``context`` in a journal (a torn last line is ignored)."""
+    done: dict[str, dict] = {}
+    if not path.is_file():
+        return done
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if rec.get("context") == context:
+            done[_key(rec["point"])] = rec
+    return done
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence[str] = ()) -> Path:
+    """The table, rows in grid order (records of points not in the grid are left out)."""
+    by_key = {_key(r["point"]): r for r in records}
+    names = list(metrics) if metrics else sorted({k for r in records for k in r.get("metrics", {})})
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([*grid.keys, "status", "error", "wall_s", *names])
+    for p in points(grid):
+        r = by_key.get(_key(p))
+        if r is None:
+            continue
+        w.writerow([*p.values(), r["status"], r["error"], _fmt(r["wall_s"]),
+                    *(_fmt(r["metrics"].get(n)) for n in names)])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".csv.tmp")
+    tmp.write_text(buf.getvalue(), encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+# --------------------------------------------------------------------------- engines
+def _engine_local(specs: list[RunSpec], workers: int):
+    if workers <= 1:
+        for s in specs:
+            yield run_point(s)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futs = {pool.submit(run_point, s): s for s in specs}
+        for f in as_completed(futs):
+            try:
+                yield f.result()
+            except BrokenProcessPool as exc:  # a worker died (e.g. a crash inside an FMU)
+                yield {"point": dict(futs[f].point), "status": "failed", "wall_s": None, "metrics": {},
+                       "error": f"worker process died: {exc}"}
+
+
+def _engine_dask(specs: list[RunSpec], address: str, workers: int):
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:  # pragma: no cover - optional dependency
+        raise FlexrobotError("--scheduler needs Dask distributed: pip install 'flexrobot[sweep]'") from exc
+    cluster = None
+    if address == "local":
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(address)
+    try:
+        futs = {client.submit(run_point, s, pure=False): s for s in specs}
+        for f in as_completed(list(futs)):
+            try:
+                yield f.result()
+            except Exception as exc:  # noqa: BLE001 -- a lost worker is a failed point
+                yield {"point": dict(futs[f].point), "status": "failed", "wall_s": None, "metrics": {},
+                       "error": f"dask: {type(exc).__name__}: {exc}"}
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# --------------------------------------------------------------------------- driver
+@dataclasses.dataclass
+class SweepResult:
+    scene: str
+    out: Path
+    total: int
+    ran: int
+    skipped: int
+    failed: int
+    csv: Path
+    png: list[Path]
+    records: list[dict]
+
+    def summary(self) -> dict:
+        return {"scene": self.scene, "out": str(self.out), "points": self.total, "ran": self.ran,
+                "skipped": self.skipped, "failed": self.failed, "csv": str(self.csv),
+                "png": [str(p) for p in self.png]}
+
+
+def validate(scene: str, grid: Grid, fixed: Mapping[str, str], expand: str | None = None) -> None:
+    """Check every point (before any run): raises one error listing every problem."""
+    problems: list[str] = []
+    seen: set[str] = set()
+    for p in points(grid):
+        try:
+            prepare(RunSpec(scene, p, fixed, (), expand))
+        except InvalidSystemStructure as exc:
+            for prob in exc.problems:
+                if prob not in seen:
+                    seen.add(prob)
+                    problems.append(prob)
+    if problems:
+        raise GridError(f"sweep {scene}", problems)
+
+
+def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
+          metrics: Sequence[str] = (), workers: int | None = None, scheduler: str | None = None,
+          out: str | os.PathLike | None = None, retry_failed: bool = False, quiet: bool = True,
+          expand: str | None = None, study: str | None = None, plot: bool = True,
+          on_record: Callable[[dict], None] | None = None) -> SweepResult:
+    """Run (the missing points of) a sweep; see the module docstring."""
+    fixed = dict(fixed or {})
+    metrics = tuple(metrics)
+    validate(scene, grid, fixed, expand)
+    out_dir = Path(out) if out is not None else _default_out(scene, study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ctx = context_id(scene, fixed, study, metrics)
+    journal = out_dir / JOURNAL
+    done = read_journal(journal, ctx)
+    todo, kept = [], []
+    for p in points(grid):
+        r = done.get(_key(p))
+        if r is not None and (r["status"] == "ok" or not retry_failed):
+            kept.append(r)
+        else:
+            todo.append(RunSpec(scene, p, fixed, metrics, expand))
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    records = list(kept)
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=grid.size, initial=len(kept), unit="point", desc=f"sweep {scene}", file=sys.stderr,
+                   dynamic_ncols=True)
+    failed = 0
+    try:
+        engine = _engine_dask(todo, scheduler, workers) if scheduler else _engine_local(todo, workers)
+        with open(journal, "a", encoding="utf-8") as jf:
+            for rec in engine:
+                rec["context"] = ctx
+                jf.write(json.dumps(rec, allow_nan=True) + "\n")
+                jf.flush()
+                records.append(rec)
+                failed += rec["status"] != "ok"
+                if on_record is not None:
+                    on_record(rec)
+                if bar is not None:
+                    bar.update(1)
+                    if rec["status"] != "ok":
+                        bar.write(f"point {rec['point']} failed: {rec['error'][:200]}")
+    finally:
+        if bar is not None:
+            bar.close()
+        csv_path = write_csv(out_dir / CSV_NAME, grid, records, metrics)
+    pngs = plot_sweep(out_dir, grid, records, metrics) if plot else []
+    return SweepResult(scene, out_dir, grid.size, len(todo), len(kept), failed, csv_path, pngs, records)
+
+
+def _default_out(scene: str, study: str | None) -> Path:
+    from flexrobot.runner.scenes import ssp_dir
+
+    root = ssp_dir().parent if ssp_dir().is_dir() else Path.cwd()
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in (study or Path(scene).stem))
+    return root / "results" / "sweeps" / safe
+
+
+# --------------------------------------------------------------------------- plots
+def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequence[str] = (),
+               max_panels: int = 6) -> list[Path]:
+    """Heat maps (two swept keys, per combination of the others) or curves (one key)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    by_key = {_key(r["point"]): r for r in records}
+    names = list(metrics) if metrics else sorted({k for r in records for k, v in r.get("metrics", {}).items()
+                                                  if isinstance(v, (int, float))})
+    names = [n for n in names if n != "wall_s"][: max_panels - 1] + ["wall_s"]
+
+    def value(p, name):
+        r = by_key.get(_key(p))
+        if r is None or r["status"] != "ok":
+            return math.nan
+        v = r["wall_s"] if name == "wall_s" else r["metrics"].get(name)
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return math.nan
+
+    def axis_values(vals):
+        try:
+            return [float(v) for v in vals], True
+        except ValueError:
+            return list(range(len(vals))), False
+
+    files: list[Path] = []
+    ncol = min(3, len(names))
+    nrow = math.ceil(len(names) / ncol)
+    if len(grid.keys) == 1:
+        k = grid.keys[0]
+        xs, numeric = axis_values(grid.values[0])
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False)
+        for ax, n in zip(axes.flat, names):
+            ys = [value({k: v}, n) for v in grid.values[0]]
+            ax.plot(xs, ys, "o-")
+            ax.set_xlabel(k)
+            ax.set_title(n, fontsize=9)
+            if not numeric:
+                ax.set_xticks(xs, grid.values[0])
+            ax.grid(True, alpha=0.3)
+        for ax in list(axes.flat)[len(names):]:
+            ax.axis("off")
+        fig.tight_layout()
+        files.append(out_dir / PNG_NAME)
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+        return files
+    kx, ky = grid.keys[1], grid.keys[0]
+    vx, vy = grid.values[1], grid.values[0]
+    rest_keys, rest_vals = grid.keys[2:], grid.values[2:]
+    combos = list(itertools.product(*rest_vals)) if rest_keys else [()]
+    for ci, combo in enumerate(combos):
+        fixed = dict(zip(rest_keys, combo))
+        fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 3.6 * nrow), squeeze=False)
+        for ax, n in zip(axes.flat, names):
+            Z = np.array([[value({ky: y, kx: x, **fixed}, n) for x in vx] for y in vy])
+            finite = Z[np.isfinite(Z)]
+            im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(vx)), vx, fontsize=7, rotation=45)
+            ax.set_yticks(range(len(vy)), vy, fontsize=7)
+            ax.set_xlabel(kx, fontsize=8)
+            ax.set_ylabel(ky, fontsize=8)
+            ax.set_title(n, fontsize=9)
+            fig.colorbar(im, ax=ax)
+            for (i, j), z in np.ndenumerate(Z):
+                txt = "fail" if not math.isfinite(z) else f"{z:.3g}"
+                ax.text(j, i, txt, ha="center", va="center", fontsize=6,
+                        color="red" if not math.isfinite(z) else "white")
+            if finite.size == 0:
+                ax.set_facecolor("0.8")
+        for ax in list(axes.flat)[len(names):]:
+            ax.axis("off")
+        if fixed:
+            fig.suptitle(", ".join(f"{k} = {v}" for k, v in fixed.items()), fontsize=10)
+        fig.tight_layout()
+        name = PNG_NAME if len(combos) == 1 else f"sweep-{ci + 1}.png"
+        files.append(out_dir / name)
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files
+
+
+# --------------------------------------------------------------------------- CLI
+def cmd_sweep(ns) -> int:
+    from flexrobot.runner import sweep_studies
+
+    study = None
+    if ns.study:
+        study = sweep_studies.get(ns.study)
+        scene = ns.scene or study.scene
+        grid = parse_grid(list(study.grid) + list(ns.grid or []))
+        fixed = {**study.fixed, **parse_fixed(ns.set, grid)}
+        metrics = list(ns.metric or study.metrics)
+        expand = study.expand
+    else:
+        if not ns.scene:
+            raise GridError("sweep", ["give a SCENE (or --study NAME)"])
+        scene = ns.scene
+        grid = parse_grid(ns.grid or [])
+        fixed = parse_fixed(ns.set, grid)
+        metrics = list(ns.metric or [])
+        expand = None
+    res = sweep(scene, grid, fixed=fixed, metrics=metrics, workers=ns.workers, scheduler=ns.scheduler,
+                out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
+                study=ns.study)
+    if ns.json:
+        print(json.dumps(res.summary(), indent=2))
+    elif not ns.quiet:
+        print(f"{res.total} points ({res.skipped} already done, {res.ran} run, {res.failed} failed) -> "
+              f"{res.csv}" + (f", {', '.join(str(p) for p in res.png)}" if res.png else ""))
+    return 0 if res.failed == 0 else 1
+
+
+def _positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{s!r} must be >= 1")
+    return v
+
+
+def register(subparsers) -> None:
+    """Add ``sweep`` to the CLI."""
+    from flexrobot.runner import sweep_studies
+
+    p = subparsers.add_parser("sweep", help="run a scene over a Cartesian parameter grid (CSV + PNG)",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("scene", nargs="?", metavar="SCENE", help="scene name under ssp/, folder or .ssd")
+    p.add_argument("--grid", action="append", metavar="KEY=v1,v2,...",
+                   help="swept key: comp.var, @step, @stop, @algorithm or comp.@period (repeatable)")
+    p.add_argument("--set", action="append", metavar="KEY=value", help="fixed override (repeatable)")
+    p.add_argument("--metric", action="append", metavar="NAME",
+                   help="metric of the scene's metrics hook to keep (repeatable; default all)")
+    p.add_argument("--workers", type=_positive_int, metavar="N", help="local processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask distributed scheduler address (or 'local' for a LocalCluster)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default results/sweeps/<scene or study>/)")
+    p.add_argument("--study", metavar="NAME",
+                   help=f"a shipped study (grid, settings, metrics): {', '.join(sweep_studies.names())}")
+    p.add_argument("--retry-failed", action="store_true", help="re-run points that failed before")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)

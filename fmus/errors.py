@@ -77,3 +77,20 @@ class BuildFailed(FlexrobotError, RuntimeError):
 
 class MetricsFailed(FlexrobotError, RuntimeError):
     """A scene's metrics hook (``flexrobot:Metrics``) could not be imported or failed."""
+
+
+# --- paper 2 docking controllers (tracker, target, vibration control) -----------------
+class TargetOutsideWorkspace(FlexrobotError, ValueError):
+    """The target position left the declared workspace at time ``t``."""
+
+    def __init__(self, message: str, t: float | None = None):
+        self.t = t
+        super().__init__(message if t is None else f"t = {t:.6g} s: {message}")
+
+
+class TrackerSingular(FlexrobotError, ArithmeticError):
+    """The original Liapunov law's denominator zᵀJw vanished (paper 2, Eq. 32) at time ``t``."""
+
+    def __init__(self, message: str, t: float | None = None):
+        self.t = t
+        super().__init__(message if t is None else f"t = {t:.6g} s: {message}")

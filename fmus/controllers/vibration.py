@@ -1,0 +1,320 @@
+"""Vibration control of paper 2 (Chen & Meirovitch), Secs. 5-6: disturbance compensation plus a
+sampled LQR on the elastic state, applied through the piezoelectric actuators.
+
+Core law (pure numpy/scipy; no pythonfmu). The FMU adapter is
+:mod:`flexrobot.controllers.vibration_fmu`.
+
+Partitioned model (paper 2, Eqs. 22-24, Appendix B), evaluated numerically from the exact
+quadrature model :class:`flexrobot.robot.model.RobotModel` at q_e = 0 (the issue's
+definitions, which agree with Appendix B once its typos are corrected; see SEED-ERRATA.md):
+
+    M_r = M_rr, M_re, M_e = M_ee                      blocks of M(q_r, q_e = 0)
+    d_r = M_reᵀ q̈_r + h_e(q_r, q̇_r, 0, 0)             (Eq. 63 / B.16)
+    C_e = ∂h_e/∂q̇_e,  C_re = ∂h_r/∂q̇_e               at q_e = 0, q̇_e = 0   (B.11, B.5)
+    K_e = K + ∂/∂q_e [(M(q) [q̈_r; 0])_e + h_e(q, [q̇_r; 0])]               (B.12-B.15)
+    K_M^e + K_C^e = ∂/∂q_e [(M(q) [q̈_r; 0])_r + h_r(q, [q̇_r; 0])]          (B.6-B.9)
+
+The derivatives are forward differences (21 model evaluations per sample): in q̇ with step
+1e-4 (h is quadratic in q̇: the error is 1e-4 Γ(e_j, e_j)), in q_e with step ``fd_step``.
+
+Compensation Q_er (Eq. 54):
+    ``compensation="naive"``    Eq. 55: d_r(q_r, q̇_r, q̈_r) with q̈_r the plant's published
+                                acceleration at t_k (that of the previous sample's input);
+    ``compensation="modified"`` Eq. 64: d_r(q_r, q̇_r, u_r), u_r from the tracker.
+
+LQR (Eqs. 56-62) on x = [ξ1, ξ2, ξ̇1, ξ̇2]:
+    A = [[0, I], [-M⁻¹K, -M⁻¹C]], B = [0; M⁻¹]             (Eq. 59)
+    with (M, C, K) = (M_e, C_e, K_e) for ``model="eq56"`` (the naive design),
+    (M_e*, C_e*, K_e*) of Eq. 68 for ``model="eq67"`` (the modified design, default with
+    ``compensation="modified"``), or (M_e*, C_e, K_e) for ``model="eq69"`` (mass only);
+    Â = e^{AT}, B̂ = ∫₀ᵀ e^{As} ds B (zero-order hold, augmented exponential; Eq. 58 as
+    corrected in SEED-ERRATA.md); P from the DARE (Eq. 62) at every sample;
+    Q_ee = -(R + B̂ᵀPB̂)⁻¹ B̂ᵀ P Â x (Eq. 61 corrected),
+    Q = diag[2e4 I, 1e4 I, 2e4 I, 1e4 I], R = I (Eq. 76).
+
+Riccati solver (``riccati``):
+    ``"exact"``  scipy.linalg.solve_discrete_are at every sample;
+    ``"newton"`` Newton-Kleinman (Hewer) iteration warm-started from the previous sample's P,
+                 each step a Stein equation solved by Smith's doubling; it falls back to the
+                 exact solve at the first sample, when the warm start is not stabilizing, or
+                 when it has not converged (relative residual <= ``riccati_tol``) within
+                 ``riccati_maxit`` steps.
+
+Piezo moments (Eq. 18, A.7-A.8): Q_e = Q_er + Q_ee; the hinge torques M2, M3 act on ξ1, ξ2
+through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), split into
+τ_er,i = G_i⁻¹ (Q_er,i + Φ_i'(L_i) M_{i+1}) (disturbance rejection, Fig. 8) and
+τ_ee,i = G_i⁻¹ Q_ee,i (LQR, Fig. 9).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..errors import InvalidParameter
+
+__all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "dare_exact", "dare_newton",
+           "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
+
+COMPENSATIONS = ("modified", "naive", "none")
+
+_BLAS_LOCAL = threading.local()
+_BLAS_SETTERS: list | None = None
+
+
+def blas_single_thread() -> None:
+    """Run this thread's OpenBLAS calls single-threaded (``openblas_set_num_threads_local``).
+
+    The matrices here are 20x20 to 30x30; on a loaded 2-core machine OpenBLAS's threading
+    makes expm 20x and the DARE 7x slower (measured: expm 4.0 ms -> 0.2 ms, DARE 12 ms ->
+    1.6 ms). The setting is thread-local, so a host's other threads are not affected. A no-op
+    where OpenBLAS is not found.
+    """
+    global _BLAS_SETTERS
+    if getattr(_BLAS_LOCAL, "done", False):
+        return
+    if _BLAS_SETTERS is None:
+        _BLAS_SETTERS = []
+        try:
+            with open("/proc/self/maps") as fh:
+                libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and ".so" in line}
+            for lib in sorted(libs):
+                try:
+                    fn = ctypes.CDLL(lib).openblas_set_num_threads_local
+                    fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+                    _BLAS_SETTERS.append(fn)
+                except (OSError, AttributeError):
+                    pass
+        except OSError:
+            pass
+    for fn in _BLAS_SETTERS:
+        fn(1)
+    _BLAS_LOCAL.done = True
+MODELS = ("auto", "eq56", "eq67", "eq69")
+RICCATI = ("exact", "newton")
+
+
+@dataclass(frozen=True)
+class VibrationParams:
+    compensation: str = "modified"
+    model: str = "auto"            # auto: eq56 for naive/none, eq67 for modified
+    riccati: str = "newton"
+    riccati_tol: float = 1e-8       # Newton step size at which to stop (error ~ step²)
+    riccati_maxit: int = 8
+    q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
+    r_weight: float = 1.0
+    fd_step: float = 1e-6
+
+    def __post_init__(self):
+        if self.compensation not in COMPENSATIONS:
+            raise InvalidParameter("compensation", self.compensation, f"expected one of {COMPENSATIONS}",
+                                   "vibration")
+        if self.model not in MODELS:
+            raise InvalidParameter("model", self.model, f"expected one of {MODELS}", "vibration")
+        if self.riccati not in RICCATI:
+            raise InvalidParameter("riccati", self.riccati, f"expected one of {RICCATI}", "vibration")
+
+    @property
+    def resolved_model(self) -> str:
+        if self.model != "auto":
+            return self.model
+        return "eq67" if self.compensation == "modified" else "eq56"
+
+
+def q_r_eq76(nA: int, nB: int, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0):
+    """Q and R of Eq. 76 for x = [ξ1 (nA), ξ2 (nB), ξ̇1, ξ̇2]."""
+    q = np.concatenate([np.full(nA, weights[0]), np.full(nB, weights[1]),
+                        np.full(nA, weights[2]), np.full(nB, weights[3])])
+    return np.diag(q), r * np.eye(nA + nB)
+
+
+def partition(model, qr, qdr, acc_r, fd_step: float = 1e-6) -> dict:
+    """The partitioned matrices of Eqs. 22-24 / 66 at (q_r, q̇_r), q_e = 0, with q̈_r := acc_r.
+
+    Returns a dict with Mr, Mre, Me, hr0, he0 (h at q_e = q̇_e = 0), dr, Ce, Cre, Ke, Kre
+    (K_M^e + K_C^e).
+    """
+    n = model.n
+    q = np.zeros(n)
+    qd = np.zeros(n)
+    q[:6] = qr
+    qd[:6] = qdr
+    acc = np.zeros(n)
+    acc[:6] = acc_r
+    M, h0 = model.mass_and_h(q, qd)
+    ne = n - 6
+    Cfull = np.empty((n, ne))
+    Kfull = np.empty((n, ne))
+    base = M @ acc + h0
+    for j in range(ne):
+        # q̇ direction: h is quadratic in q̇, so the forward difference has the exact error
+        # d Γ(e_j, e_j); with d = 1e-4 that is negligible next to C q̇ (and exact for C itself
+        # up to it)
+        d = 1e-4
+        qp = qd.copy()
+        qp[6 + j] += d
+        Cfull[:, j] = (model.h(q, qp) - h0) / d
+        # q direction: forward difference of M(q) acc + h(q, q̇)
+        s = fd_step
+        xp = q.copy()
+        xp[6 + j] += s
+        Mp, hp = model.mass_and_h(xp, qd)
+        Kfull[:, j] = ((Mp @ acc + hp) - base) / s
+    Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
+    return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
+            "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
+            "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6]}
+
+
+def lqr_model(part: dict, which: str):
+    """(M, C, K) of the elastic design model: Eq. 56, Eq. 67-68 or Eq. 69."""
+    if which == "eq56":
+        return part["Me"], part["Ce"], part["Ke"]
+    X = np.linalg.solve(part["Mr"], np.hstack([part["Mre"], part["Cre"], part["Kre"]]))
+    ne = part["Me"].shape[0]
+    MreT = part["Mre"].T
+    Ms = part["Me"] - MreT @ X[:, :ne]
+    Ms = 0.5 * (Ms + Ms.T)
+    if which == "eq69":
+        return Ms, part["Ce"], part["Ke"]
+    return Ms, part["Ce"] - MreT @ X[:, ne:2 * ne], part["Ke"] - MreT @ X[:, 2 * ne:]
+
+
+def discretize_zoh(M, C, K, T: float):
+    """Â, B̂ of Eq. 58 (corrected) for ẋ = A x + B u, Eq. 59, by the augmented exponential."""
+    ne = M.shape[0]
+    Minv = np.linalg.inv(M)
+    Z = np.zeros((3 * ne, 3 * ne))
+    Z[:ne, ne:2 * ne] = np.eye(ne)
+    Z[ne:2 * ne, :ne] = -Minv @ K
+    Z[ne:2 * ne, ne:2 * ne] = -Minv @ C
+    Z[ne:2 * ne, 2 * ne:] = Minv
+    E = sla.expm(Z * T)
+    return E[:2 * ne, :2 * ne], E[:2 * ne, 2 * ne:]
+
+
+def dare_exact(A, B, Q, R):
+    return sla.solve_discrete_are(A, B, Q, R)
+
+
+def dare_residual(P, A, B, Q, R) -> float:
+    """‖AᵀPA - P - AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q‖_F / ‖P‖_F."""
+    BtP = B.T @ P
+    G = np.linalg.solve(R + BtP @ B, BtP @ A)
+    Res = A.T @ P @ A - P - (A.T @ P @ B) @ G + Q
+    return float(np.linalg.norm(Res) / max(np.linalg.norm(P), 1e-300))
+
+
+def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
+    """X = Acᵀ X Ac + W by Smith's doubling (requires ρ(Ac) < 1)."""
+    X = W.copy()
+    Ak = Ac
+    for _ in range(maxit):
+        dX = Ak.T @ X @ Ak
+        X = X + dX
+        if np.linalg.norm(dX) <= tol * np.linalg.norm(X):
+            return X
+        Ak = Ak @ Ak
+    return X
+
+
+def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
+    """Newton-Kleinman (Hewer) iteration for the DARE from a stabilizing guess P0.
+
+    Returns (P, iterations, relative residual); raises ``np.linalg.LinAlgError`` if the warm
+    start is not stabilizing or the iteration does not reach ``tol``.
+    """
+    P = P0
+    for it in range(1, maxit + 1):
+        BtP = B.T @ P
+        Kg = np.linalg.solve(R + BtP @ B, BtP @ A)
+        Ac = A - B @ Kg
+        if it == 1 and np.max(np.abs(np.linalg.eigvals(Ac))) >= 1.0:
+            raise np.linalg.LinAlgError("warm start not stabilizing")
+        P_new = stein_smith(Ac, Q + Kg.T @ R @ Kg)
+        P_new = 0.5 * (P_new + P_new.T)
+        step = np.linalg.norm(P_new - P) / max(np.linalg.norm(P_new), 1e-300)
+        P = P_new
+        if step <= tol:
+            return P, it, float("nan")
+    res = dare_residual(P, A, B, Q, R)
+    if res <= 1e-10:
+        return P, maxit, res
+    raise np.linalg.LinAlgError(f"Newton-Kleinman did not converge in {maxit} steps (residual {res:.3e})")
+
+
+def elastic_energy(model, q, qd) -> float:
+    """Elastic energy ½ q_eᵀ K q_e + ½ q̇_eᵀ M_ee(q) q̇_e [J] (the divergence test's measure)."""
+    q = np.asarray(q, float)
+    qd = np.asarray(qd, float)
+    qe, qde = q[6:], qd[6:]
+    M = model.mass_matrix(q)
+    return float(0.5 * qe @ model.K[6:, 6:] @ qe + 0.5 * qde @ M[6:, 6:] @ qde)
+
+
+class VibrationController:
+    """Sampled disturbance compensation + LQR; holds the warm-start P (its only state)."""
+
+    def __init__(self, model, params: VibrationParams, T: float):
+        self.model = model
+        self.p = params
+        self.T = float(T)
+        self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
+        self.P: np.ndarray | None = None
+        self.G1inv = np.linalg.inv(model.G1)
+        self.G2inv = np.linalg.inv(model.G2)
+        self.dphiA = np.asarray(model.modA.dphi_L, float)
+        self.dphiB = np.asarray(model.modB.dphi_L, float)
+        self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
+
+    def get_state(self):
+        return {"P": None if self.P is None else self.P.tolist(), "stats": dict(self.stats)}
+
+    def set_state(self, d):
+        self.P = None if d["P"] is None else np.array(d["P"], float)
+        self.stats = dict(d["stats"])
+
+    def solve_riccati(self, Ad, Bd):
+        if self.p.riccati == "newton" and self.P is not None:
+            try:
+                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.p.riccati_tol, self.p.riccati_maxit)
+                self.stats["newton"] += 1
+                self.stats["newton_iterations"] += it
+                return P
+            except np.linalg.LinAlgError:
+                self.stats["fallbacks"] += 1
+        self.stats["exact"] += 1
+        return dare_exact(Ad, Bd, self.Q, self.R)
+
+    def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
+        blas_single_thread()
+        p, m = self.p, self.model
+        q = np.asarray(q, float)
+        qd = np.asarray(qd, float)
+        qr, qdr = q[:6], qd[:6]
+        if p.compensation == "naive":
+            acc = np.asarray(qdd_meas, float)[:6]
+        else:
+            acc = np.asarray(ur, float)
+        part = partition(m, qr, qdr, acc, p.fd_step)
+        Qer = part["dr"] if p.compensation != "none" else np.zeros(m.n - 6)
+        Mx, Cx, Kx = lqr_model(part, p.resolved_model)
+        Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)
+        P = self.solve_riccati(Ad, Bd)
+        self.P = P
+        BtP = Bd.T @ P
+        Lg = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
+        x = np.concatenate([q[6:], qd[6:]])
+        Qee = -Lg @ x
+        nA = m.nA
+        hinge = np.concatenate([self.dphiA * M2, self.dphiB * M3])
+        comp = Qer + hinge
+        tau_er = np.concatenate([self.G1inv @ comp[:nA], self.G2inv @ comp[nA:]])
+        tau_ee = np.concatenate([self.G1inv @ Qee[:nA], self.G2inv @ Qee[nA:]])
+        return {"tau": tau_er + tau_ee, "tau_er": tau_er, "tau_ee": tau_ee, "Qer": Qer, "Qee": Qee,
+                "gain": Lg}

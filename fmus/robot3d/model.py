@@ -1,0 +1,745 @@
+"""Equations of motion of the 3-D flexible chain in quasi-coordinates (paper 3).
+
+    q̇ = B(q) v                                   (paper 3, Eqs. 41b, 76a–d)
+    M(q) v̇ + h(q, v) + K q_e = Q*(q) u            (paper 3, Eqs. 57, 76e–l, 78)
+
+Coordinates and quasi-velocities
+--------------------------------
+q = [R_o1 (3, inertial), base attitude (3 Euler-type angles θ_1 or a 4-quaternion),
+     hinge angles θ_i (1–3 per hinge), elastic coordinates q_e]
+v = [V_o1 (3, base body axes), ω_1 (3, base body axes), hinge velocities, q̇_e]
+
+The base uses paper 3's quasi-velocities (Eq. 38): Ṙ_o1 = C_1ᵀ V_o1 (Eq. 76a) and
+θ̇_1 = D_1⁻¹ ω_1 (Eq. 76b) — that kinematic relation is integrated on its own
+(:meth:`ChainModel.qdot`) and is the only place an Euler-angle singularity can occur; it is
+reported there, with the time. A hinge has the rates θ̇_i as velocities, or (3 rotations,
+``velocities="quasi"``) ω_i with θ̇_i = D_i⁻¹ ω_i. Elastic fields are discretized by
+Rayleigh–Ritz per field (u_y, u_z, ψ_x, ψ_y, ψ_z; Timoshenko) or (u_y, u_z, ψ_x; Euler–
+Bernoulli, ψ_z = u_y', ψ_y = −u_z').
+
+Formulation (one style with :mod:`flexrobot.robot.model`)
+----------------------------------------------------------
+The position of a material point of body i, in its body axes, is written as
+p = Σ_a f_a(x, η, ζ) b_a(q_e): the centre line r + u = [x, u_y, u_z] (Eq. 2), plus for the
+cross-sections the section point s = [0, η, ζ] carried by the small rotation ψ, s + ψ × s
+(Eqs. 4, 6: E = I − ψ̃). Its velocity, in body axes, is linear in v (Eq. 8):
+w = Σ_a f_a B_a v. The Gram matrix G = ∫ f fᵀ dm = L Lᵀ (centre-line functions weighted by
+ρA, section functions by ∫ρη²dA, ∫ρζ²dA; Gauss–Legendre along x) turns each body into
+"virtual points" c with Jacobians C_c = Σ_a L_ac B_a and velocity-product accelerations γ_c,
+and then, exactly,
+
+    M = Σ_c C_cᵀ C_c,      h = Σ_c C_cᵀ γ_c                (DESIGN.md §5; Kane = Eq. 57)
+
+The cross-sections' kinetic energy ½Ωᵀ Ĵ_c Ω (Eq. 17) is reproduced by the section points
+to the paper's order, with Ĵ_xx = Ĵ_yy + Ĵ_zz (thin section). Because every velocity is the
+exact time derivative of one position map, the equations conserve energy and linear and
+angular momentum exactly (up to the integrator) in free flight — without the
+paper's axial shortening, so there is no geometric (centrifugal) stiffening: keep spin
+rates small against the first bending frequency.
+
+Orientation along the chain (Eqs. 7, 13): body i's axes are the predecessor's tip
+cross-section axes, R_tip = R_z(ψ_z(ℓ)) R_y(ψ_y(ℓ)) R_x(ψ_x(ℓ)) — an exact rotation whose
+linearization is the paper's Eᵀ = I + ψ̃ — followed by the hinge rotations.
+
+Strain energy (Eq. 26) gives K; generalized forces (Eqs. 27, 78) are assembled by
+:meth:`ChainModel.input_matrix` from the inputs in the order of :attr:`input_names`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .. import __version__
+from ..errors import InvalidParameter, SingularConfiguration
+from ..robot.shapes import make_basis
+from .rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
+from .spec import Chain3D, FlexibleBody3D, RigidBody3D
+
+#: Gauss–Legendre points along each flexible body
+N_QUAD = 96
+#: drawing stations along each flexible body
+STATIONS = 11
+
+_E3 = np.eye(3)
+
+
+def _gram_factor(G):
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    w = np.clip(w, 0.0, None)
+    L = V * np.sqrt(w)
+    keep = np.sqrt(w) > 1e-14 * max(1.0, float(np.sqrt(w.max(initial=0.0))))
+    return L[:, keep]
+
+
+class _Torsion:
+    """Clamped-free rod functions sin((2k − 1)πx/2ℓ): exact modes of a uniform rod."""
+
+    def __init__(self, n, L):
+        self.n, self.L = n, L
+        self.k = (2 * np.arange(1, n + 1) - 1) * math.pi / (2 * L)
+
+    def eval(self, x, deriv=0):
+        z = np.asarray(x, float)[..., None] * self.k
+        if deriv == 0:
+            return np.sin(z)
+        if deriv == 1:
+            return self.k * np.cos(z)
+        return -self.k**2 * np.sin(z)
+
+
+class _FlexData:
+    """Per-field functions of a flexible body, with the maps from its elastic coordinates to
+    u_y, u_z, ψ_x, ψ_y, ψ_z (each a function-valued (…, n_e) row block)."""
+
+    def __init__(self, b: FlexibleBody3D):
+        self.body = b
+        L = b.length
+        self.by = make_basis(b.family, b.modes_y, L, b.normalized)
+        self.bz = make_basis(b.family, b.modes_z, L, b.normalized)
+        self.bt = _Torsion(b.modes_torsion, L)
+        ny, nz, nt, npy, npz = b.modes_y, b.modes_z, b.modes_torsion, b.n_psi_y, b.n_psi_z
+        o = np.cumsum([0, ny, nz, nt, npy, npz])
+        self.sl = dict(uy=slice(o[0], o[1]), uz=slice(o[1], o[2]), px=slice(o[2], o[3]),
+                       py=slice(o[3], o[4]), pz=slice(o[4], o[5]))
+        self.n = int(o[5])
+        if b.timoshenko:
+            # ψ_z functions: derivatives of the u_y functions; ψ_y: minus those of u_z, so that
+            # the ψ coordinates equal the u coordinates in the Euler–Bernoulli limit
+            self.bpz = make_basis(b.family, npz, L, b.normalized)
+            self.bpy = make_basis(b.family, npy, L, b.normalized)
+
+    def fields(self, x, deriv=0):
+        """(u_y, u_z, ψ_x, ψ_y, ψ_z) maps: arrays of shape x.shape + (5, n) such that
+        field = map @ q_e (d^deriv/dx^deriv)."""
+        b = self.body
+        x = np.asarray(x, float)
+        F = np.zeros(x.shape + (5, self.n))
+        sl = self.sl
+        F[..., 0, sl["uy"]] = self.by.eval(x, deriv)
+        F[..., 1, sl["uz"]] = self.bz.eval(x, deriv)
+        if b.modes_torsion:
+            F[..., 2, sl["px"]] = self.bt.eval(x, deriv)
+        if b.timoshenko:
+            F[..., 3, sl["py"]] = -self.bpy.eval(x, deriv + 1)
+            F[..., 4, sl["pz"]] = self.bpz.eval(x, deriv + 1)
+        else:
+            F[..., 3, sl["uz"]] = -self.bz.eval(x, deriv + 1)
+            F[..., 4, sl["uy"]] = self.by.eval(x, deriv + 1)
+        return F
+
+    def stiffness(self) -> np.ndarray:
+        """K = ∫ (strain map)ᵀ (rigidity) (strain map) dx (paper 3, Eq. 26)."""
+        b = self.body
+        L = b.length
+        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        x = 0.5 * L * (xg + 1.0)
+        w = 0.5 * L * wg
+        F0 = self.fields(x, 0)
+        F1 = self.fields(x, 1)
+        strains = [(b.GJ, F1[:, 2]), (b.EI_y, F1[:, 3]), (b.EI_z, F1[:, 4])]
+        if b.timoshenko:
+            strains += [(b.kGA_y, F1[:, 0] - F0[:, 4]),      # u_y' − ψ_z
+                        (b.kGA_z, F1[:, 1] + F0[:, 3])]      # u_z' + ψ_y
+        K = np.zeros((self.n, self.n))
+        for k, S in strains:
+            if k:
+                K += k * (S.T * w) @ S
+        return 0.5 * (K + K.T)
+
+    def virtual_points(self):
+        """(L0, ρ0, Pe): virtual-point mass weights (P,), constant positions (P, 3) and
+        position-per-coordinate maps (P, 3, n) of the exact quadrature."""
+        b = self.body
+        L = b.length
+        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        x = 0.5 * L * (xg + 1.0)
+        w = 0.5 * L * wg
+        F = self.fields(x, 0)                  # (Q, 5, n)
+        n = self.n
+        blocks = []
+        # centre line, weight ρA: functions 1, x, u_y rows, u_z rows
+        funcs, b0, be = [np.ones_like(x), x], [np.zeros(3), _E3[0]], [np.zeros((3, n)), np.zeros((3, n))]
+        for j in range(n):
+            for comp, ax in ((0, 1), (1, 2)):
+                col = F[:, comp, j]
+                if np.any(col):
+                    B = np.zeros((3, n))
+                    B[ax, j] = 1.0
+                    funcs.append(col), b0.append(np.zeros(3)), be.append(B)
+        blocks.append((b.mass_per_length, funcs, b0, be, True))
+        if b.section_rotation or b.modes_torsion:
+            rotz = b.section_rotation          # section points follow bending rotations?
+            # η block (weight ∫ρη²): s = η e2, ψ × e2 = (−ψ_z, 0, ψ_x)
+            # ζ block (weight ∫ρζ²): s = ζ e3, ψ × e3 = (ψ_y, −ψ_x, 0)
+            for weight, sax, terms in ((b.rho_Iz, 1, ((4, 0, -1.0), (2, 2, 1.0))),
+                                       (b.rho_Iy, 2, ((3, 0, 1.0), (2, 1, -1.0)))):
+                if not weight > 0:
+                    continue
+                funcs, b0, be = [np.ones_like(x)], [_E3[sax]], [np.zeros((3, n))]
+                for field, ax, sgn in terms:
+                    if field in (3, 4) and not rotz:
+                        continue
+                    for j in range(n):
+                        col = F[:, field, j]
+                        if np.any(col):
+                            B = np.zeros((3, n))
+                            B[ax, j] = sgn
+                            funcs.append(col), b0.append(np.zeros(3)), be.append(B)
+                blocks.append((weight, funcs, b0, be, False))
+        L0s, R0s, Pes = [], [], []
+        for weight, funcs, b0, be, has_one in blocks:
+            Fm = np.array(funcs)                 # (nf, Q)
+            G = weight * (Fm * w) @ Fm.T
+            Lf = _gram_factor(G)                 # (nf, P)
+            L0s.append(Lf[0] if has_one else np.zeros(Lf.shape[1]))
+            R0s.append(Lf.T @ np.array(b0))
+            Pes.append(np.einsum("ap,aij->pij", Lf, np.array(be)))
+        return np.concatenate(L0s), np.concatenate(R0s), np.concatenate(Pes)
+
+
+def _rigid_points(b: RigidBody3D):
+    c = np.asarray(b.com, float)
+    m = b.mass
+    S = np.diag(b.second_moments) + m * np.outer(c, c)
+    G = np.zeros((4, 4))
+    G[0, 0] = m
+    G[0, 1:] = G[1:, 0] = m * c
+    G[1:, 1:] = S
+    Lf = _gram_factor(G)
+    b0 = np.vstack([np.zeros(3), _E3])
+    return Lf[0].copy(), Lf.T @ b0, np.zeros((Lf.shape[1], 3, 0))
+
+
+class ChainModel:
+    """Dynamics, kinematics and diagnostics of a :class:`~.spec.Chain3D`.
+
+    Parameters
+    ----------
+    chain : Chain3D
+    locked : sequence of str or int, optional
+        Velocities held at zero (a locked hinge: its angle stays constant; the reduced
+        equations are exact and conserve energy and momentum). Names from
+        :attr:`velocity_names` or indices.
+    """
+
+    def __init__(self, chain: Chain3D, locked=()):
+        self.chain = ch = chain
+        self.nb = len(ch.bodies)
+        self.base_axes = parse_sequence(ch.euler_axes)
+        na = 4 if ch.attitude == "quaternion" else 3
+        self.na = na
+        # --- index maps -----------------------------------------------------------------
+        qn = ["X", "Y", "Z"] + ([f"quat[{i}]" for i in range(4)] if na == 4
+                                 else [f"theta1_{c}" for c in ch.euler_axes])
+        vn = ["Vx", "Vy", "Vz", "wx", "wy", "wz"]
+        self.hq, self.hv = [], []
+        nq, nv = 3 + na, 6
+        for k, hg in enumerate(ch.hinges):
+            self.hq.append(slice(nq, nq + hg.dof))
+            self.hv.append(slice(nv, nv + hg.dof))
+            qn += [f"theta{k + 2}_{c}" for c in hg.axes]
+            vn += ([f"w{k + 2}_{c}" for c in "xyz"] if hg.velocities == "quasi"
+                   else [f"theta{k + 2}_{c}_dot" for c in hg.axes])
+            nq += hg.dof
+            nv += hg.dof
+        self.flex = {}
+        self.eq, self.ev = {}, {}
+        for i, b in enumerate(ch.bodies):
+            if isinstance(b, FlexibleBody3D):
+                fd = _FlexData(b)
+                self.flex[i] = fd
+                self.eq[i] = slice(nq, nq + fd.n)
+                self.ev[i] = slice(nv, nv + fd.n)
+                names = []
+                for fld in ("uy", "uz", "px", "py", "pz"):
+                    s = fd.sl[fld]
+                    names += [f"{b.name}_{fld}[{j + 1}]" for j in range(s.stop - s.start)]
+                qn += names
+                vn += [nm.replace("[", "_dot[") for nm in names]
+                nq += fd.n
+                nv += fd.n
+        self.nq, self.nv = nq, nv
+        self.nx = nq + nv
+        self.coord_names, self.velocity_names = qn, vn
+        self.nq_el = nq - (3 + na + sum(h.dof for h in ch.hinges))
+        # --- virtual points and stiffness -----------------------------------------------
+        self._pts = []
+        K = np.zeros((nv, nv))
+        for i, b in enumerate(ch.bodies):
+            if i in self.flex:
+                L0, R0, Pe = self.flex[i].virtual_points()
+                K[self.ev[i], self.ev[i]] = self.flex[i].stiffness()
+            else:
+                L0, R0, Pe = _rigid_points(b)
+            self._pts.append((L0, R0, Pe))
+        self._Kv = K                                   # acts on the elastic part of v-indexing
+        self._elastic_v = np.zeros(nv, bool)
+        for s in self.ev.values():
+            self._elastic_v[s] = True
+        # tip data of flexible bodies: tip position map and tip rotation rows
+        self._tip = {}
+        for i, fd in self.flex.items():
+            Ft = fd.fields(np.array(fd.body.length))   # (5, n)
+            self._tip[i] = Ft
+        # --- locked velocities ----------------------------------------------------------
+        idx = []
+        for l in locked:
+            if isinstance(l, str):
+                if l not in vn:
+                    raise InvalidParameter("locked", l, f"not a velocity name ({vn})")
+                idx.append(vn.index(l))
+            else:
+                idx.append(int(l))
+        self.locked = tuple(sorted(set(idx)))
+        self._free = np.array([j for j in range(nv) if j not in self.locked], dtype=np.intp)
+        self._build_inputs()
+        self.q0 = self.default_q()
+        self.v0 = np.zeros(nv)
+        self.signature = self._signature()
+
+    # ------------------------------------------------------------------------------------
+    # coordinates
+    # ------------------------------------------------------------------------------------
+    def default_q(self) -> np.ndarray:
+        q = np.zeros(self.nq)
+        if self.na == 4:
+            q[3] = 1.0
+        return q
+
+    def elastic(self, q, i):
+        """Elastic coordinates of body i (from q or from v: the elastic blocks align)."""
+        return q[self.eq[i]]
+
+    def base_rotation(self, q) -> np.ndarray:
+        """R_1 = C_1ᵀ (base body -> inertial)."""
+        a = q[3:3 + self.na]
+        return quat_matrix(a) if self.na == 4 else euler_matrix(self.base_axes, a)
+
+    def _kv(self, v):
+        """Elastic velocities per flexible body from v."""
+        return {i: v[s] for i, s in self.ev.items()}
+
+    # ------------------------------------------------------------------------------------
+    # kinematics along the chain (paper 3, Eqs. 3, 7, 10, 13)
+    # ------------------------------------------------------------------------------------
+    def frames(self, q, v=None):
+        """Per body: dict with O (inertial origin), R (body -> inertial), JO, JW (3 × nv
+        inertial velocity / angular velocity Jacobians) and, with v, W (angular velocity),
+        aO, alpha (velocity-product accelerations, inertial)."""
+        ch = self.chain
+        nv = self.nv
+        q = np.asarray(q, float)
+        R = self.base_rotation(q)
+        JO = np.zeros((3, nv))
+        JW = np.zeros((3, nv))
+        JO[:, 0:3] = R
+        JW[:, 3:6] = R
+        fr = dict(O=q[0:3].copy(), R=R, JO=JO, JW=JW)
+        if v is not None:
+            V, w = v[0:3], v[3:6]
+            fr["W"] = R @ w
+            fr["aO"] = R @ _cross(w, V)
+            fr["alpha"] = np.zeros(3)
+        out = [fr]
+        for k, hg in enumerate(ch.hinges):
+            p = k
+            P = out[p]
+            Rp = P["R"]
+            steps = []                                  # (axis, angle, cols, coeffs)
+            if p in self.flex:
+                qe = q[self.eq[p]]
+                Ft = self._tip[p]
+                s = np.array([self.chain.bodies[p].length, Ft[0] @ qe, Ft[1] @ qe])
+                Sx = np.zeros((3, nv))
+                Sx[1, self.ev[p]] = Ft[0]
+                Sx[2, self.ev[p]] = Ft[1]
+                for axis, row in ((2, Ft[4]), (1, Ft[3]), (0, Ft[2])):
+                    if np.any(row):
+                        steps.append((axis, float(row @ qe), self.ev[p], row))
+            else:
+                s = np.asarray(hg.offset, float)
+                Sx = None
+            Rs = Rp @ s
+            O = P["O"] + Rs
+            JOc = P["JO"] - _skew_cols(Rs, P["JW"])
+            if Sx is not None:
+                JOc = JOc + Rp @ Sx
+            JWc = P["JW"].copy()
+            fr = dict(O=O, JO=JOc)
+            if v is not None:
+                Wp = P["W"]
+                aO = P["aO"] + _cross(P["alpha"], Rs) + _cross(Wp, _cross(Wp, Rs))
+                if Sx is not None:
+                    aO = aO + 2.0 * _cross(Wp, Rp @ (Sx @ v))
+                W = Wp.copy()
+                alpha = P["alpha"].copy()
+            Rc = Rp
+            th = q[self.hq[k]]
+            quasi = hg.velocities == "quasi"
+            hax = parse_sequence(hg.axes)
+            if not quasi:
+                cols = self.hv[k]
+                for j, ax in enumerate(hax):
+                    row = np.zeros(hg.dof)
+                    row[j] = 1.0
+                    steps.append((ax, float(th[j]), cols, row))
+            for ax, ang, cols, coeffs in steps:
+                n = Rc[:, ax].copy()
+                JWc[:, cols] += np.outer(n, coeffs)
+                if v is not None:
+                    rate = float(coeffs @ v[cols])
+                    if rate:
+                        alpha += rate * _cross(W, n)
+                        W += rate * n
+                Rc = Rc @ rot(ax, ang)
+            if quasi:
+                Rc = Rc @ euler_matrix(hax, th)
+                JWc[:, self.hv[k]] += Rc
+                if v is not None:
+                    Wq = Rc @ v[self.hv[k]]
+                    alpha += _cross(W, Wq)
+                    W += Wq
+            fr["R"] = Rc
+            fr["JW"] = JWc
+            if v is not None:
+                fr.update(W=W, aO=aO, alpha=alpha)
+            out.append(fr)
+        return out
+
+    # ------------------------------------------------------------------------------------
+    # virtual points: M and h
+    # ------------------------------------------------------------------------------------
+    def _virtual(self, q, v=None, frames=None):
+        """C (3P × nv) and γ (3P) of all virtual points (γ = 0 without v)."""
+        q = np.asarray(q, float)
+        if frames is None:
+            frames = self.frames(q, v)
+        Cs, gs = [], []
+        for i, fr in enumerate(frames):
+            L0, R0, Pe = self._pts[i]
+            R = fr["R"]
+            VJ = R.T @ fr["JO"]
+            WJ = R.T @ fr["JW"]
+            if i in self.flex:
+                qe = q[self.eq[i]]
+                rho = R0 + Pe @ qe
+            else:
+                rho = R0
+            P = len(L0)
+            C = L0[:, None, None] * VJ[None]
+            # Ω × ρ, Ω = WJ v
+            C[:, 0, :] += WJ[1][None] * rho[:, 2, None] - WJ[2][None] * rho[:, 1, None]
+            C[:, 1, :] += WJ[2][None] * rho[:, 0, None] - WJ[0][None] * rho[:, 2, None]
+            C[:, 2, :] += WJ[0][None] * rho[:, 1, None] - WJ[1][None] * rho[:, 0, None]
+            if i in self.flex:
+                C[:, :, self.ev[i]] += Pe
+            Cs.append(C.reshape(3 * P, self.nv))
+            if v is not None:
+                Om = R.T @ fr["W"]
+                ab = R.T @ fr["aO"]
+                al = R.T @ fr["alpha"]
+                g = L0[:, None] * ab[None] + _cross(al[None], rho) \
+                    + _cross(Om[None], _cross(Om[None], rho))
+                if i in self.flex:
+                    rd = Pe @ v[self.ev[i]]
+                    g += 2.0 * _cross(Om[None], rd)
+                gs.append(g.reshape(-1))
+            else:
+                gs.append(np.zeros(3 * P))
+        return np.vstack(Cs), np.concatenate(gs)
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) = Σ_c C_cᵀ C_c (nv × nv, in the quasi-velocities v)."""
+        C, _ = self._virtual(q)
+        return C.T @ C
+
+    def mass_and_h(self, q, v, frames=None):
+        C, g = self._virtual(q, v, frames)
+        return C.T @ C, C.T @ g
+
+    def h(self, q, v) -> np.ndarray:
+        return self.mass_and_h(q, v)[1]
+
+    def stiffness_force(self, q) -> np.ndarray:
+        """K q_e in v-indexing (zero in the rigid rows)."""
+        f = np.zeros(self.nv)
+        for i, s in self.ev.items():
+            f[s] = self._Kv[s, s] @ q[self.eq[i]]
+        return f
+
+    @property
+    def K(self) -> np.ndarray:
+        """Stiffness in v-indexing (nv × nv; zero in the rigid rows/columns)."""
+        return self._Kv
+
+    # ------------------------------------------------------------------------------------
+    # kinematic relations q̇ = B(q) v (paper 3, Eqs. 41b, 76a–d)
+    # ------------------------------------------------------------------------------------
+    def qdot(self, q, v, t=None) -> np.ndarray:
+        """q̇ = B(q) v; raises :class:`SingularConfiguration` (with the time) where an
+        Euler-type D matrix is singular."""
+        ch = self.chain
+        qd = np.empty(self.nq)
+        R = self.base_rotation(q)
+        qd[0:3] = R @ v[0:3]
+        a = q[3:3 + self.na]
+        if self.na == 4:
+            qd[3:7] = quat_rates(a, v[3:6])
+        else:
+            qd[3:6] = self._solve_D(self.base_axes, a, v[3:6], "base (body 1)", t)
+        for k, hg in enumerate(ch.hinges):
+            if hg.velocities == "quasi":
+                qd[self.hq[k]] = self._solve_D(parse_sequence(hg.axes), q[self.hq[k]], v[self.hv[k]],
+                                               f"hinge {k + 2}", t)
+            else:
+                qd[self.hq[k]] = v[self.hv[k]]
+        for i in self.flex:
+            qd[self.eq[i]] = v[self.ev[i]]
+        return qd
+
+    def _solve_D(self, axes, th, w, where, t):
+        D = euler_D(axes, th)
+        det = float(np.linalg.det(D))
+        if abs(det) < self.chain.singular_tol:
+            seq = "".join("xyz"[a] for a in axes)
+            raise SingularConfiguration(
+                f"{where}: Euler-type angles ({seq}) = {np.array2string(np.asarray(th), precision=6)} rad "
+                f"reach a singularity of D (theta_dot = D^-1 omega, paper 3 Eq. 76b): |det D| = {det:.3g} "
+                f"< singular_tol = {self.chain.singular_tol:g}; use attitude='quaternion'", t)
+        return np.linalg.solve(D, w)
+
+    # ------------------------------------------------------------------------------------
+    # inputs (paper 3, Eqs. 27, 78)
+    # ------------------------------------------------------------------------------------
+    def _build_inputs(self):
+        ch = self.chain
+        names, desc = [], []
+        fr = "base body axes" if ch.base_force_frame == "body" else "inertial axes"
+        for c in "xyz":
+            names.append(f"F{c}")
+            desc.append(f"F{c}: force on the base at O_1, {fr} [N] (paper 3, Eq. 48)")
+        for c in "xyz":
+            names.append(f"M{c}")
+            desc.append(f"M{c}: external moment on the base, base body axes [N m] (paper 3, Eq. 54)")
+        for k, hg in enumerate(ch.hinges):
+            for j, c in enumerate(hg.axes):
+                if hg.velocities == "quasi":
+                    names.append(f"T{k + 2}_{'xyz'[j]}")
+                    desc.append(f"hinge {k + 2} torque about body-{k + 2} axis {'xyz'[j]} [N m] (paper 3, Eq. 56)")
+                else:
+                    names.append(f"T{k + 2}_{c}")
+                    desc.append(f"hinge {k + 2} torque on rotation {j + 1} ({c}) between bodies {k + 1} and "
+                                f"{k + 2} [N m] (paper 3, M_o{k + 2})")
+        for j, (b, x) in enumerate(ch.torquers):
+            for c in "xyz":
+                names.append(f"torquer{j + 1}_{c}")
+                desc.append(f"point torquer {j + 1} on {ch.bodies[b].name} at x = {x:.6g} m, about body axis {c} [N m]")
+        for j, (b, x) in enumerate(ch.piezos):
+            for c in "yz":
+                names.append(f"piezo{j + 1}_{c}")
+                desc.append(f"piezoelectric moment pair {j + 1} on {ch.bodies[b].name} at x = {x:.6g} m, bending "
+                            f"about {c} [N m] (paper 2, A.8)")
+        self.input_names, self.input_descriptions = names, desc
+        self.nu = len(names)
+        # constant parts
+        self._piezo_maps = []
+        for b, x in ch.piezos:
+            F1 = self.flex[b].fields(np.array(x), 1)       # (5, n)
+            self._piezo_maps.append((b, F1[3:5]))          # ψ_y', ψ_z' rows
+        self._torquer_maps = []
+        for b, x in ch.torquers:
+            F0 = self.flex[b].fields(np.array(x), 0)
+            self._torquer_maps.append((b, F0[2:5]))        # ψ_x, ψ_y, ψ_z rows
+
+    def input_matrix(self, q, frames=None) -> np.ndarray:
+        """Q* = E(q) u: generalized forces conjugate to v (nv × nu)."""
+        ch = self.chain
+        E = np.zeros((self.nv, self.nu))
+        if ch.base_force_frame == "body":
+            E[0:3, 0:3] = _E3
+        else:
+            E[0:3, 0:3] = self.base_rotation(q).T
+        E[3:6, 3:6] = _E3
+        col = 6
+        for k, hg in enumerate(ch.hinges):
+            E[self.hv[k], col:col + hg.dof] = np.eye(hg.dof)
+            col += hg.dof
+        if ch.torquers:
+            if frames is None:
+                frames = self.frames(q)
+            for b, Psi in self._torquer_maps:
+                fr = frames[b]
+                E[:, col:col + 3] = (fr["R"].T @ fr["JW"]).T
+                E[self.ev[b], col:col + 3] += Psi.T
+                col += 3
+        for b, dPsi in self._piezo_maps:
+            E[self.ev[b], col:col + 2] = dPsi.T
+            col += 2
+        return E
+
+    # ------------------------------------------------------------------------------------
+    # state equations
+    # ------------------------------------------------------------------------------------
+    def vdot(self, q, v, u, t=None, frames=None) -> np.ndarray:
+        """v̇ = M⁻¹ (Q* − h − K q_e) with locked velocities held (paper 3, Eqs. 76e–l)."""
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        if frames is None:
+            frames = self.frames(q, v)
+        M, h = self.mass_and_h(q, v, frames)
+        rhs = self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q)
+        out = np.zeros(self.nv)
+        fr = self._free
+        if len(fr) < self.nv:
+            M = M[np.ix_(fr, fr)]
+            rhs = rhs[fr]
+        c, x, info = lapack.dposv(M, rhs)
+        if info != 0:
+            raise SingularConfiguration(f"mass matrix not positive definite (LAPACK dposv info={info})", t)
+        out[fr] = x
+        return out
+
+    def derivatives(self, t, x, u) -> np.ndarray:
+        """ẋ = [q̇, v̇] for x = [q, v]."""
+        x = np.asarray(x, float)
+        q, v = x[:self.nq], x[self.nq:]
+        out = np.empty(self.nx)
+        out[:self.nq] = self.qdot(q, v, t)
+        out[self.nq:] = self.vdot(q, v, u, t)
+        return out
+
+    def x0(self):
+        return np.concatenate([self.q0, self.v0])
+
+    # ------------------------------------------------------------------------------------
+    # diagnostics
+    # ------------------------------------------------------------------------------------
+    def energy(self, q, v) -> float:
+        """Kinetic plus strain energy ½vᵀMv + ½q_eᵀKq_e [J]."""
+        M = self.mass_matrix(q)
+        ke = 0.5 * float(v @ M @ v)
+        pe = 0.0
+        for i, s in self.ev.items():
+            qe = q[self.eq[i]]
+            pe += 0.5 * float(qe @ self._Kv[s, s] @ qe)
+        return ke + pe
+
+    def momentum(self, q, v):
+        """Linear momentum p (3, inertial) [kg m/s] and angular momentum H about the inertial
+        origin (3, inertial) [kg m²/s], from the virtual points (exact)."""
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        frames = self.frames(q)
+        p = np.zeros(3)
+        H = np.zeros(3)
+        C, _ = self._virtual(q, None, frames)
+        wv = (C @ v).reshape(-1, 3)
+        start = 0
+        for i, fr in enumerate(frames):
+            L0, R0, Pe = self._pts[i]
+            P = len(L0)
+            wk = wv[start:start + P]
+            start += P
+            rho = R0 + Pe @ q[self.eq[i]] if i in self.flex else R0
+            pb = fr["R"] @ (L0 @ wk)
+            p += pb
+            H += _cross(fr["O"], pb) + fr["R"] @ np.sum(_cross(rho, wk), axis=0)
+        return p, H
+
+    def end_effector(self, q, v=None):
+        """End-effector point position (inertial), rotation matrix (last body -> inertial) and,
+        with v, its linear and angular velocity (inertial)."""
+        q = np.asarray(q, float)
+        frames = self.frames(q)
+        fr = frames[-1]
+        pe = np.asarray(self.chain.ee_point, float)
+        pos = fr["O"] + fr["R"] @ pe
+        if v is None:
+            return pos, fr["R"]
+        J = self.ee_jacobian(q, frames)
+        tw = J @ v
+        return pos, fr["R"], tw[:3], tw[3:]
+
+    def ee_jacobian(self, q, frames=None) -> np.ndarray:
+        """6 × nv Jacobian of the end-effector point velocity and angular velocity (inertial)."""
+        if frames is None:
+            frames = self.frames(q)
+        fr = frames[-1]
+        r = fr["R"] @ np.asarray(self.chain.ee_point, float)
+        J = np.empty((6, self.nv))
+        J[:3] = fr["JO"] - _skew_cols(r, fr["JW"])
+        J[3:] = fr["JW"]
+        last = len(frames) - 1
+        if last in self.flex:                           # end-effector at a flexible tip
+            raise InvalidParameter("bodies[-1]", self.chain.bodies[-1].name, "the last body must be rigid")
+        return J
+
+    def tip_deflections(self, q) -> np.ndarray:
+        """(u_y(ℓ), u_z(ℓ), ψ_x(ℓ)) of every flexible body, in its body axes (rows)."""
+        rows = []
+        for i, Ft in self._tip.items():
+            qe = q[self.eq[i]]
+            rows.append([Ft[0] @ qe, Ft[1] @ qe, Ft[2] @ qe])
+        return np.array(rows).reshape(-1, 3)
+
+    def body_points(self, q) -> np.ndarray:
+        """Inertial points for drawing (n × 3): each body's origin; STATIONS points along each
+        flexible centre line; for rigid bodies their origin and centroid; the end-effector point."""
+        q = np.asarray(q, float)
+        frames = self.frames(q)
+        pts = []
+        for i, fr in enumerate(frames):
+            b = self.chain.bodies[i]
+            if i in self.flex:
+                xs = np.linspace(0.0, b.length, STATIONS)
+                F = self.flex[i].fields(xs)
+                qe = q[self.eq[i]]
+                loc = np.stack([xs, F[:, 0] @ qe, F[:, 1] @ qe], axis=1)
+                pts.append(fr["O"] + loc @ fr["R"].T)
+            else:
+                pts.append(np.array([fr["O"], fr["O"] + fr["R"] @ np.asarray(b.com, float)]))
+        last = frames[-1]
+        pts.append((last["O"] + last["R"] @ np.asarray(self.chain.ee_point, float))[None])
+        return np.concatenate(pts)
+
+    @property
+    def n_body_points(self) -> int:
+        return sum(STATIONS if i in self.flex else 2 for i in range(self.nb)) + 1
+
+    def outputs(self, t, x, u) -> dict:
+        """Every plant output for state x and held input u."""
+        x = np.asarray(x, float)
+        q, v = x[:self.nq], x[self.nq:]
+        vd = self.vdot(q, v, u, t)
+        pos, R, lin, ang = self.end_effector(q, v)
+        p, H = self.momentum(q, v)
+        return {"q": q.copy(), "v": v.copy(), "vdot": vd, "ee_pos": pos, "ee_R": R, "ee_vel": lin,
+                "ee_omega": ang, "tip": self.tip_deflections(q), "body_points": self.body_points(q),
+                "energy": self.energy(q, v), "p": p, "H": H}
+
+    def _signature(self) -> str:
+        ch = self.chain
+        blob = json.dumps({"chain": repr(ch), "core": __version__, "locked": self.locked}, sort_keys=True)
+        digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
+        return f"flexrobot3d/{__version__} chain={ch.name} attitude={ch.attitude} nq={self.nq} nv={self.nv} params={digest}"
+
+
+def _cross(a, b):
+    """a × b for 3-vectors, or row-wise for (…, 3) arrays (faster than np.cross)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+def _skew_cols(r, J):
+    """r × J (column-wise cross product) for r (3,) and J (3, n)."""
+    return np.array((r[1] * J[2] - r[2] * J[1], r[2] * J[0] - r[0] * J[2], r[0] * J[1] - r[1] * J[0]))

@@ -541,3 +541,10 @@ add_fmu("sampler_lim1992", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=3
         description="ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])")
 add_fmu("sampler_chen1993", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
         description="ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])")
+add_fmu("target_eq71", "flexrobot.controllers.target_fmu:TargetFmu",
+        description="paper 2 docking target (Eq. 71) with seeded measurement noise and delay")
+add_fmu("tracker_chen1993", "flexrobot.controllers.tracker_fmu:TrackerFmu", preset="chen1993",
+        description="paper 2 Liapunov tracker, original (Eqs. 29-33) and decoupled (Eqs. 39-53)")
+add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.vibration_fmu:VibrationFmu",
+        preset="chen1993", modes=5, family="interleaved",
+        description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")

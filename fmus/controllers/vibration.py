@@ -104,7 +104,7 @@ class VibrationParams:
     compensation: str = "modified"
     model: str = "auto"            # auto: eq56 for naive/none, eq67 for modified
     riccati: str = "newton"
-    riccati_tol: float = 1e-8       # Newton step size at which to stop (error ~ step²)
+    riccati_tol: float = 1e-6       # Newton step size at which to stop (error ~ step², measured 1e-9)
     riccati_maxit: int = 8
     q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     r_weight: float = 1.0

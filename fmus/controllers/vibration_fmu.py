@@ -75,7 +75,7 @@ class VibrationFmu(FlexrobotSlave):
             Port("compensation", "parameter", type="String", start="modified", description="modified (Eq. 64) | naive (Eq. 55) | none"),
             Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
             Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
-            Port("riccati_tol", "parameter", start=1e-8, description="Newton step tolerance (relative)"),
+            Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
             Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
             Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
             Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the elastic energy, J"),

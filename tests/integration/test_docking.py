@@ -1,0 +1,87 @@
+"""Paper 2 docking scenes through the built FMUs and the runner (short horizons; the full 5 s
+runs are in ``flexrobot report docking`` / ``flexrobot bench docking``)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flexrobot.controllers import docking as D
+from flexrobot.controllers.docking_metrics import as_simresult
+from flexrobot.controllers.target import eq71
+from flexrobot.controllers.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
+from flexrobot.errors import StepFailed
+from flexrobot.robot.model import RobotModel
+from flexrobot.robot.presets import preset
+from flexrobot.runner import run_scene
+
+pytestmark = pytest.mark.integration
+
+
+def test_scene_equals_the_monolithic_loop():
+    """docking-case2 (FMUs, Gauss-Seidel target -> tracker -> vibration -> plant) reproduces
+    the in-process loop of flexrobot.controllers.docking to round-off."""
+    r = run_scene("docking-case2", stop=0.1)
+    s = as_simresult(r)
+    m = D.simulate(case=2, stop=0.1)
+    k = len(s.t)
+    assert k == 100
+    np.testing.assert_allclose(s.t, m.t[:k], atol=1e-12)
+    assert np.abs(s.series["e"] - m.series["e"][:k]).max() < 1e-9
+    assert np.abs(s.series["F"] - m.series["F"][:k]).max() < 1e-3      # forces are O(1e4) N
+    assert r.metrics["peak_elastic_energy_J"] < 100.0
+
+
+def test_naive_parameter_set_diverges_with_a_timed_error():
+    with pytest.raises(StepFailed) as info:
+        run_scene("docking-case2", stop=0.05, parameter_set="naive")
+    assert info.value.t <= 0.003
+    assert "diverged" in str(info.value) or "non-finite" in str(info.value)
+
+
+def test_target_outside_workspace_is_a_timed_error():
+    """x_t = 10 sin(πt/10) leaves the box x <= 0.5 m at t = 0.1594 s."""
+    with pytest.raises(StepFailed) as info:
+        run_scene("docking-case1", stop=0.3, params={"tracker.x_max": 0.5})
+    assert info.value.component == "tracker"
+    assert math.isclose(info.value.t, 0.16, abs_tol=1e-9)
+    assert "fmi2Discard" in str(info.value)
+    # the message itself (logged with status fmi2Error; the runner currently shows only the
+    # status for error-status log messages of these FMUs, see the report) from the adapter:
+    msg = _adapter_failure({"x_max": 0.5}, 0.16, yt=eq71(0.16)[0])
+    assert "t = 0.16 s" in msg and "outside the workspace" in msg
+
+
+def test_original_law_singularity_is_a_timed_error():
+    rigid = RobotModel(preset("chen1993", modes=0))
+    y, yd, _ = eq71(0.0)
+    z = LiapunovTracker(TrackerParams(), rigid_dynamics_from(rigid), 1e-3).errors(
+        rigid.q0, np.zeros(6), np.zeros(2), np.zeros(2), y, yd)[4]
+    params = {"tracker.law": "original", "tracker.w": "constant",
+              **{f"tracker.w_const[{i + 1}]": float(v) for i, v in enumerate((z[1], -z[0], 0.0, 0.0, 0.0, 0.0))}}
+    with pytest.raises(StepFailed) as info:
+        run_scene("docking-case1", stop=0.01, params=params)
+    assert info.value.component == "tracker" and info.value.t == 0.0
+    msg = _adapter_failure({"law": "original", "w": "constant", "w_const": np.array([z[1], -z[0], 0, 0, 0, 0])},
+                           0.0, qr=rigid.q0, yt=y, ydt=yd)
+    assert "t = 0 s" in msg and "zᵀJw" in msg and "vanishes" in msg
+
+
+def _adapter_failure(params, t, **inputs):
+    """Step the tracker adapter directly (no FMU) once; return its logged error message."""
+    from flexrobot.controllers.tracker_fmu import TrackerFmu
+    from flexrobot.fmi import instantiate
+
+    s = instantiate(TrackerFmu, TrackerFmu.resolve_constants({}), instance_name="tracker")
+    for k, v in params.items():
+        if isinstance(v, np.ndarray):
+            getattr(s, k)[:] = v
+        else:
+            setattr(s, k, v)
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    for k, v in inputs.items():
+        getattr(s, k)[:] = v
+    assert s.do_step(t, 0.001) is False
+    return s.log_queue[-1].msg

@@ -53,17 +53,18 @@ def test_target_outside_workspace_is_a_timed_error():
 
 
 def test_original_law_singularity_is_a_timed_error():
-    rigid = RobotModel(preset("chen1993", modes=0))
+    flex = RobotModel(preset("chen1993"))
     y, yd, _ = eq71(0.0)
-    z = LiapunovTracker(TrackerParams(), rigid_dynamics_from(rigid), 1e-3).errors(
-        rigid.q0, np.zeros(6), np.zeros(2), np.zeros(2), y, yd)[4]
+    qu = np.array(flex.tip_deflections(flex.q0))         # Eq. 72: the plant starts deflected
+    z = LiapunovTracker(TrackerParams(), rigid_dynamics_from(flex), 1e-3).errors(
+        flex.q0[:6], np.zeros(6), qu, np.zeros(2), y, yd)[4]
     params = {"tracker.law": "original", "tracker.w": "constant",
               **{f"tracker.w_const[{i + 1}]": float(v) for i, v in enumerate((z[1], -z[0], 0.0, 0.0, 0.0, 0.0))}}
     with pytest.raises(StepFailed) as info:
         run_scene("docking-case1", stop=0.01, params=params)
     assert info.value.component == "tracker" and info.value.t == 0.0
     msg = _adapter_failure({"law": "original", "w": "constant", "w_const": np.array([z[1], -z[0], 0, 0, 0, 0])},
-                           0.0, qr=rigid.q0, yt=y, ydt=yd)
+                           0.0, qr=flex.q0[:6], qu=qu, yt=y, ydt=yd)
     assert "t = 0 s" in msg and "zᵀJw" in msg and "vanishes" in msg
 
 

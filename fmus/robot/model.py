@@ -416,12 +416,14 @@ class RobotModel:
         """Stiffness matrix block-diag(0, K_A, K_B) (paper 1, Eq. 17)."""
         return self._K
 
-    def qdd(self, q, qd, F, t: float | None = None) -> np.ndarray:
-        """q̈ = M⁻¹ (E F − h − K q)."""
+    def qdd(self, q, qd, F, t: float | None = None, Qext=None) -> np.ndarray:
+        """q̈ = M⁻¹ (E F + Q_ext − h − K q); Q_ext is an optional generalized force (N-vector)."""
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         M, h = self.mass_and_h(q, qd)
         rhs = self.input_matrix(q) @ F - h - self._K @ q
+        if Qext is not None:
+            rhs = rhs + Qext
         _, x, info = lapack.dposv(M, rhs)
         if info != 0:
             raise SingularConfiguration(
@@ -438,7 +440,7 @@ class RobotModel:
         out[N:] = self.qdd(q, qd, u, t)
         return out
 
-    def jacobian(self, t, x, u, eps: float = 1e-6) -> np.ndarray:
+    def jacobian(self, t, x, u, eps: float = 1e-6, Qext=None) -> np.ndarray:
         """∂ẋ/∂x, for implicit integrators.
 
         Columns of X and Y are exactly zero (they appear nowhere in the equations); the
@@ -455,7 +457,7 @@ class RobotModel:
             xm = x.copy()
             xp[j] += d
             xm[j] -= d
-            Jm[N:, j] = (self.qdd(xp[:N], xp[N:], u, t) - self.qdd(xm[:N], xm[N:], u, t)) / (2 * d)
+            Jm[N:, j] = (self.qdd(xp[:N], xp[N:], u, t, Qext) - self.qdd(xm[:N], xm[N:], u, t, Qext)) / (2 * d)
         return Jm
 
     # ------------------------------------------------------------------------------------

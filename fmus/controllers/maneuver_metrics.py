@@ -1,0 +1,61 @@
+"""Scene-level metrics of the paper 1 maneuver scenes (the runner's metrics hook).
+
+Declared in ``ssp/maneuver/*.ssd`` as
+``<flexrobot:Metrics module="flexrobot.controllers.maneuver_metrics" function="maneuver" record="..."/>``.
+The end-effector error is measured against the planned trajectory X_E(t) (paper 1 §8),
+recomputed from the generator's parameters at the recorded times, so that it does not depend
+on when the generator's outputs are published:
+
+- ``ee_error_max_m``: max over 0–4 s (the whole run) of |(xe, ye) − (xe_ref, ye_ref)|;
+- ``ee_error_final_m``: max over the settling window t ≥ t_f (2.5–4 s);
+- ``ee_error_maneuver_m``: max over the maneuver, 0 ≤ t ≤ t_f;
+- ``force_peak_N``, ``torque_peak_Nm``: peak |force| (Fx1, Fy1) and |torque| (M1…M8) commanded;
+- ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .maneuver import Maneuver
+
+GENERATOR = "generator"
+PLANT = "plant"
+COMMAND = "controller"
+
+
+def _param(result, inst, name, default):
+    return result.parameters.get(f"{inst}.{name}", default) if hasattr(result, "parameters") else default
+
+
+def planned(result, t):
+    """Planned pose at times t from the generator's parameters in ``result``."""
+    d = Maneuver()
+    g = lambda n, v: float(_param(result, GENERATOR, n, v))  # noqa: E731
+    man = Maneuver((g("xe_i", d.pose_initial[0]), g("ye_i", d.pose_initial[1]), g("thetae_i", d.pose_initial[2])),
+                   (g("xe_f", d.pose_final[0]), g("ye_f", d.pose_final[1]), g("thetae_f", d.pose_final[2])),
+                   g("tf", d.tf), (g("platform_x", 0.0), g("platform_y", 0.0), g("platform_theta", 0.0)),
+                   int(_param(result, GENERATOR, "elbow", d.elbow)))
+    return man, np.array([man.pose(tt)[0] for tt in t])
+
+
+def maneuver(result) -> dict:
+    t = np.asarray(result.time)
+    s = result.series
+    man, ref = planned(result, t)
+    err = np.hypot(s[f"{PLANT}.xe"] - ref[:, 0], s[f"{PLANT}.ye"] - ref[:, 1])
+    during = t <= man.tf + 1e-9
+    after = t >= man.tf - 1e-9
+    forces = [s[k] for k in (f"{COMMAND}.Fx1", f"{COMMAND}.Fy1") if k in s]
+    torques = [s[f"{COMMAND}.M{i}"] for i in range(1, 9) if f"{COMMAND}.M{i}" in s]
+    out = {
+        "ee_error_max_m": float(err.max()),
+        "ee_error_final_m": float(err[after].max()) if after.any() else float("nan"),
+        "ee_error_maneuver_m": float(err[during].max()),
+        "force_peak_N": float(max(np.abs(f).max() for f in forces)) if forces else float("nan"),
+        "torque_peak_Nm": float(max(np.abs(f).max() for f in torques)) if torques else float("nan"),
+        "tip_deflection_peak_m": float(max(np.abs(s[f"{PLANT}.u12"]).max(), np.abs(s[f"{PLANT}.u23"]).max())),
+    }
+    if f"{PLANT}.energy" in s:
+        out["energy_final_J"] = float(s[f"{PLANT}.energy"][-1])
+    return out

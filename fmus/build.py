@@ -541,6 +541,13 @@ add_fmu("sampler_lim1992", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=3
         description="ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])")
 add_fmu("sampler_chen1993", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
         description="ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])")
+
+# paper 1 maneuver components (flexrobot.controllers.maneuver_fmu), for the lim1992 n5 plant
+for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu"),
+                    ("passthrough", "ManeuverPassthroughFmu")):
+    add_fmu(f"maneuver_{_kind}_lim1992_n5_quasi-comparison", f"flexrobot.controllers.maneuver_fmu:{_cls}",
+            preset="lim1992", modes=5, family="quasi-comparison",
+            description=f"paper 1 maneuver {_kind} for plant_lim1992_n5_quasi-comparison")
 add_fmu("target_eq71", "flexrobot.controllers.target_fmu:TargetFmu",
         description="paper 2 docking target (Eq. 71) with seeded measurement noise and delay")
 add_fmu("tracker_chen1993", "flexrobot.controllers.tracker_fmu:TrackerFmu", preset="chen1993",

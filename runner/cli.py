@@ -32,10 +32,13 @@ COMMAND_MODULES = [
 BENCH_TARGETS = {
     "plant": "flexrobot.plant.bench:main",
     "runner": "flexrobot.runner.bench:main",
+    "docking": "flexrobot.controllers.docking_bench:main",
 }
 
 #: ``flexrobot report SCENE [args]`` -> "module:function(argv) -> int"
-REPORT_TARGETS: dict[str, str] = {}
+REPORT_TARGETS: dict[str, str] = {
+    "docking": "flexrobot.controllers.docking_report:main",
+}
 
 
 def _load(entry: str):

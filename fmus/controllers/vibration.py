@@ -109,6 +109,11 @@ class VibrationParams:
     q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     r_weight: float = 1.0
     fd_step: float = 1e-6
+    #: every N samples also solve the DARE exactly and record the fast solve's error (0: off)
+    audit_every: int = 0
+    #: naive compensation at the first sample, where no previous q̈_r exists: "measured" (the
+    #: plant's published q̈_r at t_0, i.e. at rest) or "ur" (u_r, as the modified scheme)
+    naive_first: str = "measured"
 
     def __post_init__(self):
         if self.compensation not in COMPENSATIONS:
@@ -270,14 +275,17 @@ class VibrationController:
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
         self.dphiB = np.asarray(model.modB.dphi_L, float)
-        self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
+        self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0,
+                      "audits": 0, "audit_max_rel_err_P": 0.0, "audit_max_rel_err_gain": 0.0}
+        self._k = 0
 
     def get_state(self):
-        return {"P": None if self.P is None else self.P.tolist(), "stats": dict(self.stats)}
+        return {"P": None if self.P is None else self.P.tolist(), "stats": dict(self.stats), "k": self._k}
 
     def set_state(self, d):
         self.P = None if d["P"] is None else np.array(d["P"], float)
         self.stats = dict(d["stats"])
+        self._k = int(d.get("k", 0))
 
     def solve_riccati(self, Ad, Bd):
         if self.p.riccati == "newton" and self.P is not None:
@@ -297,7 +305,7 @@ class VibrationController:
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         qr, qdr = q[:6], qd[:6]
-        if p.compensation == "naive":
+        if p.compensation == "naive" and not (self._k == 0 and p.naive_first == "ur"):
             acc = np.asarray(qdd_meas, float)[:6]
         else:
             acc = np.asarray(ur, float)
@@ -309,6 +317,17 @@ class VibrationController:
         self.P = P
         BtP = Bd.T @ P
         Lg = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
+        if p.audit_every and self._k % p.audit_every == 0:
+            Pe = dare_exact(Ad, Bd, self.Q, self.R)
+            BtPe = Bd.T @ Pe
+            Le = np.linalg.solve(self.R + BtPe @ Bd, BtPe @ Ad)
+            st = self.stats
+            st["audits"] += 1
+            st["audit_max_rel_err_P"] = max(st["audit_max_rel_err_P"],
+                                            float(np.linalg.norm(P - Pe) / np.linalg.norm(Pe)))
+            st["audit_max_rel_err_gain"] = max(st["audit_max_rel_err_gain"],
+                                               float(np.linalg.norm(Lg - Le) / np.linalg.norm(Le)))
+        self._k += 1
         x = np.concatenate([q[6:], qd[6:]])
         Qee = -Lg @ x
         nA = m.nA

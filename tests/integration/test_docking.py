@@ -86,3 +86,16 @@ def _adapter_failure(params, t, **inputs):
         getattr(s, k)[:] = v
     assert s.do_step(t, 0.001) is False
     return s.log_queue[-1].msg
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_modified_tracker_reaches_the_eps_neighbourhood_by_ts(case):
+    """Eq. 30: with the modified tracker (and modified vibration control) |z_i| <= sqrt(2 ε)
+    by t_s = 2.5 s and to the end of the run (3 s here; the 5 s runs are in the report)."""
+    r = D.simulate(case=case, stop=3.0)
+    assert r.failure is None
+    z = np.abs(r.series["z"])
+    after = r.t >= 2.5
+    assert np.all(z[after] <= math.sqrt(2 * 1e-3))
+    st = D.settling_times(r)
+    assert all(st[k]["t"] is not None and st[k]["t"] < 1.0 for k in D.COMPONENTS)   # "less than one second"

@@ -72,6 +72,7 @@ def _runs(quick: bool, log):
     run("rigid_original_fine", case=1, tracker="original", stop=stop, rigid=True, T=2.5e-4)
     run("rigid_decoupled", case=2, stop=stop, rigid=True)
     run("rigid_decoupled_fine", case=2, stop=stop, rigid=True, T=2.5e-4)
+    run("case2_clamped_free_basis", case=2, stop=min(stop, 1.5), model=D.model_for_docking(family="clamped-free"))
     run("case2_alpha_per_component", case=2, stop=min(stop, 1.5), tracker_params=TrackerParams(alpha="per-component"))
     return runs
 
@@ -87,6 +88,17 @@ def _vs(a, b, ch=0):
             "mean_coarse": float(np.mean(Fa)), "mean_fine": float(np.mean(Fb)),
             "mean_abs_diff": float(np.mean(np.abs(Fa - Fb))),
             "max_abs_diff_rel_peak": float(np.max(np.abs(Fa - Fb)) / max(np.max(np.abs(Fb)), 1e-300))}
+
+
+def _conditioning() -> dict:
+    """Eigenvalue range of M_ee at Eq. 72 and cond(G_1) per shape basis (5 functions per arm)."""
+    out = {}
+    for fam in ("interleaved", "clamped-free", "quasi-comparison"):
+        m = D.model_for_docking(family=fam)
+        w = np.linalg.eigvalsh(m.mass_matrix(m.q0)[6:, 6:])
+        out[fam] = {"Mee_eig_min": float(w[0]), "Mee_eig_max": float(w[-1]), "Mee_cond": float(w[-1] / w[0]),
+                    "G1_cond": float(np.linalg.cond(m.G1)), "G2_cond": float(np.linalg.cond(m.G2))}
+    return out
 
 
 def summarize(runs) -> dict:
@@ -114,16 +126,19 @@ def summarize(runs) -> dict:
                               "decoupled_rigid": _vs(runs["rigid_decoupled"], runs["rigid_decoupled_fine"])},
         "settling": {"case1": st1, "case2": st2, "case2_boundary": stb,
                      "case2_alpha_per_component (1.5 s run)": D.settling_times(runs["case2_alpha_per_component"]),
+                     "case2_clamped_free_basis (1.5 s run)": D.settling_times(runs["case2_clamped_free_basis"]),
                      "original": D.settling_times(runs["original"])},
         "divergence": {name: {"time_s": D.divergence_time(runs[name]), "failure": runs[name].failure,
                               "peak_elastic_energy_J": float(np.max(runs[name].series["Ee"]))
                               if len(runs[name].series["Ee"]) else None}
-                       for name in ("naive", "naive_first_ur", "none", "case1", "case2", "qddu_previous", "qddu_fd")},
+                       for name in ("naive", "naive_first_ur", "none", "case1", "case2", "qddu_previous", "qddu_fd",
+                                    "case2_clamped_free_basis")},
         "initial": {"V0": float(runs["case2"].series["V"][0].sum()),
                     "sigma": float(math.log(runs["case2"].series["V"][0].sum() / 1e-3) / 2.5),
                     "F0": runs["case2"].series["F"][0].tolist(),
                     "error_norm_m": float(np.linalg.norm(runs["case2"].series["e"][0][:2]))},
         "peak_elastic_energy_J": {n: float(np.max(runs[n].series["Ee"])) for n in ("case1", "case2")},
+        "conditioning": _conditioning(),
         "wall_s": {n: r.wall_s for n, r in runs.items()},
         "riccati": {n: runs[n].riccati_stats for n in ("case1", "case2")},
     }
@@ -274,6 +289,11 @@ def _index(summary, detail, figs, quick) -> str:
             s = st[k]
             cells.append("never" if s["t"] is None else f"{s['t']:.3f} ({s['e']:.3g}, {s['ed']:.3g})")
         L.append(f"| {name} | " + " | ".join(cells) + " |")
+    L += ["", "## Conditioning (M_ee at Eq. 72; piezo blocks G_i at the segment midpoints)", "",
+          "| basis | eig(M_ee) min | max | cond | cond G1 | cond G2 |", "|---|---|---|---|---|---|"]
+    for fam, c in detail["conditioning"].items():
+        L.append(f"| {fam} | {c['Mee_eig_min']:.3g} | {c['Mee_eig_max']:.3g} | {c['Mee_cond']:.3g} | "
+                 f"{c['G1_cond']:.3g} | {c['G2_cond']:.3g} |")
     L += ["", f"Peak tip deflection (Case 2): {summary['modified_peak_tip_deflection_m']:.4g} m; peak elastic "
           f"energy: " + ", ".join(f"{k} {v:.3g} J" for k, v in detail["peak_elastic_energy_J"].items()), "",
           "## Figures", ""]

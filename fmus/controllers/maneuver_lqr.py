@@ -138,7 +138,7 @@ def design(model, man: Maneuver, T: float = 0.01, alpha: float = 0.1, q_weight: 
         x0[k, :N], x0[k, N:] = q, qd
         F0[k] = f0
         F1o[k] = feedforward(model, q, r, feedforward_mode)
-        A, B = linearize(model, q, qd, f0, t, Qext=r)
+        A, B = linearize(model, q, qd, f0, t, Qext=r, central=False)
         Phi[k], Gam[k] = discretize(A, B, T)
     Q = q_weight * np.eye(2 * N)
     R = r_weight * np.eye(m)

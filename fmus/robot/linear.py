@@ -20,7 +20,7 @@ import scipy.linalg as sla
 from ..errors import InvalidParameter
 
 
-def linearize(model, q, qd, F, t: float = 0.0, Qext=None):
+def linearize(model, q, qd, F, t: float = 0.0, Qext=None, central: bool = True):
     """A (2N × 2N) and B (2N × m) of the linearized robot about (q, q̇, F), with an optional
     constant generalized force Q_ext held (the residual r that makes a zero-order nominal an
     exact solution of the full equations; paper 1 Eq. 38's Q_d = −r)."""
@@ -28,7 +28,7 @@ def linearize(model, q, qd, F, t: float = 0.0, Qext=None):
     qd = np.asarray(qd, float)
     F = np.asarray(F, float)
     x = np.concatenate([q, qd])
-    A = model.jacobian(t, x, F, Qext=Qext)
+    A = model.jacobian(t, x, F, Qext=Qext, central=central)
     M = model.mass_matrix(q)
     B = np.zeros((2 * model.n, F.size))
     B[model.n:] = np.linalg.solve(M, model.input_matrix(q))

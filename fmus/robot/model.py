@@ -440,24 +440,30 @@ class RobotModel:
         out[N:] = self.qdd(q, qd, u, t)
         return out
 
-    def jacobian(self, t, x, u, eps: float = 1e-6, Qext=None) -> np.ndarray:
-        """∂ẋ/∂x, for implicit integrators.
+    def jacobian(self, t, x, u, eps: float = 1e-6, Qext=None, central: bool = True) -> np.ndarray:
+        """∂ẋ/∂x, for implicit integrators and linearization.
 
-        Columns of X and Y are exactly zero (they appear nowhere in the equations); the
-        q̇ columns use central differences, exact for h quadratic in q̇ up to round-off; the
-        remaining q columns use central differences with a relative step.
+        Columns of X and Y are exactly zero (they appear nowhere in the equations). The other
+        columns are finite differences with a relative step: central (default; exact for the
+        q̇ columns, since h is quadratic in q̇, up to round-off) or forward (half the cost,
+        error O(eps), used by offline designs that linearize at many points).
         """
         N = self.n
         x = np.asarray(x, float)
         Jm = np.zeros((2 * N, 2 * N))
         Jm[:N, N:] = np.eye(N)
+        f0 = None if central else self.qdd(x[:N], x[N:], u, t, Qext)
         for j in range(2, 2 * N):
             d = eps * max(1.0, abs(x[j]))
             xp = x.copy()
-            xm = x.copy()
             xp[j] += d
-            xm[j] -= d
-            Jm[N:, j] = (self.qdd(xp[:N], xp[N:], u, t, Qext) - self.qdd(xm[:N], xm[N:], u, t, Qext)) / (2 * d)
+            fp = self.qdd(xp[:N], xp[N:], u, t, Qext)
+            if central:
+                xm = x.copy()
+                xm[j] -= d
+                Jm[N:, j] = (fp - self.qdd(xm[:N], xm[N:], u, t, Qext)) / (2 * d)
+            else:
+                Jm[N:, j] = (fp - f0) / d
         return Jm
 
     # ------------------------------------------------------------------------------------

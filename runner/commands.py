@@ -57,7 +57,11 @@ def cmd_run(ns) -> int:
         print(json.dumps(result.summary(), indent=2))
     elif not ns.quiet:
         print(f"{result.scene}: {result.steps} steps to t = {result.time[-1]:g} s in {result.wall_s:.3g} s "
-              f"({ns.algorithm}); wrote {', '.join(result.files.values())}")
+              f"wall ({ns.algorithm}); wrote {', '.join(result.files.values())}")
+        # the scene's own metrics (computed by its post-processing hook), one per line
+        for key, value in (result.metrics or {}).items():
+            text = f"{value:.6g}" if isinstance(value, float) else str(value)
+            print(f"  {key:<28} {text}")
     return 0
 
 

@@ -109,6 +109,7 @@ class Execution:
         self.instances: dict[str, Instance] = {}
         self._unzipdirs: dict[str, str] = {}
         self._callbacks = []  # keep ctypes callbacks alive
+        self._logs: dict = {}  # instance name -> its recent log messages
 
     def __enter__(self) -> "Execution":
         try:
@@ -137,10 +138,15 @@ class Execution:
             if key not in self._unzipdirs:
                 self._unzipdirs[key] = extract(key)
             log: deque = deque(maxlen=20)
+            self._logs[comp.name] = log
 
-            def logger(_env, _inst, status, category, message, _log=log):
-                _log.append((int(status), (category or b"").decode("utf-8", "replace"),
-                             (message or b"").decode("utf-8", "replace")))
+            # fmpy's native logger proxy keeps ONE Python callback for the whole process (the
+            # last one registered), so every instance's messages arrive at the same function:
+            # route them by the instance name the FMU passes, not by closure.
+            def logger(_env, inst, status, category, message, _logs=self._logs, _own=log):
+                name = (inst or b"").decode("utf-8", "replace")
+                _logs.get(name, _own).append((int(status), (category or b"").decode("utf-8", "replace"),
+                                              (message or b"").decode("utf-8", "replace")))
 
             cb = fmi2CallbackFunctions()
             cb.logger = fmi2CallbackLoggerTYPE(logger)

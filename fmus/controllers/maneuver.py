@@ -73,7 +73,7 @@ def nominal_state(model, man: Maneuver, t: float):
     try:
         qr = rigid_ik(model.params, X, base=man.platform, elbow=man.elbow)
     except InvalidParameter as exc:
-        raise InvalidParameter("end-effector pose", tuple(np.round(X, 6)),
+        raise InvalidParameter("end-effector pose", tuple(round(float(v), 6) for v in X),
                                f"unreachable at t = {t:.6g} s ({exc.reason})") from None
     q = np.zeros(N)
     q[:6] = qr

@@ -40,11 +40,16 @@ def discretize(A, B, T: float):
     if not T > 0:
         raise InvalidParameter("T", T, "sampling period must be positive")
     n, m = B.shape
+    # Γ is linear in B: scale B to the size of A so that the exponential's norm (and so its
+    # number of squarings) is set by A alone, then undo the scaling
+    sa = max(np.abs(A).max(), 1.0 / T)
+    sb = np.abs(B).max()
+    scale = sb / sa if sb > 0 else 1.0
     Z = np.zeros((n + m, n + m))
     Z[:n, :n] = A
-    Z[:n, n:] = B
+    Z[:n, n:] = B / scale
     E = sla.expm(Z * T)
-    return E[:n, :n], E[:n, n:]
+    return E[:n, :n], E[:n, n:] * scale
 
 
 def free_modes(model, q):

@@ -27,7 +27,6 @@ Definitions used by the report, the bench and the tests
 
 from __future__ import annotations
 
-import math
 import time as _time
 from dataclasses import dataclass, field, replace
 

@@ -64,6 +64,14 @@ def _runs(quick: bool, log):
         vibration_params=VibrationParams(naive_first="ur"))
     run("none", case=2, vibration=False, stop=min(stop, 0.1))
     run("qddu_previous", case=2, stop=min(stop, 1.0), tracker_params=TrackerParams(qdd_u="previous"))
+    run("original_qddu_previous", case=1, tracker="original", stop=min(stop, 1.0),
+        tracker_params=TrackerParams(qdd_u="previous"))
+    run("original_qddu_previous_fine", case=1, tracker="original", stop=min(stop, 1.0), T=2.5e-4,
+        tracker_params=TrackerParams(qdd_u="previous"))
+    run("original_T5ms", case=1, tracker="original", stop=min(stop, 3.0), T=5e-3)
+    run("case2_T5ms", case=2, stop=min(stop, 3.0), T=5e-3)
+    run("original_T10ms", case=1, tracker="original", stop=min(stop, 3.0), T=1e-2)
+    run("original_qddu_fd", case=1, tracker="original", stop=min(stop, 1.0), tracker_params=TrackerParams(qdd_u="fd"))
     run("qddu_fd", case=2, stop=min(stop, 1.0), tracker_params=TrackerParams(qdd_u="fd"))
     # close to continuous time
     run("original_fine", case=1, tracker="original", stop=nc_stop, T=2.5e-4)
@@ -119,8 +127,13 @@ def summarize(runs) -> dict:
         "chattering": {name: _chat(runs[name]) for name in ("original", "case1", "case2", "case2_boundary",
                                                              "original_fine", "case2_fine", "rigid_original",
                                                              "rigid_original_fine", "rigid_decoupled",
-                                                             "rigid_decoupled_fine", "qddu_previous", "qddu_fd")},
+                                                             "rigid_decoupled_fine", "qddu_previous", "qddu_fd",
+                                                             "original_qddu_previous", "original_qddu_previous_fine",
+                                                             "original_qddu_fd", "original_T5ms", "case2_T5ms",
+                                                             "original_T10ms")},
         "coarse_vs_fine_Fx": {"original_flexible": _vs(runs["original"], runs["original_fine"]),
+                              "original_flexible_T5ms": _vs(runs["original_T5ms"], runs["original_fine"]),
+                              "decoupled_flexible_T5ms": _vs(runs["case2_T5ms"], runs["case2_fine"]),
                               "decoupled_flexible": _vs(runs["case2"], runs["case2_fine"]),
                               "original_rigid": _vs(runs["rigid_original"], runs["rigid_original_fine"]),
                               "decoupled_rigid": _vs(runs["rigid_decoupled"], runs["rigid_decoupled_fine"])},
@@ -132,6 +145,7 @@ def summarize(runs) -> dict:
                               "peak_elastic_energy_J": float(np.max(runs[name].series["Ee"]))
                               if len(runs[name].series["Ee"]) else None}
                        for name in ("naive", "naive_first_ur", "none", "case1", "case2", "qddu_previous", "qddu_fd",
+                                    "original_T5ms", "case2_T5ms", "original_T10ms",
                                     "case2_clamped_free_basis")},
         "initial": {"V0": float(runs["case2"].series["V"][0].sum()),
                     "sigma": float(math.log(runs["case2"].series["V"][0].sum() / 1e-3) / 2.5),
@@ -174,6 +188,20 @@ def _figures(runs, out: Path):
             ax.legend(fontsize=7)
         axes[1, j].set_xlabel("t [s]")
     save(fig, "fig3_bursting.png", "Fig. 3: base thrusts, T = 1 ms (dashed) against T = 0.25 ms (solid)")
+    fig, axes = plt.subplots(2, 1, figsize=(12, 6), sharex=True)
+    for ax, name, title in ((axes[0], "original_T5ms", "original law, T = 5 ms"),
+                            (axes[1], "case2_T5ms", "decoupled law (Case 2), T = 5 ms")):
+        ax.step(runs[name].t, runs[name].series["F"][:, 0], where="post", lw=0.7, label="Fx, T = 5 ms")
+        ax.plot(runs["original"].t if "original" in name else runs["case2"].t,
+                (runs["original"] if "original" in name else runs["case2"]).series["F"][:, 0], lw=0.6,
+                label="Fx, T = 1 ms")
+        ax.set_title(title)
+        ax.set_ylabel("Fx [N]")
+        ax.set_ylim(-4000, 4000)
+        ax.set_xlim(0, runs[name].t[-1])
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    save(fig, "fig3_bursting_T5ms.png", "Fig. 3 conditions: the original law bursts at T = 5 ms (y clipped to 4 kN)")
     # rigid robot, whole run
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.5))
     for ax, (c, f, title) in zip(axes, (("rigid_original", "rigid_original_fine", "rigid robot, original law"),

@@ -49,7 +49,6 @@ through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), sp
 from __future__ import annotations
 
 import ctypes
-import math
 import threading
 from dataclasses import dataclass
 

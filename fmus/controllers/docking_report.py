@@ -86,16 +86,24 @@ def _runs(quick: bool, log):
 
 
 def _vs(a, b, ch=0):
-    """Compare run a (coarse) with b (fine) on a's grid up to the end of b: peak, mean, mean |diff|,
-    max relative difference."""
+    """Compare run a (coarse, period T_a) with b (fine) over b's window: peaks and means on each
+    run's own samples; differences against b's block means over each coarse period
+    [t_k, t_k + T_a) (sampling b at the coarse instants would alias its chattering)."""
     tb = b.t[-1]
-    k = a.t <= tb + 1e-12
+    Ta = a.params["T"]
+    k = a.t <= tb - Ta + 1e-12
     Fa = a.series["F"][k, ch]
-    Fb = np.interp(a.t[k], b.t, b.series["F"][:, ch])
+    idx = np.floor((b.t + 1e-12) / Ta).astype(int)
+    nb = int(k.sum())
+    sel = idx < nb
+    sums = np.bincount(idx[sel], weights=b.series["F"][sel, ch], minlength=nb)
+    cnt = np.bincount(idx[sel], minlength=nb)
+    Fb_blocks = sums / np.maximum(cnt, 1)
+    Fb = b.series["F"][b.t <= tb, ch]
     return {"window_s": float(tb), "peak_coarse": float(np.max(np.abs(Fa))), "peak_fine": float(np.max(np.abs(Fb))),
             "mean_coarse": float(np.mean(Fa)), "mean_fine": float(np.mean(Fb)),
-            "mean_abs_diff": float(np.mean(np.abs(Fa - Fb))),
-            "max_abs_diff_rel_peak": float(np.max(np.abs(Fa - Fb)) / max(np.max(np.abs(Fb)), 1e-300))}
+            "mean_abs_diff": float(np.mean(np.abs(Fa - Fb_blocks))),
+            "max_abs_diff_rel_peak": float(np.max(np.abs(Fa - Fb_blocks)) / max(np.max(np.abs(Fb)), 1e-300))}
 
 
 def _conditioning() -> dict:
@@ -298,7 +306,8 @@ def _index(summary, detail, figs, quick) -> str:
     for name, c in detail["chattering"].items():
         L.append(f"| {name} | {c['intervals']} | {c['chattering_time_s']:.3g} | {c['longest_s']:.3g} | "
                  f"{_fmt(c['first_s'])} | {c['peak_force']:.4g} |")
-    L += ["", "Coarse (T = 1 ms) against fine runs, Fx on the coarse grid over the fine run's window:", "",
+    L += ["", "Coarse (T = 1 ms, or 5 ms where named) against fine runs (T = 0.25 ms), Fx over the fine run's window "
+          "(differences against the fine run's mean over each coarse period):", "",
           "| law | window [s] | peak coarse | peak fine | mean coarse | mean fine | mean abs diff | max diff / peak |",
           "|---|---|---|---|---|---|---|---|"]
     for name, c in detail["coarse_vs_fine_Fx"].items():

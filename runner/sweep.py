@@ -16,6 +16,8 @@ Grid keys
 ``@algorithm``      ``gauss-seidel`` or ``jacobi`` (the zero or one-sample computational delay)
 ``comp.@period``    the communication step of ``comp``, s: its decimation becomes
                     ``period / base step`` (must be a whole number)
+``study.KEY``       a key of a shipped study (``--study``), mapped by the study's expand
+                    function to the settings above (its values may be words)
 
 Every point is checked before any run starts (unknown component or variable, empty grid,
 non-numeric value, a value the variable's type refuses, a period that is not a whole number
@@ -100,6 +102,8 @@ def _split_kv(item: str, flag: str, problems: list[str]):
 def _check_key_value(key: str, v: str, flag: str, problems: list[str]) -> None:
     if v == "":
         problems.append(f"{flag} {key}: empty value")
+        return
+    if key.startswith("study."):  # a study's own key: its expand function checks the value
         return
     if key == "@algorithm":
         if v not in ALGORITHMS:
@@ -206,7 +210,11 @@ class RunSpec:
         if self.expand:
             import importlib
             mod, fn = self.expand.split(":")
-            s.update({k: str(v) for k, v in getattr(importlib.import_module(mod), fn)(dict(s)).items()})
+            try:
+                s = {k: str(v) for k, v in getattr(importlib.import_module(mod), fn)(dict(s)).items()}
+            except (FlexrobotError, KeyError, ValueError) as exc:
+                raise InvalidSystemStructure(f"study expand {self.expand}",
+                                             [f"point {dict(self.point)}: {type(exc).__name__}: {exc}"]) from None
         return s
 
 
@@ -575,7 +583,8 @@ def cmd_sweep(ns) -> int:
     if ns.study:
         study = sweep_studies.get(ns.study)
         scene = ns.scene or study.scene
-        grid = parse_grid(list(study.grid) + list(ns.grid or []))
+        user = {g.partition("=")[0].strip(): g for g in ns.grid or []}  # --grid replaces a study key
+        grid = parse_grid([user.pop(g.partition("=")[0].strip(), g) for g in study.grid] + list(user.values()))
         fixed = {**study.fixed, **parse_fixed(ns.set, grid)}
         metrics = list(ns.metric or study.metrics)
         expand = study.expand

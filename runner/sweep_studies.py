@@ -52,3 +52,155 @@ def get(name: str) -> Study:
 
 def names() -> list[str]:
     return sorted(STUDIES)
+
+
+# --------------------------------------------------------------------------- metrics wrappers
+def _series(result, pattern_names):
+    import numpy as np
+    return [np.asarray(result.series[k], float) for k in pattern_names if k in result.series]
+
+
+def _effort(result, channels_force, channels_torque, prefix="actuator.y"):
+    """Peak and RMS of the forces/torques *applied* (actuator outputs)."""
+    import numpy as np
+    out = {}
+    for label, chans, unit in (("force", channels_force, "N"), ("torque", channels_torque, "Nm")):
+        ys = _series(result, [f"{prefix}[{i}]" for i in chans])
+        if ys:
+            Y = np.stack(ys)
+            out[f"applied_{label}_peak_{unit}"] = float(np.max(np.abs(Y)))
+            out[f"applied_{label}_rms_{unit}"] = float(np.sqrt(np.mean(Y * Y)))
+    return out
+
+
+def elastic_energy(result, preset: str, modes: int, family: str):
+    """V_e(t) = 1/2 q^T K q of the plant (strain energy of the arms), J, at every tick."""
+    import numpy as np
+    from flexrobot.plant.plant_fmu import model_for
+
+    K = model_for(preset, modes, family).K
+    n = K.shape[0]
+    Q = np.stack([np.asarray(result.series[f"plant.q[{i}]"], float) for i in range(1, n + 1)], axis=1)
+    return 0.5 * np.einsum("ti,ij,tj->t", Q, K, Q)
+
+
+def stable_flag(t, Ve, tail: float = 0.25, growth: float = 1.0) -> bool:
+    """Divergence test on the elastic energy: finite everywhere, and its peak over the last
+    ``tail`` of the run does not exceed ``growth`` x its peak before (a controlled arm rings
+    down after the maneuver; a diverging loop keeps pumping energy in)."""
+    import numpy as np
+    t, Ve = np.asarray(t, float), np.asarray(Ve, float)
+    if not np.all(np.isfinite(Ve)):
+        return False
+    cut = t[0] + (1.0 - tail) * (t[-1] - t[0])
+    late, early = Ve[t >= cut], Ve[t < cut]
+    return bool(early.size and late.max() <= growth * early.max())
+
+
+def maneuver_metrics(result) -> dict:
+    """Paper 1 maneuver metrics (flexrobot.controllers.maneuver_metrics) + applied effort, V_e, stable."""
+    import numpy as np
+    from flexrobot.controllers.maneuver_metrics import maneuver
+
+    out = dict(maneuver(result))
+    out.update(_effort(result, (1, 2), range(3, 11)))
+    Ve = elastic_energy(result, "lim1992", 5, "quasi-comparison")
+    out["elastic_energy_peak_J"] = float(np.max(Ve))
+    out["elastic_energy_final_J"] = float(Ve[-1])
+    out["stable"] = stable_flag(result.time, Ve)
+    return out
+
+
+def docking_metrics(result) -> dict:
+    """Paper 2 docking metrics (flexrobot.controllers.docking_metrics) + applied effort, V_e, stable."""
+    import numpy as np
+    from flexrobot.controllers.docking_metrics import scene_metrics
+
+    out = dict(scene_metrics(result))
+    out.pop("settle_detail", None)
+    out.update(_effort(result, (1, 2), range(3, 7)))
+    Ve = elastic_energy(result, "chen1993", 5, "interleaved")
+    out["elastic_energy_peak_J"] = float(np.max(Ve))
+    out["elastic_energy_final_J"] = float(Ve[-1])
+    out["stable"] = stable_flag(result.time, Ve)
+    return out
+
+
+# --------------------------------------------------------------------------- expand functions
+#: reference sample period of paper 1 (alpha is per sample at this T)
+T_REF_MANEUVER = 0.01
+#: nonzero actuator time constants swept by the studies are >= 10 ms, so a base step <= 1 ms
+MAX_BASE_STEP = 0.001
+
+
+def base_step_T(T: float, hmax: float = MAX_BASE_STEP) -> float:
+    """Largest divisor T/n of T that is <= hmax (the same for every tau at this T)."""
+    n = math.ceil(T / hmax - 1e-9)
+    return T / max(1, n)
+
+
+def expand_maneuver(s: dict) -> dict:
+    """``study.T`` (s), ``study.alpha_ref`` (alpha at T = 0.01 s), ``study.hold`` (rate | sample)."""
+    T = float(s.pop("study.T"))
+    a_ref = float(s.pop("study.alpha_ref"))
+    hold = s.pop("study.hold", "rate")
+    base = s.pop("study.base", "fine")  # fine: base step <= 1 ms; T: base step = T (no actuator)
+    if hold not in ("rate", "sample"):
+        raise FlexrobotError(f"study.hold = {hold!r}: expected 'rate' (alpha/T fixed) or 'sample' (alpha fixed)")
+    h = T if base == "T" else base_step_T(T)
+    alpha = a_ref * T / T_REF_MANEUVER if hold == "rate" else a_ref
+    s.update({"@step": repr(h), "controller.period_s": repr(T), "controller.@period": repr(T),
+              "generator.period_s": repr(h), "controller.alpha": repr(alpha)})
+    return s
+
+
+#: docking: actuator tau >= 5 ms is swept (the vibration control of Case 2 breaks down near
+#: tau = 10 ms), so its base step is 0.5 ms
+DOCKING_BASE_STEP = 0.0005
+
+#: study.law -> tracker.law: paper 2's modified (decoupled, Eqs. 39-53) and original (Eqs. 29-33) law
+LAWS = {"modified": "decoupled", "original": "original"}
+
+
+def expand_docking(s: dict) -> dict:
+    """``study.T`` (s): tracker and vibration control at T, base step <= 1 ms; ``study.law``."""
+    T = float(s.pop("study.T"))
+    law = s.pop("study.law", "modified")
+    if law not in LAWS:
+        raise FlexrobotError(f"study.law = {law!r}: expected one of {sorted(LAWS)}")
+    s["tracker.law"] = LAWS[law]
+    h = base_step_T(T, DOCKING_BASE_STEP)
+    s.update({"@step": repr(h), "tracker.T": repr(T), "tracker.@period": repr(T), "vibration.T": repr(T),
+              "vibration.@period": repr(T), "target.T": repr(h)})
+    return s
+
+
+_M_METRICS = ("ee_error_max_m", "ee_error_final_m", "force_peak_N", "torque_peak_Nm",
+              "applied_force_rms_N", "applied_torque_rms_Nm", "tip_deflection_peak_m",
+              "elastic_energy_peak_J", "stable")
+_D_METRICS = ("settle_time_s.x", "settle_time_s.y", "settle_time_s.theta", "peak_tip_deflection_m",
+              "applied_force_peak_N", "applied_force_rms_N", "applied_torque_peak_Nm", "applied_torque_rms_Nm",
+              "elastic_energy_peak_J", "stable")
+_FAST_PLANT = {"plant.rtol": "1e-6", "plant.atol": "1e-8"}
+
+for _hold in ("rate", "sample"):
+    add(Study(
+        f"maneuver-{_hold}", "maneuver-actuators",
+        grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "actuator.tau=0,0.01,0.02,0.05,0.1",
+              "study.alpha_ref=0.1,1"),
+        fixed={"study.hold": _hold, **_FAST_PLANT}, metrics=_M_METRICS,
+        expand="flexrobot.runner.sweep_studies:expand_maneuver",
+        description=f"paper 1 maneuver, T x tau x alpha, {'alpha/T' if _hold == 'rate' else 'alpha'} held fixed"))
+add(Study(
+    "maneuver-nodelay", "maneuver-actuators",
+    grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "study.alpha_ref=0.1,1"),
+    fixed={"study.hold": "rate", "study.base": "T", "actuator.tau": "0", **_FAST_PLANT}, metrics=_M_METRICS,
+    expand="flexrobot.runner.sweep_studies:expand_maneuver",
+    description="paper 1 maneuver, T x alpha without actuator and without the decimation delay "
+                "(base step = T: the variant reduces to the plain scene)"))
+add(Study(
+    "docking", "docking-case2-actuators",
+    grid=("study.T=0.001,0.002,0.005", "actuator.tau=0,0.005,0.01,0.02", "study.law=modified,original"),
+    fixed=dict(_FAST_PLANT), metrics=_D_METRICS,
+    expand="flexrobot.runner.sweep_studies:expand_docking",
+    description="paper 2 docking Case 2, T x tau, modified and original tracker"))

@@ -38,6 +38,9 @@ class ContinuousSlave(FlexrobotSlave):
     """Continuous-time FMU: integrates over each ``do_step``, publishes the state at t + h."""
 
     DEFAULT_METHOD: ClassVar[str] = "RK45"
+    #: a communication step that needs more internal steps is reported as a divergence
+    #: (fmi2Discard with the time) instead of grinding on: the host must never hang
+    MAX_INTERNAL_STEPS: ClassVar[int] = 200_000
     DEFAULT_RTOL: ClassVar[float] = 1e-8
     DEFAULT_ATOL: ClassVar[float] = 1e-10
     DEFAULT_MAX_STEP: ClassVar[float] = 0.0
@@ -92,7 +95,8 @@ class ContinuousSlave(FlexrobotSlave):
         self._setup_model()
         jac = self._jacobian_callable()
         self.stepper = Stepper(self._rhs, method=self.method, rtol=self.rtol, atol=self.atol,
-                               max_step=self.max_step, jac=jac, name=self.instance_name)
+                               max_step=self.max_step, jac=jac, name=self.instance_name,
+                               max_internal_steps=self.MAX_INTERNAL_STEPS)
         self.stepper.reset(self.start_time, self._x0())
         u = self._input_vector()
         self._publish(self.start_time, self.stepper.x, u)

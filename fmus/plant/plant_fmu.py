@@ -72,6 +72,10 @@ class PlantFmu(ContinuousSlave):
     DEFAULT_RTOL = 1e-8
     DEFAULT_ATOL = 1e-10
     HAS_JACOBIAN = True
+    #: DOP853 at the default tolerances needs ~20 internal steps per 0.01 s here, ~30 for the
+    #: stiff-arm hard case (EI × 100, 8 modes); 5000 in one communication step means the
+    #: solution is blowing up (a diverging closed loop): fail it with the time
+    MAX_INTERNAL_STEPS = 5000
 
     @classmethod
     def resolve_constants(cls, constants):

@@ -89,7 +89,42 @@ class _Torsion:
             return np.sin(z)
         if deriv == 1:
             return self.k * np.cos(z)
-        return -self.k**2 * np.sin(z)
+        if deriv == 2:
+            return -self.k**2 * np.sin(z)
+        return -self.k**3 * np.cos(z)
+
+
+class _IntLegendre:
+    """Integrated Legendre functions f_k(x) = (2/ℓ)∫₀ˣ P_{k−1}(2s/ℓ − 1) ds, k = 1…n: f(0) = 0,
+    f' spans the polynomials of degree < n (constants included, so u'(0) is free)."""
+
+    def __init__(self, n, L):
+        from numpy.polynomial import legendre as leg
+        self.n, self.L = n, L
+        self.polys = []
+        for k in range(1, n + 1):
+            P = leg.Legendre.basis(k - 1)
+            F = P.integ(lbnd=-1)                    # in ξ; d/dx = (2/ℓ) d/dξ
+            self.polys.append([F, P, P.deriv(1), P.deriv(2)])
+
+    def eval(self, x, deriv=0):
+        x = np.asarray(x, float)
+        xi = 2.0 * x / self.L - 1.0
+        out = np.empty(x.shape + (self.n,))
+        scale = (2.0 / self.L) ** deriv
+        for k, ps in enumerate(self.polys):
+            out[..., k] = ps[deriv](xi) * scale
+        return out
+
+
+class _Derivative:
+    """Derivatives Φ' of a beam basis, as functions for ψ (ψ = u' in the Euler–Bernoulli limit)."""
+
+    def __init__(self, basis):
+        self.basis = basis
+
+    def eval(self, x, deriv=0):
+        return self.basis.eval(x, deriv + 1)
 
 
 class _FlexData:
@@ -99,8 +134,11 @@ class _FlexData:
     def __init__(self, b: FlexibleBody3D):
         self.body = b
         L = b.length
-        self.by = make_basis(b.family, b.modes_y, L, b.normalized)
-        self.bz = make_basis(b.family, b.modes_z, L, b.normalized)
+        if b.family == "legendre":
+            self.by, self.bz = _IntLegendre(b.modes_y, L), _IntLegendre(b.modes_z, L)
+        else:
+            self.by = make_basis(b.family, b.modes_y, L, b.normalized)
+            self.bz = make_basis(b.family, b.modes_z, L, b.normalized)
         self.bt = _Torsion(b.modes_torsion, L)
         ny, nz, nt, npy, npz = b.modes_y, b.modes_z, b.modes_torsion, b.n_psi_y, b.n_psi_z
         o = np.cumsum([0, ny, nz, nt, npy, npz])
@@ -110,8 +148,18 @@ class _FlexData:
         if b.timoshenko:
             # ψ_z functions: derivatives of the u_y functions; ψ_y: minus those of u_z, so that
             # the ψ coordinates equal the u coordinates in the Euler–Bernoulli limit
-            self.bpz = make_basis(b.family, npz, L, b.normalized)
-            self.bpy = make_basis(b.family, npy, L, b.normalized)
+            pb = b.psi_basis
+            if pb == "auto":
+                pb = "legendre" if b.family == "legendre" else "derivative"
+            if pb == "legendre":
+                self.bpz = _IntLegendre(npz, L)
+                self.bpy = _IntLegendre(npy, L)
+            elif pb == "derivative":
+                self.bpz = _Derivative(make_basis(b.family, npz, L, b.normalized))
+                self.bpy = _Derivative(make_basis(b.family, npy, L, b.normalized))
+            else:
+                self.bpz = _Torsion(npz, L)
+                self.bpy = _Torsion(npy, L)
 
     def fields(self, x, deriv=0):
         """(u_y, u_z, ψ_x, ψ_y, ψ_z) maps: arrays of shape x.shape + (5, n) such that
@@ -125,8 +173,8 @@ class _FlexData:
         if b.modes_torsion:
             F[..., 2, sl["px"]] = self.bt.eval(x, deriv)
         if b.timoshenko:
-            F[..., 3, sl["py"]] = -self.bpy.eval(x, deriv + 1)
-            F[..., 4, sl["pz"]] = self.bpz.eval(x, deriv + 1)
+            F[..., 3, sl["py"]] = -self.bpy.eval(x, deriv)
+            F[..., 4, sl["pz"]] = self.bpz.eval(x, deriv)
         else:
             F[..., 3, sl["uz"]] = -self.bz.eval(x, deriv + 1)
             F[..., 4, sl["uy"]] = self.by.eval(x, deriv + 1)
@@ -277,6 +325,15 @@ class ChainModel:
             else:
                 L0, R0, Pe = _rigid_points(b)
             self._pts.append((L0, R0, Pe))
+        self._prow, start = [], 0
+        self._rigidS = {}
+        for i, (L0, R0, Pe) in enumerate(self._pts):
+            P = len(L0)
+            self._prow.append(slice(3 * start, 3 * (start + P)))
+            start += P
+            if i not in self.flex:
+                self._rigidS[i] = np.array([-_skew(r) for r in R0]).reshape(P, 3, 3)
+        self._nvp3 = 3 * start
         self._Kv = K                                   # acts on the elastic part of v-indexing
         self._elastic_v = np.zeros(nv, bool)
         for s in self.ev.values():
@@ -286,6 +343,15 @@ class ChainModel:
         for i, fd in self.flex.items():
             Ft = fd.fields(np.array(fd.body.length))   # (5, n)
             self._tip[i] = Ft
+        self._hinfo = []
+        self._offsets = []
+        for k, hg in enumerate(ch.hinges):
+            tipsteps = None
+            if k in self.flex:
+                Ft = self._tip[k]
+                tipsteps = [(ax, Ft[row]) for ax, row in ((2, 4), (1, 3), (0, 2)) if np.any(Ft[row])]
+            self._hinfo.append((hg, parse_sequence(hg.axes), hg.velocities == "quasi", tipsteps))
+            self._offsets.append(np.asarray(hg.offset, float))
         # --- locked velocities ----------------------------------------------------------
         idx = []
         for l in locked:
@@ -330,8 +396,12 @@ class ChainModel:
     def frames(self, q, v=None):
         """Per body: dict with O (inertial origin), R (body -> inertial), JO, JW (3 × nv
         inertial velocity / angular velocity Jacobians) and, with v, W (angular velocity),
-        aO, alpha (velocity-product accelerations, inertial)."""
-        ch = self.chain
+        aO, alpha (velocity-product accelerations, inertial).
+
+        Recursion of paper 3, Eqs. 3, 7, 10, 13: O_i = O_{i−1} + R_{i−1} s_{i−1} (s the hinge
+        offset or the deformed tip [ℓ, u_y(ℓ), u_z(ℓ)]); R_i = R_{i−1} R_tip(ψ(ℓ)) R_hinge(θ_i);
+        each elementary rotation adds its rate times its (inertial) axis n to the angular
+        velocity, and rate · (W_before × n) to the velocity-product angular acceleration."""
         nv = self.nv
         q = np.asarray(q, float)
         R = self.base_rotation(q)
@@ -340,73 +410,66 @@ class ChainModel:
         JO[:, 0:3] = R
         JW[:, 3:6] = R
         fr = dict(O=q[0:3].copy(), R=R, JO=JO, JW=JW)
-        if v is not None:
+        withv = v is not None
+        if withv:
             V, w = v[0:3], v[3:6]
             fr["W"] = R @ w
-            fr["aO"] = R @ _cross(w, V)
+            fr["aO"] = R @ _c3(w, V)
             fr["alpha"] = np.zeros(3)
         out = [fr]
-        for k, hg in enumerate(ch.hinges):
-            p = k
-            P = out[p]
+        for k, (hg, hax, quasi, tipsteps) in enumerate(self._hinfo):
+            P = out[k]
             Rp = P["R"]
-            steps = []                                  # (axis, angle, cols, coeffs)
-            if p in self.flex:
-                qe = q[self.eq[p]]
-                Ft = self._tip[p]
-                s = np.array([self.chain.bodies[p].length, Ft[0] @ qe, Ft[1] @ qe])
-                Sx = np.zeros((3, nv))
-                Sx[1, self.ev[p]] = Ft[0]
-                Sx[2, self.ev[p]] = Ft[1]
-                for axis, row in ((2, Ft[4]), (1, Ft[3]), (0, Ft[2])):
-                    if np.any(row):
-                        steps.append((axis, float(row @ qe), self.ev[p], row))
+            if tipsteps is not None:
+                ev = self.ev[k]
+                qe = q[self.eq[k]]
+                Ft2 = self._tip[k][0:2]
+                s = np.array((self.chain.bodies[k].length, *(Ft2 @ qe)))
             else:
-                s = np.asarray(hg.offset, float)
-                Sx = None
+                s = self._offsets[k]
             Rs = Rp @ s
-            O = P["O"] + Rs
             JOc = P["JO"] - _skew_cols(Rs, P["JW"])
-            if Sx is not None:
-                JOc = JOc + Rp @ Sx
+            if tipsteps is not None:
+                JOc[:, ev] += Rp[:, 1:3] @ Ft2
             JWc = P["JW"].copy()
-            fr = dict(O=O, JO=JOc)
-            if v is not None:
+            fr = dict(O=P["O"] + Rs, JO=JOc)
+            if withv:
                 Wp = P["W"]
-                aO = P["aO"] + _cross(P["alpha"], Rs) + _cross(Wp, _cross(Wp, Rs))
-                if Sx is not None:
-                    aO = aO + 2.0 * _cross(Wp, Rp @ (Sx @ v))
+                aO = P["aO"] + _c3(P["alpha"], Rs) + _c3(Wp, _c3(Wp, Rs))
+                if tipsteps is not None:
+                    aO = aO + 2.0 * _c3(Wp, Rp[:, 1:3] @ (Ft2 @ v[ev]))
                 W = Wp.copy()
                 alpha = P["alpha"].copy()
             Rc = Rp
+            steps = []
+            if tipsteps is not None:
+                steps = [(ax, float(row @ qe), ev, row) for ax, row in tipsteps]
             th = q[self.hq[k]]
-            quasi = hg.velocities == "quasi"
-            hax = parse_sequence(hg.axes)
             if not quasi:
-                cols = self.hv[k]
-                for j, ax in enumerate(hax):
-                    row = np.zeros(hg.dof)
-                    row[j] = 1.0
-                    steps.append((ax, float(th[j]), cols, row))
+                hv0 = self.hv[k].start
+                steps += [(ax, float(th[j]), hv0 + j, None) for j, ax in enumerate(hax)]
             for ax, ang, cols, coeffs in steps:
-                n = Rc[:, ax].copy()
-                JWc[:, cols] += np.outer(n, coeffs)
-                if v is not None:
-                    rate = float(coeffs @ v[cols])
-                    if rate:
-                        alpha += rate * _cross(W, n)
-                        W += rate * n
+                n = Rc[:, ax]
+                if coeffs is None:                       # a hinge rate: one column
+                    JWc[:, cols] += n
+                    rate = float(v[cols]) if withv else 0.0
+                else:
+                    JWc[:, cols] += n[:, None] * coeffs
+                    rate = float(coeffs @ v[cols]) if withv else 0.0
+                if rate:
+                    alpha += rate * _c3(W, n)
+                    W += rate * n
                 Rc = Rc @ rot(ax, ang)
             if quasi:
                 Rc = Rc @ euler_matrix(hax, th)
                 JWc[:, self.hv[k]] += Rc
-                if v is not None:
+                if withv:
                     Wq = Rc @ v[self.hv[k]]
-                    alpha += _cross(W, Wq)
+                    alpha += _c3(W, Wq)
                     W += Wq
             fr["R"] = Rc
             fr["JW"] = JWc
-            if v is not None:
+            if withv:
                 fr.update(W=W, aO=aO, alpha=alpha)
             out.append(fr)
         return out
@@ -415,52 +478,59 @@ class ChainModel:
     # virtual points: M and h
     # ------------------------------------------------------------------------------------
     def _virtual(self, q, v=None, frames=None):
-        """C (3P × nv) and γ (3P) of all virtual points (γ = 0 without v)."""
+        """B = [C | γ] of all virtual points, shape (3P, nv + 1): C_c (3 × nv, body-axes
+        velocity Jacobian) and γ_c (velocity-product acceleration, zero without v)."""
         q = np.asarray(q, float)
         if frames is None:
             frames = self.frames(q, v)
-        Cs, gs = [], []
+        nv = self.nv
+        B = np.empty((self._nvp3, nv + 1))
         for i, fr in enumerate(frames):
             L0, R0, Pe = self._pts[i]
+            rows = self._prow[i]
+            P = len(L0)
             R = fr["R"]
             VJ = R.T @ fr["JO"]
             WJ = R.T @ fr["JW"]
-            if i in self.flex:
-                qe = q[self.eq[i]]
-                rho = R0 + Pe @ qe
+            flex = i in self.flex
+            if flex:
+                rho = R0 + Pe @ q[self.eq[i]]
+                S = np.zeros((P, 9))
+                S[:, _SKEW_IDX] = rho[:, _SKEW_SRC] * _SKEW_SGN       # −ρ̃ (Ω × ρ = −ρ̃ Ω)
+                S = S.reshape(P, 3, 3)
             else:
                 rho = R0
-            P = len(L0)
-            C = L0[:, None, None] * VJ[None]
-            # Ω × ρ, Ω = WJ v
-            C[:, 0, :] += WJ[1][None] * rho[:, 2, None] - WJ[2][None] * rho[:, 1, None]
-            C[:, 1, :] += WJ[2][None] * rho[:, 0, None] - WJ[0][None] * rho[:, 2, None]
-            C[:, 2, :] += WJ[0][None] * rho[:, 1, None] - WJ[1][None] * rho[:, 0, None]
-            if i in self.flex:
+                S = self._rigidS[i]
+            C = B[rows, :nv].reshape(P, 3, nv)
+            np.matmul(S, WJ, out=C)
+            C += L0[:, None, None] * VJ[None]
+            if flex:
                 C[:, :, self.ev[i]] += Pe
-            Cs.append(C.reshape(3 * P, self.nv))
-            if v is not None:
-                Om = R.T @ fr["W"]
-                ab = R.T @ fr["aO"]
-                al = R.T @ fr["alpha"]
-                g = L0[:, None] * ab[None] + _cross(al[None], rho) \
-                    + _cross(Om[None], _cross(Om[None], rho))
-                if i in self.flex:
-                    rd = Pe @ v[self.ev[i]]
-                    g += 2.0 * _cross(Om[None], rd)
-                gs.append(g.reshape(-1))
-            else:
-                gs.append(np.zeros(3 * P))
-        return np.vstack(Cs), np.concatenate(gs)
+            if v is None:
+                B[rows, nv] = 0.0
+                continue
+            Om = R.T @ fr["W"]
+            ab = R.T @ fr["aO"]
+            al = R.T @ fr["alpha"]
+            Ot = _skew(Om)
+            A = _skew(al) + Ot @ Ot
+            g = L0[:, None] * ab[None] + rho @ A.T
+            if flex:
+                g += (Pe @ v[self.ev[i]]) @ (2.0 * Ot.T)
+            B[rows, nv] = g.reshape(-1)
+        return B
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Σ_c C_cᵀ C_c (nv × nv, in the quasi-velocities v)."""
-        C, _ = self._virtual(q)
+        C = self._virtual(q)[:, :self.nv]
         return C.T @ C
 
     def mass_and_h(self, q, v, frames=None):
-        C, g = self._virtual(q, v, frames)
-        return C.T @ C, C.T @ g
+        """M(q) and h(q, v) = Σ_c C_cᵀ γ_c from one assembly."""
+        B = self._virtual(q, v, frames)
+        nv = self.nv
+        Mh = B[:, :nv].T @ B
+        return Mh[:, :nv], Mh[:, nv]
 
     def h(self, q, v) -> np.ndarray:
         return self.mass_and_h(q, v)[1]
@@ -502,15 +572,30 @@ class ChainModel:
             qd[self.eq[i]] = v[self.ev[i]]
         return qd
 
+    @staticmethod
+    def euler_margin(axes, th) -> float:
+        """det D(θ) signed so that it is positive inside the Euler chart (θ2 ∈ (−π/2, π/2) for
+        a Tait–Bryan sequence such as "zyx", θ2 ∈ (0, π) for a proper one such as "zxz") and
+        zero on its boundary, where D (Eq. 40) is singular. Usable as a solve_ivp event."""
+        sign0 = np.sign(np.linalg.det(euler_D(axes, (0.0, 0.5, 0.0))))
+        return float(np.linalg.det(euler_D(axes, th)) * sign0)
+
+    def base_euler_margin(self, t, x) -> float:
+        """:meth:`euler_margin` of the base angles in state x (an event function)."""
+        if self.na != 3:
+            return 1.0
+        return self.euler_margin(self.base_axes, x[3:6])
+
     def _solve_D(self, axes, th, w, where, t):
         D = euler_D(axes, th)
-        det = float(np.linalg.det(D))
-        if abs(det) < self.chain.singular_tol:
+        margin = self.euler_margin(axes, th)
+        if margin < self.chain.singular_tol:
             seq = "".join("xyz"[a] for a in axes)
             raise SingularConfiguration(
                 f"{where}: Euler-type angles ({seq}) = {np.array2string(np.asarray(th), precision=6)} rad "
-                f"reach a singularity of D (theta_dot = D^-1 omega, paper 3 Eq. 76b): |det D| = {det:.3g} "
-                f"< singular_tol = {self.chain.singular_tol:g}; use attitude='quaternion'", t)
+                f"reached the singularity of D (theta_dot = D^-1 omega, paper 3 Eq. 76b): signed det D = "
+                f"{margin:.3g} < singular_tol = {self.chain.singular_tol:g} (the second angle left the "
+                f"chart); use attitude='quaternion'", t)
         return np.linalg.solve(D, w)
 
     # ------------------------------------------------------------------------------------
@@ -637,7 +722,7 @@ class ChainModel:
         frames = self.frames(q)
         p = np.zeros(3)
         H = np.zeros(3)
-        C, _ = self._virtual(q, None, frames)
+        C = self._virtual(q, None, frames)[:, :self.nv]
         wv = (C @ v).reshape(-1, 3)
         start = 0
         for i, fr in enumerate(frames):
@@ -729,6 +814,23 @@ class ChainModel:
         return f"flexrobot3d/{__version__} chain={ch.name} attitude={ch.attitude} nq={self.nq} nv={self.nv} params={digest}"
 
 
+#: −ρ̃ entries (flattened 3×3 index, source component, sign): −ρ̃ = [[0, ρz, −ρy], [−ρz, 0, ρx], [ρy, −ρx, 0]]
+_SKEW_IDX = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_SRC = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+
+
+def _skew(a):
+    return np.array(((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0)))
+
+
+def _c3(a, b):
+    """a × b for two 3-vectors."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
 def _cross(a, b):
     """a × b for 3-vectors, or row-wise for (…, 3) arrays (faster than np.cross)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
@@ -742,4 +844,4 @@ def _cross(a, b):
 
 def _skew_cols(r, J):
     """r × J (column-wise cross product) for r (3,) and J (3, n)."""
-    return np.array((r[1] * J[2] - r[2] * J[1], r[2] * J[0] - r[0] * J[2], r[0] * J[1] - r[1] * J[0]))
+    return _skew(r) @ J

@@ -26,6 +26,7 @@ THEORIES = ("euler-bernoulli", "timoshenko")
 ATTITUDES = ("euler", "quaternion")
 FORCE_FRAMES = ("body", "inertial")
 HINGE_VELOCITIES = ("rates", "quasi")
+PSI_BASES = ("auto", "legendre", "derivative", "rod")
 
 
 def _finite(where, name, v, positive=False, nonneg=False):
@@ -99,7 +100,18 @@ class FlexibleBody3D:
                                  Euler–Bernoulli only: include the cross-sections' rotatory
                                  inertia (Rayleigh beam). Default: False for Euler–Bernoulli,
                                  always True for Timoshenko.
-    family, normalized           u_y, u_z shape functions (:mod:`flexrobot.robot.shapes`)
+    family, normalized           u_y, u_z shape functions: a beam family of
+                                 :mod:`flexrobot.robot.shapes`, or ``"rod"``:
+                                 sin((2k − 1)πx/2ℓ), which leave u'(0) free, as the root shear
+                                 of a Timoshenko bar needs (beam functions force u'(0) = 0 and
+                                 converge slowly for a stocky bar)
+    psi_basis : "auto" | "legendre" | "derivative" | "rod"
+                                 Timoshenko ψ_y, ψ_z functions: integrated Legendre
+                                 polynomials, the derivatives of the u functions, or rod
+                                 functions sin((2k − 1)πx/2ℓ). "auto": "legendre" with the
+                                 "legendre" family, else "derivative". ψ must be able to equal
+                                 u' (the Euler–Bernoulli limit), or the bar locks in shear:
+                                 do not pair "rod" with beam functions.
     """
 
     name: str
@@ -121,16 +133,19 @@ class FlexibleBody3D:
     rotatory_inertia: bool | None = None
     family: str = "clamped-free"
     normalized: bool = False
+    psi_basis: str = "auto"
 
     def __post_init__(self):
         w = f"FlexibleBody3D({self.name!r})"
+        if self.psi_basis not in PSI_BASES:
+            raise InvalidParameter("psi_basis", self.psi_basis, f"choose from {PSI_BASES}", w)
         _finite(w, "length", self.length, positive=True)
         _finite(w, "mass_per_length", self.mass_per_length, positive=True)
         for n in ("EI_y", "EI_z", "GJ", "kGA_y", "kGA_z", "rho_Iy", "rho_Iz"):
             _finite(w, n, getattr(self, n), nonneg=True)
         if self.theory not in THEORIES:
             raise InvalidParameter("theory", self.theory, f"choose from {THEORIES}", w)
-        if self.family not in FAMILIES:
+        if self.family not in FAMILIES + ("legendre",):
             raise InvalidParameter("family", self.family, f"choose from {FAMILIES}", w)
         for n in ("modes_y", "modes_z", "modes_torsion", "modes_psi_y", "modes_psi_z"):
             v = getattr(self, n)

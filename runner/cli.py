@@ -33,11 +33,13 @@ BENCH_TARGETS = {
     "plant": "flexrobot.plant.bench:main",
     "runner": "flexrobot.runner.bench:main",
     "docking": "flexrobot.controllers.docking_bench:main",
+    "maneuver": "flexrobot.controllers.maneuver_bench:main",
 }
 
 #: ``flexrobot report SCENE [args]`` -> "module:function(argv) -> int"
 REPORT_TARGETS: dict[str, str] = {
     "docking": "flexrobot.controllers.docking_report:main",
+    "maneuver": "flexrobot.controllers.maneuver_report:main",
 }
 
 

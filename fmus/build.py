@@ -555,3 +555,4 @@ add_fmu("tracker_chen1993", "flexrobot.controllers.tracker_fmu:TrackerFmu", pres
 add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.vibration_fmu:VibrationFmu",
         preset="chen1993", modes=5, family="interleaved",
         description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")
+add_fmu("plant3d_chen1993_n3", "flexrobot.plant.plant3d_fmu:Plant3dFmu", preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", description="3-D chen1993 chain in quasi-coordinates (paper 3): 3 functions per bending field, Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")

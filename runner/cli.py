@@ -31,6 +31,7 @@ COMMAND_MODULES = [
 #: ``flexrobot bench TARGET [args]`` -> "module:function(argv) -> int"
 BENCH_TARGETS = {
     "plant": "flexrobot.plant.bench:main",
+    "plant3d": "flexrobot.plant.bench3d:main",
     "runner": "flexrobot.runner.bench:main",
     "docking": "flexrobot.controllers.docking_bench:main",
     "maneuver": "flexrobot.controllers.maneuver_bench:main",

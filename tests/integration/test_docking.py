@@ -45,9 +45,9 @@ def test_target_outside_workspace_is_a_timed_error():
         run_scene("docking-case1", stop=0.3, params={"tracker.x_max": 0.5})
     assert info.value.component == "tracker"
     assert math.isclose(info.value.t, 0.16, abs_tol=1e-9)
-    assert "fmi2Discard" in str(info.value)
-    # the message itself (logged with status fmi2Error; the runner currently shows only the
-    # status for error-status log messages of these FMUs, see the report) from the adapter:
+    assert "fmi2Discard" in str(info.value)                  # pythonfmu 0.7 cannot return fmi2Error
+    assert "t = 0.16 s" in str(info.value) and "outside the workspace" in str(info.value)
+    # the adapter logs it with status fmi2Error
     msg = _adapter_failure({"x_max": 0.5}, 0.16, yt=eq71(0.16)[0])
     assert "t = 0.16 s" in msg and "outside the workspace" in msg
 
@@ -63,6 +63,7 @@ def test_original_law_singularity_is_a_timed_error():
     with pytest.raises(StepFailed) as info:
         run_scene("docking-case1", stop=0.01, params=params)
     assert info.value.component == "tracker" and info.value.t == 0.0
+    assert "zᵀJw" in str(info.value) and "t = 0 s" in str(info.value)
     msg = _adapter_failure({"law": "original", "w": "constant", "w_const": np.array([z[1], -z[0], 0, 0, 0, 0])},
                            0.0, qr=flex.q0[:6], qu=qu, yt=y, ydt=yd)
     assert "t = 0 s" in msg and "zᵀJw" in msg and "vanishes" in msg

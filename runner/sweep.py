@@ -218,6 +218,23 @@ class RunSpec:
         return s
 
 
+_RESOLVED: dict[tuple[str, str], object] = {}
+
+
+def _cached_resolver(source: str, root):
+    """The runner's default resolver, memoized per process: a sweep loads the same scene many
+    times, and each lookup checks the FMU build for staleness (about a second)."""
+    from flexrobot.runner.structure import default_resolver
+
+    key = (source, str(root))
+    if key not in _RESOLVED:
+        path = default_resolver(source, root)
+        if path is None:
+            return None
+        _RESOLVED[key] = path
+    return _RESOLVED[key]
+
+
 def prepare(spec: RunSpec):
     """Load and validate the structure of one point; returns ``(structure, algorithm)``.
 
@@ -231,7 +248,7 @@ def prepare(spec: RunSpec):
     stop = float(s["@stop"]) if "@stop" in s else None
     algorithm = s.get("@algorithm", "gauss-seidel")
     with open_scene(spec.scene) as ref:
-        structure = load_scene(ref, params=params, step=step, stop=stop)
+        structure = load_scene(ref, params=params, step=step, stop=stop, resolver=_cached_resolver)
     periods = {k[: -len(".@period")]: float(v) for k, v in s.items() if k.endswith(".@period")}
     if periods:
         problems = []

@@ -181,7 +181,13 @@ _M_METRICS = ("ee_error_max_m", "ee_error_final_m", "force_peak_N", "torque_peak
 _D_METRICS = ("settle_time_s.x", "settle_time_s.y", "settle_time_s.theta", "peak_tip_deflection_m",
               "applied_force_peak_N", "applied_force_rms_N", "applied_torque_peak_Nm", "applied_torque_rms_Nm",
               "elastic_energy_peak_J", "stable")
-_FAST_PLANT = {"plant.rtol": "1e-6", "plant.atol": "1e-8"}
+#: maneuver studies: fixed-step RK4 at <= 0.5 ms sub-steps (h * omega_max ~ 0.13 for the fifth
+#: elastic mode, ~250 rad/s). On the no-delay baseline it matches the scene's DOP853 (rtol 1e-8)
+#: to 3e-10 m in the end-effector error, at a cost bounded even when the loop diverges (an
+#: adaptive solver grinds for minutes before it fails).
+_FAST_PLANT = {"plant.method": "RK4", "plant.max_step": "0.0005"}
+#: docking: the scene's own plant settings (RK4, 0.25 ms); 2 s of the 5 s run (settling < 1 s)
+_DOCKING_FIXED = {"@stop": "2.0"}
 
 for _hold in ("rate", "sample"):
     add(Study(
@@ -201,6 +207,6 @@ add(Study(
 add(Study(
     "docking", "docking-case2-actuators",
     grid=("study.T=0.001,0.002,0.005", "actuator.tau=0,0.005,0.01,0.02", "study.law=modified,original"),
-    fixed=dict(_FAST_PLANT), metrics=_D_METRICS,
+    fixed=dict(_DOCKING_FIXED), metrics=_D_METRICS,
     expand="flexrobot.runner.sweep_studies:expand_docking",
     description="paper 2 docking Case 2, T x tau, modified and original tracker"))

@@ -30,7 +30,8 @@ Outputs (in ``--out``, default ``results/sweeps/<scene>/``)
   (failed points too, unless ``--retry-failed``). A record belongs to a *context* (scene, fixed
   ``--set`` values, study): points of another context are never reused.
 - ``sweep.csv`` -- one row per point in grid order: the grid values, ``status`` (``ok`` /
-  ``failed``), ``error`` (message), ``wall_s``, then the metrics (the scene's metrics hook,
+  ``failed``), ``error`` (message), ``t_fail_s`` (simulated time at which a failed run
+  stopped, from the component's message), ``wall_s``, then the metrics (the scene's metrics hook,
   :attr:`flexrobot.runner.Result.metrics`, filtered by ``--metric`` if given). Floats are
   written with ``repr`` (round-trip exact), so two engines give the same file bit for bit
   apart from ``wall_s``.
@@ -58,6 +59,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 import time as _time
 from pathlib import Path
@@ -334,6 +336,17 @@ def read_journal(path: Path, context: str) -> dict[str, dict]:
     return done
 
 
+_T_FAIL = re.compile(r"failed at t = ([-+0-9.eE]+) s")
+
+
+def t_fail(rec: Mapping) -> float | None:
+    """Time at which a failed point's run stopped (from the StepFailed message), s."""
+    if rec.get("status") == "ok":
+        return None
+    m = _T_FAIL.search(rec.get("error") or "")
+    return float(m.group(1)) if m else None
+
+
 def _fmt(v) -> str:
     if v is None:
         return ""
@@ -350,12 +363,12 @@ def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence
     names = list(metrics) if metrics else sorted({k for r in records for k in r.get("metrics", {})})
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow([*grid.keys, "status", "error", "wall_s", *names])
+    w.writerow([*grid.keys, "status", "error", "t_fail_s", "wall_s", *names])
     for p in points(grid):
         r = by_key.get(_key(p))
         if r is None:
             continue
-        w.writerow([*p.values(), r["status"], r["error"], _fmt(r["wall_s"]),
+        w.writerow([*p.values(), r["status"], r["error"], _fmt(t_fail(r)), _fmt(r["wall_s"]),
                     *(_fmt(r["metrics"].get(n)) for n in names)])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
@@ -575,7 +588,10 @@ def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequ
             ax.set_title(n, fontsize=9)
             fig.colorbar(im, ax=ax)
             for (i, j), z in np.ndenumerate(Z):
-                txt = "fail" if not math.isfinite(z) else f"{z:.3g}"
+                r = by_key.get(_key({ky: vy[i], kx: vx[j], **fixed}))
+                tf = t_fail(r) if r is not None else None
+                txt = (f"{z:.3g}" if math.isfinite(z) else
+                       f"fail\n{tf:.3g} s" if tf is not None else "fail")
                 ax.text(j, i, txt, ha="center", va="center", fontsize=6,
                         color="red" if not math.isfinite(z) else "white")
             if finite.size == 0:

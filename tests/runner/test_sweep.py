@@ -123,6 +123,7 @@ def test_failing_point_is_recorded_and_the_sweep_goes_on(failing_scene, tmp_path
     t = rows(res.csv)
     assert [r["status"] for r in t] == ["failed", "ok"]
     assert "StepFailed" in t[0]["error"] and "'f'" in t[0]["error"]
+    assert float(t[0]["t_fail_s"]) == pytest.approx(0.3) and t[1]["t_fail_s"] == ""
     assert res.failed == 1
     # failed points are skipped on resume unless --retry-failed
     assert sw.sweep(str(failing_scene), grid, out=tmp_path / "o", workers=1).ran == 0
@@ -135,7 +136,7 @@ def test_cli_json_summary(loop_scene, tmp_path, capsys):
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
     assert s["points"] == 2 and s["failed"] == 0
-    assert list(rows(s["csv"])[0]) == ["gain.k", "status", "error", "wall_s", "integ.x:final"]
+    assert list(rows(s["csv"])[0]) == ["gain.k", "status", "error", "t_fail_s", "wall_s", "integ.x:final"]
 
 
 def _strip_wall(path):

@@ -580,7 +580,11 @@ def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequ
         for ax, n in zip(axes.flat, names):
             Z = np.array([[value({ky: y, kx: x, **fixed}, n) for x in vx] for y in vy])
             finite = Z[np.isfinite(Z)]
-            im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis")
+            norm = None
+            if finite.size and finite.min() > 0 and finite.max() > 100 * finite.min():
+                from matplotlib.colors import LogNorm
+                norm = LogNorm(vmin=finite.min(), vmax=finite.max())  # errors span decades
+            im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis", norm=norm)
             ax.set_xticks(range(len(vx)), vx, fontsize=7, rotation=45)
             ax.set_yticks(range(len(vy)), vy, fontsize=7)
             ax.set_xlabel(kx, fontsize=8)

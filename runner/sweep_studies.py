@@ -169,7 +169,8 @@ def expand_docking(s: dict) -> dict:
     if law not in LAWS:
         raise FlexrobotError(f"study.law = {law!r}: expected one of {sorted(LAWS)}")
     s["tracker.law"] = LAWS[law]
-    h = base_step_T(T, DOCKING_BASE_STEP)
+    base = s.pop("study.base", "fine")  # fine: base step <= 0.5 ms; T: base step = T
+    h = T if base == "T" else base_step_T(T, DOCKING_BASE_STEP)
     s.update({"@step": repr(h), "tracker.T": repr(T), "tracker.@period": repr(T), "vibration.T": repr(T),
               "vibration.@period": repr(T), "target.T": repr(h)})
     return s
@@ -204,9 +205,33 @@ add(Study(
     expand="flexrobot.runner.sweep_studies:expand_maneuver",
     description="paper 1 maneuver, T x alpha without actuator and without the decimation delay "
                 "(base step = T: the variant reduces to the plain scene)"))
+for _hold in ("rate", "sample"):
+    add(Study(
+        f"maneuver-coarse-{_hold}", "maneuver-actuators",
+        grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "actuator.tau=0,0.01,0.02,0.05,0.1",
+              "study.alpha_ref=0.1,1"),
+        fixed={"study.hold": _hold, "study.base": "T", "actuator.check_step": "false", **_FAST_PLANT},
+        metrics=_M_METRICS, expand="flexrobot.runner.sweep_studies:expand_maneuver",
+        description="paper 1 maneuver, T x tau x alpha with NO computational delay: base step = T, the lag "
+                    "stepped at the controller's rate (exact for the held command; the plant sees its value "
+                    "at the end of each step), i.e. below the tau/10 rule"))
+add(Study(
+    "maneuver-nodelay-sample", "maneuver-actuators",
+    grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "study.alpha_ref=0.1,1"),
+    fixed={"study.hold": "sample", "study.base": "T", "actuator.tau": "0", **_FAST_PLANT}, metrics=_M_METRICS,
+    expand="flexrobot.runner.sweep_studies:expand_maneuver",
+    description="paper 1 maneuver, T x alpha (alpha per sample held), no actuator, no decimation delay"))
 add(Study(
     "docking", "docking-case2-actuators",
     grid=("study.T=0.001,0.002,0.005", "actuator.tau=0,0.005,0.01,0.02", "study.law=modified,original"),
     fixed=dict(_DOCKING_FIXED), metrics=_D_METRICS,
     expand="flexrobot.runner.sweep_studies:expand_docking",
     description="paper 2 docking Case 2, T x tau, modified and original tracker"))
+add(Study(
+    "docking-coarse", "docking-case2-actuators",
+    grid=("study.T=0.001,0.002,0.005", "actuator.tau=0,0.002,0.005,0.01,0.02",
+          "study.law=modified,original"),
+    fixed={"study.base": "T", "actuator.check_step": "false", **_DOCKING_FIXED}, metrics=_D_METRICS,
+    expand="flexrobot.runner.sweep_studies:expand_docking",
+    description="paper 2 docking Case 2, T x tau, both trackers, NO computational delay (base step = T; "
+                "the tau/10 rule holds only where tau >= 10 T)"))

@@ -9,15 +9,16 @@ off or on (2 functions) — the command reports
 2. for a 4 s free run (zero input) from the benchmark state: wall time and the largest
    end-effector position error against a tight reference, for a few integrators. Stiffness
    grows with the model: torsion adds ~500 rad/s, Timoshenko shear ~10⁵ rad/s, so the explicit
-   DOP853 is shown where it is affordable and Radau/BDF (finite-difference Jacobian) where it
-   is not (``skipped`` rows say why);
+   DOP853 is shown where it is affordable and Radau/BDF (with the model's approximate
+   Jacobian [[0, B], [−M⁻¹K, 0]]) where it is not (``skipped`` rows say why);
 3. the planar-equivalent configuration (planar hinges, Euler–Bernoulli, torsion off, no
    out-of-plane functions) against the planar plant :class:`flexrobot.robot.model.RobotModel`
    with the same functions: RHS cost ratio and 4 s run cost ratio, with the largest
    end-effector difference between the two (they are the same physics).
 
 Benchmark state: the preset's initial configuration (paper 2, Eq. 72) at rest with every
-elastic coordinate 1e-3. Reference: DOP853 at rtol 1e-12 (Euler–Bernoulli, torsion off and on)
+elastic coordinate 1e-3 (Timoshenko: u coordinates 1e-3, ψ statically condensed from them, so
+that the shear modes start at rest). Reference: DOP853 at rtol 1e-12 (Euler–Bernoulli, torsion off and on)
 or Radau at rtol 1e-10 (Timoshenko). Nothing here asserts timings; it is a command, not a test.
 """
 
@@ -42,8 +43,7 @@ def _median_us(fn, number=50, repeat=5):
 
 
 def _variants(quick):
-    v = [("euler-bernoulli", 0), ("euler-bernoulli", 2), ("timoshenko", 0), ("timoshenko", 2)]
-    return v[:3] if quick else v
+    return [("euler-bernoulli", 0), ("euler-bernoulli", 2), ("timoshenko", 0), ("timoshenko", 2)]
 
 
 def _chain_model(theory, torsion, hinges="spatial", modes_z=None):
@@ -79,8 +79,17 @@ def _state(p, m):
         x[:7] = xp[:7]
         for k in range(3):
             x[m.hq[k].start] = xp[mp.hq[k].start]
-    for s in m.eq.values():
+    for i, s in m.eq.items():
         x[s] = ELASTIC0
+        fd = m.flex[i]
+        if fd.body.timoshenko:
+            # ψ statically condensed from u (no initial shear transient at ~1e5 rad/s)
+            K = fd.stiffness()
+            qe = x[s].copy()
+            ps = np.r_[np.arange(fd.sl["py"].start, fd.sl["py"].stop), np.arange(fd.sl["pz"].start, fd.sl["pz"].stop)]
+            us = np.setdiff1d(np.arange(fd.n), ps)
+            qe[ps] = -np.linalg.solve(K[np.ix_(ps, ps)], K[np.ix_(ps, us)] @ qe[us])
+            x[s] = qe
     return x
 
 
@@ -88,14 +97,15 @@ def _run(m, x0, duration, method, rtol, atol=1e-12):
     u = np.zeros(m.nu)
     ts = np.linspace(0.0, duration, 41)
     t0 = time.perf_counter()
+    kw = {"jac": lambda t, x: m.jacobian(t, x, u)} if method in ("Radau", "BDF") else {}
     sol = solve_ivp(lambda t, x: m.derivatives(t, x, u), (0.0, duration), x0, method=method, rtol=rtol, atol=atol,
-                    t_eval=ts)
+                    t_eval=ts, **kw)
     wall = time.perf_counter() - t0
     ee = np.array([m.end_effector(sol.y[:m.nq, k])[0] for k in range(sol.y.shape[1])])
     return wall, ee, sol.nfev, sol.success
 
 
-def bench(quick=False, duration=4.0):
+def bench(quick=False, duration=4.0, timoshenko_runs=False):
     rows = []
     for theory, torsion in _variants(quick):
         p, m = _chain_model(theory, torsion)
@@ -103,6 +113,12 @@ def bench(quick=False, duration=4.0):
         u = np.zeros(m.nu)
         rhs = _median_us(lambda: m.derivatives(0.0, x0, u))
         stiff = theory == "timoshenko"
+        if stiff and not timoshenko_runs:
+            rows.append(dict(theory=theory, torsion=torsion, nq=m.nq, nv=m.nv, rhs_us=round(rhs, 1), reference="-",
+                             runs=[dict(method="Radau/BDF", rtol=1e-6, skipped=(
+                                 "not run by default: with the chen1993 tube the shear modes are ~1e5 rad/s and "
+                                 "even Radau took > 5 min for 0.05 s here; pass --timoshenko-runs"))]))
+            continue
         ref_cfg = ("Radau", 1e-10) if stiff else ("DOP853", 1e-12)
         _, ref, _, _ = _run(m, x0, duration, *ref_cfg)
         configs = [("Radau", 1e-6), ("BDF", 1e-6)] if stiff else [("DOP853", 1e-6), ("DOP853", 1e-8), ("Radau", 1e-6)]
@@ -150,11 +166,13 @@ def bench(quick=False, duration=4.0):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="flexrobot bench plant3d", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
-    ap.add_argument("--quick", action="store_true", help="three variants, 1 s runs")
+    ap.add_argument("--quick", action="store_true", help="1 s runs")
     ap.add_argument("--duration", type=float, default=None, help="run length, s (default 4; --quick: 1)")
+    ap.add_argument("--timoshenko-runs", action="store_true", help="also time runs of the Timoshenko variants "
+                                                                   "(very stiff: slow)")
     a = ap.parse_args(argv)
     duration = a.duration if a.duration is not None else (1.0 if a.quick else 4.0)
-    res = bench(quick=a.quick, duration=duration)
+    res = bench(quick=a.quick, duration=duration, timoshenko_runs=a.timoshenko_runs)
     if a.json:
         print(json.dumps(res, indent=2))
         return 0

@@ -113,6 +113,7 @@ class Plant3dFmu(ContinuousSlave):
     DEFAULT_METHOD = "DOP853"
     DEFAULT_RTOL = 1e-8
     DEFAULT_ATOL = 1e-10
+    HAS_JACOBIAN = True          # the model's approximate stiff Jacobian, for Radau/BDF/LSODA
 
     @classmethod
     def resolve_constants(cls, constants):
@@ -188,6 +189,9 @@ class Plant3dFmu(ContinuousSlave):
 
     def _rhs(self, t, x, u):
         return self.model.derivatives(t, x, u)
+
+    def _jacobian(self, t, x, u):
+        return self.model.jacobian(t, x, u)
 
     def _publish(self, t, x, u):
         from ..robot3d.rotations import matrix_to_quat

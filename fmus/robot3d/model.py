@@ -701,6 +701,30 @@ class ChainModel:
     def x0(self):
         return np.concatenate([self.q0, self.v0])
 
+    def jacobian(self, t, x, u) -> np.ndarray:
+        """Approximate ∂ẋ/∂x for implicit integrators: the linear, stiff part
+        [[0, B(q)], [−M⁻¹ K, 0]] (elastic stiffness through the mass matrix; velocity-product,
+        geometric and input terms left out). Radau/BDF only use it in their Newton iteration,
+        so accuracy is still set by their error control; it removes the nx finite-difference
+        evaluations per Jacobian, which Timoshenko bars (shear modes ~1e5 rad/s) need often."""
+        x = np.asarray(x, float)
+        q = x[:self.nq]
+        nq, nv = self.nq, self.nv
+        J = np.zeros((self.nx, self.nx))
+        for j in range(nv):                              # B(q): q̇ is linear in v
+            e = np.zeros(nv)
+            e[j] = 1.0
+            J[:nq, nq + j] = self.qdot(q, e, t)
+        M = self.mass_matrix(q)
+        fr = self._free
+        Kq = np.zeros((nv, nq))
+        for i, s in self.ev.items():
+            Kq[s, self.eq[i]] = self._Kv[s, s]
+        A = np.zeros((nv, nq))
+        A[fr] = -np.linalg.solve(M[np.ix_(fr, fr)], Kq[fr])
+        J[nq:, :nq] = A
+        return J
+
     # ------------------------------------------------------------------------------------
     # diagnostics
     # ------------------------------------------------------------------------------------

@@ -348,3 +348,29 @@ def test_euler_singularity_gives_timed_error_and_quaternion_passes():
     assert sol.success
     R = mq.base_rotation(sol.y[:mq.nq, -1])
     assert np.max(np.abs(R - R0 @ rot(1, wy * 4.0))) < 1e-8
+
+
+def test_free_floating_timoshenko_chain_conserves_energy_and_momentum():
+    """The same tumbler with Timoshenko arms (ψ_y, ψ_z fields, rotatory inertia, torsion; soft
+    shear so the shear modes stay near 100 rad/s) over 0.5 s: the section-point terms of M and h
+    conserve energy and momentum too."""
+    import dataclasses
+
+    ch = _tumbler()
+    arms = tuple(dataclasses.replace(b, theory="timoshenko", family="legendre", modes_y=2, modes_z=1,
+                                     kGA_y=200.0, kGA_z=300.0) if isinstance(b, FlexibleBody3D) else b
+                 for b in ch.bodies)
+    m = ChainModel(dataclasses.replace(ch, bodies=arms))
+    q, v = _tumbler_state(m)
+    u = np.zeros(m.nu)
+    sol = solve_ivp(lambda t, x: m.derivatives(t, x, u), (0, 0.5), np.concatenate([q, v]), method="DOP853",
+                    rtol=1e-11, atol=1e-12, t_eval=[0.0, 0.25, 0.5])
+    assert sol.success
+    E0 = m.energy(q, v)
+    p0, H0 = m.momentum(q, v)
+    for k in range(sol.y.shape[1]):
+        qk, vk = sol.y[:m.nq, k], sol.y[m.nq:, k]
+        assert abs(m.energy(qk, vk) - E0) / E0 < 1e-8
+        p, H = m.momentum(qk, vk)
+        assert np.linalg.norm(p - p0) / np.linalg.norm(p0) < 1e-8
+        assert np.linalg.norm(H - H0) / np.linalg.norm(H0) < 1e-8

@@ -36,6 +36,15 @@ Parameters:
 Hidden state:
     the integrator's ``(t, [q, q̇], h_abs)`` (part of get/set FMU state).
 
+Default integrator (by measurement, ``flexrobot bench plant``): DOP853 at rtol 1e-8,
+atol 1e-10. At T = 0.01 s over the 4 s benchmark it has an end-effector error of ~1e-9 m
+(lim1992) / ~1e-10 m (chen1993) and runs faster than real time on an idle 2-core machine.
+DOP853 beats RK45 by ~2x in wall time at equal rtol with 100x smaller error; Radau/BDF
+cost 5-10x more (each Jacobian is ~60 finite-difference q̈ solves); LSODA is slower and
+less accurate; fixed-step RK4 needs ``max_step`` <= 5e-4 s to stay near 1e-6 m. The
+fastest configuration meeting 1e-6 m at T = 0.01 s is DOP853 at rtol 1e-6 (errors
+6e-8 / 9e-9 m, ~30% cheaper); the default keeps two more digits of margin for closed loops.
+
 Failures: a NaN/Inf input or parameter -> error (logged with status fmi2Error, the step is
 refused); a non-finite state, a singular mass matrix or a solver failure -> fmi2Discard. See
 :mod:`flexrobot.fmi` for how pythonfmu 0.7 reports these.

@@ -421,7 +421,13 @@ class RobotModel:
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         M, h = self.mass_and_h(q, qd)
-        rhs = self.input_matrix(q) @ F - h - self._K @ q
+        rhs = self._E @ F - h - self._K @ q
+        if self._body_forces:
+            # lim1992: Fx1, Fy1 act along the platform's body axes (paper 1, Eq. 23)
+            c, s = math.cos(q[2]), math.sin(q[2])
+            f1, f2 = float(F[0]), float(F[1])
+            rhs[0] += c * f1 - s * f2
+            rhs[1] += s * f1 + c * f2
         if Qext is not None:
             rhs = rhs + Qext
         _, x, info = lapack.dposv(M, rhs)

@@ -116,8 +116,9 @@ def bench(quick=False, duration=4.0, timoshenko_runs=False):
         if stiff and not timoshenko_runs:
             rows.append(dict(theory=theory, torsion=torsion, nq=m.nq, nv=m.nv, rhs_us=round(rhs, 1), reference="-",
                              runs=[dict(method="Radau/BDF", rtol=1e-6, skipped=(
-                                 "not run by default: with the chen1993 tube the shear modes are ~1e5 rad/s and "
-                                 "even Radau took > 5 min for 0.05 s here; pass --timoshenko-runs"))]))
+                                 "not run by default: with the chen1993 tube (shear modes ~1e5 rad/s) Radau at "
+                                 "rtol 1e-6 took 3713 steps (~5e-7 s each, 13 s wall) for 0.002 s here; pass "
+                                 "--timoshenko-runs"))]))
             continue
         ref_cfg = ("Radau", 1e-10) if stiff else ("DOP853", 1e-12)
         _, ref, _, _ = _run(m, x0, duration, *ref_cfg)

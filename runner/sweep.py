@@ -594,10 +594,11 @@ def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequ
             for (i, j), z in np.ndenumerate(Z):
                 r = by_key.get(_key({ky: vy[i], kx: vx[j], **fixed}))
                 tf = t_fail(r) if r is not None else None
-                txt = (f"{z:.3g}" if math.isfinite(z) else
+                ok = r is not None and r["status"] == "ok"
+                txt = (f"{z:.3g}" if math.isfinite(z) else "n/a" if ok else
                        f"fail\n{tf:.3g} s" if tf is not None else "fail")
                 ax.text(j, i, txt, ha="center", va="center", fontsize=6,
-                        color="red" if not math.isfinite(z) else "white")
+                        color="white" if math.isfinite(z) else "0.3" if ok else "red")
             if finite.size == 0:
                 ax.set_facecolor("0.8")
         for ax in list(axes.flat)[len(names):]:

@@ -226,18 +226,32 @@ class ManeuverLqrFmu(_CommandBase):
         self._apply(self.start_time, initial=True)
 
     def _apply(self, t, initial=False):
+        """F = F0 + F1o + G_k (x − x0) with F0 and the nominal x0 as *received* from the
+        generator (under Jacobi ordering they arrive one sample late, consistently with the
+        plant state: the controller then acts on delayed data, which is the effect studied),
+        and the gain G_k and feedforward F1o of this sample."""
         d = self.design
+        N = self.constants["model"]["n"]
         k = int(round(t / d.T))
         kn = min(k, d.k_f)
-        gap = np.max(np.abs(np.asarray(self.F0) - d.F0[kn]))
-        if not initial and gap > float(self.f0_tolerance) * max(1.0, np.max(np.abs(d.F0[kn]))):
-            raise InvalidParameter("F0", float(gap), f"the generator's zero-order forces differ from this LQR's "
-                                   f"design by {gap:.3g} at t = {t:.6g} s: give both the same maneuver parameters")
-        x = d.x0[kn] if initial else np.concatenate([self.q, self.qd])
+        if initial:
+            F0, x0 = d.F0[kn], d.x0[kn]
+        else:
+            F0 = np.asarray(self.F0, float)
+            # the generator's F0 must be this design's F0 at t_k or (one-sample delay) t_{k-1}
+            gaps = [np.max(np.abs(F0 - d.F0[min(j, d.k_f)])) for j in (k, max(k - 1, 0))]
+            tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(d.F0[kn]))))
+            if min(gaps) > tol:
+                raise InvalidParameter("F0", float(min(gaps)), f"the generator's zero-order forces differ from "
+                                       f"this LQR's design by {min(gaps):.3g} at t = {t:.6g} s: give both the same "
+                                       f"maneuver parameters")
+            x0 = np.zeros(2 * N)
+            x0[:N_RIGID] = self.q_nom
+            x0[N:N + N_RIGID] = self.qd_nom
+        x = x0 if initial else np.concatenate([self.q, self.qd])
         G = d.G[min(k, len(d.G) - 1)]
-        F1c = G @ (x - d.x0[kn])
+        F1c = G @ (x - x0)
         F1o = d.F1o[kn]
-        F0 = d.F0[kn] if initial else self.F0
         self._write(F0 + F1o + F1c, F1o, F1c)
 
     def _do_step(self, t, h):

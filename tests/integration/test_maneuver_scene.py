@@ -68,3 +68,13 @@ def test_bad_maneuver_input_is_a_clear_timed_error(capsys):
     assert main(["run", "maneuver", "--set", "generator.xe_f=30", "--set", "controller.xe_f=30",
                  "--stop", "0.02", "--quiet"]) == 2
     assert "unreachable at t = " in capsys.readouterr().err
+
+
+def test_jacobi_one_sample_delay_destabilizes_the_lqr():
+    """Under Jacobi ordering every connection carries one sample of delay: the controller sees
+    x(t_{k-1}) and the plant gets its command a sample late. The α = 0.1 LQR, designed without
+    delay, then diverges; the plant reports it with the time (not a generator/LQR mismatch)."""
+    from flexrobot.errors import StepFailed
+    with pytest.raises(StepFailed) as e:
+        run_scene("maneuver", algorithm="jacobi", stop=1.5)
+    assert e.value.component == "plant" and 0.1 < e.value.t < 1.5

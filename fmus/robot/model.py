@@ -44,7 +44,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .. import __version__
-from ..errors import IntegrationFailed, SingularConfiguration
+from ..errors import SingularConfiguration
 from .params import RobotParams
 from .shapes import make_basis, modal_integrals
 
@@ -650,9 +650,3 @@ class RobotModel:
         return (f"flexrobot/{__version__} preset={p.preset} family={p.family} normalized={p.normalized} "
                 f"modes={p.modes1},{p.modes2} actuators={p.actuators} params={digest}")
 
-
-def check_finite_state(x, t) -> None:
-    """Raise :class:`IntegrationFailed` if the state has a NaN or Inf."""
-    if not np.all(np.isfinite(x)):
-        bad = int(np.flatnonzero(~np.isfinite(x))[0])
-        raise IntegrationFailed(f"non-finite state component {bad}", t)

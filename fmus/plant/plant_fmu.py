@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SignatureMismatch
+from ..errors import IntegrationFailed, SignatureMismatch
 from ..fmi import Port, ports_from_names
 from .continuous import ContinuousSlave
 
@@ -131,6 +131,9 @@ class PlantFmu(ContinuousSlave):
             Port("qd0", "parameter", size=n, start=md["qd0"],
                  description=[f"initial rate of {names[i]} (units of q per s)" for i in range(n)]),
             *self.integrator_ports(),
+            Port("energy_bound", "parameter", start=1e6,
+                 description="divergence bound on the energy, J: a step ending above it is discarded "
+                             "(fmi2Discard with the time) instead of publishing a diverged state"),
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: preset, basis, mode counts, parameter hash and core "
                              "version (fixed; the runner refuses mismatched components)"),
@@ -163,6 +166,11 @@ class PlantFmu(ContinuousSlave):
 
     def _publish(self, t, x, u):
         out = self.model.outputs(t, x, u)
+        if not out["energy"] <= float(self.energy_bound):
+            # the integrator accepted the step, but the state has left any physical range (an
+            # explicit method beyond its stability limit, or a diverging closed loop)
+            raise IntegrationFailed(f"energy {out['energy']:.3g} J exceeds the divergence bound "
+                                    f"energy_bound = {float(self.energy_bound):.3g} J", t)
         self.q = np.array(out["q"], dtype=float)
         self.qd = np.array(out["qd"], dtype=float)
         self.qdd = np.array(out["qdd"], dtype=float)

@@ -234,7 +234,8 @@ def test_diverging_integration_is_a_discard(fmus, models):
                 s.step(k * 0.1, 0.1)
         assert exc.value.status == 2
         status, msg = s.log[-1]
-        assert status == 2 and "s:" in msg and ("non-finite" in msg or "failed" in msg)
+        assert status == 2 and "s:" in msg and ("non-finite" in msg or "failed" in msg
+                                                or "exceeds the divergence bound" in msg)
     finally:
         s.close()
 

@@ -89,16 +89,17 @@ def test_stiff_arms_fixed_step_rk4_goes_unstable_and_is_discarded(monkeypatch):
         pytest.fail("RK4 at T = 0.01 s with EI x 100 stayed stable for 10 s")
     t_fail = k * T
     msg = s.messages[-1]
-    assert f"t = {t_fail:.9g} s" in msg and "discarded" in msg and "non-finite" in msg
+    assert f"t = {t_fail:.9g} s" in msg and "discarded" in msg
+    assert "non-finite" in msg or "exceeds the divergence bound" in msg
     assert t_fail < 1.0
     # transactional: after the discard the state is that of t_fail, still finite
     assert s.stepper.t == pytest.approx(t_fail) and np.all(np.isfinite(s.stepper.x))
     del E0
 
 
-@pytest.mark.xfail(strict=True, reason="plant has no divergence guard: RK4 accepts finite garbage steps "
-                                        "(energy 1e14, 1e115 x E0) before the state overflows")
 def test_stiff_arms_rk4_never_returns_garbage(monkeypatch):
+    """The plant's energy bound (``energy_bound``, 1e6 J) discards the first step whose state has
+    left any physical range, so no garbage step is ever published."""
     s = plant(8, method="RK4", stiff=True, monkeypatch=monkeypatch)
     E0 = s.energy
     for k in range(1000):

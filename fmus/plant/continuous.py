@@ -31,7 +31,7 @@ from ..errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from ..fmi import STEP_REL_TOL, FlexrobotSlave, Port
 from .integrator import METHODS, Stepper
 
-__all__ = ["ContinuousSlave"]
+__all__ = ["ContinuousSlave", "ModelPlantSlave"]
 
 
 class ContinuousSlave(FlexrobotSlave):
@@ -134,3 +134,18 @@ class ContinuousSlave(FlexrobotSlave):
     def _set_extra_state(self, state) -> None:
         self.stepper.set_state(state["stepper"])
 
+
+
+class ModelPlantSlave(ContinuousSlave):
+    """A continuous-time FMU over a core model object with ``derivatives(t, x, u)`` and
+    ``jacobian(t, x, u)`` (the planar and 3-D plants): the inputs are the Real input ports named
+    in ``self._input_ports``, concatenated in order and held over the step."""
+
+    def _input_vector(self):
+        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
+
+    def _rhs(self, t, x, u):
+        return self.model.derivatives(t, x, u)
+
+    def _jacobian(self, t, x, u):
+        return self.model.jacobian(t, x, u)

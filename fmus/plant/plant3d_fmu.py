@@ -49,7 +49,7 @@ import numpy as np
 
 from ..errors import SignatureMismatch
 from ..fmi import Port, ports_from_names
-from .continuous import ContinuousSlave
+from .continuous import ModelPlantSlave
 
 __all__ = ["Plant3dFmu", "model3d_for"]
 
@@ -107,7 +107,7 @@ def _remap(src, dst, x):
     return np.concatenate([q, np.zeros(dst.nv)])
 
 
-class Plant3dFmu(ContinuousSlave):
+class Plant3dFmu(ModelPlantSlave):
     """3-D flexible space robot plant in quasi-coordinates (flexrobot)."""
 
     DEFAULT_METHOD = "DOP853"
@@ -183,15 +183,6 @@ class Plant3dFmu(ContinuousSlave):
 
     def _x0(self):
         return np.concatenate([self.q0, self.v0])
-
-    def _input_vector(self):
-        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
-
-    def _rhs(self, t, x, u):
-        return self.model.derivatives(t, x, u)
-
-    def _jacobian(self, t, x, u):
-        return self.model.jacobian(t, x, u)
 
     def _publish(self, t, x, u):
         from ..robot3d.rotations import matrix_to_quat

@@ -56,7 +56,7 @@ import numpy as np
 
 from ..errors import IntegrationFailed, SignatureMismatch
 from ..fmi import Port, ports_from_names
-from .continuous import ContinuousSlave
+from .continuous import ModelPlantSlave
 
 __all__ = ["PlantFmu", "SCALAR_OUTPUTS", "model_for"]
 
@@ -74,7 +74,7 @@ def model_for(preset_name: str, modes: int, family: str):
     return RobotModel(preset(preset_name, modes=int(modes), family=family))
 
 
-class PlantFmu(ContinuousSlave):
+class PlantFmu(ModelPlantSlave):
     """Planar flexible space robot plant (flexrobot)."""
 
     DEFAULT_METHOD = "DOP853"
@@ -154,15 +154,6 @@ class PlantFmu(ContinuousSlave):
 
     def _x0(self):
         return np.concatenate([self.q0, self.qd0])
-
-    def _input_vector(self):
-        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
-
-    def _rhs(self, t, x, u):
-        return self.model.derivatives(t, x, u)
-
-    def _jacobian(self, t, x, u):
-        return self.model.jacobian(t, x, u)
 
     def _publish(self, t, x, u):
         out = self.model.outputs(t, x, u)

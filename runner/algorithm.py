@@ -10,6 +10,20 @@ are read, recorded and transferred) when that step ends, after the macro step th
 ``t_{k+d_i}`` -- as libcosim does. Inputs are held by zero-order hold: an input keeps the
 last value transferred to it.
 
+Publish at step start (``flexrobot:Decimation factor="d" publish="start"``)
+---------------------------------------------------------------------------
+A *discrete-time* component's outputs after ``do_step(t_k, d h)`` are the values it holds
+over ``[t_k, t_k + d h)`` (see below), so waiting for the step's end delays them by ``d - 1``
+base steps for no reason: a controller at period T feeding an actuator stepped at T/10 then
+acts one sample late. With ``publish="start"`` the runner reads its outputs right after its
+``do_step`` at ``t_k`` and treats them, for transfers, like those of an undecimated
+component: under Gauss--Seidel they are transferred at once (components later in the order
+see them at ``t_k``, the others at ``t_{k+1}``); under Jacobi a connection to a component
+with factor ``d_b`` transfers when ``(k + 1) % d_b == 0`` (Jacobi's own one base step of
+delay remains). Its CSV rows ``k + 1 ... k + d`` hold the values computed at ``t_k``. This is
+wrong for a continuous-time component (its outputs after the step belong to ``t_k + d h``);
+the default, ``publish="end"``, is libcosim's behaviour, and other tools ignore the attribute.
+
 Time semantics of a step (every FMU of this project follows it)
 ----------------------------------------------------------------
 - A **discrete-time** component (controller, maneuver generator, target, sampler) reads its
@@ -149,7 +163,9 @@ def _plan(structure: SystemStructure, ex: Execution, record: Sequence[tuple[str,
             continue
         kind, si = index[(con.start, con.start_var)]
         tj = ins[con.end][kind].index(con.end_var)
-        d = math.lcm(comps[con.start].decimation, comps[con.end].decimation)
+        # a component publishing at step start transfers like an undecimated one
+        ds = 1 if comps[con.start].publish == "start" else comps[con.start].decimation
+        d = math.lcm(ds, comps[con.end].decimation)
         transfers.append((con, in_ports[(con.end, kind)].buf, tj, buses[kind], si, con.factor,
                           con.offset, d, kind))
     return outs, buses, views, out_ports, in_ports, index, transfers, string_conns
@@ -258,7 +274,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             if ip.n or op.n:
                 ports.append((inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
         plan.append((inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
-                     compact(by_source[name])))
+                     compact(by_source[name]), d == 1 or inst.component.publish == "start"))
     gauss_seidel = algorithm == "gauss-seidel"
     groups: dict[int, list] = {}
     for tr in transfers:
@@ -272,7 +288,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     def fail(inst, what, code, t):
         raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
 
-    deferred = [entry for entry in plan if entry[2] != 1]
+    deferred = [entry[:7] for entry in plan if not entry[7]]  # publish when their step ends
 
     def publish(inst, c, ports, outs_, t):
         for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
@@ -287,7 +303,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     def run(k0: int, k1: int):
         for k in range(k0, k1):
             t = t0 + k * h
-            for inst, c, d, hc, dostep, ports, outs_ in plan:
+            for inst, c, d, hc, dostep, ports, outs_, now in plan:
                 if d != 1 and k % d:
                     continue
                 for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
@@ -298,7 +314,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
                 st = dostep(c, t, hc, 1)
                 if st > 1:
                     fail(inst, "fmi2DoStep", st, t)
-                if d == 1:  # publish now (a decimated component publishes when its step ends)
+                if now:  # publish now (undecimated, or publish="start"); others when their step ends
                     for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
                         if no:
                             st = getf(c, ovr, no, obuf)

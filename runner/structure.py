@@ -10,7 +10,8 @@ then checks everything the schema cannot and raises one
   and an input of the same type, and no input has two sources; every declared input is
   connected (our SSP dialect, see ``SSP_DIALECT.md``);
 - parameter values name settable variables, have the right type and are finite;
-- the base step, stop time and step-size hints are consistent (integer decimation);
+- the base step, stop time and step-size hints are consistent (integer decimation), and
+  ``flexrobot:Decimation publish=`` is ``end`` or ``start``;
 - the step order and ``--replace`` / ``--set`` name existing components and variables.
 
 Connected components that both carry a ``model_signature`` parameter must agree, else
@@ -101,6 +102,11 @@ class Component:
         The resolved FMU.
     decimation : int
         Communication step = ``decimation * base_step``.
+    publish : {"end", "start"}
+        When a decimated component's outputs are published (``flexrobot:Decimation
+        publish=``): ``"end"`` (default, libcosim) when its step ends, ``"start"`` right after
+        its step starts (only right for a discrete-time component, whose outputs hold over the
+        step); see :mod:`flexrobot.runner.algorithm`.
     connectors : tuple of (name, kind)
         Declared connectors.
     parameters : Mapping[str, object]
@@ -116,6 +122,11 @@ class Component:
     connectors: tuple[tuple[str, str], ...]
     parameters: Mapping[str, object] = field(default_factory=lambda: MappingProxyType({}))
     origins: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    publish: str = "end"
+
+
+#: values of ``flexrobot:Decimation publish=``
+PUBLISH = ("end", "start")
 
 
 @dataclass(frozen=True)
@@ -630,6 +641,7 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
 
     # ---- rates
     decim: dict[str, int] = {}
+    publish: dict[str, str] = {}
     for c in comps:
         cel = comp_els.get(c.name)
         d = 1
@@ -638,9 +650,19 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
             if _local(a) == "StepSizeHint":
                 hint = float(a.get("value"))
         factor = None
+        pub = "end"
         for a in _annotation_children(cel, FLEXROBOT_ANNOTATION):
             if _local(a) == "Decimation":
                 factor = a.get("factor")
+                raw = a.get("publish")
+                if raw is not None:
+                    if raw in PUBLISH:
+                        pub = raw
+                    else:
+                        problems.append(f"component {c.name!r}: flexrobot:Decimation publish={raw!r} must be "
+                                        f"one of {list(PUBLISH)} ('end': outputs published when the step ends, "
+                                        f"the default; 'start': right after the step starts)")
+        publish[c.name] = pub
         if factor is not None:
             try:
                 d = int(factor)
@@ -713,7 +735,8 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
     components = tuple(
         Component(c.name, c.source, fmus[c.name], decim[c.name],
                   tuple(declared[c.name].items()),
-                  MappingProxyType(dict(values[c.name])), MappingProxyType(dict(origins[c.name])))
+                  MappingProxyType(dict(values[c.name])), MappingProxyType(dict(origins[c.name])),
+                  publish[c.name])
         for c in comps)
     desc = (sys_el.get("description") or root.get("description") or ref.description or "").strip()
     return SystemStructure(ref.name, " ".join(desc.split()), Path(ref.ssd), Path(ref.root), components,

@@ -35,6 +35,7 @@ BENCH_TARGETS = {
     "runner": "flexrobot.runner.bench:main",
     "docking": "flexrobot.controllers.docking_bench:main",
     "maneuver": "flexrobot.controllers.maneuver_bench:main",
+    "all": "flexrobot.bench_all:main",
 }
 
 #: ``flexrobot report SCENE [args]`` -> "module:function(argv) -> int"

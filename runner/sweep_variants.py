@@ -2,7 +2,10 @@
 
 ``python3 -m flexrobot.runner.sweep_variants`` regenerates ``ssp/maneuver/actuators.ssd`` and
 ``ssp/docking-case2/actuators.ssd`` from the scenes' ``SystemStructure.ssd`` (so the variant
-follows the scene: same components, parameters and metrics hook; only the structure differs).
+follows the scene: same components, parameters and metrics hook; only the structure differs),
+and ``actuators-nodelay.ssd`` beside each: the same with the decimated controllers publishing
+when their step starts (``flexrobot:Decimation publish="start"``), i.e. without the
+computational delay described below.
 
 The transformation, for a plant ``plant`` and an actuator FMU with ``channels`` channels:
 
@@ -71,7 +74,8 @@ def _annotations(comp):
 def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, channels: int, base_step: float,
                      decimated: Mapping[str, str], at_base_step: Mapping[str, str],
                      actuator_params: Sequence[tuple[str, str, str]], description: str,
-                     metrics_function: str | None = None) -> Path:
+                     metrics_function: str | None = None, publish: str = "end",
+                     suffix: str = "actuators") -> Path:
     """Write the variant SSD (see the module docstring).
 
     Parameters
@@ -82,7 +86,15 @@ def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, cha
     at_base_step : {component: period parameter name}
         Components re-parameterized to run at the base step.
     actuator_params : [(name, type, value)]
+    publish : {"end", "start"}
+        ``flexrobot:Decimation publish=`` of the decimated components: ``"end"`` (the runner's
+        default, nothing written) or ``"start"`` (they publish right after their step starts:
+        no computational delay, see ``runner/SSP_DIALECT.md``).
+    suffix : str
+        The variant's name suffix (``<scene>-<suffix>``).
     """
+    if publish not in ("end", "start"):
+        raise ValueError(f"publish = {publish!r}: expected 'end' or 'start'")
     tree = etree.parse(str(src))
     root = tree.getroot()
     system = root.find("ssd:System", NS)
@@ -129,7 +141,9 @@ def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, cha
     for name, pname in decimated.items():
         ann = _annotations(comps[name])
         a = etree.SubElement(ann, _q("ssc", "Annotation"), type="org.flexrobot")
-        etree.SubElement(a, _q("flexrobot", "Decimation"), factor=str(int(round(factor))))
+        dec = etree.SubElement(a, _q("flexrobot", "Decimation"), factor=str(int(round(factor))))
+        if publish != "end":
+            dec.set("publish", publish)
         _set_param(comps[name], pname, "Real", repr(T))
     for name, pname in at_base_step.items():
         _set_param(comps[name], pname, "Real", repr(float(base_step)))
@@ -138,8 +152,8 @@ def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, cha
             a.set("module", "flexrobot.runner.sweep_studies")
             a.set("function", metrics_function)
     system.set("description", description)
-    root.set("name", f"{root.get('name')}-actuators")
-    system.set("name", f"{system.get('name')}-actuators")
+    root.set("name", f"{root.get('name')}-{suffix}")
+    system.set("name", f"{system.get('name')}-{suffix}")
     etree.indent(tree, space="  ")
     dst.write_bytes(etree.tostring(tree, xml_declaration=True, encoding="UTF-8", pretty_print=True))
     return dst
@@ -158,21 +172,24 @@ def write_all(ssp: Path | None = None) -> list[Path]:
     out = []
     metrics = {"maneuver": "maneuver_metrics", "docking-case2": "docking_metrics"}
     acts = [("order", "Integer", "1"), ("tau", "Real", repr(DEFAULT_TAU))]
-    out.append(actuator_variant(
-        ssp / "maneuver" / "SystemStructure.ssd", ssp / "maneuver" / "actuators.ssd", plant="plant",
-        actuator_fmu="actuator_lim1992", channels=10, base_step=BASE_STEP["maneuver"],
-        decimated={"controller": "period_s"}, at_base_step={"generator": "period_s"}, actuator_params=acts,
-        metrics_function=metrics["maneuver"],
-        description=f"paper 1 maneuver with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) between "
-                    f"the LQR and the plant; base step {BASE_STEP['maneuver']} s, controller T = 0.01 s"))
-    out.append(actuator_variant(
-        ssp / "docking-case2" / "SystemStructure.ssd", ssp / "docking-case2" / "actuators.ssd", plant="plant",
-        actuator_fmu="actuator_chen1993", channels=16, base_step=BASE_STEP["docking-case2"],
-        decimated={"tracker": "T", "vibration": "T"}, at_base_step={"target": "T"}, actuator_params=acts,
-        metrics_function=metrics["docking-case2"],
-        description=f"paper 2 docking Case 2 with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) "
-                    f"between the controllers and the plant; base step {BASE_STEP['docking-case2']} s, "
-                    f"controller T = 1 ms"))
+    for stem, publish, delay in (("actuators", "end", ""),
+                                 ("actuators-nodelay", "start",
+                                  "; the controllers publish when their step starts (no computational delay)")):
+        out.append(actuator_variant(
+            ssp / "maneuver" / "SystemStructure.ssd", ssp / "maneuver" / f"{stem}.ssd", plant="plant",
+            actuator_fmu="actuator_lim1992", channels=10, base_step=BASE_STEP["maneuver"],
+            decimated={"controller": "period_s"}, at_base_step={"generator": "period_s"}, actuator_params=acts,
+            metrics_function=metrics["maneuver"], publish=publish, suffix=stem,
+            description=f"paper 1 maneuver with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) between "
+                        f"the LQR and the plant; base step {BASE_STEP['maneuver']} s, controller T = 0.01 s{delay}"))
+        out.append(actuator_variant(
+            ssp / "docking-case2" / "SystemStructure.ssd", ssp / "docking-case2" / f"{stem}.ssd", plant="plant",
+            actuator_fmu="actuator_chen1993", channels=16, base_step=BASE_STEP["docking-case2"],
+            decimated={"tracker": "T", "vibration": "T"}, at_base_step={"target": "T"}, actuator_params=acts,
+            metrics_function=metrics["docking-case2"], publish=publish, suffix=stem,
+            description=f"paper 2 docking Case 2 with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) "
+                        f"between the controllers and the plant; base step {BASE_STEP['docking-case2']} s, "
+                        f"controller T = 1 ms{delay}"))
     return out
 
 

@@ -61,8 +61,9 @@ def test_studies_registered_with_valid_grids():
         assert g.size >= 8
 
 
+@pytest.mark.parametrize("stem", ["actuators", "actuators-nodelay"])
 @pytest.mark.parametrize("scene", ["maneuver", "docking-case2"])
-def test_committed_variant_is_what_the_generator_writes(tmp_path, scene):
+def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
     src = ssp_dir()
     if not (src / scene / "SystemStructure.ssd").is_file():
         pytest.skip(f"scene {scene} not present")
@@ -70,7 +71,8 @@ def test_committed_variant_is_what_the_generator_writes(tmp_path, scene):
         (tmp_path / s).mkdir()
         shutil.copy(src / s / "SystemStructure.ssd", tmp_path / s / "SystemStructure.ssd")
     sv.write_all(tmp_path)
-    assert (tmp_path / scene / "actuators.ssd").read_bytes() == (src / scene / "actuators.ssd").read_bytes(), \
-        f"ssp/{scene}/actuators.ssd is stale: run python3 -m flexrobot.runner.sweep_variants"
-    text = (tmp_path / scene / "actuators.ssd").read_text()
+    assert (tmp_path / scene / f"{stem}.ssd").read_bytes() == (src / scene / f"{stem}.ssd").read_bytes(), \
+        f"ssp/{scene}/{stem}.ssd is stale: run python3 -m flexrobot.runner.sweep_variants"
+    text = (tmp_path / scene / f"{stem}.ssd").read_text()
     assert 'name="actuator"' in text and "flexrobot:Decimation" in text
+    assert ('publish="start"' in text) == (stem == "actuators-nodelay")

@@ -26,8 +26,14 @@ import numpy as np
 from ..errors import InvalidParameter, SingularConfiguration
 from ..robot.presets import LIM1992_ELBOW, LIM1992_POSE_FINAL, LIM1992_POSE_INITIAL, rigid_ik
 
-#: J_M with a larger condition number is treated as singular (arms nearly aligned)
-MAX_JM_CONDITION = 1e6
+#: Default limit on the condition number of J_M along a planned path: a larger one is refused
+#: as a (near-)singular configuration. For lim1992 it is reached with the arms within about
+#: 1.2° of aligned (the elbow angle is 1.6° at 72.7, 5.1° at 23; paper 1's path stays below
+#: 6.3). Near the limit the zero-order torques of a path *crossing* it grow like cond(J_M): on
+#: the hard-case path of ``tests/unit/test_hardcases.py`` (wrist touching full reach minus
+#: 1 µm at t_f/2) 54 N m at cond 23, 172 N m at 73, 545 N m at 230 and 5.4e3 N m at 2.3e3,
+#: against 31 N m on paper 1's path.
+MAX_JM_CONDITION = 100.0
 
 
 def sinusoidal_profile(t: float, tf: float):
@@ -43,17 +49,21 @@ def sinusoidal_profile(t: float, tf: float):
 @dataclass(frozen=True)
 class Maneuver:
     """A planned maneuver: poses (x [m], y [m], θ [rad]), duration t_f [s], prescribed platform
-    pose (X, Y, θ1) held fixed, and the elbow branch of the inverse kinematics."""
+    pose (X, Y, θ1) held fixed, the elbow branch of the inverse kinematics, and the largest
+    condition number of J_M accepted on the path (:data:`MAX_JM_CONDITION`)."""
 
     pose_initial: tuple = LIM1992_POSE_INITIAL
     pose_final: tuple = LIM1992_POSE_FINAL
     tf: float = 2.5
     platform: tuple = (0.0, 0.0, 0.0)
     elbow: int = LIM1992_ELBOW
+    max_jm_condition: float = MAX_JM_CONDITION
 
     def __post_init__(self):
         if not (self.tf > 0 and math.isfinite(self.tf)):
             raise InvalidParameter("tf", self.tf, "maneuver time must be positive and finite")
+        if not (self.max_jm_condition > 1 and math.isfinite(self.max_jm_condition)):
+            raise InvalidParameter("max_jm_condition", self.max_jm_condition, "must be finite and > 1")
         for name in ("pose_initial", "pose_final", "platform"):
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) for x in v):
@@ -80,9 +90,13 @@ def nominal_state(model, man: Maneuver, t: float):
     J = model.ee_jacobian(q)
     JS, JM = J[:, :3], J[:, 3:6]
     cond = np.linalg.cond(JM)
-    if not cond < MAX_JM_CONDITION:
-        raise SingularConfiguration(f"J_M is singular on the planned path (condition number {cond:.3g}; "
-                                    f"arms nearly aligned): the maneuver cannot be realized", t)
+    if not cond < man.max_jm_condition:
+        elbow = math.degrees(abs(math.remainder(qr[4] - qr[3], 2 * math.pi)))
+        raise SingularConfiguration(
+            f"J_M is (nearly) singular on the planned path: condition number {cond:.3g} >= "
+            f"max_jm_condition = {man.max_jm_condition:.3g} (arms nearly aligned, {elbow:.3g} deg apart; "
+            f"end-effector pose ({X[0]:.6g} m, {X[1]:.6g} m, {X[2]:.6g} rad)): the maneuver would need "
+            f"unbounded joint rates and torques; plan a path that keeps the elbow bent", t)
     qd = np.zeros(N)
     qd[3:6] = np.linalg.solve(JM, Xd)               # Eq. 45 with the platform fixed (q̇_S = 0)
     Jdqd = model.ee_acceleration_vp(q, qd)

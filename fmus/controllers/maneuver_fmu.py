@@ -10,7 +10,9 @@ Maneuver parameters, shared by the generator and the LQR (both must be given the
 the LQR checks the generator's F0 against its own design and fails with a timed error if they
 disagree): ``xe_i``, ``ye_i``, ``thetae_i``, ``xe_f``, ``ye_f``, ``thetae_f`` (paper 1 §8 poses,
 m and rad), ``tf`` (s), ``platform_x``, ``platform_y``, ``platform_theta`` (the prescribed,
-fixed platform pose) and ``elbow`` (±1, inverse-kinematics branch).
+fixed platform pose), ``elbow`` (±1, inverse-kinematics branch) and ``max_jm_condition`` (the
+largest condition number of J_M accepted on the path, default 100: a path through a
+near-singular configuration fails with the time instead of commanding huge torques).
 
 ``maneuver_generator``
     Outputs ``F0[i]`` (zero-order actuator forces, in the plant's input order; paper 1 Eq. 31),
@@ -78,6 +80,9 @@ class _ManeuverBase(FlexrobotSlave):
             Port("platform_theta", "parameter", start=0.0, description="prescribed platform angle [rad] (fixed)"),
             Port("elbow", "parameter", type="Integer", start=d.elbow,
                  description="inverse-kinematics branch: +1 first arm above the hinge-wrist line, -1 below"),
+            Port("max_jm_condition", "parameter", start=d.max_jm_condition,
+                 description="largest condition number of J_M accepted on the path; above it the step fails "
+                             "with the time (near-singular configuration, arms nearly aligned)"),
             Port("model_signature", "parameter", type="String", start=self.constants["model"]["signature"],
                  description="robot model signature (fixed; the runner refuses a mismatched plant)"),
         )
@@ -87,7 +92,8 @@ class _ManeuverBase(FlexrobotSlave):
         if int(self.elbow) not in (-1, 1):
             raise InvalidParameter("elbow", int(self.elbow), "must be +1 or -1")
         return Maneuver((self.xe_i, self.ye_i, self.thetae_i), (self.xe_f, self.ye_f, self.thetae_f),
-                        float(self.tf), (self.platform_x, self.platform_y, self.platform_theta), int(self.elbow))
+                        float(self.tf), (self.platform_x, self.platform_y, self.platform_theta), int(self.elbow),
+                        float(self.max_jm_condition))
 
     def _setup(self):
         from .maneuver_lqr import ticks

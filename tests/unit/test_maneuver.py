@@ -63,7 +63,14 @@ def test_unreachable_pose_and_singular_path(model):
     # a final wrist exactly at full reach: the arms are aligned, J_M is singular
     p = model.params
     reach = p.hinge_x + p.arm1_length + p.arm2_length + p.ee_length
-    with pytest.raises(SingularConfiguration, match="J_M is singular"):
+    with pytest.raises(SingularConfiguration, match=r"t = 2.5 s: J_M is \(nearly\) singular"):
         nominal_state(model, Maneuver(pose_final=(reach, 0.0, 0.0)), 2.5)
+    # 0.1 mm short of full reach at rest: cond(J_M) = 230 > 100, the arms 0.5 deg apart
+    with pytest.raises(SingularConfiguration, match="condition number 230 "):
+        nominal_state(model, Maneuver(pose_final=(reach - 1e-4, 0.0, 0.0)), 2.5)
+    # 1 cm short: cond 7.4, accepted
+    nominal_state(model, Maneuver(pose_final=(reach - 0.1, 0.0, 0.0)), 2.5)
+    with pytest.raises(InvalidParameter, match="max_jm_condition"):
+        Maneuver(max_jm_condition=float("nan"))
     with pytest.raises(InvalidParameter, match="tf"):
         Maneuver(tf=0.0)

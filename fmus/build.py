@@ -548,6 +548,12 @@ for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrF
     add_fmu(f"maneuver_{_kind}_lim1992_n5_quasi-comparison", f"flexrobot.controllers.maneuver_fmu:{_cls}",
             preset="lim1992", modes=5, family="quasi-comparison",
             description=f"paper 1 maneuver {_kind} for plant_lim1992_n5_quasi-comparison")
+# the near-singular mass matrix hard case: lim1992 with a tiny payload (derived preset lim1992tiny)
+add_plant("lim1992tiny", 5, "quasi-comparison", default=False)
+for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu")):
+    add_fmu(f"maneuver_{_kind}_lim1992tiny_n5_quasi-comparison", f"flexrobot.controllers.maneuver_fmu:{_cls}",
+            preset="lim1992tiny", modes=5, family="quasi-comparison", default=False,
+            description=f"paper 1 maneuver {_kind} for plant_lim1992tiny_n5_quasi-comparison")
 add_fmu("target_eq71", "flexrobot.controllers.target_fmu:TargetFmu",
         description="paper 2 docking target (Eq. 71) with seeded measurement noise and delay")
 add_fmu("tracker_chen1993", "flexrobot.controllers.tracker_fmu:TrackerFmu", preset="chen1993",

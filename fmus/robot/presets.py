@@ -44,6 +44,18 @@ from .params import RobotParams
 
 PRESETS = ("lim1992", "chen1993")
 
+#: Derived presets: ``name -> (base preset, RobotParams overrides)``. ``preset(name)`` is the
+#: base preset with the overrides (and ``preset = name``), so a build constant
+#: ``preset="lim1992tiny"`` gives every FMU of a variant set (plant, maneuver generator, LQR)
+#: the same model and hence the same ``model_signature``; explicit overrides still win.
+#:
+#: ``lim1992tiny``: paper 1's robot with a tiny payload, m4 = 1e-4 kg and its centroidal
+#: inertia scaled by the same factor 1e-3 (J2 = 3e-3 kg m²): the near-singular mass matrix
+#: hard case of issue 6.
+DERIVED_PRESETS = {
+    "lim1992tiny": ("lim1992", {"ee_mass": 1e-4, "ee_J": 3e-3}),
+}
+
 #: elbow branch of the lim1992 inverse kinematics: +1 puts the first arm above the line from
 #: the hinge to the wrist (θ2 > θ3)
 LIM1992_ELBOW = +1
@@ -152,6 +164,10 @@ def preset(name: str, modes: int | None = None, family: str | None = None, **ove
     unknown = set(overrides) - {f.name for f in dataclasses.fields(RobotParams)}
     if unknown:
         raise InvalidParameter(sorted(unknown)[0], overrides[sorted(unknown)[0]], "not a RobotParams field")
+    if name in DERIVED_PRESETS:
+        base, derived = DERIVED_PRESETS[name]
+        overrides = {"preset": name, **derived, **overrides}
+        name = base
     if name == "lim1992":
         return _lim1992(**overrides)
     if name == "chen1993":
@@ -162,4 +178,4 @@ def preset(name: str, modes: int | None = None, family: str | None = None, **ove
             overrides["piezo_positions2"] = default_piezo_positions(
                 overrides.get("arm2_length", 10.0), overrides.get("modes2", 5))
         return _chen1993(**overrides)
-    raise InvalidParameter("preset", name, f"unknown preset; choose from {PRESETS}")
+    raise InvalidParameter("preset", name, f"unknown preset; choose from {PRESETS + tuple(DERIVED_PRESETS)}")

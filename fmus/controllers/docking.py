@@ -66,8 +66,8 @@ class SimResult:
 def simulate(case: int = 2, tracker: str = "decoupled", compensation: str = "modified", T: float = 1e-3,
              stop: float = 5.0, *, tracker_params: TrackerParams | None = None,
              vibration_params: VibrationParams | None = None, target_params: TargetParams | None = None,
-             model=None, plant_method: str = "RK4", plant_max_step: float = 2.5e-4, plant_rtol: float = 1e-8,
-             plant_atol: float = 1e-10, rigid: bool = False, vibration: bool = True,
+             model=None, plant_method: str = "DOP853", plant_max_step: float = 0.0, plant_rtol: float = 1e-6,
+             plant_atol: float = 1e-8, rigid: bool = False, vibration: bool = True,
              stop_on_divergence: bool = True, record_every: int = 1) -> SimResult:
     """Run the sampled docking loop; returns :class:`SimResult` (never raises on a failure of
     the loop: the failure and its time are recorded and the run stops).

@@ -26,7 +26,7 @@ from flexrobot.runner.sspwriter import Comp, ssd_xml, ssv_xml
 N = 16
 M = 5
 PLANT = "plant_chen1993_n5_interleaved"
-PLANT_PARAMS = {"method": "RK4", "max_step": 2.5e-4}
+PLANT_PARAMS = {"method": "DOP853", "rtol": 1e-6, "atol": 1e-8, "max_step": 0.0}
 
 
 def components(case: int):

@@ -14,8 +14,10 @@ definitions, which agree with Appendix B once its typos are corrected; see SEED-
     K_e = K + ∂/∂q_e [(M(q) [q̈_r; 0])_e + h_e(q, [q̇_r; 0])]               (B.12-B.15)
     K_M^e + K_C^e = ∂/∂q_e [(M(q) [q̈_r; 0])_r + h_r(q, [q̇_r; 0])]          (B.6-B.9)
 
-The derivatives are forward differences (21 model evaluations per sample): in q̇ with step
-1e-4 (h is quadratic in q̇: the error is 1e-4 Γ(e_j, e_j)), in q_e with step ``fd_step``.
+The derivatives are central differences, exact up to round-off because M q̈_r + h is quadratic
+in q_e and h is quadratic in q̇ (see :func:`partition`): q̇ step 1e-2, q_e step ``fd_step``
+(default 1e-3; steps of 1e-2 and 1e-4 agree to 2e-14 relative). All 1 + 4 n_e = 41
+configurations go through one batched model assembly, about 0.2 ms per sample.
 
 Compensation Q_er (Eq. 54):
     ``compensation="naive"``    Eq. 55: d_r(q_r, q̇_r, q̈_r) with q̈_r the plant's published
@@ -107,7 +109,7 @@ class VibrationParams:
     riccati_maxit: int = 8
     q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     r_weight: float = 1.0
-    fd_step: float = 1e-6
+    fd_step: float = 1e-3          # q_e step of the (exact) central differences
     #: every N samples also solve the DARE exactly and record the fast solve's error (0: off)
     audit_every: int = 0
     #: naive compensation at the first sample, where no previous q̈_r exists: "measured" (the
@@ -137,38 +139,44 @@ def q_r_eq76(nA: int, nB: int, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 
     return np.diag(q), r * np.eye(nA + nB)
 
 
-def partition(model, qr, qdr, acc_r, fd_step: float = 1e-6) -> dict:
+def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     """The partitioned matrices of Eqs. 22-24 / 66 at (q_r, q̇_r), q_e = 0, with q̈_r := acc_r.
 
     Returns a dict with Mr, Mre, Me, hr0, he0 (h at q_e = q̇_e = 0), dr, Ce, Cre, Ke, Kre
     (K_M^e + K_C^e).
+
+    C_e = ∂h/∂q̇_e and K_M^e + K_C^e = ∂(M q̈ + h)/∂q_e are central differences, which are
+    exact up to round-off here: h is quadratic in q̇, and in the virtual-point form M = CᵀC,
+    h = Cᵀγ both C and γ are affine in q_e, so M q̈ + h is quadratic in q_e too. All 1 + 4 n_e
+    configurations go through one batched assembly (:meth:`RobotModel.mass_and_h_batch`).
+    ``fd_step`` is the q_e step; the q̇_e step is 1e-2 (both only set the round-off).
     """
     n = model.n
+    ne = n - 6
     q = np.zeros(n)
     qd = np.zeros(n)
     q[:6] = qr
     qd[:6] = qdr
     acc = np.zeros(n)
     acc[:6] = acc_r
-    M, h0 = model.mass_and_h(q, qd)
-    ne = n - 6
-    Cfull = np.empty((n, ne))
-    Kfull = np.empty((n, ne))
-    base = M @ acc + h0
-    for j in range(ne):
-        # q̇ direction: h is quadratic in q̇, so the forward difference has the exact error
-        # d Γ(e_j, e_j); with d = 1e-4 that is negligible next to C q̇ (and exact for C itself
-        # up to it)
-        d = 1e-4
-        qp = qd.copy()
-        qp[6 + j] += d
-        Cfull[:, j] = (model.h(q, qp) - h0) / d
-        # q direction: forward difference of M(q) acc + h(q, q̇)
-        s = fd_step
-        xp = q.copy()
-        xp[6 + j] += s
-        Mp, hp = model.mass_and_h(xp, qd)
-        Kfull[:, j] = ((Mp @ acc + hp) - base) / s
+    s, d = float(fd_step), 1e-2
+    Qb = np.tile(q, (1 + 4 * ne, 1))
+    QDb = np.tile(qd, (1 + 4 * ne, 1))
+    j = np.arange(ne)
+    QDb[1 + j, 6 + j] += d                       # q̇_e ± d e_j
+    QDb[1 + ne + j, 6 + j] -= d
+    Qb[1 + 2 * ne + j, 6 + j] += s               # q_e ± s e_j
+    Qb[1 + 3 * ne + j, 6 + j] -= s
+    # M = CᵀC, h = Cᵀγ; M q̈ + h = Cᵀ(C q̈ + γ) needs no batch of full mass matrices
+    C, g = model._virtual_batch(Qb, QDb)
+    Ct = np.swapaxes(C, 1, 2)
+    M = Ct[0] @ C[0]
+    v = g
+    v[2 * ne + 1:] += C[2 * ne + 1:] @ acc
+    f = (Ct @ v[:, :, None])[:, :, 0]              # h (base, q̇ rows), M q̈ + h (q rows)
+    h0 = f[0]
+    Cfull = ((f[1:1 + ne] - f[1 + ne:1 + 2 * ne]) / (2.0 * d)).T
+    Kfull = ((f[1 + 2 * ne:1 + 3 * ne] - f[1 + 3 * ne:]) / (2.0 * s)).T
     Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
     return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
             "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
@@ -215,16 +223,25 @@ def dare_residual(P, A, B, Q, R) -> float:
 
 
 def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
-    """X = Acᵀ X Ac + W by Smith's doubling (requires ρ(Ac) < 1)."""
+    """X = Acᵀ X Ac + W by Smith's doubling (requires ρ(Ac) < 1).
+
+    Raises ``np.linalg.LinAlgError`` if the sum has not converged in ``maxit`` doublings
+    (2^maxit terms) or has overflowed, which is what happens when ρ(Ac) ≥ 1.
+    """
     X = W.copy()
     Ak = Ac
-    for _ in range(maxit):
-        dX = Ak.T @ X @ Ak
-        X = X + dX
-        if np.linalg.norm(dX) <= tol * np.linalg.norm(X):
-            return X
-        Ak = Ak @ Ak
-    return X
+    tol2 = tol * tol
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(maxit):
+            dX = Ak.T @ X @ Ak
+            X += dX
+            d2, x2 = np.vdot(dX, dX), np.vdot(X, X)
+            if not np.isfinite(x2):
+                break
+            if d2 <= tol2 * x2:                              # ‖dX‖_F ≤ tol ‖X‖_F
+                return X
+            Ak = Ak @ Ak
+    raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
 
 
 def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
@@ -238,8 +255,8 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
         BtP = B.T @ P
         Kg = np.linalg.solve(R + BtP @ B, BtP @ A)
         Ac = A - B @ Kg
-        if it == 1 and np.max(np.abs(np.linalg.eigvals(Ac))) >= 1.0:
-            raise np.linalg.LinAlgError("warm start not stabilizing")
+        # a warm start that does not stabilize (ρ(A_c) ≥ 1) makes the doubling diverge, and
+        # stein_smith raises: the caller falls back to the exact solve
         P_new = stein_smith(Ac, Q + Kg.T @ R @ Kg)
         P_new = 0.5 * (P_new + P_new.T)
         step = np.linalg.norm(P_new - P) / max(np.linalg.norm(P_new), 1e-300)

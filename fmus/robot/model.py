@@ -394,6 +394,68 @@ class RobotModel:
         B[:, N] = self._gammamap @ z
         return B
 
+    def _virtual_batch(self, Q, QD):
+        """:meth:`_virtual` for a batch of states: ``Q``, ``QD`` of shape (b, N) -> the
+        Jacobians C (b, 2P, N) and γ (b, 2P) of the virtual points. The same equations as
+        ``_origins`` + ``_virtual``, with the batch on the leading axis, for callers that need
+        many configurations at once (the finite-difference partitions of the vibration
+        controller, paper 2 Eqs. 22–24)."""
+        N, nA, nv = self.n, self.nA, self._nv
+        Q = np.asarray(Q, float)
+        QD = np.asarray(QD, float)
+        b = Q.shape[0]
+        th = Q[:, 2:6]
+        c, s = np.cos(th), np.sin(th)
+        tip = Q[:, 6:] @ self._tipsel.T                                # (b, 2): u12, u23
+        ox = np.asarray(self._ox)
+        oy = np.empty((b, 3))
+        oy[:, 0] = self._hy
+        oy[:, 1:] = tip
+        dx = c[:, :3] * ox - s[:, :3] * oy                             # R(θ_k) o_k
+        dy = s[:, :3] * ox + c[:, :3] * oy
+        Jf = np.empty((b, 2, N))
+        Jf[:] = self._Jf0
+        Jf[:, 0, 2:5] = -dy
+        Jf[:, 1, 2:5] = dx
+        Rel = np.empty((b, 2, 2))                                      # [R(θ_A) e_y, R(θ_B) e_y]
+        Rel[:, 0] = -s[:, 1:3]
+        Rel[:, 1] = c[:, 1:3]
+        Jf[:, :, 6:] = Rel @ self._tipsel
+        J = Jf[:, None] * self._mask[None, :, None, :]                 # (b, 4, 2, N)
+        Rt = np.stack([c, s, s, c], axis=-1).reshape(b, 4, 2, 2) * self._rsign
+        C = (Rt @ J)[:, self._rowbody].reshape(b, 2 * nv, N)
+        C *= self._L0mask
+        C += self._Cconst2
+        # [−η_j, 0]ᵀ e_θᵀ part of B_φj: only the x row of each virtual point, in its θ column
+        C[:, 0::2][:, np.arange(nv), self._rowtheta] -= Q[:, 6:] @ self._LphiTbig.T
+        # velocity-product accelerations of the origins, summed along the chain
+        w = QD[:, 2:6]
+        tipd = QD[:, 6:] @ self._tipsel.T
+        w3 = w[:, :3]
+        bx = -w3 * w3 * ox
+        bx[:, 1:] -= 2.0 * w3[:, 1:] * tipd                            # ȯ_k = [0, u̇_k(L)]
+        by = -w3 * w3 * oy
+        ax = np.cumsum(c[:, :3] * bx - s[:, :3] * by, axis=1)          # a_O(k+1), k = 0..2
+        ay = np.cumsum(s[:, :3] * bx + c[:, :3] * by, axis=1)
+        ne = N - 6
+        z = np.zeros((b, 12 + 2 * ne))
+        ck, sk = c[:, 1:4], s[:, 1:4]
+        z[:, 1:4] = ck * ax + sk * ay
+        z[:, 5:8] = ck * ay - sk * ax
+        z[:, 8:12] = w * w
+        thA, thB = w[:, 1:2], w[:, 2:3]
+        z[:, 12:12 + nA] = QD[:, 6:6 + nA] * thA
+        z[:, 12 + nA:12 + ne] = QD[:, 6 + nA:] * thB
+        z[:, 12 + ne:12 + ne + nA] = Q[:, 6:6 + nA] * (thA * thA)
+        z[:, 12 + ne + nA:] = Q[:, 6 + nA:] * (thB * thB)
+        return C, z @ self._gammamap.T
+
+    def mass_and_h_batch(self, Q, QD):
+        """M and h for a batch of states (b, N): returns M (b, N, N) and h (b, N)."""
+        C, g = self._virtual_batch(Q, QD)
+        Ct = np.swapaxes(C, 1, 2)
+        return Ct @ C, (Ct @ g[:, :, None])[:, :, 0]
+
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Σ∫JᵀJ dm (paper 1, Eq. 13; paper 2, Eq. 14 / A.1)."""
         N = self.n
@@ -421,6 +483,9 @@ class RobotModel:
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         M, h = self.mass_and_h(q, qd)
+        return self._solve_qdd(q, M, h, F, t, Qext)
+
+    def _solve_qdd(self, q, M, h, F, t, Qext):
         rhs = self._E @ F - h - self._K @ q
         if self._body_forces:
             # lim1992: Fx1, Fy1 act along the platform's body axes (paper 1, Eq. 23)
@@ -543,9 +608,12 @@ class RobotModel:
         """Inertial (x, y) of points along every body, for drawing: the base rectangle (5
         points, closed), ARM_STATIONS points along each deformed arm, and the end-effector
         segment from the last hinge to the end-effector point."""
-        p = self.params
         q = np.asarray(q, float)
         O, _, c, s, _ = self._origins(q)
+        return self._body_points(q, O, c, s)
+
+    def _body_points(self, q, O, c, s):
+        p = self.params
         w2, h2 = 0.5 * p.base_width, 0.5 * p.base_height
         rect = np.array([[-w2, -h2], [w2, -h2], [w2, h2], [-w2, h2], [-w2, -h2]]) + (p.base_cx, p.base_cy)
         pts = [O[0] + rect @ np.array([[c[0], s[0]], [-s[0], c[0]]])]
@@ -571,7 +639,10 @@ class RobotModel:
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         O, _, c, s, _ = self._origins(q)
-        C = self._virtual(q)[:, :self.n].reshape(self._nv, 2, self.n)
+        return self._momentum(q, qd, O, c, s, self._virtual(q)[:, :self.n])
+
+    def _momentum(self, q, qd, O, c, s, C):
+        C = C.reshape(self._nv, 2, self.n)
         wv = C @ qd                                          # (P, 2) body-frame velocities
         px = py = hz = 0.0
         etas = (None, q[self.sA], q[self.sB], None)
@@ -602,18 +673,26 @@ class RobotModel:
         N = self.n
         x = np.asarray(x, float)
         q, qd = x[:N], x[N:]
-        qdd = self.qdd(q, qd, np.asarray(u, float), t)
-        pose, rate = self.end_effector(q, qd)
+        # one assembly of the origins and one of the virtual points serve every output
+        O, J, c, s, _ = self._origins(q)
+        B = self._virtual(q, qd)
+        C = B[:, :N]
+        Mh = C.T @ B
+        M = Mh[:, :N]
+        qdd = self._solve_qdd(q, M, Mh[:, N], np.asarray(u, float), t, None)
+        Le = self.params.ee_length
+        pose = (O[3, 0] + c[3] * Le, O[3, 1] + s[3] * Le, q[5])
+        rate = self.ee_jacobian(q, _cache=(J, c, s)) @ qd
         u12, u23, u12d, u23d, u12dd, u23dd = self.tip_deflections(q, qd, qdd)
-        bx, by = self.body_points(q)
-        px, py, hz = self.momentum(q, qd)
+        bx, by = self._body_points(q, O, c, s)
+        px, py, hz = self._momentum(q, qd, O, c, s, C)
         return {
             "q": q.copy(), "qd": qd.copy(), "qdd": qdd,
             "xe": float(pose[0]), "ye": float(pose[1]), "thetae": float(pose[2]),
             "xe_dot": float(rate[0]), "ye_dot": float(rate[1]), "thetae_dot": float(rate[2]),
             "u12": u12, "u23": u23, "u12_dot": u12d, "u23_dot": u23d, "u12_ddot": u12dd, "u23_ddot": u23dd,
             "body_x": bx, "body_y": by,
-            "energy": self.energy(q, qd), "px": px, "py": py, "hz": hz,
+            "energy": float(0.5 * qd @ M @ qd + 0.5 * q @ self._K @ q), "px": px, "py": py, "hz": hz,
         }
 
     def _output_descriptions(self) -> dict:

@@ -90,6 +90,22 @@ def test_mass_matrix_symmetric_positive_definite_along_random_trajectory(name):
 
 
 @pytest.mark.parametrize("name", PRESETS)
+@pytest.mark.parametrize("modes", [0, 5])
+def test_batched_assembly_equals_the_single_one(name, modes):
+    """mass_and_h_batch (the vibration controller's 41-state partitions) is the same M and h as
+    mass_and_h, state by state, to round-off; large angles and rates exercise every term."""
+    model = RobotModel(preset(name, modes=modes))
+    rng = np.random.default_rng(7)
+    Q = rng.standard_normal((9, model.n)) * 2.0
+    QD = rng.standard_normal((9, model.n)) * 3.0
+    Mb, hb = model.mass_and_h_batch(Q, QD)
+    for i in range(9):
+        M, h = model.mass_and_h(Q[i], QD[i])
+        assert np.max(np.abs(Mb[i] - M)) <= 1e-13 * np.max(np.abs(M))
+        assert np.max(np.abs(hb[i] - h)) <= 1e-13 * np.max(np.abs(h))
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_h_equals_lagrange_form_eq28(name):
     """h = (Ṁ − ½ q̇ᵀ ∂M/∂q) q̇ (paper 1, Eq. 28) by differentiating M numerically."""
     model = RobotModel(preset(name))

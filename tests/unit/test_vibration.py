@@ -85,6 +85,25 @@ def test_zoh_matches_the_augmented_exponential(part):
     np.testing.assert_allclose(Bd, B2, rtol=1e-9, atol=1e-12)
 
 
+def test_partition_differences_are_exact(model, part):
+    """M q̈ + h is quadratic in q_e and h quadratic in q̇ (C and γ are affine in q_e), so the
+    central differences of :func:`partition` do not depend on the step beyond round-off."""
+    other = V.partition(model, QR, QDR, ACC, fd_step=1e-1)
+    for k in ("Ke", "Kre", "Ce", "Cre", "dr"):
+        assert np.max(np.abs(other[k] - part[k])) <= 1e-10 * np.max(np.abs(part[k])), k
+
+
+def test_stein_smith_solves_and_refuses_an_unstable_closed_loop():
+    rng = np.random.default_rng(2)
+    A = rng.standard_normal((8, 8))
+    A *= 0.95 / np.max(np.abs(np.linalg.eigvals(A)))
+    W = np.eye(8)
+    X = V.stein_smith(A, W)
+    np.testing.assert_allclose(A.T @ X @ A + W, X, rtol=1e-12, atol=1e-12 * np.abs(X).max())
+    with pytest.raises(np.linalg.LinAlgError):
+        V.stein_smith(A * (1.01 / 0.95), W)
+
+
 def test_newton_kleinman_matches_the_exact_dare(part):
     """Warm-started Newton-Kleinman against scipy's solve_discrete_are (Eq. 62, Q, R of Eq. 76)."""
     Q, R = V.q_r_eq76(5, 5)

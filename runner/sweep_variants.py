@@ -5,7 +5,8 @@
 follows the scene: same components, parameters and metrics hook; only the structure differs),
 and ``actuators-nodelay.ssd`` beside each: the same with the decimated controllers publishing
 when their step starts (``flexrobot:Decimation publish="start"``), i.e. without the
-computational delay described below.
+computational delay described below; and ``maneuver/tiny-payload.ssd``, the maneuver scene on
+the FMUs of the derived preset ``lim1992tiny`` (:func:`preset_variant`).
 
 The transformation, for a plant ``plant`` and an actuator FMU with ``channels`` channels:
 
@@ -159,6 +160,25 @@ def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, cha
     return dst
 
 
+def preset_variant(src: Path, dst: Path, *, fmus: Mapping[str, str], stem: str, description: str) -> Path:
+    """Write a variant SSD whose components use other FMUs (same connectors, parameters,
+    order and metrics hook); ``fmus`` maps a component name to its new FMU name."""
+    tree = etree.parse(str(src))
+    root = tree.getroot()
+    system = root.find("ssd:System", NS)
+    comps = {c.get("name"): c for c in system.findall("ssd:Elements/ssd:Component", NS)}
+    for name, fmu in fmus.items():
+        if name not in comps:
+            raise ValueError(f"{src}: no component {name!r} (have {sorted(comps)})")
+        comps[name].set("source", f"resources/{fmu}.fmu")
+    system.set("description", description)
+    root.set("name", f"{root.get('name')}-{stem}")
+    system.set("name", f"{system.get('name')}-{stem}")
+    etree.indent(tree, space="  ")
+    dst.write_bytes(etree.tostring(tree, xml_declaration=True, encoding="UTF-8", pretty_print=True))
+    return dst
+
+
 #: base step of both variants: tau/10 for the smallest nonzero tau of the studies (10 ms);
 #: the studies change it with T (``sweep_studies.base_step_for``)
 BASE_STEP = {"maneuver": 0.001, "docking-case2": 0.001}
@@ -190,6 +210,14 @@ def write_all(ssp: Path | None = None) -> list[Path]:
             description=f"paper 2 docking Case 2 with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) "
                         f"between the controllers and the plant; base step {BASE_STEP['docking-case2']} s, "
                         f"controller T = 1 ms{delay}"))
+    # the near-singular mass matrix hard case: the maneuver with a tiny payload (preset lim1992tiny)
+    tiny = "lim1992tiny_n5_quasi-comparison"
+    out.append(preset_variant(
+        ssp / "maneuver" / "SystemStructure.ssd", ssp / "maneuver" / "tiny-payload.ssd",
+        fmus={"generator": f"maneuver_generator_{tiny}", "controller": f"maneuver_lqr_{tiny}",
+              "plant": f"plant_{tiny}"}, stem="tiny-payload",
+        description="paper 1 maneuver with a tiny payload (m4 = 1e-4 kg, J2 = 3e-3 kg m2, preset lim1992tiny): "
+                    "generator -> discrete LQR (alpha = 0.1) -> plant, T = 0.01 s, 4 s"))
     return out
 
 

@@ -10,7 +10,10 @@ on when the generator's outputs are published:
 - ``ee_error_final_m``: max over the settling window t ≥ t_f (2.5–4 s);
 - ``ee_error_maneuver_m``: max over the maneuver, 0 ≤ t ≤ t_f;
 - ``force_peak_N``, ``torque_peak_Nm``: peak |force| (Fx1, Fy1) and |torque| (M1…M8) commanded;
-- ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``.
+- ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``;
+- ``cond_M_max``, ``cond_M_min``: the 2-norm condition number of the mass matrix M(q) along
+  the run (at the recorded q), from the model the plant's ``model_signature`` names (omitted
+  when that model cannot be rebuilt here, e.g. a replaced plant or another core version).
 """
 
 from __future__ import annotations
@@ -58,4 +61,42 @@ def maneuver(result) -> dict:
     }
     if f"{PLANT}.energy" in s:
         out["energy_final_J"] = float(s[f"{PLANT}.energy"][-1])
+    out.update(conditioning(result))
     return out
+
+
+def plant_model(result):
+    """The plant's core model, rebuilt from its ``model_signature`` (preset, family, modes);
+    None if the signature is missing or the rebuilt model's signature differs."""
+    import re
+
+    from ..robot.model import RobotModel
+    from ..robot.presets import preset
+
+    try:
+        var = result.structure.component(PLANT).fmu.variables["model_signature"]
+        sig = result.structure.component(PLANT).parameters.get("model_signature", var.start)
+    except (AttributeError, KeyError):
+        return None
+    m = re.search(r"preset=(\S+) family=(\S+) .*modes=(\d+),(\d+)", sig or "")
+    if m is None:
+        return None
+    try:
+        model = RobotModel(preset(m.group(1), family=m.group(2), modes1=int(m.group(3)), modes2=int(m.group(4))))
+    except ValueError:
+        return None
+    return model if model.signature == sig else None
+
+
+def conditioning(result) -> dict:
+    """``cond_M_max``/``cond_M_min`` of M(q) at the recorded configurations (see module docstring)."""
+    model = plant_model(result)
+    s = result.series
+    if model is None or any(f"{PLANT}.q[{i}]" not in s for i in range(1, model.n + 1)):
+        return {}
+    Q = np.stack([np.asarray(s[f"{PLANT}.q[{i}]"], float) for i in range(1, model.n + 1)], axis=1)
+    good = np.all(np.isfinite(Q), axis=1)
+    conds = [np.linalg.cond(model.mass_matrix(q)) for q in Q[good]]
+    if not conds:
+        return {}
+    return {"cond_M_max": float(np.max(conds)), "cond_M_min": float(np.min(conds))}

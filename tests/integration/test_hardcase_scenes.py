@@ -1,16 +1,22 @@
-"""Hard cases through the runner and the built FMUs (issue 6): a near-singular path."""
+"""Hard cases through the runner and the built FMUs (issue 6): a near-singular path, and a
+near-singular mass matrix (a tiny payload, scene ``maneuver-tiny-payload``).
+
+The 4 s tiny-payload comparison is ``slow``:
+``FLEXROBOT_SLOW=1 python3 -m pytest -m slow tests/integration/test_hardcase_scenes.py``.
+"""
 
 from __future__ import annotations
 
 import math
+import os
 
-import numpy as np
 import pytest
 
 from flexrobot.errors import StepFailed
 from flexrobot.runner import run_scene
 
 pytestmark = pytest.mark.integration
+SLOW = pytest.mark.skipif(not os.environ.get("FLEXROBOT_SLOW"), reason="long run: set FLEXROBOT_SLOW=1 (and -m slow)")
 
 
 def _singular_path_params(components=("generator", "controller")):
@@ -33,17 +39,14 @@ def _singular_path_params(components=("generator", "controller")):
 
 def test_near_singular_path_generator_fails_with_time_through_the_runner():
     """Open loop (the generator's F0 straight to the plant): the generator stops the run at the
-    first sample past cond(J_M) = 100, t = 1.22 s, with its cause; nothing huge was commanded."""
+    first sample past cond(J_M) = 100, t = 1.22 s, with its cause."""
     with pytest.raises(StepFailed) as ei:
         run_scene("maneuver-uncontrolled", stop=2.5, params=_singular_path_params())
     e = ei.value
     assert e.component == "generator" and e.t == pytest.approx(1.22)
     assert "fmi2Discard" in e.status
     assert "t = 1.22 s" in e.log and "J_M" in e.log and "max_jm_condition" in e.log
-    # the run below the limit (it stops at 1.21 s): the commands stayed paper-sized
-    ok = run_scene("maneuver-uncontrolled", stop=1.21, params=_singular_path_params())
-    peak = max(float(np.max(np.abs(v))) for k, v in ok.series.items() if k.startswith("generator.F0"))
-    assert peak < 10.0
+    # (what it commanded before, below 10 N m, is checked on the adapter in tests/unit/test_hardcases.py)
 
 
 def test_near_singular_path_lqr_refuses_at_initialization_with_the_time():
@@ -54,3 +57,31 @@ def test_near_singular_path_lqr_refuses_at_initialization_with_the_time():
     e = ei.value
     assert e.component == "controller" and e.t == 0.0
     assert "initialization failed" in e.log and "t = 1.22 s" in e.log and "J_M" in e.log
+
+
+# ------------------------------------------------------------------ tiny payload
+def _tiny_against_nominal(stop):
+    nominal = run_scene("maneuver", stop=stop)
+    tiny = run_scene("maneuver-tiny-payload", stop=stop)
+    # the variant really runs the tiny payload, consistently in all three FMUs
+    for c in ("generator", "controller", "plant"):
+        sig = tiny.structure.component(c).fmu.variables["model_signature"].start
+        assert "preset=lim1992tiny" in sig, (c, sig)
+    for r in (nominal, tiny):
+        assert r.time[-1] == pytest.approx(stop)
+        # cond(M) along the run is reported by the scene's metrics hook
+        assert 1e5 < r.metrics["cond_M_min"] <= r.metrics["cond_M_max"] < 1e7
+    return nominal.metrics, tiny.metrics
+
+
+def test_tiny_payload_maneuver_runs_first_half_second():
+    nominal, tiny = _tiny_against_nominal(0.5)
+    assert tiny["ee_error_max_m"] <= 2 * nominal["ee_error_max_m"]
+
+
+@pytest.mark.slow
+@SLOW
+def test_tiny_payload_maneuver_4s_error_within_twice_nominal():
+    nominal, tiny = _tiny_against_nominal(4.0)
+    assert tiny["ee_error_max_m"] <= 2 * nominal["ee_error_max_m"]
+    assert tiny["ee_error_final_m"] <= 2 * nominal["ee_error_final_m"]

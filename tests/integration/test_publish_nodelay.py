@@ -50,6 +50,10 @@ def test_maneuver_nodelay_at_tau0_is_the_plain_scene():
     assert gap > 1e-4, gap
 
 
+#: the same plant settings on both sides (RK4 at 0.25 ms sub-steps, the docking scenes' own)
+_DOCKING_PLANT = {"plant.method": "RK4", "plant.max_step": "0.00025"}
+
+
 def _docking_point(scene, stop):
     """The docking study's point T = 1 ms, tau = 0, modified law: base step 0.5 ms, so the
     tracker and the vibration control are decimated by 2 (at the variant's own 1 ms base step
@@ -57,7 +61,8 @@ def _docking_point(scene, stop):
     from flexrobot.runner.api import run_structure
     from flexrobot.runner.sweep import RunSpec, prepare
 
-    spec = RunSpec(scene, {"study.T": "0.001", "actuator.tau": "0"}, {"study.law": "modified", "@stop": repr(stop)},
+    spec = RunSpec(scene, {"study.T": "0.001", "actuator.tau": "0"},
+                   {"study.law": "modified", "@stop": repr(stop), **_DOCKING_PLANT},
                    expand="flexrobot.runner.sweep_studies:expand_docking")
     structure, algorithm = prepare(spec)
     assert structure.component("tracker").decimation == 2
@@ -70,7 +75,7 @@ def test_docking_nodelay_at_tau0_is_the_plain_scene():
     from flexrobot.errors import StepFailed
 
     stop = 0.5
-    plain = run_scene("docking-case2", stop=stop)
+    plain = run_scene("docking-case2", stop=stop, params=_DOCKING_PLANT)
     nodelay = _docking_point("docking-case2-actuators-nodelay", stop)
     assert nodelay.structure.component("tracker").publish == "start"
     for key in ("plant.xe", "plant.ye", "plant.u12", "plant.u23"):

@@ -61,8 +61,9 @@ def test_studies_registered_with_valid_grids():
         assert g.size >= 8
 
 
-@pytest.mark.parametrize("stem", ["actuators", "actuators-nodelay"])
-@pytest.mark.parametrize("scene", ["maneuver", "docking-case2"])
+@pytest.mark.parametrize("scene,stem", [("maneuver", "actuators"), ("maneuver", "actuators-nodelay"),
+                                        ("docking-case2", "actuators"), ("docking-case2", "actuators-nodelay"),
+                                        ("maneuver", "tiny-payload")])
 def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
     src = ssp_dir()
     if not (src / scene / "SystemStructure.ssd").is_file():
@@ -74,5 +75,8 @@ def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
     assert (tmp_path / scene / f"{stem}.ssd").read_bytes() == (src / scene / f"{stem}.ssd").read_bytes(), \
         f"ssp/{scene}/{stem}.ssd is stale: run python3 -m flexrobot.runner.sweep_variants"
     text = (tmp_path / scene / f"{stem}.ssd").read_text()
+    if stem == "tiny-payload":
+        assert text.count("lim1992tiny_n5_quasi-comparison.fmu") == 3 and "_lim1992_n5_" not in text
+        return
     assert 'name="actuator"' in text and "flexrobot:Decimation" in text
     assert ('publish="start"' in text) == (stem == "actuators-nodelay")

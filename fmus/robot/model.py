@@ -292,9 +292,8 @@ class RobotModel:
         self._L0mask = L0mask.reshape(2 * nv, N)
         self._Cconst2 = self._Cconst.reshape(2 * nv, N)
         ne = nA + nB
-        T = np.zeros((nv, 2, N, ne))
-        T[np.arange(nv), 0, self._rowtheta, :] = LT
-        self._thetacorr = T.reshape(2 * nv * N, ne)
+        # the [−η_j, 0]ᵀ e_θᵀ part of B_φj sits in the x row of each virtual point, θ column
+        self._thetarow = 2 * np.arange(nv)
         # γ = Γ z with z = [α0x(4), α0y(4), θ̇²(4), θ̇_k η̇_j (ne), θ̇_k² η_j (ne)]
         Gm = np.zeros((nv, 2, 12 + 2 * ne))
         ar = np.arange(nv)
@@ -373,7 +372,7 @@ class RobotModel:
         np.multiply((Rt @ J)[self._rowbody].reshape(-1, N), self._L0mask, out=C)
         C += self._Cconst2
         # [−η_j, 0]ᵀ e_θᵀ part of B_φj, in each arm row's own θ column
-        C -= (self._thetacorr @ q[6:]).reshape(-1, N)
+        C[self._thetarow, self._rowtheta] -= self._LphiTbig @ q[6:]
         if qd is None:
             B[:, N] = 0.0
             return B
@@ -427,7 +426,7 @@ class RobotModel:
         C *= self._L0mask
         C += self._Cconst2
         # [−η_j, 0]ᵀ e_θᵀ part of B_φj: only the x row of each virtual point, in its θ column
-        C[:, 0::2][:, np.arange(nv), self._rowtheta] -= Q[:, 6:] @ self._LphiTbig.T
+        C[:, self._thetarow, self._rowtheta] -= Q[:, 6:] @ self._LphiTbig.T
         # velocity-product accelerations of the origins, summed along the chain
         w = QD[:, 2:6]
         tipd = QD[:, 6:] @ self._tipsel.T

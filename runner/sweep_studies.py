@@ -144,10 +144,17 @@ def expand_maneuver(s: dict) -> dict:
     T = float(s.pop("study.T"))
     a_ref = float(s.pop("study.alpha_ref"))
     hold = s.pop("study.hold", "rate")
-    base = s.pop("study.base", "fine")  # fine: base step <= 1 ms; T: base step = T (no actuator)
+    # fine: base step <= 1 ms; T: base step = T (no actuator); tau: the largest divisor of T
+    # that is <= tau/10 (T at tau = 0), i.e. the actuator's own step
+    base = s.pop("study.base", "fine")
     if hold not in ("rate", "sample"):
         raise FlexrobotError(f"study.hold = {hold!r}: expected 'rate' (alpha/T fixed) or 'sample' (alpha fixed)")
-    h = T if base == "T" else base_step_T(T)
+    if base not in ("fine", "T", "tau"):
+        raise FlexrobotError(f"study.base = {base!r}: expected 'fine', 'T' or 'tau'")
+    if base == "tau":
+        h = base_step_for(T, float(s.get("actuator.tau", "0")))
+    else:
+        h = T if base == "T" else base_step_T(T)
     alpha = a_ref * T / T_REF_MANEUVER if hold == "rate" else a_ref
     s.update({"@step": repr(h), "controller.period_s": repr(T), "controller.@period": repr(T),
               "generator.period_s": repr(h), "controller.alpha": repr(alpha)})
@@ -221,6 +228,13 @@ add(Study(
     fixed={"study.hold": "sample", "study.base": "T", "actuator.tau": "0", **_FAST_PLANT}, metrics=_M_METRICS,
     expand="flexrobot.runner.sweep_studies:expand_maneuver",
     description="paper 1 maneuver, T x alpha (alpha per sample held), no actuator, no decimation delay"))
+add(Study(
+    "maneuver-lag", "maneuver-actuators-nodelay",
+    grid=("actuator.tau=0,0.001,0.002,0.003,0.005,0.01,0.02,0.05",),
+    fixed={"study.T": "0.01", "study.alpha_ref": "0.1", "study.hold": "rate", "study.base": "tau"},
+    metrics=_M_METRICS, expand="flexrobot.runner.sweep_studies:expand_maneuver",
+    description="paper 1 maneuver at T = 0.01 s, actuator lag tau alone: the controller publishes when its step "
+                "starts (no computational delay), the lag stepped at tau/10, the scene's own plant (DOP853)"))
 add(Study(
     "docking", "docking-case2-actuators",
     grid=("study.T=0.001,0.002,0.005", "actuator.tau=0,0.005,0.01,0.02", "study.law=modified,original"),

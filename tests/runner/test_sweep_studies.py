@@ -80,3 +80,15 @@ def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
         return
     assert 'name="actuator"' in text and "flexrobot:Decimation" in text
     assert ('publish="start"' in text) == (stem == "actuators-nodelay")
+
+
+def test_expand_maneuver_base_step_from_tau():
+    lag = ss.expand_maneuver({"study.T": "0.01", "study.alpha_ref": "0.1", "study.base": "tau", "actuator.tau": "0.005"})
+    assert float(lag["@step"]) == pytest.approx(0.0005) and lag["generator.period_s"] == lag["@step"]
+    assert lag["controller.@period"] == "0.01"
+    none = ss.expand_maneuver({"study.T": "0.01", "study.alpha_ref": "0.1", "study.base": "tau", "actuator.tau": "0"})
+    assert none["@step"] == "0.01"  # no actuator lag: the plain scene's step
+    with pytest.raises(Exception, match="study.base"):
+        ss.expand_maneuver({"study.T": "0.01", "study.alpha_ref": "0.1", "study.base": "coarse"})
+    st = ss.get("maneuver-lag")
+    assert st.scene == "maneuver-actuators-nodelay"

@@ -12,8 +12,9 @@ on when the generator's outputs are published:
 - ``force_peak_N``, ``torque_peak_Nm``: peak |force| (Fx1, Fy1) and |torque| (M1…M8) commanded;
 - ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``;
 - ``cond_M_max``, ``cond_M_min``: the 2-norm condition number of the mass matrix M(q) along
-  the run (at the recorded q), from the model the plant's ``model_signature`` names (omitted
-  when that model cannot be rebuilt here, e.g. a replaced plant or another core version).
+  the run (at the recorded q), and ``cond_M_rigid_max`` that of its 6 × 6 rigid-body block
+  M_rr, from the model the plant's ``model_signature`` names (omitted when that model cannot
+  be rebuilt here, e.g. a replaced plant or another core version).
 """
 
 from __future__ import annotations
@@ -96,7 +97,10 @@ def conditioning(result) -> dict:
         return {}
     Q = np.stack([np.asarray(s[f"{PLANT}.q[{i}]"], float) for i in range(1, model.n + 1)], axis=1)
     good = np.all(np.isfinite(Q), axis=1)
-    conds = [np.linalg.cond(model.mass_matrix(q)) for q in Q[good]]
-    if not conds:
+    Ms = [model.mass_matrix(q) for q in Q[good]]
+    if not Ms:
         return {}
-    return {"cond_M_max": float(np.max(conds)), "cond_M_min": float(np.min(conds))}
+    conds = [np.linalg.cond(M) for M in Ms]
+    rigid = [np.linalg.cond(M[:6, :6]) for M in Ms]
+    return {"cond_M_max": float(np.max(conds)), "cond_M_min": float(np.min(conds)),
+            "cond_M_rigid_max": float(np.max(rigid))}

@@ -71,6 +71,9 @@ def _tiny_against_nominal(stop):
         assert r.time[-1] == pytest.approx(stop)
         # cond(M) along the run is reported by the scene's metrics hook
         assert 1e5 < r.metrics["cond_M_min"] <= r.metrics["cond_M_max"] < 1e7
+    # the tiny payload makes the rigid-body block near-singular (12 -> 1.1e4); the full M is
+    # already at 3e5 from the nearly dependent shape functions
+    assert nominal.metrics["cond_M_rigid_max"] < 100 < 1e3 < tiny.metrics["cond_M_rigid_max"]
     return nominal.metrics, tiny.metrics
 
 

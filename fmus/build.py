@@ -562,3 +562,16 @@ add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.vibration_fm
         preset="chen1993", modes=5, family="interleaved",
         description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")
 add_fmu("plant3d_chen1993_n3", "flexrobot.plant.plant3d_fmu:Plant3dFmu", preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", description="3-D chen1993 chain in quasi-coordinates (paper 3): 3 functions per bending field, Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
+
+# docking-3d (paper 2 §8): the chen1993 docking robot as a 3-D chain, its 6-D tracker and target
+_D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-bernoulli", torsion=0, hinges="spatial",
+           attitude="quaternion")
+add_fmu("plant3d_chen1993_n5_interleaved", "flexrobot.plant.plant3d_fmu:Plant3dFmu", **_D3,
+        description="3-D chen1993 chain (paper 3) for docking-3d: 5 interleaved functions per bending plane, "
+                    "Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
+add_fmu("tracker3d_chen1993_n5_interleaved", "flexrobot.controllers.tracker3d_fmu:Tracker3dFmu", **_D3,
+        description="paper 2 decoupled Liapunov tracker for a 6-D pose on plant3d_chen1993_n5_interleaved")
+add_fmu("vibration3d_chen1993_n5_interleaved", "flexrobot.controllers.docking3d_vibration_fmu:Docking3dVibrationFmu",
+        **_D3, description="paper 2 vibration control on plant3d_chen1993_n5_interleaved: planar law in the plane, compensation + LQR out of it")
+add_fmu("target3d_eq71", "flexrobot.controllers.target3d_fmu:Target3dFmu",
+        description="paper 2 docking target (Eq. 71) extended to a 6-D pose (z_t, pitch, roll), measured online")

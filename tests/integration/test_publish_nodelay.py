@@ -78,7 +78,7 @@ def test_docking_nodelay_at_tau0_is_the_plain_scene():
     plain = run_scene("docking-case2", stop=stop, params=_DOCKING_PLANT)
     nodelay = _docking_point("docking-case2-actuators-nodelay", stop)
     assert nodelay.structure.component("tracker").publish == "start"
-    for key in ("plant.xe", "plant.ye", "plant.u12", "plant.u23"):
+    for key in ("plant.q[1]", "plant.q[2]", "plant.q[4]", "plant.q[7]", "plant.u12", "plant.u23"):
         ref = np.asarray(plain[key])
         # the plant (RK4, 0.25 ms sub-steps) sees the same held inputs, restarted every 0.5 ms
         assert np.max(np.abs(_on_grid(nodelay, plain, key) - ref)) < 1e-6, key

@@ -16,16 +16,20 @@ __all__ = ["scene_metrics", "series6"]
 
 def series6(result):
     """(t, dict of arrays e, ed, z, V (k x 6), F (k x 2: Fx, Fy), tip_uy, tip_uz (k x 2)) from a
-    runner Result of the docking-3d scene."""
+    runner Result of the docking-3d scene, all at the tracker's sample times t_k."""
     s = result.series
     ts = np.asarray(s["tracker.t_sample"], float)
     ok = np.isfinite(ts)
     out = {k: np.stack([np.asarray(s[f"tracker.{k}[{i}]"], float)[ok] for i in range(1, 7)], axis=1)
            for k in ("e", "ed", "z", "V")}
     out["F"] = np.stack([np.asarray(s[f"tracker.{k}"], float)[ok] for k in ("Fx", "Fy")], axis=1)
+    # the runner records every output at the end of the step: the tracker's row k holds its
+    # sample at t_k (t_sample), the plant's the state at t_k + T; the plant's state at t_k is
+    # the previous row
+    prev = np.flatnonzero(ok) - 1
     for k in ("tip_uy", "tip_uz"):
         if f"plant.{k}[1]" in s:
-            out[k] = np.stack([np.asarray(s[f"plant.{k}[{i}]"], float)[ok] for i in (1, 2)], axis=1)
+            out[k] = np.stack([np.asarray(s[f"plant.{k}[{i}]"], float)[prev] for i in (1, 2)], axis=1)
     return ts[ok], out
 
 

@@ -364,6 +364,7 @@ class ChainModel:
         self.locked = tuple(sorted(set(idx)))
         self._free = np.array([j for j in range(nv) if j not in self.locked], dtype=np.intp)
         self._build_inputs()
+        self._station_fields = {}
         self.q0 = self.default_q()
         self.v0 = np.zeros(nv)
         self.signature = self._signature()
@@ -678,6 +679,10 @@ class ChainModel:
             frames = self.frames(q, v)
         M, h = self.mass_and_h(q, v, frames)
         rhs = self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q)
+        return self._solve_vdot(M, rhs, t)
+
+    def _solve_vdot(self, M, rhs, t=None):
+        """M v̇ = rhs for the free velocities (locked ones held at zero)."""
         out = np.zeros(self.nv)
         fr = self._free
         if len(fr) < self.nv:
@@ -744,9 +749,11 @@ class ChainModel:
         q = np.asarray(q, float)
         v = np.asarray(v, float)
         frames = self.frames(q)
+        return self._momentum(q, v, frames, self._virtual(q, None, frames)[:, :self.nv])
+
+    def _momentum(self, q, v, frames, C):
         p = np.zeros(3)
         H = np.zeros(3)
-        C = self._virtual(q, None, frames)[:, :self.nv]
         wv = (C @ v).reshape(-1, 3)
         start = 0
         for i, fr in enumerate(frames):
@@ -796,17 +803,20 @@ class ChainModel:
             rows.append([Ft[0] @ qe, Ft[1] @ qe, Ft[2] @ qe])
         return np.array(rows).reshape(-1, 3)
 
-    def body_points(self, q) -> np.ndarray:
+    def body_points(self, q, frames=None) -> np.ndarray:
         """Inertial points for drawing (n × 3): each body's origin; STATIONS points along each
         flexible centre line; for rigid bodies their origin and centroid; the end-effector point."""
         q = np.asarray(q, float)
-        frames = self.frames(q)
+        if frames is None:
+            frames = self.frames(q)
         pts = []
         for i, fr in enumerate(frames):
             b = self.chain.bodies[i]
             if i in self.flex:
                 xs = np.linspace(0.0, b.length, STATIONS)
-                F = self.flex[i].fields(xs)
+                F = self._station_fields.get(i)
+                if F is None:
+                    F = self._station_fields[i] = self.flex[i].fields(xs)
                 qe = q[self.eq[i]]
                 loc = np.stack([xs, F[:, 0] @ qe, F[:, 1] @ qe], axis=1)
                 pts.append(fr["O"] + loc @ fr["R"].T)
@@ -821,15 +831,32 @@ class ChainModel:
         return sum(STATIONS if i in self.flex else 2 for i in range(self.nb)) + 1
 
     def outputs(self, t, x, u) -> dict:
-        """Every plant output for state x and held input u."""
+        """Every plant output for state x and held input u.
+
+        One kinematic recursion and one virtual-point assembly serve all of them (v̇, the
+        end-effector pose and twist, momentum, energy, drawing points): the same values as
+        :meth:`vdot`, :meth:`end_effector`, :meth:`momentum`, :meth:`energy` and
+        :meth:`body_points` called one by one, at about a third of their cost."""
         x = np.asarray(x, float)
         q, v = x[:self.nq], x[self.nq:]
-        vd = self.vdot(q, v, u, t)
-        pos, R, lin, ang = self.end_effector(q, v)
-        p, H = self.momentum(q, v)
-        return {"q": q.copy(), "v": v.copy(), "vdot": vd, "ee_pos": pos, "ee_R": R, "ee_vel": lin,
-                "ee_omega": ang, "tip": self.tip_deflections(q), "body_points": self.body_points(q),
-                "energy": self.energy(q, v), "p": p, "H": H}
+        frames = self.frames(q, v)
+        B = self._virtual(q, v, frames)
+        nv = self.nv
+        Mh = B[:, :nv].T @ B
+        M, h = Mh[:, :nv], Mh[:, nv]
+        vd = self._solve_vdot(M, self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q), t)
+        fr = frames[-1]
+        pe = np.asarray(self.chain.ee_point, float)
+        pos = fr["O"] + fr["R"] @ pe
+        tw = self.ee_jacobian(q, frames) @ v
+        p, H = self._momentum(q, v, frames, B[:, :nv])
+        pe_el = 0.0
+        for i, sl in self.ev.items():
+            qe = q[self.eq[i]]
+            pe_el += 0.5 * float(qe @ self._Kv[sl, sl] @ qe)
+        return {"q": q.copy(), "v": v.copy(), "vdot": vd, "ee_pos": pos, "ee_R": fr["R"], "ee_vel": tw[:3],
+                "ee_omega": tw[3:], "tip": self.tip_deflections(q), "body_points": self.body_points(q, frames),
+                "energy": 0.5 * float(v @ M @ v) + pe_el, "p": p, "H": H}
 
     def _signature(self) -> str:
         ch = self.chain

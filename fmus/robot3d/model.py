@@ -872,13 +872,15 @@ _SKEW_SGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
 
 
 def _skew(a):
-    return np.array(((0.0, -a[2], a[1]), (a[2], 0.0, -a[0]), (-a[1], a[0], 0.0)))
+    # Python floats: indexing numpy scalars one by one costs 3x more (same IEEE arithmetic)
+    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
+    return np.array(((0.0, -a2, a1), (a2, 0.0, -a0), (-a1, a0, 0.0)))
 
 
 def _c3(a, b):
-    """a × b for two 3-vectors."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
+    """a × b for two 3-vectors (ndarrays), in Python floats (3x cheaper, bit-identical)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
     return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
 
 

@@ -544,16 +544,21 @@ def main(argv=None) -> int:
         return 2
     load0 = os.getloadavg()
     started = datetime.now(timezone.utc)
-    rows = run(scenes, stop=stop, quick=ns.quick, repeats=repeats, quiet=False)
+    out = Path(ns.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for s in scenes:  # rows.json is rewritten after each scene, so a long run leaves partial results
+        rows += bench_scene(s, stop=stop, quick=ns.quick, repeats=repeats, quiet=False)
+        (out / "rows.json").write_text(json.dumps([{k: _json_safe(r[k]) for k in ROW_KEYS} for r in rows],
+                                                  indent=1) + "\n")
     load1 = os.getloadavg()
     rows = [{k: _json_safe(r[k]) for k in ROW_KEYS} for r in rows]
-    header = (f"flexrobot bench all{' --quick' if ns.quick else ''}: {started:%Y-%m-%d %H:%M} UTC, "
+    header = (f"flexrobot bench all{' --quick' if ns.quick else ''}{f' --stop {stop:g}' if stop else ''}: "
+              f"{started:%Y-%m-%d %H:%M} UTC, "
               f"{(datetime.now(timezone.utc) - started).total_seconds():.0f} s, repeats {repeats} (medians), "
               f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} before, "
               f"{load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} after, {os.cpu_count()} cpus")
     table = format_table(rows, header)
-    out = Path(ns.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "table.txt").write_text(table + "\n")
     (out / "rows.json").write_text(json.dumps(rows, indent=1) + "\n")
     for s in scenes:

@@ -50,7 +50,7 @@ def test_rows_keys_and_files(quick):
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((out / "rows.json").read_text()) == rows
     table = (out / "table.txt").read_text().splitlines()
-    assert table[0].startswith("flexrobot bench all --quick:") and "load average" in table[0]
+    assert table[0].startswith("flexrobot bench all --quick --stop 0.1:") and "load average" in table[0]
     assert table[1].split() == ["scene", "config", "method", "rtol", "max_step", "stop[s]", "wall[s]", "error",
                                 "kind", "mono[s]", "ratio", "status", "note"]
     body = table[2:2 + len(rows)]

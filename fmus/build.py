@@ -216,6 +216,22 @@ def _imports(tree: ast.AST, modname: str, is_pkg: bool):
     yield from walk(tree, False)
 
 
+_IMPORTS_CACHE: dict[tuple, list] = {}
+
+
+def _file_imports(path: Path, modname: str, is_pkg: bool) -> list:
+    """:func:`_imports` of one source file, parsed once per process for each version of the
+    file (keyed by its modification time and size): every FMU's closure and staleness check
+    walks the same shared modules."""
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size, modname, is_pkg)
+    hit = _IMPORTS_CACHE.get(key)
+    if hit is None:
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        hit = _IMPORTS_CACHE[key] = list(_imports(tree, modname, is_pkg))
+    return hit
+
+
 def closure(root_module: str) -> tuple[dict[str, tuple[Path, bool]], list[str], list[str]]:
     """Modules of the ``flexrobot`` namespace needed by ``root_module``.
 
@@ -238,8 +254,7 @@ def closure(root_module: str) -> tuple[dict[str, tuple[Path, bool]], list[str], 
         parts = name.split(".")
         for i in range(1, len(parts)):
             todo.append(".".join(parts[:i]))
-        tree = ast.parse(loc[0].read_text(encoding="utf-8"), filename=str(loc[0]))
-        for candidates, top, lazy in _imports(tree, name, loc[1]):
+        for candidates, top, lazy in _file_imports(loc[0], name, loc[1]):
             if top.split(".")[0] == NAMESPACE:
                 for cand in candidates:
                     if cand not in modules and _locate(cand) is not None:

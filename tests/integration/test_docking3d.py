@@ -175,3 +175,15 @@ def test_scene_failure_is_timed():
     assert info.value.component == "tracker"
     assert info.value.t == pytest.approx(0.16, abs=1e-9)
     assert "outside the workspace" in str(info.value)
+
+
+def test_target_adapter_refuses_a_singular_pitch_amplitude():
+    from flexrobot.controllers.target3d_fmu import Target3dFmu
+
+    s = instantiate(Target3dFmu, {}, instance_name="target")
+    s.pitch_amp = 1.6
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    assert s.do_step(0.0, 0.001) is False
+    assert "pitch_amp" in s.log_queue[-1].msg and "pi/2" in s.log_queue[-1].msg

@@ -14,9 +14,12 @@ Pieces (pure numpy; no pythonfmu):
   for planar states.
 - :class:`InPlaneVibration`: the planar :class:`.vibration.VibrationController` (imported, not
   modified) fed with that projection; its piezo moments drive the 3-D plant's bending about z
-  (``piezo<j>_z``); out-of-plane bending (``piezo<j>_y``) is left uncontrolled (zero).
-  Exact in the planar special case; out of the plane it neglects the out-of-plane motion in the
-  compensation Q_er and in the LQR design model.
+  (``piezo<j>_z``). Exact in the planar special case; out of the plane it neglects the
+  out-of-plane motion in its compensation Q_er and LQR design model.
+- :class:`OutOfPlaneVibration`: the same scheme (Eq. 64 compensation, Eq. 69 design model,
+  DARE LQR) on the out-of-plane bending u_z, through the moments about y (``piezo<j>_y``).
+  Without it, an out-of-plane target bends the arms 0.185 m in the first sample.
+- :class:`Vibration3D`: both together (the scene's vibration FMU).
 - :func:`simulate3d`: the sampled loop of the ``docking-3d`` scene in one process (target ->
   tracker -> vibration -> plant, inputs held over each T), for tests and studies.
 """

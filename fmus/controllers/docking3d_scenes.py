@@ -27,9 +27,9 @@ PLANT = "plant3d_chen1993_n5_interleaved"
 TRACKER = "tracker3d_chen1993_n5_interleaved"
 VIBRATION = "vibration3d_chen1993_n5_interleaved"
 TARGET = "target3d_eq71"
-#: the plant integrator of docking-case2 (flexrobot.controllers.docking_scenes): DOP853, restarted at
-#: every communication point
-PLANT_PARAMS = {"method": "DOP853", "rtol": 1e-6, "atol": 1e-8, "max_step": 0.0}
+#: the plant integrator of docking-case2, taken from its generator so the two scenes stay alike
+#: (at the time of writing DOP853, rtol 1e-6, atol 1e-8, restarted at every communication point)
+from .docking_scenes import PLANT_PARAMS  # noqa: E402
 
 
 def _layout():

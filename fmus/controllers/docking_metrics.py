@@ -3,7 +3,9 @@
 deflection, divergence), computed from a runner :class:`Result`.
 
 The tracker publishes the sample it computed at t_k over [t_k, t_k + T); the runner records
-it at t_k + T, so the sample times are taken from ``tracker.t_sample``.
+it at t_k + T, so the sample times are taken from ``tracker.t_sample``. The plant's outputs in
+the row recorded at t_k + T belong to t_k + T, so the plant's value at a sample t_k is taken from
+the row before.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ def as_simresult(result, T: float = 1e-3) -> SimResult:
         "F": np.stack([np.asarray(s[f"tracker.{k}"], float)[ok] for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")], axis=1),
     }
     if "plant.u12" in s:
-        series["qu"] = np.stack([np.asarray(s["plant.u12"], float)[ok], np.asarray(s["plant.u23"], float)[ok]], axis=1)
+        rows = np.nonzero(ok)[0] - 1               # the plant's row at each tracker sample time
+        series["qu"] = np.stack([np.asarray(s["plant.u12"], float)[rows],
+                                 np.asarray(s["plant.u23"], float)[rows]], axis=1)
     return SimResult(ts[ok], series, params={"T": T})
 
 

@@ -29,6 +29,8 @@ def test_scene_equals_the_monolithic_loop():
     np.testing.assert_allclose(s.t, m.t[:k], atol=1e-12)
     assert np.abs(s.series["e"] - m.series["e"][:k]).max() < 1e-9
     assert np.abs(s.series["F"] - m.series["F"][:k]).max() < 1e-3      # forces are O(1e4) N
+    # the plant's tip deflections, aligned to the tracker's sample times (row before)
+    assert np.abs(s.series["qu"] - m.series["qu"][:k]).max() < 1e-9       # a sample off: ~4e-4 m
     assert r.metrics["peak_elastic_energy_J"] < 100.0
 
 

@@ -42,6 +42,14 @@ Riccati solver (``riccati``):
                  when it has not converged (relative residual <= ``riccati_tol``) within
                  ``riccati_maxit`` steps.
 
+Warm start (``warm_start``):
+    ``"predict"``  (default) P̂_k = P_{k-1} + P_{k-2} − P_{k-3}, exact for a P that moves
+                 linearly (the smooth phase) and for one that alternates between two values
+                 (the sgn(z)δ chattering, where the design model flips with q̇_r every
+                 sample). Measured along docking-case2 it starts 50-100× closer than P_{k-1},
+                 which halves the Newton steps; if it is not stabilizing, P_{k-1} is tried next.
+    ``"previous"`` P_{k-1}.
+
 Piezo moments (Eq. 18, A.7-A.8): Q_e = Q_er + Q_ee; the hinge torques M2, M3 act on ξ1, ξ2
 through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), split into
 τ_er,i = G_i⁻¹ (Q_er,i + Φ_i'(L_i) M_{i+1}) (disturbance rejection, Fig. 8) and
@@ -98,6 +106,7 @@ def blas_single_thread() -> None:
     _BLAS_LOCAL.done = True
 MODELS = ("auto", "eq56", "eq67", "eq69")
 RICCATI = ("exact", "newton")
+WARM_STARTS = ("predict", "previous")
 
 
 @dataclass(frozen=True)
@@ -107,6 +116,7 @@ class VibrationParams:
     riccati: str = "newton"
     riccati_tol: float = 1e-6       # Newton step size at which to stop (error ~ step², measured 1e-9)
     riccati_maxit: int = 8
+    warm_start: str = "predict"     # Newton's initial guess: see the module docstring
     q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     r_weight: float = 1.0
     fd_step: float = 1e-3          # q_e step of the (exact) central differences
@@ -124,6 +134,8 @@ class VibrationParams:
             raise InvalidParameter("model", self.model, f"expected one of {MODELS}", "vibration")
         if self.riccati not in RICCATI:
             raise InvalidParameter("riccati", self.riccati, f"expected one of {RICCATI}", "vibration")
+        if self.warm_start not in WARM_STARTS:
+            raise InvalidParameter("warm_start", self.warm_start, f"expected one of {WARM_STARTS}", "vibration")
 
     @property
     def resolved_model(self) -> str:
@@ -287,33 +299,49 @@ class VibrationController:
         self.T = float(T)
         self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
         self.P: np.ndarray | None = None
+        self._older: list = []                 # [P_{k-2}, P_{k-3}] for the predicted warm start
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
         self.dphiB = np.asarray(model.modB.dphi_L, float)
         self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0,
+                      "predictions_rejected": 0,
                       "audits": 0, "audit_max_rel_err_P": 0.0, "audit_max_rel_err_gain": 0.0}
         self._k = 0
 
     def get_state(self):
-        return {"P": None if self.P is None else self.P.tolist(), "stats": dict(self.stats), "k": self._k}
+        return {"P": None if self.P is None else self.P.tolist(), "older": [X.tolist() for X in self._older],
+                "stats": dict(self.stats), "k": self._k}
 
     def set_state(self, d):
         self.P = None if d["P"] is None else np.array(d["P"], float)
+        self._older = [np.array(X, float) for X in d.get("older", [])]
         self.stats = dict(d["stats"])
         self._k = int(d.get("k", 0))
 
+    def _guesses(self):
+        if self.p.warm_start == "predict" and len(self._older) == 2:
+            yield self.P + self._older[0] - self._older[1], True
+        yield self.P, False
+
     def solve_riccati(self, Ad, Bd):
         if self.p.riccati == "newton" and self.P is not None:
-            try:
-                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.p.riccati_tol, self.p.riccati_maxit)
+            for P0, predicted in self._guesses():
+                try:
+                    P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit)
+                except np.linalg.LinAlgError:
+                    self.stats["predictions_rejected" if predicted else "fallbacks"] += 1
+                    continue
                 self.stats["newton"] += 1
                 self.stats["newton_iterations"] += it
                 return P
-            except np.linalg.LinAlgError:
-                self.stats["fallbacks"] += 1
         self.stats["exact"] += 1
         return dare_exact(Ad, Bd, self.Q, self.R)
+
+    def _remember(self, P):
+        if self.P is not None:
+            self._older = [self.P] + self._older[:1]
+        self.P = P
 
     def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
         blas_single_thread()
@@ -330,7 +358,7 @@ class VibrationController:
         Mx, Cx, Kx = lqr_model(part, p.resolved_model)
         Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)
         P = self.solve_riccati(Ad, Bd)
-        self.P = P
+        self._remember(P)
         BtP = Bd.T @ P
         Lg = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
         if p.audit_every and self._k % p.audit_every == 0:

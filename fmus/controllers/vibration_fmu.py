@@ -14,9 +14,9 @@ Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
 ``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
 0 = exact solve), ``t_sample`` (s).
 Parameters: ``T``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
-eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``q_weights[1..4]`` (Eq. 76),
+eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (predict | previous), ``q_weights[1..4]`` (Eq. 76),
 ``r_weight``, ``energy_bound_J`` (divergence test), ``model_signature``.
-Hidden state: the previous sample's Riccati solution P (warm start) and solver statistics.
+Hidden state: the last three samples' Riccati solutions (warm start) and solver statistics.
 
 Failures: elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard with a
 timed message ("diverged"); a failed Riccati solve -> error.
@@ -76,6 +76,8 @@ class VibrationFmu(FlexrobotSlave):
             Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
             Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
             Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
+            Port("warm_start", "parameter", type="String", start="predict",
+                 description="Newton's guess: predict (P_k-1 + P_k-2 - P_k-3) | previous (P_k-1)"),
             Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
             Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
             Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the elastic energy, J"),
@@ -90,7 +92,8 @@ class VibrationFmu(FlexrobotSlave):
             raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
         self._m = _model(c)
         vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
-                             riccati_tol=self.riccati_tol, q_weights=tuple(self.q_weights), r_weight=self.r_weight)
+                             riccati_tol=self.riccati_tol, warm_start=self.warm_start,
+                             q_weights=tuple(self.q_weights), r_weight=self.r_weight)
         self._vc = VibrationController(self._m, vp, self.T)
         self.t_sample = float("nan")
 

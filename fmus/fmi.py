@@ -252,6 +252,11 @@ class FlexrobotSlave(Fmi2Slave):
         self._port_by_name: dict[str, Port] = {}
         self._getters: dict[str, dict[int, Any]] = {t: {} for t in _TYPES}
         self._setters: dict[str, dict[int, Any]] = {t: {} for t in _TYPES}
+        # value reference -> (attribute, element index or None), and per requested vr list a
+        # plan of whole slices, so a host's getReal/setReal of a vector costs one slice
+        self._vr_loc: dict[str, dict[int, tuple[str, int | None]]] = {t: {} for t in _TYPES}
+        self._vr_plans: dict[tuple, list] = {}
+        self._real_inputs = [p for p in self._ports if p.causality == "input" and p.type == "Real"]
         for port in self._ports:
             if port.name in self._port_by_name:
                 raise InvalidParameter("name", port.name, "duplicate port", type(self).__name__)
@@ -291,6 +296,7 @@ class FlexrobotSlave(Fmi2Slave):
             self.register_variable(var, nested=False)
             self._getters[port.type][var.value_reference] = getter
             self._setters[port.type][var.value_reference] = setter
+            self._vr_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
 
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Mapping[str, str] | None = None) -> Element:
@@ -409,12 +415,16 @@ class FlexrobotSlave(Fmi2Slave):
                         f"{traceback.format_exc(limit=6)}")
 
     def _nonfinite_input(self) -> str | None:
-        for port in self._ports:
-            if port.causality == "input" and port.type == "Real":
-                values = np.atleast_1d(getattr(self, port.name))
-                if not np.all(np.isfinite(values)):
-                    i = int(np.flatnonzero(~np.isfinite(values))[0])
-                    return f"input {port.element_names()[i]!r} = {float(values[i])!r} is not finite"
+        for port in self._real_inputs:
+            v = getattr(self, port.name)
+            # quick test first: a sum of finite values is finite unless it overflows, which the
+            # exact test below then sorts out
+            if math.isfinite(v if port.size is None else v.sum()):
+                continue
+            values = np.atleast_1d(v)
+            if not np.all(np.isfinite(values)):
+                i = int(np.flatnonzero(~np.isfinite(values))[0])
+                return f"input {port.element_names()[i]!r} = {float(values[i])!r} is not finite"
         return None
 
     def _check_period(self, t: float, h: float) -> str | None:
@@ -471,9 +481,41 @@ class FlexrobotSlave(Fmi2Slave):
         pass
 
     # --- getters / setters: type-checked by value reference, never raising
+    def _vr_plan(self, kind: str, vrs) -> list:
+        """[(attribute, slice or None, count)] covering ``vrs`` in order: consecutive elements
+        of one vector port become one slice. Cached per (kind, vrs); KeyError if unknown."""
+        key = (kind, tuple(vrs))
+        plan = self._vr_plans.get(key)
+        if plan is None:
+            loc = self._vr_loc[kind]
+            plan = []
+            for vr in vrs:
+                name, i = loc[vr]
+                if i is not None and plan and plan[-1][0] == name and plan[-1][1] is not None \
+                        and plan[-1][1].stop == i:
+                    plan[-1] = (name, slice(plan[-1][1].start, i + 1), plan[-1][2] + 1)
+                else:
+                    plan.append((name, None if i is None else slice(i, i + 1), 1))
+            self._vr_plans[key] = plan
+        return plan
+
     def _get(self, kind: str, vrs, default):
-        getters = self._getters[kind]
         conv = _PY[kind]
+        if kind != "String":
+            try:  # fast path: whole slices of the numpy vectors
+                out = []
+                for name, sl, _ in self._vr_plan(kind, vrs):
+                    v = getattr(self, name)
+                    if sl is None:
+                        out.append(conv(v))
+                    elif kind == "Real":
+                        out.extend(v[sl].tolist())
+                    else:
+                        out.extend(map(conv, v[sl].tolist()))
+                return out
+            except Exception:  # noqa: BLE001 -- the checked path below reports it
+                pass
+        getters = self._getters[kind]
         try:
             return [conv(getters[vr]()) for vr in vrs]
         except Exception as exc:  # noqa: BLE001 -- FMI boundary
@@ -488,8 +530,20 @@ class FlexrobotSlave(Fmi2Slave):
             return out
 
     def _set(self, kind: str, vrs, values) -> None:
-        setters = self._setters[kind]
         conv = _PY[kind]
+        if kind != "String" and len(vrs) == len(values):
+            try:  # fast path: whole slices of the numpy vectors
+                j = 0
+                for name, sl, n in self._vr_plan(kind, vrs):
+                    if sl is None:
+                        setattr(self, name, conv(values[j]))
+                    else:
+                        getattr(self, name)[sl] = values[j:j + n]
+                    j += n
+                return
+            except Exception:  # noqa: BLE001 -- the checked path below reports it
+                pass
+        setters = self._setters[kind]
         for vr, value in zip(vrs, values):
             try:
                 setters[vr](conv(value))

@@ -102,6 +102,23 @@ def test_get_set_by_value_reference_and_types():
     assert s.get_integer([vr(s, "count")]) == [2]
 
 
+def test_vector_get_set_in_any_order_equals_element_access():
+    """getReal/setReal of many value references at once (the host's usual call) take whole
+    slices; any order, repeats and mixed scalar/vector references give the per-element result."""
+    s = init(instantiate(Sampled, {"n": 5}))
+    u = [vr(s, f"u[{i}]") for i in range(1, 6)]
+    order = [u[4], u[0], u[1], u[2], vr(s, "gain"), u[3], u[1]]
+    s.set_real(order, [5.0, 1.0, 2.0, 3.0, 0.5, 4.0, 2.5])
+    assert s.u.tolist() == [1.0, 2.5, 3.0, 4.0, 5.0] and s.gain == 0.5
+    assert s.get_real(order) == [5.0, 1.0, 2.5, 3.0, 0.5, 4.0, 2.5]
+    assert all(type(v) is float for v in s.get_real(order))
+    assert s.get_real(u) == [1.0, 2.5, 3.0, 4.0, 5.0]            # cached plan, second call
+    assert s.get_integer([vr(s, "count"), vr(s, "fail")]) == [0, 0]
+    # a bad value in a vector falls back to the per-element path, which logs it
+    s.set_real(u[:2], [7.0, "x"])
+    assert s.u[0] == 7.0 and any("set" in m and "failed" in m for m in messages(s, Fmi2Status.error))
+
+
 def test_bad_value_reference_never_raises():
     s = init(instantiate(Sampled))
     assert math.isnan(s.get_real([10_000])[0])

@@ -304,7 +304,6 @@ class RobotModel:
         Gm[ar, 1, 8 + rb] = -self._L2big
         Gm[:, 1, 12 + ne:] = -LT
         self._gammamap = Gm.reshape(2 * nv, 12 + 2 * ne)
-        self._zbuf = np.zeros(12 + 2 * ne)
 
     def _origins(self, q, qd=None, positions: bool = True):
         """Inertial positions O_k (4 × 2), Jacobians J_Ok (4 × 2 × N) and, with ``qd``,
@@ -376,20 +375,21 @@ class RobotModel:
         if qd is None:
             B[:, N] = 0.0
             return B
-        thd = qd[2:6].tolist()
+        w0, w1, w2, w3 = qd[2:6].tolist()
         # z = [R(θ_k)ᵀ a_Ok^vp (x, y), θ̇_k², θ̇_k η̇_j, θ̇_k² η_j]: γ = Γ z, Γ precomputed
-        z = self._zbuf.copy()
-        for k in range(1, 4):
-            axk, ayk = a[k]
-            z[k] = c[k] * axk + s[k] * ayk
-            z[4 + k] = c[k] * ayk - s[k] * axk
-        z[8:12] = [w * w for w in thd]
-        thA, thB = thd[1], thd[2]
+        (a1x, a1y), (a2x, a2y), (a3x, a3y) = a[1], a[2], a[3]
+        c1, c2, c3 = c[1], c[2], c[3]
+        s1, s2, s3 = s[1], s[2], s[3]
+        head = (0.0, c1 * a1x + s1 * a1y, c2 * a2x + s2 * a2y, c3 * a3x + s3 * a3y,
+                0.0, c1 * a1y - s1 * a1x, c2 * a2y - s2 * a2x, c3 * a3y - s3 * a3x,
+                w0 * w0, w1 * w1, w2 * w2, w3 * w3)
         nA, nE = self.nA, self.nA + self.nB
-        z[12:12 + nA] = qd[6:6 + nA] * thA
-        z[12 + nA:12 + nE] = qd[6 + nA:] * thB
-        z[12 + nE:12 + nE + nA] = q[6:6 + nA] * (thA * thA)
-        z[12 + nE + nA:] = q[6 + nA:] * (thB * thB)
+        sc = np.empty(2 * nE)                  # θ̇_A, θ̇_B on η̇; θ̇_A², θ̇_B² on η
+        sc[:nA] = w1
+        sc[nA:nE] = w2
+        sc[nE:nE + nA] = w1 * w1
+        sc[nE + nA:] = w2 * w2
+        z = np.concatenate((head, np.concatenate((qd[6:], q[6:])) * sc))
         B[:, N] = self._gammamap @ z
         return B
 

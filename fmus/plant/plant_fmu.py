@@ -64,6 +64,8 @@ __all__ = ["PlantFmu", "SCALAR_OUTPUTS", "model_for"]
 SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
                   "u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")
 DIAGNOSTICS = ("energy", "px", "py", "hz")
+#: outputs computed only when a host reads them (the drawing points and the momentum)
+LAZY_OUTPUTS = ("body_x", "body_y", "px", "py", "hz")
 
 
 def model_for(preset_name: str, modes: int, family: str):
@@ -155,8 +157,20 @@ class PlantFmu(ModelPlantSlave):
     def _x0(self):
         return np.concatenate([self.q0, self.qd0])
 
+    def __getattr__(self, name):
+        # only reached when normal lookup fails: a lazy output not computed since the last step
+        lazy = self.__dict__.get("_lazy_state")
+        if name in LAZY_OUTPUTS and lazy is not None:
+            q, qd = lazy
+            bx, by = self.model.body_points(q)
+            px, py, hz = self.model.momentum(q, qd)
+            self.__dict__.update(body_x=bx, body_y=by, px=float(px), py=float(py), hz=float(hz),
+                                 _lazy_state=None)
+            return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def _publish(self, t, x, u):
-        out = self.model.outputs(t, x, u)
+        out = self.model.outputs(t, x, u, diagnostics=False)
         if not out["energy"] <= float(self.energy_bound):
             # the integrator accepted the step, but the state has left any physical range (an
             # explicit method beyond its stability limit, or a diverging closed loop)
@@ -165,7 +179,10 @@ class PlantFmu(ModelPlantSlave):
         self.q = np.array(out["q"], dtype=float)
         self.qd = np.array(out["qd"], dtype=float)
         self.qdd = np.array(out["qdd"], dtype=float)
-        for k in SCALAR_OUTPUTS + DIAGNOSTICS:
+        for k in SCALAR_OUTPUTS:
             setattr(self, k, float(out[k]))
-        self.body_x = np.array(out["body_x"], dtype=float)
-        self.body_y = np.array(out["body_y"], dtype=float)
+        self.energy = float(out["energy"])
+        # body points and momentum: computed from this state when first read (__getattr__)
+        for k in LAZY_OUTPUTS:
+            self.__dict__.pop(k, None)
+        self._lazy_state = (self.q.copy(), self.qd.copy())

@@ -667,8 +667,12 @@ class RobotModel:
     # ------------------------------------------------------------------------------------
     # FMU-facing outputs
     # ------------------------------------------------------------------------------------
-    def outputs(self, t, x, u) -> dict:
-        """Every plant output for state x and held input u (ordered dict of floats/arrays)."""
+    def outputs(self, t, x, u, diagnostics: bool = True) -> dict:
+        """Every plant output for state x and held input u (ordered dict of floats/arrays).
+
+        ``diagnostics=False`` leaves out the drawing points and the momentum (``body_x``,
+        ``body_y``, ``px``, ``py``, ``hz``), about 40 % of the cost, for callers that compute
+        them only when asked (:meth:`body_points`, :meth:`momentum`)."""
         N = self.n
         x = np.asarray(x, float)
         q, qd = x[:N], x[N:]
@@ -683,8 +687,11 @@ class RobotModel:
         pose = (O[3, 0] + c[3] * Le, O[3, 1] + s[3] * Le, q[5])
         rate = self.ee_jacobian(q, _cache=(J, c, s)) @ qd
         u12, u23, u12d, u23d, u12dd, u23dd = self.tip_deflections(q, qd, qdd)
-        bx, by = self._body_points(q, O, c, s)
-        px, py, hz = self._momentum(q, qd, O, c, s, C)
+        if diagnostics:
+            bx, by = self._body_points(q, O, c, s)
+            px, py, hz = self._momentum(q, qd, O, c, s, C)
+        else:
+            bx = by = px = py = hz = None
         return {
             "q": q.copy(), "qd": qd.copy(), "qdd": qdd,
             "xe": float(pose[0]), "ye": float(pose[1]), "thetae": float(pose[2]),

@@ -79,6 +79,29 @@ def test_failed_step_leaves_state_and_outputs_at_t(lim_constants):
     assert "plant: t = " in msg and "discarded" in msg
 
 
+def test_drawing_points_and_momentum_are_of_the_current_state(lim_constants):
+    """body_x/body_y and px/py/hz are computed when first read: they belong to the state of
+    the last step, also across FMU state save/restore."""
+    s = make(lim_constants)
+    s.q0[6:] = 1e-3
+    s.qd0[2:6] = 0.1
+    s.exit_initialization_mode()
+    m = s.model
+    bx_vrs = [vr(s, f"body_x[{j + 1}]") for j in range(m.n_body_points)]
+    for k in range(3):
+        assert s.do_step(k * 0.01, 0.01)
+    x = s.stepper.x
+    q, qd = x[:m.n], x[m.n:]
+    assert s.get_real(bx_vrs) == m.body_points(q)[0].tolist()
+    assert s.get_real([vr(s, "hz"), vr(s, "px")]) == [m.momentum(q, qd)[2], m.momentum(q, qd)[0]]
+    saved = s._get_fmu_state()
+    assert s.do_step(0.03, 0.01)
+    moved = s.get_real(bx_vrs)
+    assert moved != m.body_points(q)[0].tolist()
+    s._set_fmu_state(saved)
+    assert s.get_real(bx_vrs) == m.body_points(q)[0].tolist()
+
+
 def test_unknown_preset_fails_at_build_time():
     with pytest.raises((InvalidParameter, KeyError, ValueError)):
         PlantFmu.resolve_constants({"preset": "nope", "modes": 5, "family": "interleaved"})

@@ -1,4 +1,4 @@
-"""``flexrobot bench docking [--stop S] [--json] [--skip-reference]``: wall time of the
+"""``flexrobot bench docking [--stop S] [--repeats N] [--json] [--boundary]``: wall time of the
 ``docking-case2`` scene against its error, both against a reference run.
 
 - **Reference**: the in-process loop (:func:`flexrobot.controllers.docking.simulate`, equal to
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -47,10 +48,13 @@ def main(argv=None) -> int:
     ap.add_argument("--stop", type=float, default=5.0, help="stop time, s (default %(default)s)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--boundary", action="store_true", help="also compare with sat(z/0.05) over the whole run")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="runs per scene configuration; the wall time is their median (default %(default)s)")
     ns = ap.parse_args(list(argv or []))
     from ..runner import run_scene
 
-    res = {"stop_s": ns.stop, "T_s": 1e-3, "samples": int(round(ns.stop / 1e-3))}
+    res = {"stop_s": ns.stop, "T_s": 1e-3, "samples": int(round(ns.stop / 1e-3)),
+           "load_average_1min": os.getloadavg()[0]}
 
     def say(msg):
         if not ns.json:
@@ -69,15 +73,19 @@ def main(argv=None) -> int:
                           ("scene, plant RK4 0.25 ms", {"plant.method": "RK4", "plant.max_step": 2.5e-4}),
                           ("scene, plant RK4 0.5 ms", {"plant.method": "RK4", "plant.max_step": 5e-4})):
         run_scene("docking-case2", stop=0.002, params=params)          # build + warm up
-        t0 = time.perf_counter()
-        r = run_scene("docking-case2", stop=ns.stop, params=params)
-        wall = time.perf_counter() - t0
+        walls = []
+        for _ in range(max(1, ns.repeats)):
+            t0 = time.perf_counter()
+            r = run_scene("docking-case2", stop=ns.stop, params=params)
+            walls.append(time.perf_counter() - t0)
+        wall = float(np.median(walls))
         s = as_simresult(r)
         e_w, ed_w = _err(s.t, s.series["e"], s.series["ed"], ref, onset)
         e_all, ed_all = _err(s.t, s.series["e"], s.series["ed"], ref)
-        rows.append({"run": label, "wall_s": wall, "max_e_err_window": e_w, "max_ed_err_window": ed_w,
-                     "max_e_err_whole_run": e_all, "max_ed_err_whole_run": ed_all})
-        say(f"  {label}: {wall:.1f} s wall, max|e-e_ref| {e_w:.2e} (to onset), {e_all:.2e} (whole run)")
+        rows.append({"run": label, "wall_s": wall, "wall_s_all": walls, "max_e_err_window": e_w,
+                     "max_ed_err_window": ed_w, "max_e_err_whole_run": e_all, "max_ed_err_whole_run": ed_all})
+        say(f"  {label}: {wall:.1f} s wall (median of {len(walls)}), max|e-e_ref| {e_w:.2e} (to onset), "
+            f"{e_all:.2e} (whole run)")
     audit = D.simulate(case=2, stop=ns.stop, vibration_params=VibrationParams(audit_every=50))
     e_w, ed_w = _err(audit.t, audit.series["e"], audit.series["ed"], ref, onset)
     e_all, ed_all = _err(audit.t, audit.series["e"], audit.series["ed"], ref)

@@ -102,3 +102,20 @@ def test_modified_tracker_reaches_the_eps_neighbourhood_by_ts(case):
     assert np.all(z[after] <= math.sqrt(2 * 1e-3))
     st = D.settling_times(r)
     assert all(st[k]["t"] is not None and st[k]["t"] < 1.0 for k in D.COMPONENTS)   # "less than one second"
+
+
+def test_bench_docking_reports_errors_against_its_reference(capsys):
+    """``flexrobot bench docking`` on a short run: every row measured against the reference,
+    the shipped plant within 1e-6 of it, the coarse RK4 plant visibly worse."""
+    import json
+
+    from flexrobot.controllers.docking_bench import main
+
+    assert main(["--stop", "0.05", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["samples"] == 50 and "load_average_1min" in res
+    rows = {r["run"].split(" (")[0]: r for r in res["runs"]}
+    shipped = rows["scene, plant DOP853 rtol 1e-6"]
+    assert shipped["max_e_err_whole_run"] < 1e-6 and shipped["max_ed_err_whole_run"] < 1e-6
+    assert rows["scene, plant RK4 0.5 ms"]["max_ed_err_whole_run"] > 10 * shipped["max_ed_err_whole_run"]
+    assert res["riccati"]["fallbacks"] == 0 and res["riccati"]["max_rel_err_P"] < 1e-7

@@ -14,10 +14,11 @@ definitions, which agree with Appendix B once its typos are corrected; see SEED-
     K_e = K + ∂/∂q_e [(M(q) [q̈_r; 0])_e + h_e(q, [q̇_r; 0])]               (B.12-B.15)
     K_M^e + K_C^e = ∂/∂q_e [(M(q) [q̈_r; 0])_r + h_r(q, [q̇_r; 0])]          (B.6-B.9)
 
-The derivatives are central differences, exact up to round-off because M q̈_r + h is quadratic
-in q_e and h is quadratic in q̇ (see :func:`partition`): q̇ step 1e-2, q_e step ``fd_step``
-(default 1e-3; steps of 1e-2 and 1e-4 agree to 2e-14 relative). All 1 + 4 n_e = 41
-configurations go through one batched model assembly, about 0.2 ms per sample.
+C_e and C_re are in closed form (h is quadratic in q̇ and C does not depend on it); K_e and
+K_re are central differences in q_e, exact up to round-off because M q̈_r + h is quadratic in
+q_e (see :func:`partition`), with step ``fd_step`` (default 1e-3; steps of 1e-2 and 1e-4
+agree to 2e-14 relative). The 1 + 2 n_e = 21 configurations go through one batched model
+assembly.
 
 Compensation Q_er (Eq. 54):
     ``compensation="naive"``    Eq. 55: d_r(q_r, q̇_r, q̈_r) with q̈_r the plant's published
@@ -157,11 +158,12 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     Returns a dict with Mr, Mre, Me, hr0, he0 (h at q_e = q̇_e = 0), dr, Ce, Cre, Ke, Kre
     (K_M^e + K_C^e).
 
-    C_e = ∂h/∂q̇_e and K_M^e + K_C^e = ∂(M q̈ + h)/∂q_e are central differences, which are
-    exact up to round-off here: h is quadratic in q̇, and in the virtual-point form M = CᵀC,
-    h = Cᵀγ both C and γ are affine in q_e, so M q̈ + h is quadratic in q_e too. All 1 + 4 n_e
-    configurations go through one batched assembly (:meth:`RobotModel.mass_and_h_batch`).
-    ``fd_step`` is the q_e step; the q̇_e step is 1e-2 (both only set the round-off).
+    C_e, C_re = ∂h/∂q̇_e come in closed form (:meth:`RobotModel.h_qd_jacobian_elastic`).
+    K_M^e + K_C^e = ∂(M q̈ + h)/∂q_e are central differences, exact up to round-off: in the
+    virtual-point form M = CᵀC, h = Cᵀγ both C and γ are affine in q_e, so M q̈ + h is
+    quadratic in q_e. The 1 + 2 n_e configurations go through one batched assembly
+    (:meth:`RobotModel._virtual_batch`); ``fd_step`` is the q_e step (it only sets the
+    round-off).
     """
     n = model.n
     ne = n - 6
@@ -171,24 +173,22 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     qd[:6] = qdr
     acc = np.zeros(n)
     acc[:6] = acc_r
-    s, d = float(fd_step), 1e-2
-    Qb = np.tile(q, (1 + 4 * ne, 1))
-    QDb = np.tile(qd, (1 + 4 * ne, 1))
+    s = float(fd_step)
+    Qb = np.tile(q, (1 + 2 * ne, 1))
+    QDb = np.tile(qd, (1 + 2 * ne, 1))
     j = np.arange(ne)
-    QDb[1 + j, 6 + j] += d                       # q̇_e ± d e_j
-    QDb[1 + ne + j, 6 + j] -= d
-    Qb[1 + 2 * ne + j, 6 + j] += s               # q_e ± s e_j
-    Qb[1 + 3 * ne + j, 6 + j] -= s
+    Qb[1 + j, 6 + j] += s                        # q_e ± s e_j
+    Qb[1 + ne + j, 6 + j] -= s
     # M = CᵀC, h = Cᵀγ; M q̈ + h = Cᵀ(C q̈ + γ) needs no batch of full mass matrices
     C, g = model._virtual_batch(Qb, QDb)
     Ct = np.swapaxes(C, 1, 2)
     M = Ct[0] @ C[0]
     v = g
-    v[2 * ne + 1:] += C[2 * ne + 1:] @ acc
-    f = (Ct @ v[:, :, None])[:, :, 0]              # h (base, q̇ rows), M q̈ + h (q rows)
+    v[1:] += C[1:] @ acc
+    f = (Ct @ v[:, :, None])[:, :, 0]              # h (base row), M q̈ + h (q_e rows)
     h0 = f[0]
-    Cfull = ((f[1:1 + ne] - f[1 + ne:1 + 2 * ne]) / (2.0 * d)).T
-    Kfull = ((f[1 + 2 * ne:1 + 3 * ne] - f[1 + 3 * ne:]) / (2.0 * s)).T
+    Cfull = model.h_qd_jacobian_elastic(q, qd, C=C[0])
+    Kfull = ((f[1:1 + ne] - f[1 + ne:]) / (2.0 * s)).T
     Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
     return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
             "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],

@@ -449,6 +449,31 @@ class RobotModel:
         z[:, 12 + ne + nA:] = Q[:, 6 + nA:] * (thB * thB)
         return C, z @ self._gammamap.T
 
+    def h_qd_jacobian_elastic(self, q, qd, C=None) -> np.ndarray:
+        """∂h/∂q̇_e (N × n_e), exact: h = Cᵀγ with C independent of q̇ and γ = Γ z, where z is
+        linear in q̇_e through the tip rates u̇(L) = Φ(L)ᵀη̇ (in the velocity-product
+        accelerations of the origins) and through θ̇_k η̇_j. ``C`` (2P × N), the virtual-point
+        Jacobians at q, may be passed when the caller has them."""
+        N, nA, ne = self.n, self.nA, self.n - 6
+        q = np.asarray(q, float)
+        qd = np.asarray(qd, float)
+        if C is None:
+            C = self._virtual(q)[:, :N]
+        th = q[2:6]
+        c, s = np.cos(th), np.sin(th)
+        w = qd[2:6]
+        dbx = np.zeros((3, ne))                         # ∂bx_k/∂η̇, bx_k = −θ̇_k² o_x,k − 2θ̇_k u̇_k(L)
+        dbx[1] = -2.0 * w[1] * self._tipsel[0]
+        dbx[2] = -2.0 * w[2] * self._tipsel[1]
+        dax = np.cumsum(c[:3, None] * dbx, axis=0)      # ∂a_O(k+1)/∂η̇, inertial x and y
+        day = np.cumsum(s[:3, None] * dbx, axis=0)
+        ck, sk = c[1:4, None], s[1:4, None]
+        Dz = np.zeros((12 + 2 * ne, ne))
+        Dz[1:4] = ck * dax + sk * day
+        Dz[5:8] = ck * day - sk * dax
+        Dz[12 + np.arange(ne), np.arange(ne)] = np.concatenate([np.full(nA, w[1]), np.full(ne - nA, w[2])])
+        return C.T @ (self._gammamap @ Dz)
+
     def mass_and_h_batch(self, Q, QD):
         """M and h for a batch of states (b, N): returns M (b, N, N) and h (b, N)."""
         C, g = self._virtual_batch(Q, QD)

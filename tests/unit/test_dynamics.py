@@ -106,6 +106,19 @@ def test_batched_assembly_equals_the_single_one(name, modes):
 
 
 @pytest.mark.parametrize("name", PRESETS)
+def test_closed_form_velocity_jacobian_of_h(name):
+    """∂h/∂q̇_e in closed form against central differences of h, which are exact for the
+    quadratic h(q̇) up to round-off, at a random (bent, moving) state."""
+    model = RobotModel(preset(name))
+    rng = np.random.default_rng(11)
+    q, qd = rng.standard_normal(model.n), 2.0 * rng.standard_normal(model.n)
+    d = 1e-3
+    num = np.column_stack([(model.h(q, qd + d * e) - model.h(q, qd - d * e)) / (2 * d)
+                           for e in np.eye(model.n)[6:]])
+    assert np.max(np.abs(model.h_qd_jacobian_elastic(q, qd) - num)) <= 1e-10 * np.max(np.abs(num))
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_h_equals_lagrange_form_eq28(name):
     """h = (Ṁ − ½ q̇ᵀ ∂M/∂q) q̇ (paper 1, Eq. 28) by differentiating M numerically."""
     model = RobotModel(preset(name))

@@ -66,7 +66,7 @@ class SimResult:
 def simulate(case: int = 2, tracker: str = "decoupled", compensation: str = "modified", T: float = 1e-3,
              stop: float = 5.0, *, tracker_params: TrackerParams | None = None,
              vibration_params: VibrationParams | None = None, target_params: TargetParams | None = None,
-             model=None, plant_method: str = "DOP853", plant_max_step: float = 0.0, plant_rtol: float = 1e-6,
+             model=None, plant_method: str = "DOP853-fixed", plant_max_step: float = 1e-3, plant_rtol: float = 1e-6,
              plant_atol: float = 1e-8, rigid: bool = False, vibration: bool = True,
              stop_on_divergence: bool = True, record_every: int = 1) -> SimResult:
     """Run the sampled docking loop; returns :class:`SimResult` (never raises on a failure of

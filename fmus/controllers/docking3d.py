@@ -320,14 +320,14 @@ class SimResult3D:
 
 def simulate3d(case: int = 2, T: float = 1e-3, stop: float = 5.0, *, tracker_params: Tracker3DParams | None = None,
                target_params: Target3DParams | None = None, vibration_params=None, rigid: bool = False,
-               vibration: bool = True, plant_method: str = "DOP853", plant_max_step: float = 0.0,
+               vibration: bool = True, plant_method: str = "DOP853-fixed", plant_max_step: float = 1e-3,
                plant_rtol: float = 1e-6, plant_atol: float = 1e-8, models=None, x0=None,
                out_of_plane: str = "lqr") -> SimResult3D:
     """Run the sampled 3-D docking loop (the ``docking-3d`` scene in one process). Never raises
     on a failure of the loop: the failure and its time are recorded and the run stops.
 
     ``rigid=True`` uses the rigid chain as the plant (no vibration control). The plant
-    integrator defaults are docking-case2's (DOP853, rtol 1e-6, atol 1e-8, restarted every T).
+    integrator defaults are docking-case2's (DOP853-fixed, sub-steps of at most 1 ms).
     ``out_of_plane``: "lqr" (default) or "none" (out-of-plane bending uncontrolled)."""
     from dataclasses import replace
 

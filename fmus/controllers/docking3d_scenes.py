@@ -28,7 +28,7 @@ TRACKER = "tracker3d_chen1993_n5_interleaved"
 VIBRATION = "vibration3d_chen1993_n5_interleaved"
 TARGET = "target3d_eq71"
 #: the plant integrator of docking-case2, taken from its generator so the two scenes stay alike
-#: (at the time of writing DOP853, rtol 1e-6, atol 1e-8, restarted at every communication point)
+#: (at the time of writing DOP853-fixed, sub-steps of at most 1 ms)
 from .docking_scenes import PLANT_PARAMS  # noqa: E402
 
 

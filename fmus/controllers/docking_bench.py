@@ -5,10 +5,10 @@
   the scene to round-off) with a tight plant (DOP853, rtol 1e-11, atol 1e-12) and the exact
   ``scipy.linalg.solve_discrete_are`` at every sample.
 - **Measured**: the scene through the built FMUs and the runner (Gauss-Seidel, T = 1 ms), as
-  shipped (plant DOP853 at rtol 1e-6, atol 1e-8, about 13 right-hand sides per sample;
-  warm-started Newton-Kleinman DARE), and with the plant on RK4 at 0.25 ms and 0.5 ms
-  sub-steps (16 and 8 right-hand sides per sample); the in-process loop with the shipped
-  settings; the exact DARE alone.
+  shipped (plant ``DOP853-fixed``: one step of the 8th-order Dormand-Prince tableau per 1 ms
+  sample, 12 right-hand sides; warm-started Newton-Kleinman DARE), with the adaptive DOP853 at
+  rtol 1e-6 (about 13.6 right-hand sides per sample), and with RK4 at 0.25 ms and 0.5 ms
+  sub-steps (16 and 8); the in-process loop with the shipped settings; the exact DARE alone.
 - **Error**: max |e - e_ref| and |ė - ė_ref| over x, y, θ (m, m/s, rad, rad/s). The paper's
   sgn(z_i) δ_i switches every sample once z is near zero; from then on trajectories that
   differ by round-off separate (the switching amplifies any difference). The errors are
@@ -69,7 +69,9 @@ def main(argv=None) -> int:
     say(f"  {ref.wall_s:.1f} s; onset of sgn switching at {onset} s")
 
     rows = []
-    for label, params in (("scene, plant DOP853 rtol 1e-6 (shipped)", {}),
+    for label, params in (("scene, plant DOP853-fixed 1 ms (shipped)", {}),
+                          ("scene, plant DOP853 rtol 1e-6", {"plant.method": "DOP853", "plant.rtol": 1e-6,
+                                                             "plant.atol": 1e-8, "plant.max_step": 0.0}),
                           ("scene, plant RK4 0.25 ms", {"plant.method": "RK4", "plant.max_step": 2.5e-4}),
                           ("scene, plant RK4 0.5 ms", {"plant.method": "RK4", "plant.max_step": 5e-4})):
         run_scene("docking-case2", stop=0.002, params=params)          # build + warm up

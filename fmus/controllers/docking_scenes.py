@@ -26,7 +26,10 @@ from flexrobot.runner.sspwriter import Comp, ssd_xml, ssv_xml
 N = 16
 M = 5
 PLANT = "plant_chen1993_n5_interleaved"
-PLANT_PARAMS = {"method": "DOP853", "rtol": 1e-6, "atol": 1e-8, "max_step": 0.0}
+#: the plant: one fixed step of the 8th-order Dormand-Prince tableau per 1 ms sample (the same error
+#: against the rtol 1e-11 reference as adaptive DOP853 at rtol 1e-6, 9e-12, at 12 instead of 13.6
+#: right-hand sides per sample and without the adaptive solver's overhead; `flexrobot bench docking`)
+PLANT_PARAMS = {"method": "DOP853-fixed", "max_step": 1e-3}
 
 
 def components(case: int):

@@ -44,11 +44,15 @@ Riccati solver (``riccati``):
                  ``riccati_maxit`` steps.
 
 Warm start (``warm_start``):
-    ``"predict"``  (default) P̂_k = P_{k-1} + P_{k-2} − P_{k-3}, exact for a P that moves
-                 linearly (the smooth phase) and for one that alternates between two values
-                 (the sgn(z)δ chattering, where the design model flips with q̇_r every
-                 sample). Measured along docking-case2 it starts 50-100× closer than P_{k-1},
-                 which halves the Newton steps; if it is not stabilizing, P_{k-1} is tried next.
+    ``"predict"``  (default) P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
+                 extrapolation that is exact for P_k = A(t_k) + (−1)^k B(t_k) with A quadratic
+                 and B linear in t (characteristic polynomial (E − 1)³(E + 1)²): a P that drifts
+                 smoothly, and one that alternates between two values as in the sgn(z)δ
+                 chattering, where the design model flips with q̇_r every sample. Until five
+                 solutions exist, P_{k-1} + P_{k-2} − P_{k-3} (then P_{k-1}). Measured along
+                 docking-case2 the guess is 1e-7 from the solution (median), against 1e-3 to
+                 1e-2 for P_{k-1}, so one Newton step usually suffices. If it is not
+                 stabilizing, P_{k-1} is tried next.
     ``"previous"`` P_{k-1}.
 
 Piezo moments (Eq. 18, A.7-A.8): Q_e = Q_er + Q_ee; the hinge torques M2, M3 act on ξ1, ξ2
@@ -299,7 +303,7 @@ class VibrationController:
         self.T = float(T)
         self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
         self.P: np.ndarray | None = None
-        self._older: list = []                 # [P_{k-2}, P_{k-3}] for the predicted warm start
+        self._older: list = []                 # [P_{k-2}, ..., P_{k-5}] for the predicted warm start
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
@@ -320,8 +324,12 @@ class VibrationController:
         self._k = int(d.get("k", 0))
 
     def _guesses(self):
-        if self.p.warm_start == "predict" and len(self._older) == 2:
-            yield self.P + self._older[0] - self._older[1], True
+        if self.p.warm_start == "predict":
+            o = self._older
+            if len(o) == 4:
+                yield self.P + 2.0 * (o[0] - o[1]) - o[2] + o[3], True
+            elif len(o) >= 2:
+                yield self.P + o[0] - o[1], True
         yield self.P, False
 
     def solve_riccati(self, Ad, Bd):
@@ -340,7 +348,7 @@ class VibrationController:
 
     def _remember(self, P):
         if self.P is not None:
-            self._older = [self.P] + self._older[:1]
+            self._older = [self.P] + self._older[:3]
         self.P = P
 
     def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:

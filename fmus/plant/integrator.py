@@ -17,8 +17,15 @@ Methods
 Jacobian: scipy's finite-difference Jacobian fails for the plant, whose equations never
 contain the platform position X, Y), ``LSODA`` (automatic stiffness switching), all from
 :mod:`scipy.integrate` (the ``OdeSolver`` classes ``solve_ivp`` drives, stepped here
-directly to avoid its per-call overhead), and ``RK4``: classical fixed-step Runge-Kutta with
-``ceil(h / max_step)`` equal sub-steps per communication step (one if ``max_step`` is 0).
+directly to avoid its per-call overhead), and two fixed-step methods with
+``ceil(h / max_step)`` equal sub-steps per communication step (one if ``max_step`` is 0):
+``RK4``, classical Runge-Kutta, and ``DOP853-fixed``, the 12-stage, 8th-order Dormand-Prince
+tableau of scipy's DOP853 (its class attributes ``A``, ``B``, ``C``) without error control:
+12 right-hand sides per sub-step and none of the adaptive solver's per-step overhead, for
+scenes whose communication step already resolves the dynamics (the docking scenes, where
+one step per 1 ms sample matches the adaptive DOP853 to 1e-12, ``flexrobot bench docking``).
+A fixed-step method cannot see its own error: the plant's energy guard and the finite-state
+checks still apply.
 
 Failures (a non-finite state, a solver failure, a right-hand side that raises, more than
 ``max_internal_steps`` internal steps in one communication step) raise
@@ -47,7 +54,9 @@ _SCIPY = {
     "LSODA": integrate.LSODA,
 }
 #: every accepted method name
-METHODS = tuple(_SCIPY) + ("RK4",)
+METHODS = tuple(_SCIPY) + ("RK4", "DOP853-fixed")
+#: explicit fixed-step tableaux (A, B, C) beside RK4
+_FIXED_TABLEAUX = {"DOP853-fixed": (integrate.DOP853.A, integrate.DOP853.B, integrate.DOP853.C)}
 #: methods that use a Jacobian
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
@@ -136,6 +145,8 @@ class Stepper:
         try:
             if self.method == "RK4":
                 x, h_abs = self._rk4(t0, h, u)
+            elif self.method in _FIXED_TABLEAUX:
+                x, h_abs = self._fixed_tableau(t0, h, u, *_FIXED_TABLEAUX[self.method])
             else:
                 x, h_abs = self._scipy(t0, h, u)
         except IntegrationFailed:
@@ -169,6 +180,29 @@ class Stepper:
             x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             if not np.all(np.isfinite(x)):
                 raise IntegrationFailed(f"{self.name} (RK4): state became non-finite at sub-step "
+                                        f"{i + 1}/{n} (dt = {dt:.3g} s)", t)
+        self.n_internal_steps = n
+        return x, dt
+
+    def _fixed_tableau(self, t0: float, h: float, u, A, B, C):
+        f = self.fun
+        n = 1 if self.max_step == 0.0 else max(1, math.ceil(h / self.max_step * (1 - 1e-12)))
+        if n > self.max_internal_steps:
+            raise IntegrationFailed(f"{self.name} ({self.method}): {n} sub-steps exceed max_internal_steps", t0)
+        dt = h / n
+        x = self.x.copy()
+        stages = len(B)
+        K = np.empty((stages, x.size))
+        for i in range(n):
+            t = t0 + i * dt
+            K[0] = f(t, x, u)
+            if not np.all(np.isfinite(K[0])):
+                raise IntegrationFailed(f"{self.name} ({self.method}): non-finite derivative at t = {t:.9g} s", t0)
+            for j in range(1, stages):
+                K[j] = f(t + C[j] * dt, x + dt * (A[j, :j] @ K[:j]), u)
+            x = x + dt * (B @ K)
+            if not np.all(np.isfinite(x)):
+                raise IntegrationFailed(f"{self.name} ({self.method}): state became non-finite at sub-step "
                                         f"{i + 1}/{n} (dt = {dt:.3g} s)", t)
         self.n_internal_steps = n
         return x, dt

@@ -30,7 +30,7 @@ def norm_err(x, ref, rtol, atol):
     return np.max(np.abs(x - ref) / (atol + rtol * np.abs(ref)))
 
 
-@pytest.mark.parametrize("method", [m for m in METHODS if m != "RK4"])
+@pytest.mark.parametrize("method", [m for m in METHODS if m not in ("RK4", "DOP853-fixed")])
 def test_adaptive_methods_match_analytic_solution(method):
     x0 = np.array([1.0, 0.0])
     st = Stepper(rhs, method=method, rtol=1e-9, atol=1e-12, jac=jac)
@@ -64,9 +64,33 @@ def test_rk4_fourth_order_and_substeps():
     assert 12.0 < errs[0] / errs[1] < 20.0  # 2^4 = 16
 
 
-@pytest.mark.parametrize("method", ["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK4"])
+def test_dop853_fixed_is_scipys_step_and_eighth_order():
+    """DOP853-fixed takes exactly the step of scipy's DOP853 (same tableau) and converges at
+    order 8 under sub-step halving."""
+    from scipy.integrate import DOP853
+
+    x0 = np.array([1.0, 0.0])
+    st = Stepper(rhs, method="DOP853-fixed")
+    st.reset(0.0, x0)
+    st.step(0.1, [0.0])
+    sc = DOP853(lambda t, x: rhs(t, x, [0.0]), 0.0, x0, 0.1, first_step=0.1, rtol=1e-3, atol=1e-6)
+    sc.step()
+    assert sc.t == 0.1 and np.abs(st.x - sc.y).max() < 1e-15
+    errs = []
+    for max_step in (0.2, 0.1):
+        st = Stepper(rhs, method="DOP853-fixed", max_step=max_step)
+        st.reset(0.0, x0)
+        for _ in range(5):
+            st.step(0.4, [0.0])
+        assert st.n_internal_steps == round(0.4 / max_step)
+        errs.append(np.abs(st.x - exact(2.0, x0)).max())
+    assert 150.0 < errs[0] / errs[1] < 400.0  # 2^8 = 256
+
+
+@pytest.mark.parametrize("method", ["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK4", "DOP853-fixed"])
 def test_restore_reproduces_bit_for_bit(method):
-    st = Stepper(rhs, method=method, rtol=1e-7, atol=1e-10, jac=jac, max_step=0.01 if method == "RK4" else 0.0)
+    st = Stepper(rhs, method=method, rtol=1e-7, atol=1e-10, jac=jac,
+                 max_step=0.01 if method in ("RK4", "DOP853-fixed") else 0.0)
     st.reset(0.0, [1.0, 0.5])
     for k in range(5):
         st.step(0.1, [math.sin(k)])

@@ -38,7 +38,8 @@ def test_naive_parameter_set_diverges_with_a_timed_error():
     with pytest.raises(StepFailed) as info:
         run_scene("docking-case2", stop=0.05, parameter_set="naive")
     assert info.value.t <= 0.003
-    assert "diverged" in str(info.value) or "non-finite" in str(info.value)
+    # the vibration control's guard, the plant's energy guard or a non-finite state
+    assert any(w in str(info.value) for w in ("diverged", "non-finite", "exceeds the divergence bound"))
 
 
 def test_target_outside_workspace_is_a_timed_error():
@@ -115,7 +116,8 @@ def test_bench_docking_reports_errors_against_its_reference(capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["samples"] == 50 and "load_average_1min" in res
     rows = {r["run"].split(" (")[0]: r for r in res["runs"]}
-    shipped = rows["scene, plant DOP853 rtol 1e-6"]
+    shipped = rows["scene, plant DOP853-fixed 1 ms"]
+    assert rows["scene, plant DOP853 rtol 1e-6"]["max_e_err_whole_run"] < 1e-6
     assert shipped["max_e_err_whole_run"] < 1e-6 and shipped["max_ed_err_whole_run"] < 1e-6
     assert rows["scene, plant RK4 0.5 ms"]["max_ed_err_whole_run"] > 10 * shipped["max_ed_err_whole_run"]
     assert res["riccati"]["fallbacks"] == 0 and res["riccati"]["max_rel_err_P"] < 1e-7

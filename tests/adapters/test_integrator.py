@@ -51,22 +51,26 @@ def test_input_is_held_over_the_step():
     assert st.x[0] == pytest.approx(2.0 * 0.5 - 1.0 * 0.5, abs=1e-14)
 
 
-def test_rk4_fourth_order_and_substeps():
+def _fixed_step_error(method, max_step, h, steps):
     x0 = np.array([1.0, 0.0])
-    errs = []
-    for max_step in (0.02, 0.01):
-        st = Stepper(rhs, method="RK4", max_step=max_step)
-        st.reset(0.0, x0)
-        for _ in range(10):
-            st.step(0.1, [0.0])
-        assert st.n_internal_steps == round(0.1 / max_step)
-        errs.append(np.abs(st.x - exact(1.0, x0)).max())
-    assert 12.0 < errs[0] / errs[1] < 20.0  # 2^4 = 16
+    st = Stepper(rhs, method=method, max_step=max_step)
+    st.reset(0.0, x0)
+    for _ in range(steps):
+        st.step(h, [0.0])
+    assert st.n_internal_steps == round(h / max_step)
+    return np.abs(st.x - exact(h * steps, x0)).max()
 
 
-def test_dop853_fixed_is_scipys_step_and_eighth_order():
-    """DOP853-fixed takes exactly the step of scipy's DOP853 (same tableau) and converges at
-    order 8 under sub-step halving."""
+@pytest.mark.parametrize("method, steps, h, n, bounds", [("RK4", (0.02, 0.01), 0.1, 10, (12.0, 20.0)),
+                                                         ("DOP853-fixed", (0.2, 0.1), 0.4, 5, (150.0, 400.0))])
+def test_fixed_step_methods_converge_at_their_order(method, steps, h, n, bounds):
+    """Halving the sub-step divides the error by about 2^order (RK4: 16, DOP853-fixed: 256)."""
+    ratio = _fixed_step_error(method, steps[0], h, n) / _fixed_step_error(method, steps[1], h, n)
+    assert bounds[0] < ratio < bounds[1]
+
+
+def test_dop853_fixed_is_scipys_step():
+    """DOP853-fixed takes exactly the step of scipy's DOP853 (the same tableau)."""
     from scipy.integrate import DOP853
 
     x0 = np.array([1.0, 0.0])
@@ -76,15 +80,6 @@ def test_dop853_fixed_is_scipys_step_and_eighth_order():
     sc = DOP853(lambda t, x: rhs(t, x, [0.0]), 0.0, x0, 0.1, first_step=0.1, rtol=1e-3, atol=1e-6)
     sc.step()
     assert sc.t == 0.1 and np.abs(st.x - sc.y).max() < 1e-15
-    errs = []
-    for max_step in (0.2, 0.1):
-        st = Stepper(rhs, method="DOP853-fixed", max_step=max_step)
-        st.reset(0.0, x0)
-        for _ in range(5):
-            st.step(0.4, [0.0])
-        assert st.n_internal_steps == round(0.4 / max_step)
-        errs.append(np.abs(st.x - exact(2.0, x0)).max())
-    assert 150.0 < errs[0] / errs[1] < 400.0  # 2^8 = 256
 
 
 @pytest.mark.parametrize("method", ["RK45", "DOP853", "Radau", "BDF", "LSODA", "RK4", "DOP853-fixed"])

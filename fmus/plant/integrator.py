@@ -193,14 +193,17 @@ class Stepper:
         x = self.x.copy()
         stages = len(B)
         K = np.empty((stages, x.size))
+        rows = [np.asarray(A[j, :j]) * dt for j in range(stages)]      # dt·a_j, once per step
+        cdt = (np.asarray(C) * dt).tolist()
+        bdt = np.asarray(B) * dt
         for i in range(n):
             t = t0 + i * dt
             K[0] = f(t, x, u)
             if not np.all(np.isfinite(K[0])):
                 raise IntegrationFailed(f"{self.name} ({self.method}): non-finite derivative at t = {t:.9g} s", t0)
             for j in range(1, stages):
-                K[j] = f(t + C[j] * dt, x + dt * (A[j, :j] @ K[:j]), u)
-            x = x + dt * (B @ K)
+                K[j] = f(t + cdt[j], x + rows[j] @ K[:j], u)
+            x = x + bdt @ K
             if not np.all(np.isfinite(x)):
                 raise IntegrationFailed(f"{self.name} ({self.method}): state became non-finite at sub-step "
                                         f"{i + 1}/{n} (dt = {dt:.3g} s)", t)

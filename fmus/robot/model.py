@@ -530,10 +530,7 @@ class RobotModel:
         """ẋ = [q̇, q̈] for x = [q, q̇], u = F."""
         N = self.n
         q, qd = x[:N], x[N:]
-        out = np.empty(2 * N)
-        out[:N] = qd
-        out[N:] = self.qdd(q, qd, u, t)
-        return out
+        return np.concatenate((qd, self.qdd(q, qd, u, t)))
 
     def jacobian(self, t, x, u, eps: float = 1e-6, Qext=None, central: bool = True) -> np.ndarray:
         """∂ẋ/∂x, for implicit integrators and linearization.

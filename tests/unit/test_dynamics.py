@@ -92,7 +92,7 @@ def test_mass_matrix_symmetric_positive_definite_along_random_trajectory(name):
 @pytest.mark.parametrize("name", PRESETS)
 @pytest.mark.parametrize("modes", [0, 5])
 def test_batched_assembly_equals_the_single_one(name, modes):
-    """mass_and_h_batch (the vibration controller's 41-state partitions) is the same M and h as
+    """mass_and_h_batch (the assembly behind the vibration controller's batched partitions) is the same M and h as
     mass_and_h, state by state, to round-off; large angles and rates exercise every term."""
     model = RobotModel(preset(name, modes=modes))
     rng = np.random.default_rng(7)

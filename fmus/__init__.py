@@ -3,21 +3,20 @@ NASA CR-195910 (Meirovitch & Lim; Chen & Meirovitch; Meirovitch & Stemple, 1994)
 
 Layout (one import namespace):
 
-- ``flexrobot.robot``        planar robot physics: parameters, presets, shape functions,
-                             dynamics M(q), h(q, qd), K, E(q), kinematics, linearization
-- ``flexrobot.plant``        plant FMU adapter
-- ``flexrobot.controllers``  control laws and their FMU adapters
-- ``flexrobot.blocks``       small signal blocks (actuators, samplers, target)
-- ``flexrobot.runner``       the generic SSP co-simulation master and the CLI
+- ``flexrobot.robot``, ``flexrobot.robot3d``  physics: parameters, presets, shape functions,
+                             dynamics M(q), h(q, qd), K, E(q), kinematics, model factories
+- ``flexrobot.numerics``     integrators, LQR and Riccati solvers, thread limits
+- ``flexrobot.fmi``          the FMU adapter base (ports, checks, state) and the continuous slave
+- ``flexrobot.plant``        plant FMU adapters
+- ``flexrobot.controllers``  control laws and their FMU adapters, by scenario
+- ``flexrobot.blocks``       small signal blocks (actuators, samplers, targets)
+- ``flexrobot.build``        the FMU builder and registry
+- ``flexrobot.studies``      reference loops, metrics, scene generators, sweeps, reports, benches
+- ``flexrobot.runner``       the generic SSP co-simulation master (knows no robotics)
+- ``flexrobot.cli``          the ``flexrobot`` command (runner + studies commands)
+
+Importing this package changes nothing in the process (no environment variables): thread
+limits are scoped, see :mod:`flexrobot.numerics.threads`.
 """
-
-import os as _os
-
-# The matrices here are small (N ≤ ~70): BLAS threads only add overhead, and on a loaded
-# 2-core machine OpenBLAS's threads made a 42×42 expm 100× slower (19 ms against 0.18 ms,
-# measured). Default to one thread unless the user chose otherwise; this must run before
-# numpy is first imported to take effect.
-for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
 
 __version__ = "0.1.0"

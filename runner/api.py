@@ -19,11 +19,9 @@ from typing import Iterator, Mapping, Sequence
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.algorithm import simulate
 from flexrobot.runner.execution import Execution
-from flexrobot.runner.results import (Progress, Result, call_metrics, plot, select, write_csv,
-                                      write_json)
+from flexrobot.runner.results import Progress, Result, call_metrics, plot, select, write_csv, write_json
 from flexrobot.runner.scenes import SceneRef, resolve_scene
-from flexrobot.runner.structure import (Resolver, SystemStructure, load_structure, parse_ssd,
-                                        read_fmu)
+from flexrobot.runner.structure import Resolver, SystemStructure, load_structure, parse_ssd, read_fmu
 
 
 @contextlib.contextmanager

@@ -22,7 +22,6 @@
 from __future__ import annotations
 
 import fnmatch
-import importlib
 import json
 import math
 import os
@@ -225,9 +224,15 @@ def call_metrics(result: Result) -> dict:
     hook = result.structure.metrics
     if hook is None:
         return {}
+    from flexrobot.runner.extensions import current
+
+    resolve = current().metrics_resolver
+    if resolve is None:
+        raise MetricsFailed(f"{result.scene}: metrics hook {hook.module}:{hook.function}: no metrics "
+                            f"resolver is installed (run through the flexrobot CLI or flexrobot.app.install())")
     try:
-        fn = getattr(importlib.import_module(hook.module), hook.function)
-    except (ImportError, AttributeError) as exc:
+        fn = resolve(hook.module, hook.function)
+    except (ImportError, AttributeError, LookupError) as exc:
         raise MetricsFailed(f"{result.scene}: metrics hook {hook.module}:{hook.function} "
                             f"cannot be loaded: {exc}") from None
     try:

@@ -76,12 +76,13 @@ class SceneRef:
 
 
 def ssp_dir() -> Path:
-    """Return the repository's ``ssp/`` folder (next to the package source, else ``./ssp``)."""
-    import flexrobot
+    """Return the folder of the named scenes: the application's
+    :attr:`~flexrobot.runner.extensions.Extensions.scene_root` if it is a folder, else ``./ssp``."""
+    from flexrobot.runner.extensions import current
 
-    here = Path(flexrobot.__file__).resolve().parent.parent / "ssp"
-    if here.is_dir():
-        return here
+    here = current().scene_root
+    if here is not None and Path(here).is_dir():
+        return Path(here)
     return Path.cwd() / "ssp"
 
 

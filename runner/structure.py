@@ -193,22 +193,13 @@ def local_resolver(source: str, root: Path) -> Path | None:
 
 
 def repository_resolver(source: str, root: Path) -> Path | None:
-    """Map ``resources/<name>.fmu`` to ``flexrobot.build.ensure_built(name)``.
+    """The application's FMU resolver (:attr:`flexrobot.runner.extensions.Extensions.fmu_resolver`),
+    e.g. ``resources/<name>.fmu`` built on demand; None when none is installed or it does not
+    know ``source``."""
+    from flexrobot.runner.extensions import current
 
-    Builds the FMU if it is missing or older than its sources. Returns None when the build
-    module does not exist (yet) or does not know the name.
-    """
-    p = Path(source)
-    if p.suffix != ".fmu":
-        return None
-    try:
-        from flexrobot.build import ensure_built
-    except ImportError:
-        return None
-    try:
-        return Path(ensure_built(p.stem))
-    except KeyError:
-        return None
+    resolve = current().fmu_resolver
+    return None if resolve is None else resolve(source, root)
 
 
 def default_resolver(source: str, root: Path) -> Path | None:

@@ -66,6 +66,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Mapping, Sequence
 
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure
+from flexrobot.runner.extensions import current
 
 __all__ = ["Grid", "parse_grid", "points", "RunSpec", "run_point", "sweep", "register", "cmd_sweep",
            "write_csv", "read_journal"]
@@ -203,19 +204,21 @@ class RunSpec:
     point: Mapping[str, str]
     fixed: Mapping[str, str] = dataclasses.field(default_factory=dict)
     metrics: tuple[str, ...] = ()
-    expand: str | None = None  # "module:function" mapping a point to extra settings (studies)
+    #: a study's ``expand(settings) -> settings`` (a module-level function: it is pickled)
+    expand: Callable[[dict], Mapping] | None = None
+    #: the application's extensions, installed in the worker process before the point runs
+    extensions: object | None = None
 
     def settings(self) -> dict[str, str]:
         """Fixed settings, then the point, then what the study's expand function derives."""
         s = dict(self.fixed)
         s.update(self.point)
         if self.expand:
-            import importlib
-            mod, fn = self.expand.split(":")
             try:
-                s = {k: str(v) for k, v in getattr(importlib.import_module(mod), fn)(dict(s)).items()}
+                s = {k: str(v) for k, v in self.expand(dict(s)).items()}
             except (FlexrobotError, KeyError, ValueError) as exc:
-                raise InvalidSystemStructure(f"study expand {self.expand}",
+                name = getattr(self.expand, "__qualname__", repr(self.expand))
+                raise InvalidSystemStructure(f"study expand {name}",
                                              [f"point {dict(self.point)}: {type(exc).__name__}: {exc}"]) from None
         return s
 
@@ -288,6 +291,10 @@ def _flatten(metrics: Mapping, prefix: str = "") -> dict[str, object]:
 def run_point(spec: RunSpec) -> dict:
     """Run one point; never raises: returns the journal record."""
     from flexrobot.runner.api import run_structure
+    from flexrobot.runner.extensions import current, install
+
+    if spec.extensions is not None and spec.extensions is not current():
+        install(spec.extensions)
 
     rec = {"point": dict(spec.point), "status": "ok", "error": "", "wall_s": None, "metrics": {}}
     t0 = _time.perf_counter()
@@ -448,7 +455,7 @@ def validate(scene: str, grid: Grid, fixed: Mapping[str, str], expand: str | Non
     seen: set[str] = set()
     for p in points(grid):
         try:
-            prepare(RunSpec(scene, p, fixed, (), expand))
+            prepare(RunSpec(scene, p, fixed, (), expand, current()))
         except InvalidSystemStructure as exc:
             for prob in exc.problems:
                 if prob not in seen:
@@ -478,7 +485,7 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
         if r is not None and (r["status"] == "ok" or not retry_failed):
             kept.append(r)
         else:
-            todo.append(RunSpec(scene, p, fixed, metrics, expand))
+            todo.append(RunSpec(scene, p, fixed, metrics, expand, current()))
     workers = workers if workers is not None else (os.cpu_count() or 1)
     records = list(kept)
     bar = None
@@ -614,12 +621,22 @@ def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequ
 
 
 # --------------------------------------------------------------------------- CLI
-def cmd_sweep(ns) -> int:
-    from flexrobot.runner import sweep_studies
+def _study(name: str):
+    from flexrobot.runner.extensions import current
 
+    studies = current().studies
+    if name not in studies:
+        import difflib
+        near = difflib.get_close_matches(name, list(studies), n=1)
+        hint = f"; did you mean {near[0]!r}?" if near else ""
+        raise GridError("--study", [f"unknown study {name!r}{hint} (known: {', '.join(sorted(studies)) or 'none'})"])
+    return studies[name]
+
+
+def cmd_sweep(ns) -> int:
     study = None
     if ns.study:
-        study = sweep_studies.get(ns.study)
+        study = _study(ns.study)
         scene = ns.scene or study.scene
         user = {g.partition("=")[0].strip(): g for g in ns.grid or []}  # --grid replaces a study key
         grid = parse_grid([user.pop(g.partition("=")[0].strip(), g) for g in study.grid] + list(user.values()))
@@ -657,7 +674,7 @@ def _positive_int(s: str) -> int:
 
 def register(subparsers) -> None:
     """Add ``sweep`` to the CLI."""
-    from flexrobot.runner import sweep_studies
+    from flexrobot.runner.extensions import current
 
     p = subparsers.add_parser("sweep", help="run a scene over a Cartesian parameter grid (CSV + PNG)",
                               description=__doc__.split("\n\n")[0])
@@ -672,7 +689,7 @@ def register(subparsers) -> None:
                    help="Dask distributed scheduler address (or 'local' for a LocalCluster)")
     p.add_argument("--out", metavar="DIR", help="output folder (default results/sweeps/<scene or study>/)")
     p.add_argument("--study", metavar="NAME",
-                   help=f"a shipped study (grid, settings, metrics): {', '.join(sweep_studies.names())}")
+                   help=f"a shipped study (grid, settings, metrics): {', '.join(sorted(current().studies))}")
     p.add_argument("--retry-failed", action="store_true", help="re-run points that failed before")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,3 +1,17 @@
-"""Test-wide set-up: import flexrobot first so its BLAS thread default applies before numpy loads."""
+"""Test-wide set-up: the application's extensions installed in the runner, BLAS limited to one
+thread for the whole session (scoped with threadpoolctl; importing flexrobot changes nothing)."""
 
-import flexrobot  # noqa: F401  (sets OPENBLAS_NUM_THREADS=1 unless the environment chose otherwise)
+import numpy  # noqa: F401  -- threadpoolctl limits the libraries loaded when it is entered
+import pytest
+import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS
+from threadpoolctl import threadpool_limits
+
+import flexrobot.app
+
+flexrobot.app.install()
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _single_blas_thread():
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield

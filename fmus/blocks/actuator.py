@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from ..errors import InvalidParameter
+from flexrobot.errors import InvalidParameter
 
 __all__ = ["ActuatorSpec", "make_spec", "step", "max_comm_step", "lag_step_response",
            "second_order_step_response", "ORDERS"]

@@ -36,9 +36,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from ..fmi import STEP_REL_TOL, FlexrobotSlave, Port
-from . import actuator as law
+from flexrobot.errors import InvalidParameter
+from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port
+from flexrobot.blocks import actuator as law
 
 __all__ = ["ActuatorFmu"]
 

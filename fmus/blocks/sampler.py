@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidParameter
+from flexrobot.errors import InvalidParameter
 
 __all__ = ["initial_buffer", "push", "delayed_zoh"]
 

@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from ..fmi import FlexrobotSlave, Port
-from . import sampler as law
+from flexrobot.errors import InvalidParameter
+from flexrobot.fmi import FlexrobotSlave, Port
+from flexrobot.blocks import sampler as law
 
 __all__ = ["SamplerFmu"]
 

@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from ..fmi import Port
-from .continuous import ContinuousSlave
+from flexrobot.errors import InvalidParameter
+from flexrobot.fmi import Port
+from flexrobot.fmi.continuous import ContinuousSlave
 
 __all__ = ["OscillatorFmu"]
 

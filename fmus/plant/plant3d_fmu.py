@@ -47,64 +47,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SignatureMismatch
-from ..fmi import Port, ports_from_names
-from .continuous import ModelPlantSlave
+from flexrobot.errors import SignatureMismatch
+from flexrobot.fmi import Port, ports_from_names
+from flexrobot.fmi.continuous import ModelPlantSlave
+from flexrobot.robot3d.factories import DEFAULTS, model3d_for
 
-__all__ = ["Plant3dFmu", "model3d_for"]
-
-DEFAULTS = dict(theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", family=None)
-
-
-def model3d_for(constants):
-    """The core 3-D model and its default initial state for a set of build constants."""
-    from ..robot.model import RobotModel
-    from ..robot.presets import preset
-    from ..robot3d.model import ChainModel
-    from ..robot3d.presets import chain_from_planar, planar_state
-
-    c = {**DEFAULTS, **constants}
-    fam = c["family"]
-    if fam is None and c["theory"] == "timoshenko":
-        fam = "legendre"
-    p = preset(c["preset"], modes=int(c["modes"]))
-    ch = chain_from_planar(p, theory=c["theory"], torsion=int(c["torsion"]), hinges="planar",
-                           attitude=c["attitude"])
-    # the default state: the planar preset's initial configuration at rest (all hinge
-    # rotations after the first about z are zero there)
-    pm = RobotModel(p)
-    qd = np.zeros(pm.n)
-    x0_planar = planar_state(ChainModel(ch), p, pm.q0, qd)
-    if fam is not None or c["hinges"] != "planar":
-        from ..robot3d.presets import HINGE_SETS
-        from ..robot3d.spec import FlexibleBody3D, Hinge3D
-        import dataclasses
-        bodies = tuple(dataclasses.replace(b, family=fam) if (fam and isinstance(b, FlexibleBody3D)) else b
-                       for b in ch.bodies)
-        axes = HINGE_SETS[c["hinges"]]
-        hinges = tuple(Hinge3D(a, offset=h.offset) for a, h in zip(axes, ch.hinges))
-        ch3 = dataclasses.replace(ch, bodies=bodies, hinges=hinges, name=f"{p.preset}-3d-{c['hinges']}")
-        m_planar = ChainModel(ch)
-        m = ChainModel(ch3)
-        x0 = _remap(m_planar, m, x0_planar)
-    else:
-        m = ChainModel(ch)
-        x0 = x0_planar
-    return m, x0
-
-
-def _remap(src, dst, x):
-    """Carry a state between chains that differ only in hinge axes and bases: rigid part by the
-    first rotation of each hinge (z), elastic coordinates only if the layouts agree (else 0)."""
-    q = dst.q0.copy()
-    q[:3 + dst.na] = x[:3 + src.na]
-    for k in range(len(dst.hq)):
-        q[dst.hq[k].start] = x[src.hq[k].start]
-    for i in dst.eq:
-        if dst.eq[i].stop - dst.eq[i].start == src.eq[i].stop - src.eq[i].start \
-                and dst.chain.bodies[i].family == src.chain.bodies[i].family:
-            q[dst.eq[i]] = x[src.eq[i]]
-    return np.concatenate([q, np.zeros(dst.nv)])
+__all__ = ["Plant3dFmu"]
 
 
 class Plant3dFmu(ModelPlantSlave):
@@ -185,7 +133,7 @@ class Plant3dFmu(ModelPlantSlave):
         return np.concatenate([self.q0, self.v0])
 
     def _publish(self, t, x, u):
-        from ..robot3d.rotations import matrix_to_quat
+        from flexrobot.robot3d.rotations import matrix_to_quat
 
         out = self.model.outputs(t, x, u)
         self.q = np.array(out["q"], dtype=float)

@@ -54,11 +54,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import IntegrationFailed, SignatureMismatch
-from ..fmi import Port, ports_from_names
-from .continuous import ModelPlantSlave
+from flexrobot.errors import IntegrationFailed, SignatureMismatch
+from flexrobot.fmi import Port, ports_from_names
+from flexrobot.fmi.continuous import ModelPlantSlave
+from flexrobot.robot.factories import model_for
 
-__all__ = ["PlantFmu", "SCALAR_OUTPUTS", "model_for"]
+__all__ = ["PlantFmu", "SCALAR_OUTPUTS"]
 
 #: scalar outputs, in port order
 SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
@@ -66,14 +67,6 @@ SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
 DIAGNOSTICS = ("energy", "px", "py", "hz")
 #: outputs computed only when a host reads them (the drawing points and the momentum)
 LAZY_OUTPUTS = ("body_x", "body_y", "px", "py", "hz")
-
-
-def model_for(preset_name: str, modes: int, family: str):
-    """The core model of a plant variant (imports the physics lazily)."""
-    from ..robot.model import RobotModel
-    from ..robot.presets import preset
-
-    return RobotModel(preset(preset_name, modes=int(modes), family=family))
 
 
 class PlantFmu(ModelPlantSlave):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from .presets import LIM1992_POSE_FINAL, LIM1992_POSE_INITIAL, rigid_ik
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot.presets import LIM1992_POSE_FINAL, LIM1992_POSE_INITIAL, rigid_ik
 
 CONFIGS = ("initial", "final")
 

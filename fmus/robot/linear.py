@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import InvalidParameter
+from flexrobot.errors import InvalidParameter
 
 
 def linearize(model, q, qd, F, t: float = 0.0, Qext=None, central: bool = True):

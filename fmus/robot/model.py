@@ -43,10 +43,10 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from .. import __version__
-from ..errors import SingularConfiguration
-from .params import RobotParams
-from .shapes import make_basis, modal_integrals
+from flexrobot import __version__
+from flexrobot.errors import SingularConfiguration
+from flexrobot.robot.params import RobotParams
+from flexrobot.robot.shapes import make_basis, modal_integrals
 
 N_RIGID = 6
 #: stations drawn along each arm (``body_x``/``body_y`` outputs)

@@ -23,8 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from ..errors import InvalidParameter
-from .shapes import FAMILIES
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot.shapes import FAMILIES
 
 ACTUATOR_SETS = ("lim1992", "chen1993")
 

@@ -39,8 +39,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ..errors import InvalidParameter
-from .params import RobotParams
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot.params import RobotParams
 
 PRESETS = ("lim1992", "chen1993")
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from ..errors import InvalidParameter
+from flexrobot.errors import InvalidParameter
 
 FAMILIES = ("clamped-free", "quasi-comparison", "interleaved", "eq13-literal")
 

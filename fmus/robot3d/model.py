@@ -54,11 +54,11 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from .. import __version__
-from ..errors import InvalidParameter, SingularConfiguration
-from ..robot.shapes import make_basis
-from .rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
-from .spec import Chain3D, FlexibleBody3D, RigidBody3D
+from flexrobot import __version__
+from flexrobot.errors import InvalidParameter, SingularConfiguration
+from flexrobot.robot.shapes import make_basis
+from flexrobot.robot3d.rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
+from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, RigidBody3D
 
 #: Gauss–Legendre points along each flexible body
 N_QUAD = 96

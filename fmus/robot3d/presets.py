@@ -23,11 +23,11 @@ import math
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from ..robot.params import RobotParams
-from ..robot.presets import preset as planar_preset
-from .rotations import euler_matrix, matrix_to_quat
-from .spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot.params import RobotParams
+from flexrobot.robot.presets import preset as planar_preset
+from flexrobot.robot3d.rotations import euler_matrix, matrix_to_quat
+from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
 
 HINGE_SETS = {"planar": ("z", "z", "z"), "spatial": ("zy", "zy", "zyx")}
 

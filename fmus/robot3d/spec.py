@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InvalidParameter
-from ..robot.shapes import FAMILIES
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot.shapes import FAMILIES
 
 THEORIES = ("euler-bernoulli", "timoshenko")
 ATTITUDES = ("euler", "quaternion")

@@ -1,4 +1,4 @@
-"""Stepper (flexrobot.plant.integrator) on toy ODEs with analytic solutions."""
+"""Stepper (flexrobot.numerics.integrator) on toy ODEs with analytic solutions."""
 
 import math
 
@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import expm
 
 from flexrobot.errors import IntegrationFailed, InvalidParameter
-from flexrobot.plant.integrator import METHODS, Stepper
+from flexrobot.numerics.integrator import METHODS, Stepper
 
 # damped oscillator x'' + 0.2 x' + 4 x = u, as a first-order system
 A = np.array([[0.0, 1.0], [-4.0, -0.2]])

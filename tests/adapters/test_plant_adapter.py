@@ -6,7 +6,8 @@ from pythonfmu.enums import Fmi2Status
 
 from flexrobot.errors import InvalidParameter
 from flexrobot.fmi import instantiate, ports_from_names
-from flexrobot.plant.plant_fmu import PlantFmu, model_for
+from flexrobot.plant.plant_fmu import PlantFmu
+from flexrobot.robot.factories import model_for
 
 LIM = {"preset": "lim1992", "modes": 3, "family": "quasi-comparison"}
 

@@ -11,8 +11,8 @@ import json
 
 import pytest
 
-from flexrobot import bench_all
-from flexrobot.runner import cli
+from flexrobot.studies import bench_all
+from flexrobot import cli
 
 pytestmark = pytest.mark.integration
 

@@ -244,7 +244,7 @@ def test_closure_flags_host_dependencies():
 
 
 def test_cli_build_list(capsys):
-    from flexrobot.runner.cli import main
+    from flexrobot.cli import main
 
     assert main(["build", "--list"]) == 0
     assert "plant_lim1992_n5_quasi-comparison" in capsys.readouterr().out

@@ -3,7 +3,7 @@
 import pytest
 
 from flexrobot import build as fb
-from flexrobot.runner.cli import main
+from flexrobot.cli import main
 
 pytestmark = pytest.mark.integration
 

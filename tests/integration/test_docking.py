@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from flexrobot.controllers import docking as D
-from flexrobot.controllers.docking_metrics import as_simresult
-from flexrobot.controllers.target import eq71
-from flexrobot.controllers.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
+from flexrobot.studies.docking import loop as D
+from flexrobot.studies.docking.metrics import as_simresult
+from flexrobot.blocks.target import eq71
+from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
 from flexrobot.errors import StepFailed
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
@@ -20,7 +20,7 @@ pytestmark = pytest.mark.integration
 
 def test_scene_equals_the_monolithic_loop():
     """docking-case2 (FMUs, Gauss-Seidel target -> tracker -> vibration -> plant) reproduces
-    the in-process loop of flexrobot.controllers.docking to round-off."""
+    the in-process loop of flexrobot.studies.docking.loop to round-off."""
     r = run_scene("docking-case2", stop=0.1)
     s = as_simresult(r)
     m = D.simulate(case=2, stop=0.1)
@@ -74,7 +74,7 @@ def test_original_law_singularity_is_a_timed_error():
 
 def _adapter_failure(params, t, **inputs):
     """Step the tracker adapter directly (no FMU) once; return its logged error message."""
-    from flexrobot.controllers.tracker_fmu import TrackerFmu
+    from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
     from flexrobot.fmi import instantiate
 
     s = instantiate(TrackerFmu, TrackerFmu.resolve_constants({}), instance_name="tracker")
@@ -110,7 +110,7 @@ def test_bench_docking_reports_errors_against_its_reference(capsys):
     the shipped plant within 1e-6 of it, the coarse RK4 plant visibly worse."""
     import json
 
-    from flexrobot.controllers.docking_bench import main
+    from flexrobot.studies.docking.bench import main
 
     assert main(["--stop", "0.05", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)

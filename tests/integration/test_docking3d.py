@@ -2,7 +2,7 @@
 
 Default suite (short horizons):
 - the planar-target scene reproduces the planar ``docking-case2`` loop
-  (:func:`flexrobot.controllers.docking.simulate`, equal to the docking-case2 scene to
+  (:func:`flexrobot.studies.docking.loop.simulate`, equal to the docking-case2 scene to
   round-off) through the onset of the sgn(z)δ switching, in the tracking errors and the tip
   deflections, and commands exactly nothing out of the plane;
 - the out-of-plane target (``outofplane.ssv``): the out-of-plane components z, pitch, roll
@@ -22,8 +22,8 @@ import os
 import numpy as np
 import pytest
 
-from flexrobot.controllers import docking as D
-from flexrobot.controllers.docking3d_metrics import series6
+from flexrobot.studies.docking import loop as D
+from flexrobot.studies.docking3d.metrics import series6
 from flexrobot.errors import StepFailed
 from flexrobot.fmi import instantiate
 from flexrobot.runner import run_scene
@@ -83,7 +83,7 @@ def test_planar_target_whole_run():
     assert np.abs(s["e"][:, [0, 1, 3]] - ref.series["e"][:n]).max() < 1e-6
     assert np.abs(s["tip_uy"] - ref.series["qu"][:n]).max() < 1e-6
     st = D.settling_times(ref)
-    from flexrobot.controllers.docking3d import settling_times6
+    from flexrobot.studies.docking3d.loop import settling_times6
 
     st6 = settling_times6(t, s["V"])
     assert st6["x"] == st["x"]["t"] and st6["y"] == st["y"]["t"] and st6["yaw"] == st["theta"]["t"]
@@ -105,8 +105,8 @@ def test_out_of_plane_target_meets_the_criterion(pset):
 # adapters (instantiated directly, no FMU build)
 # ------------------------------------------------------------------------------------------
 def _tracker(params=None):
-    from flexrobot.controllers.docking3d import PLANT3D_CONSTANTS
-    from flexrobot.controllers.tracker3d_fmu import Tracker3dFmu
+    from flexrobot.robot3d.factories import PLANT3D_CONSTANTS
+    from flexrobot.controllers.docking3d.tracker_fmu import Tracker3dFmu
 
     s = instantiate(Tracker3dFmu, dict(PLANT3D_CONSTANTS), instance_name="tracker")
     for k, v in (params or {}).items():
@@ -114,7 +114,7 @@ def _tracker(params=None):
     s.setup_experiment(0.0)
     s.enter_initialization_mode()
     s.exit_initialization_mode()
-    from flexrobot.controllers.docking3d import docking3d_models
+    from flexrobot.robot3d.factories import docking3d_models
 
     _, x0, _ = docking3d_models()
     nq = s.constants["model"]["nq"]
@@ -123,7 +123,7 @@ def _tracker(params=None):
 
 
 def test_tracker_adapter_steps_and_fails_with_timed_messages():
-    from flexrobot.controllers.target3d import Target3DParams, measure3d
+    from flexrobot.blocks.target3d import Target3DParams, measure3d
 
     s, x0 = _tracker()
     y, yd, ydd = measure3d(0.0, Target3DParams(z_amp=2.0))
@@ -151,8 +151,8 @@ def test_tracker_adapter_steps_and_fails_with_timed_messages():
 
 
 def test_signature_mismatch_is_refused():
-    from flexrobot.controllers.docking3d import PLANT3D_CONSTANTS
-    from flexrobot.controllers.docking3d_vibration_fmu import Docking3dVibrationFmu
+    from flexrobot.robot3d.factories import PLANT3D_CONSTANTS
+    from flexrobot.controllers.docking3d.vibration_fmu import Docking3dVibrationFmu
 
     for cls_path in ("tracker3d", "vibration"):
         if cls_path == "tracker3d":
@@ -178,7 +178,7 @@ def test_scene_failure_is_timed():
 
 
 def test_target_adapter_refuses_a_singular_pitch_amplitude():
-    from flexrobot.controllers.target3d_fmu import Target3dFmu
+    from flexrobot.blocks.target3d_fmu import Target3dFmu
 
     s = instantiate(Target3dFmu, {}, instance_name="target")
     s.pitch_amp = 1.6

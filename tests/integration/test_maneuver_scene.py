@@ -7,7 +7,7 @@ import pytest
 
 from flexrobot.build import ensure_built
 from flexrobot.runner import run_scene
-from flexrobot.runner.cli import main
+from flexrobot.cli import main
 
 pytestmark = pytest.mark.integration
 
@@ -30,9 +30,9 @@ def test_lqr_final_error_at_least_ten_times_below_uncontrolled(runs):
 def test_scene_is_the_monolithic_law(runs):
     """The FMU scene and the monolithic run of the same law agree (sample-and-hold,
     Gauss–Seidel, zero delay)."""
-    from flexrobot.controllers.maneuver import Maneuver
-    from flexrobot.controllers.maneuver_lqr import design
-    from flexrobot.controllers.maneuver_sim import simulate
+    from flexrobot.controllers.maneuver.plan import Maneuver
+    from flexrobot.controllers.maneuver.lqr_design import design
+    from flexrobot.studies.maneuver.loop import simulate
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
     m = RobotModel(preset("lim1992"))

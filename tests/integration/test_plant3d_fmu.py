@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from flexrobot import build as fb
-from flexrobot.plant.plant3d_fmu import model3d_for
+from flexrobot.robot3d.factories import model3d_for
 
 pytestmark = pytest.mark.integration
 

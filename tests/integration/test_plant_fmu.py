@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flexrobot import build as fb
-from flexrobot.plant.plant_fmu import model_for
+from flexrobot.robot.factories import model_for
 
 pytestmark = pytest.mark.integration
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from flexrobot.build import ensure_built
-from flexrobot.plant import bench
-from flexrobot.plant.plant_fmu import model_for
+from flexrobot.studies import plant_bench as bench
+from flexrobot.robot.factories import model_for
 
 pytestmark = pytest.mark.integration
 

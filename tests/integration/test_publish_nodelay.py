@@ -63,7 +63,7 @@ def _docking_point(scene, stop):
 
     spec = RunSpec(scene, {"study.T": "0.001", "actuator.tau": "0"},
                    {"study.law": "modified", "@stop": repr(stop), **_DOCKING_PLANT},
-                   expand="flexrobot.runner.sweep_studies:expand_docking")
+                   expand="flexrobot.studies.sweeps:expand_docking")
     structure, algorithm = prepare(spec)
     assert structure.component("tracker").decimation == 2
     return run_structure(structure, algorithm=algorithm, quiet=True)

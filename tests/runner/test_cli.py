@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexrobot.runner.cli import main
+from flexrobot.cli import main
 from flexrobot.runner.sspwriter import Comp, ssv_xml
 
 R = "Real"

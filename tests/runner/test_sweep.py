@@ -9,7 +9,7 @@ import pytest
 
 from flexrobot.errors import InvalidSystemStructure
 from flexrobot.runner import sweep as sw
-from flexrobot.runner.cli import main
+from flexrobot.cli import main
 from flexrobot.runner.sspwriter import Comp
 
 R = "Real"

@@ -7,8 +7,8 @@ import shutil
 import numpy as np
 import pytest
 
-from flexrobot.runner import sweep_studies as ss
-from flexrobot.runner import sweep_variants as sv
+from flexrobot.studies import sweeps as ss
+from flexrobot.studies import variants as sv
 from flexrobot.runner.scenes import ssp_dir
 
 
@@ -73,7 +73,7 @@ def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
         shutil.copy(src / s / "SystemStructure.ssd", tmp_path / s / "SystemStructure.ssd")
     sv.write_all(tmp_path)
     assert (tmp_path / scene / f"{stem}.ssd").read_bytes() == (src / scene / f"{stem}.ssd").read_bytes(), \
-        f"ssp/{scene}/{stem}.ssd is stale: run python3 -m flexrobot.runner.sweep_variants"
+        f"ssp/{scene}/{stem}.ssd is stale: run python3 -m flexrobot.studies.variants"
     text = (tmp_path / scene / f"{stem}.ssd").read_text()
     if stem == "tiny-payload":
         assert text.count("lim1992tiny_n5_quasi-comparison.fmu") == 3 and "_lim1992_n5_" not in text

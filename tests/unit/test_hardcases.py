@@ -128,7 +128,7 @@ def _near_singular_path(delta=1e-6):
     t_f/2 = 1.25 s, where the arms are almost aligned, with the wrist still moving."""
     import math
 
-    from flexrobot.controllers.maneuver import Maneuver
+    from flexrobot.controllers.maneuver.plan import Maneuver
     from flexrobot.robot.presets import preset
 
     p = preset("lim1992")
@@ -147,7 +147,7 @@ T_SINGULAR = 1.22
 
 
 def test_near_singular_path_raises_a_timed_error_not_huge_torques():
-    from flexrobot.controllers.maneuver import nominal_state, zero_order_forces
+    from flexrobot.controllers.maneuver.plan import nominal_state, zero_order_forces
     from flexrobot.errors import SingularConfiguration
 
     model, man = _model(), _near_singular_path()
@@ -168,7 +168,7 @@ def test_near_singular_path_raises_a_timed_error_not_huge_torques():
 
 
 def test_near_singular_path_lqr_design_fails_with_the_time():
-    from flexrobot.controllers.maneuver_lqr import design
+    from flexrobot.controllers.maneuver.lqr_design import design
     from flexrobot.errors import SingularConfiguration
 
     with pytest.raises(SingularConfiguration, match=r"^t = 1\.22 s: J_M"):
@@ -178,7 +178,7 @@ def test_near_singular_path_lqr_design_fails_with_the_time():
 def test_near_singular_path_generator_adapter_discards_with_time_and_cause():
     """The generator adapter (instantiated directly): do_step returns False -- fmi2Discard for a
     host -- at the first sample past the limit, with an error-level log naming time and cause."""
-    import flexrobot.controllers.maneuver_fmu as mf
+    import flexrobot.controllers.maneuver.adapters as mf
     from flexrobot.fmi import instantiate
     from pythonfmu.enums import Fmi2Status
 

@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 
 from flexrobot.errors import InvalidParameter
-from flexrobot.controllers.lqr import dlqr, dlqr_time_varying
+from flexrobot.numerics.lqr import dlqr, dlqr_time_varying
 from flexrobot.robot.linear import discretize
 
 T = 0.01

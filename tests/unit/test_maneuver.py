@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flexrobot.controllers.maneuver import Maneuver, nominal_state, sinusoidal_profile, zero_order_forces
+from flexrobot.controllers.maneuver.plan import Maneuver, nominal_state, sinusoidal_profile, zero_order_forces
 from flexrobot.errors import InvalidParameter, SingularConfiguration
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset

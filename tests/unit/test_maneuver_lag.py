@@ -21,8 +21,8 @@ T = 0.01
 
 @pytest.fixture(scope="module")
 def loop():
-    from flexrobot.controllers.maneuver import Maneuver
-    from flexrobot.controllers.maneuver_lqr import design
+    from flexrobot.controllers.maneuver.plan import Maneuver
+    from flexrobot.controllers.maneuver.lqr_design import design
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
 

@@ -5,9 +5,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import linear_sum_assignment
 
-from flexrobot.controllers.maneuver import Maneuver
-from flexrobot.controllers.maneuver_lqr import design, ticks
-from flexrobot.controllers.maneuver_sim import ee_errors, simulate
+from flexrobot.controllers.maneuver.plan import Maneuver
+from flexrobot.controllers.maneuver.lqr_design import design, ticks
+from flexrobot.studies.maneuver.loop import ee_errors, simulate
 from flexrobot.errors import IntegrationFailed, InvalidParameter
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
@@ -60,7 +60,7 @@ def test_first_order_model_predicts_the_nonlinear_plant(model, d01):
     dx /= np.linalg.norm(dx)
     F = d01.F0[k]
     # the nominal is exact under E F0 + r: integrate the nominal itself the same way
-    from flexrobot.controllers.maneuver import nominal_state, zero_order_forces
+    from flexrobot.controllers.maneuver.plan import nominal_state, zero_order_forces
     q, qd, qdd = nominal_state(model, Maneuver(), k * T)
     _, r = zero_order_forces(model, q, qd, qdd)
 

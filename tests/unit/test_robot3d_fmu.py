@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from flexrobot.fmi import instantiate
-from flexrobot.plant.plant3d_fmu import Plant3dFmu, model3d_for
+from flexrobot.plant.plant3d_fmu import Plant3dFmu
+from flexrobot.robot3d.factories import model3d_for
 
 C = dict(preset="lim1992", modes=2, theory="euler-bernoulli", torsion=0, hinges="planar", attitude="euler")
 

@@ -13,8 +13,8 @@ import json
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from flexrobot.robot.commands import modes_report
-from flexrobot.runner.cli import main
+from flexrobot.studies.modes import modes_report
+from flexrobot.cli import main
 
 TABLE2 = np.array([-0.840 + 0.543j, -0.778 + 0.629j, -0.700 + 0.714j, -0.690 + 0.724j, 0.586 + 0.810j,
                    0.629 + 0.778j, 0.902 + 0.431j, 0.921 + 0.390j, 0.991 + 0.135j, 0.994 + 0.107j])

@@ -5,10 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from flexrobot.controllers import docking as D
-from flexrobot.controllers.target import TargetParams, check_workspace, eq71, make_rng, measure, rng_state, set_rng_state
-from flexrobot.controllers.tracker import (LiapunovTracker, TrackerParams, case2_profile, jacobians_eq36, jdot_qdot,
-                                           pose_eq34, rigid_dynamics_from, rigid_forces_to_actuators)
+from flexrobot.studies.docking import loop as D
+from flexrobot.blocks.target import (TargetParams, check_workspace, eq71, make_rng, measure, rng_state, set_rng_state)
+from flexrobot.controllers.docking.tracker import (LiapunovTracker, TrackerParams, case2_profile, jacobians_eq36, jdot_qdot, pose_eq34, rigid_dynamics_from, rigid_forces_to_actuators)
 from flexrobot.errors import TargetOutsideWorkspace, TrackerSingular
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset

@@ -17,14 +17,14 @@ import math
 import numpy as np
 import pytest
 
-from flexrobot.controllers.docking import model_for_docking
-from flexrobot.controllers.docking3d import (docking3d_models, planar_command, planar_projection, settling_times6,
-                                             simulate3d, state_from_planar)
-from flexrobot.controllers.target import TargetParams, eq71, make_rng, measure
-from flexrobot.controllers.target3d import Target3DParams, make_rngs, measure3d
-from flexrobot.controllers.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
-from flexrobot.controllers.tracker3d import (LiapunovTracker3D, Tracker3DParams, ee_kinematics, euler_zyx_E,
-                                             euler_zyx_rates, pose6, wrap)
+from flexrobot.robot.factories import model_for_docking
+from flexrobot.studies.docking3d.loop import settling_times6, simulate3d
+from flexrobot.controllers.docking3d.vibration import planar_command, planar_projection, state_from_planar
+from flexrobot.robot3d.factories import docking3d_models
+from flexrobot.blocks.target import TargetParams, eq71, make_rng, measure
+from flexrobot.blocks.target3d import Target3DParams, make_rngs, measure3d
+from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
+from flexrobot.controllers.docking3d.tracker import (LiapunovTracker3D, Tracker3DParams, ee_kinematics, euler_zyx_E, euler_zyx_rates, pose6, wrap)
 from flexrobot.errors import InvalidParameter, TargetOutsideWorkspace, TrackerSingular
 from flexrobot.robot3d.rotations import euler_matrix
 
@@ -200,7 +200,7 @@ def test_target3d_is_the_planar_target_in_plane():
 
 
 def test_target3d_workspace_z():
-    from flexrobot.controllers.target3d import check_workspace3d
+    from flexrobot.blocks.target3d import check_workspace3d
 
     g = Target3DParams(z_max=1.0)
     with pytest.raises(TargetOutsideWorkspace, match=r"t = 0.5 s: .*z = 1.5"):

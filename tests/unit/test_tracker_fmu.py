@@ -3,9 +3,9 @@ including the hidden state (tracker σ/α/estimator, Riccati warm start, noise g
 
 import numpy as np
 
-from flexrobot.controllers.target_fmu import TargetFmu
-from flexrobot.controllers.tracker_fmu import TrackerFmu
-from flexrobot.controllers.vibration_fmu import VibrationFmu
+from flexrobot.blocks.target_fmu import TargetFmu
+from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
+from flexrobot.controllers.docking.vibration_fmu import VibrationFmu
 from flexrobot.fmi import instantiate
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset

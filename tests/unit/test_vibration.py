@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from flexrobot.controllers import docking as D
-from flexrobot.controllers import vibration as V
+from flexrobot.studies.docking import loop as D
+from flexrobot.controllers.docking import vibration as V
 from flexrobot.robot.linear import discretize
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset

@@ -1,0 +1,7 @@
+"""``python -m flexrobot``: the ``flexrobot`` command line."""
+
+import sys
+
+from flexrobot.cli import main
+
+sys.exit(main())

@@ -1,0 +1,592 @@
+"""Build flexrobot's FMUs (``flexrobot build``) and keep them up to date (:func:`ensure_built`).
+
+An FMI 2 model description is static, so every structural choice (plant preset, modes per
+arm, shape family, ...) is fixed when an FMU is built. Each buildable FMU is one entry of
+:data:`REGISTRY`: a name, an adapter class (``"module:Class"``) and build-time constants.
+
+Building an entry
+-----------------
+1. The adapter's :meth:`~flexrobot.fmi.FlexrobotSlave.resolve_constants` completes the
+   constants at build time (the plant precomputes its port table from the model), so the
+   FMU's ``__init__`` stays cheap.
+2. The import closure of the adapter inside the ``flexrobot`` namespace (found with
+   :mod:`ast`, relative and absolute imports, parent packages included) is copied into a
+   **bundled package** ``_fr_<hash>`` with every ``flexrobot.`` import rewritten. Imports
+   outside the namespace must be the standard library, numpy, scipy or pythonfmu: a host
+   needs only Python with numpy and scipy, no flexrobot install.
+3. A generated script ``flexrobot_<slug>_<hash8>.py`` defines the FMU class
+   ``Flexrobot<CamelName>`` as a subclass of the adapter with the constants embedded.
+4. pythonfmu packs the FMU (``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` true); the
+   model description comes out validation-clean from :meth:`FlexrobotSlave.to_xml`, and
+   ``fmpy.validation.validate_fmu`` is run on the result (any problem is a
+   :class:`~flexrobot.errors.BuildFailed`).
+5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
+   repository root, else under the current directory).
+
+Why unique names: in one Python host the FMU script and every bundled module are imported by
+name, and the first import wins: two FMUs bundling the same module name would share one copy
+(DESIGN.md §4). The hash covers the bundled sources, the resolved constants, the adapter and
+the pythonfmu version, so two different builds never share a module.
+
+Naming scheme
+-------------
+========================  =================================================
+FMU file and modelName    ``<name>.fmu``; plants: ``plant_<preset>_n<modes>_<family>``,
+                          e.g. ``plant_lim1992_n5_quasi-comparison.fmu``
+modelIdentifier / class   ``Flexrobot`` + CamelCase of the name, hyphenated words as
+                          initials: ``FlexrobotPlantLim1992N5Qc``
+slave script (module)     ``flexrobot_plant_lim1992_n5_qc_<hash8>.py``
+bundled core package      ``_fr_<hash10>``
+========================  =================================================
+
+Registering an FMU (one line, in the registry section at the end of this module)::
+
+    add_fmu("lqr_lim1992_n5", "flexrobot.controllers.lqr_fmu:LqrFmu", preset="lim1992", modes=5)
+
+Keyword arguments other than ``description`` and ``default`` are the build-time constants
+(JSON-compatible values). ``default=False`` keeps an entry out of a plain ``flexrobot build``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import contextlib
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from flexrobot.errors import BuildFailed, InvalidParameter
+
+__all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
+           "default_out_dir", "plan", "register", "main"]
+
+NAMESPACE = "flexrobot"
+#: modules outside the flexrobot namespace that a bundled FMU may import
+ALLOWED_EXTERNAL = frozenset({"numpy", "scipy", "pythonfmu"}) | frozenset(sys.stdlib_module_names)
+#: bump when the generated layout changes (part of the build hash)
+BUILD_FORMAT = 2
+_NAME_RE = re.compile(r"^[a-z][a-z0-9]*([_-][a-z0-9]+)*$")
+
+
+# ---------------------------------------------------------------------------------------
+# registry
+@dataclass(frozen=True)
+class FmuSpec:
+    """One buildable FMU.
+
+    Parameters
+    ----------
+    name : str
+        FMU file stem and ``modelName`` (lower case, digits, ``_`` and ``-``).
+    adapter : str
+        ``"package.module:Class"`` of a :class:`flexrobot.fmi.FlexrobotSlave` subclass inside
+        the ``flexrobot`` namespace.
+    constants : Mapping
+        Build-time constants (JSON-compatible), passed to ``resolve_constants``.
+    description : str
+    default : bool
+        Built by a plain ``flexrobot build``.
+    """
+
+    name: str
+    adapter: str
+    constants: Mapping[str, Any] = field(default_factory=lambda: types.MappingProxyType({}))
+    description: str = ""
+    default: bool = True
+
+    @property
+    def module(self) -> str:
+        return self.adapter.split(":")[0]
+
+    @property
+    def class_attr(self) -> str:
+        return self.adapter.split(":")[1]
+
+
+#: name -> spec of every buildable FMU
+REGISTRY: dict[str, FmuSpec] = {}
+
+
+def add_fmu(name: str, adapter: str, *, description: str = "", default: bool = True,
+            **constants: Any) -> FmuSpec:
+    """Register a buildable FMU (see the module docstring); returns its spec.
+
+    Re-registering a name with identical content is a no-op; with different content it is an
+    error (names must stay stable for scenes).
+    """
+    if not _NAME_RE.match(name):
+        raise InvalidParameter("name", name, "FMU names are lower case words of [a-z0-9] joined by _ or -",
+                               "flexrobot.build")
+    if adapter.count(":") != 1 or not adapter.startswith(NAMESPACE + "."):
+        raise InvalidParameter("adapter", adapter, f"expected '{NAMESPACE}.<module>:<Class>'", "flexrobot.build")
+    json.dumps(constants)  # must be JSON-compatible (raises TypeError otherwise)
+    spec = FmuSpec(name, adapter, types.MappingProxyType(dict(constants)), description, default)
+    old = REGISTRY.get(name)
+    if old is None:
+        REGISTRY[name] = spec
+    elif (old.adapter, dict(old.constants)) != (adapter, dict(constants)):
+        raise InvalidParameter("name", name, f"already registered with {old.adapter} {dict(old.constants)}",
+                               "flexrobot.build")
+    elif default and not old.default:
+        REGISTRY[name] = dataclasses.replace(old, default=True)
+    return REGISTRY[name]
+
+
+def plant_name(preset: str, modes: int, family: str) -> str:
+    """The plant variant's FMU name: ``plant_<preset>_n<modes>_<family>``."""
+    return f"plant_{preset}_n{int(modes)}_{family}"
+
+
+def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> FmuSpec:
+    """Register the plant FMU variant (preset, modes per arm, shape family)."""
+    return add_fmu(plant_name(preset, modes, family), "flexrobot.plant.plant_fmu:PlantFmu",
+                   description=f"flexible space robot plant: preset {preset}, {modes} modes per arm, "
+                               f"{family} shape functions",
+                   default=default, preset=preset, modes=int(modes), family=family)
+
+
+# ---------------------------------------------------------------------------------------
+# names
+def _words(name: str) -> list[str]:
+    """``plant_lim1992_n5_quasi-comparison`` -> ``["plant", "lim1992", "n5", "qc"]``."""
+    out = []
+    for part in name.split("_"):
+        sub = part.split("-")
+        out.append(sub[0] if len(sub) == 1 else "".join(s[0] for s in sub if s))
+    return out
+
+
+def class_name(name: str) -> str:
+    return "Flexrobot" + "".join(w[:1].upper() + w[1:] for w in _words(name))
+
+
+def script_stem(name: str, digest: str) -> str:
+    return "flexrobot_" + "_".join(_words(name)) + "_" + digest[:8]
+
+
+def package_name(digest: str) -> str:
+    return "_fr_" + digest[:10]
+
+
+# ---------------------------------------------------------------------------------------
+# import closure
+def _locate(modname: str) -> tuple[Path, bool] | None:
+    """(source file, is_package) of an importable module, or None."""
+    try:
+        spec = importlib.util.find_spec(modname)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin), spec.submodule_search_locations is not None
+
+
+def _imports(tree: ast.AST, modname: str, is_pkg: bool):
+    """Yield (absolute module candidates, top-level external name or None, lazy) per import."""
+    package = modname if is_pkg else modname.rpartition(".")[0]
+    def walk(node, lazy):
+        for child in ast.iter_child_nodes(node):
+            inner = lazy or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef))
+            if isinstance(child, ast.Import):
+                for alias in child.names:
+                    yield [alias.name], alias.name, inner
+            elif isinstance(child, ast.ImportFrom):
+                if child.level:
+                    base = package.split(".")
+                    if child.level > 1:
+                        base = base[: len(base) - (child.level - 1)]
+                    full = ".".join(base + ([child.module] if child.module else []))
+                else:
+                    full = child.module or ""
+                yield [full] + [f"{full}.{a.name}" for a in child.names], full, inner
+            yield from walk(child, inner)
+
+    yield from walk(tree, False)
+
+
+_IMPORTS_CACHE: dict[tuple, list] = {}
+
+
+def _file_imports(path: Path, modname: str, is_pkg: bool) -> list:
+    """:func:`_imports` of one source file, parsed once per process for each version of the
+    file (keyed by its modification time and size): every FMU's closure and staleness check
+    walks the same shared modules."""
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size, modname, is_pkg)
+    hit = _IMPORTS_CACHE.get(key)
+    if hit is None:
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        hit = _IMPORTS_CACHE[key] = list(_imports(tree, modname, is_pkg))
+    return hit
+
+
+def closure(root_module: str) -> tuple[dict[str, tuple[Path, bool]], list[str], list[str]]:
+    """Modules of the ``flexrobot`` namespace needed by ``root_module``.
+
+    Returns ``(modules, external_problems, warnings)`` where ``modules`` maps module name to
+    (source file, is_package); parents of every module are included.
+    """
+    modules: dict[str, tuple[Path, bool]] = {}
+    problems: list[str] = []
+    warnings: list[str] = []
+    todo = [NAMESPACE, root_module]
+    while todo:
+        name = todo.pop()
+        if name in modules:
+            continue
+        loc = _locate(name)
+        if loc is None:
+            problems.append(f"cannot locate module {name!r}")
+            continue
+        modules[name] = loc
+        parts = name.split(".")
+        for i in range(1, len(parts)):
+            todo.append(".".join(parts[:i]))
+        for candidates, top, lazy in _file_imports(loc[0], name, loc[1]):
+            if top.split(".")[0] == NAMESPACE:
+                for cand in candidates:
+                    if cand not in modules and _locate(cand) is not None:
+                        todo.append(cand)
+            else:
+                root = top.split(".")[0]
+                if root and root not in ALLOWED_EXTERNAL:
+                    msg = f"{name} imports {top!r}, which a host with only numpy and scipy lacks"
+                    (warnings if lazy else problems).append(msg + (" (inside a function)" if lazy else ""))
+    return modules, problems, warnings
+
+
+def _bundle_path(modname: str, is_pkg: bool) -> str:
+    parts = modname.split(".")[1:]
+    return "/".join(parts + ["__init__.py"]) if is_pkg else "/".join(parts[:-1] + [parts[-1] + ".py"])
+
+
+_IMPORT_RE = re.compile(rf"^(\s*(?:from|import)\s+){NAMESPACE}(?=[\s.])", re.MULTILINE)
+
+
+def rewrite_imports(source: str, package: str, filename: str = "<bundle>") -> str:
+    """Rewrite ``from flexrobot.x import`` / ``import flexrobot.x as`` to the bundled package.
+
+    Raises :class:`BuildFailed` if any reference to ``flexrobot`` remains in the code.
+    """
+    out = _IMPORT_RE.sub(lambda m: m.group(1) + package, source)
+    tree = ast.parse(out, filename=filename)
+    for node in ast.walk(tree):
+        bad = None
+        if isinstance(node, ast.Import):
+            bad = next((a.name for a in node.names if a.name.split(".")[0] == NAMESPACE), None)
+            bad = bad or next((a.name for a in node.names
+                               if a.name.startswith(package + ".") and a.asname is None), None)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").split(".")[0] == NAMESPACE:
+            bad = node.module
+        elif isinstance(node, ast.Name) and node.id == NAMESPACE:
+            bad = node.id
+        if bad:
+            raise BuildFailed(f"{filename}:{getattr(node, 'lineno', '?')}: cannot bundle the reference to "
+                              f"{bad!r}; use 'from flexrobot.x import y' or relative imports")
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# planning
+@dataclass(frozen=True)
+class BuildPlan:
+    spec: FmuSpec
+    digest: str
+    package: str
+    script: str
+    class_name: str
+    constants: dict
+    sources: dict  # bundle relative path -> source Path
+    warnings: tuple
+
+    @property
+    def newest_source_mtime(self) -> float:
+        files = list(self.sources.values()) + [Path(__file__)]
+        return max(p.stat().st_mtime for p in files)
+
+
+def _adapter_class(spec: FmuSpec):
+    try:
+        module = importlib.import_module(spec.module)
+        return getattr(module, spec.class_attr)
+    except (ImportError, AttributeError) as exc:
+        raise BuildFailed(f"FMU {spec.name!r}: cannot import adapter {spec.adapter}: {exc}") from exc
+
+
+def _sources(spec: FmuSpec) -> tuple[dict[str, Path], list[str]]:
+    modules, problems, warnings = closure(spec.module)
+    if problems:
+        raise BuildFailed(f"FMU {spec.name!r} cannot be bundled:\n  - " + "\n  - ".join(problems))
+    return {_bundle_path(m, pkg): path for m, (path, pkg) in sorted(modules.items())}, warnings
+
+
+def plan(name: str, *, resolve: bool = True) -> BuildPlan:
+    """What building ``name`` would produce (names, hash, sources). KeyError if unknown."""
+    spec = REGISTRY[name]
+    sources, warnings = _sources(spec)
+    constants = dict(spec.constants)
+    if resolve:
+        constants = _adapter_class(spec).resolve_constants(constants)
+    import pythonfmu
+
+    h = hashlib.sha256()
+    h.update(json.dumps({"name": spec.name, "adapter": spec.adapter, "constants": constants,
+                         "pythonfmu": pythonfmu.__version__, "format": BUILD_FORMAT},
+                        sort_keys=True).encode())
+    for rel, path in sorted(sources.items()):
+        h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
+    digest = h.hexdigest()
+    return BuildPlan(spec, digest, package_name(digest), script_stem(spec.name, digest), class_name(spec.name),
+                     constants, sources, tuple(warnings))
+
+
+_SCRIPT = '''"""{name}: FMI 2.0 co-simulation FMU generated by flexrobot.build -- do not edit.
+
+Adapter {adapter}; build {digest}; bundled core package {package}.
+"""
+import json as _json
+
+from {package}{module_rel} import {cls} as _Adapter
+
+# pythonfmu 0.7's C++ loader (findClass) executes this file again at every instantiation and then
+# Py_DECREFs the module's globals dict, a *borrowed* reference. Without an extra reference per
+# execution the dict is freed after the first load and the next load in the same process
+# segfaults. This line adds exactly one reference per execution (a self-cycle kept for the
+# lifetime of the module).
+globals().setdefault("_PYTHONFMU_GLOBALS_REFS", []).append(globals())
+
+
+class {class_name}(_Adapter):
+    FMU_NAME = {name!r}
+    FMU_DESCRIPTION = {description!r}
+    BUILD_ID = {digest!r}
+    CONSTANTS = _json.loads({constants!r})
+'''
+
+
+def _write_stage(p: BuildPlan, stage: Path) -> Path:
+    pkgdir = stage / p.package
+    for rel, src in p.sources.items():
+        dst = pkgdir / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_text(rewrite_imports(src.read_text(encoding="utf-8"), p.package, str(src)), encoding="utf-8")
+    module_rel = "." + ".".join(p.spec.module.split(".")[1:])
+    script = stage / f"{p.script}.py"
+    script.write_text(_SCRIPT.format(
+        name=p.spec.name, adapter=p.spec.adapter, digest=p.digest, package=p.package, module_rel=module_rel,
+        cls=p.spec.class_attr, class_name=p.class_name, description=p.spec.description or p.spec.name,
+        constants=json.dumps(p.constants, sort_keys=True, allow_nan=False)), encoding="utf-8")
+    return script
+
+
+def default_out_dir() -> Path:
+    """``build/fmus`` at the repository root (found from this file), else under the cwd."""
+    root = Path(__file__).resolve().parents[1]
+    pyproject = root / "pyproject.toml"
+    if pyproject.is_file() and 'name = "flexrobot"' in pyproject.read_text(encoding="utf-8"):
+        return root / "build" / "fmus"
+    return Path.cwd() / "build" / "fmus"
+
+
+@contextlib.contextmanager
+def _lock(path: Path):
+    """An inter-process lock file (so parallel test runs do not build the same FMU twice)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - non-POSIX
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True) -> Path:
+    """Build the registered FMU ``name`` into ``out_dir`` now; return the FMU path.
+
+    Raises
+    ------
+    KeyError
+        Unknown name.
+    BuildFailed
+        Bundling, packing or validation failed.
+    """
+    p = plan(name)
+    out = Path(out_dir) if out_dir is not None else default_out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    final = out / f"{p.spec.name}.fmu"
+    saved_path = list(sys.path)
+    from pythonfmu import FmuBuilder
+
+    try:
+        with tempfile.TemporaryDirectory(prefix="flexrobot_build_") as tmp:
+            stage = Path(tmp) / "stage"
+            stage.mkdir()
+            script = _write_stage(p, stage)
+            tmp_fmu = Path(tmp) / f"{p.spec.name}.fmu"
+            try:
+                FmuBuilder.build_FMU(script, dest=tmp_fmu, project_files=[stage / p.package],
+                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+            except (ValueError, TypeError, OSError, ImportError, AttributeError, RuntimeError) as exc:
+                raise BuildFailed(f"FMU {name!r}: pythonfmu failed: {type(exc).__name__}: {exc}") from exc
+            if validate:
+                from fmpy.validation import validate_fmu
+
+                problems = validate_fmu(str(tmp_fmu))
+                if problems:
+                    raise BuildFailed(f"FMU {name!r} fails fmpy validation:\n  - " + "\n  - ".join(problems))
+            part = out / f".{p.spec.name}.{os.getpid()}.part"
+            shutil.copyfile(tmp_fmu, part)
+            os.replace(part, final)
+    finally:
+        sys.path[:] = saved_path
+        for mod in [m for m in sys.modules if m == p.script or m == p.package or m.startswith(p.package + ".")]:
+            del sys.modules[mod]
+    return final
+
+
+def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
+    """True if the FMU is missing or older than any of its bundled sources (or this module)."""
+    p = plan(name, resolve=False)
+    out = Path(out_dir) if out_dir is not None else default_out_dir()
+    fmu = out / f"{p.spec.name}.fmu"
+    return not fmu.is_file() or fmu.stat().st_mtime < p.newest_source_mtime
+
+
+def ensure_built(name: str, out_dir: Path | None = None) -> Path:
+    """Path of the FMU ``name``, (re)built first if missing or older than its sources.
+
+    Raises ``KeyError`` for an unknown name, :class:`BuildFailed` if the build fails.
+    """
+    if name not in REGISTRY:
+        raise KeyError(f"unknown FMU {name!r}; registered: {sorted(REGISTRY)}")
+    out = Path(out_dir) if out_dir is not None else default_out_dir()
+    fmu = out / f"{name}.fmu"
+    with _lock(out / f".{name}.lock"):
+        if is_stale(name, out):
+            build(name, out)
+    return fmu
+
+
+# ---------------------------------------------------------------------------------------
+# CLI
+PLANT_DEFAULTS = {"lim1992": (5, "quasi-comparison"), "chen1993": (5, "interleaved")}
+
+
+def register(subparsers) -> None:
+    """Add ``flexrobot build`` to the CLI."""
+    p = subparsers.add_parser(
+        "build", help="build FMUs into build/fmus/",
+        description="Build every registered FMU (default), the named ones, or one plant variant "
+                    "(--preset/--modes/--family).")
+    p.add_argument("names", nargs="*", metavar="NAME", help="registered FMU names (default: all default ones)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/)")
+    p.add_argument("--preset", help="build the plant variant of this preset (lim1992, chen1993)")
+    p.add_argument("--modes", type=int, default=None, help="shape functions per arm (plant variant)")
+    p.add_argument("--family", default=None,
+                   help="shape family: clamped-free, quasi-comparison, interleaved (plant variant)")
+    p.add_argument("--list", action="store_true", help="list the registered FMUs and exit")
+    p.add_argument("--if-stale", action="store_true", help="only rebuild FMUs older than their sources")
+    p.set_defaults(func=_cli)
+
+
+def _cli(ns) -> int:
+    if ns.list:
+        for name, spec in sorted(REGISTRY.items()):
+            print(f"{name:45s} {'default' if spec.default else 'extra  '} {spec.adapter}  {dict(spec.constants)}")
+        return 0
+    if ns.preset is None and (ns.modes is not None or ns.family is not None):
+        raise BuildFailed("--modes/--family need --preset")
+    names = list(ns.names)
+    if ns.preset is not None:
+        d_modes, d_family = PLANT_DEFAULTS.get(ns.preset, (None, None))
+        modes = ns.modes if ns.modes is not None else d_modes
+        family = ns.family or d_family
+        if modes is None or family is None:
+            raise BuildFailed(f"preset {ns.preset!r}: give --modes and --family")
+        names.append(add_plant(ns.preset, modes, family, default=False).name)
+    if not names:
+        names = [n for n, s in sorted(REGISTRY.items()) if s.default]
+    unknown = [n for n in names if n not in REGISTRY]
+    if unknown:
+        raise BuildFailed(f"unknown FMU(s) {unknown}; registered: {sorted(REGISTRY)}")
+    for name in names:
+        if ns.if_stale:
+            path = ensure_built(name, ns.out)
+        else:
+            path = build(name, ns.out)
+        print(path)
+    return 0
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="flexrobot")
+    register(parser.add_subparsers(dest="command", required=True))
+    ns = parser.parse_args(["build", *(argv or [])])
+    return _cli(ns)
+
+
+# ---------------------------------------------------------------------------------------
+# the registry: one line per buildable FMU
+add_plant("lim1992", 5, "quasi-comparison")
+add_plant("chen1993", 5, "interleaved")
+add_fmu("demo_oscillator", "flexrobot.plant.oscillator_fmu:OscillatorFmu", default=False,
+        description="damped mass-spring oscillator (demo and test of the FMU machinery)")
+add_fmu("actuator_lim1992", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=10,
+        description="actuator dynamics, 10 channels (lim1992 inputs Fx1, Fy1, M1..M8)")
+add_fmu("actuator_chen1993", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=16,
+        description="actuator dynamics, 16 channels (chen1993 n5 inputs Fx, Fy, M0..M3, tau1[1..5], tau2[1..5])")
+add_fmu("sampler_lim1992", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
+        description="ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])")
+add_fmu("sampler_chen1993", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
+        description="ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])")
+
+# paper 1 maneuver components (flexrobot.controllers.maneuver.adapters), for the lim1992 n5 plant
+for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu"),
+                    ("passthrough", "ManeuverPassthroughFmu")):
+    add_fmu(f"maneuver_{_kind}_lim1992_n5_quasi-comparison", f"flexrobot.controllers.maneuver.adapters:{_cls}",
+            preset="lim1992", modes=5, family="quasi-comparison",
+            description=f"paper 1 maneuver {_kind} for plant_lim1992_n5_quasi-comparison")
+# the near-singular mass matrix hard case: lim1992 with a tiny payload (derived preset lim1992tiny)
+add_plant("lim1992tiny", 5, "quasi-comparison", default=False)
+for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu")):
+    add_fmu(f"maneuver_{_kind}_lim1992tiny_n5_quasi-comparison", f"flexrobot.controllers.maneuver.adapters:{_cls}",
+            preset="lim1992tiny", modes=5, family="quasi-comparison", default=False,
+            description=f"paper 1 maneuver {_kind} for plant_lim1992tiny_n5_quasi-comparison")
+add_fmu("target_eq71", "flexrobot.blocks.target_fmu:TargetFmu",
+        description="paper 2 docking target (Eq. 71) with seeded measurement noise and delay")
+add_fmu("tracker_chen1993", "flexrobot.controllers.docking.tracker_fmu:TrackerFmu", preset="chen1993",
+        description="paper 2 Liapunov tracker, original (Eqs. 29-33) and decoupled (Eqs. 39-53)")
+add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.docking.vibration_fmu:VibrationFmu",
+        preset="chen1993", modes=5, family="interleaved",
+        description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")
+add_fmu("plant3d_chen1993_n3", "flexrobot.plant.plant3d_fmu:Plant3dFmu", preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", description="3-D chen1993 chain in quasi-coordinates (paper 3): 3 functions per bending field, Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
+
+# docking-3d (paper 2 §8): the chen1993 docking robot as a 3-D chain, its 6-D tracker and target
+_D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-bernoulli", torsion=0, hinges="spatial",
+           attitude="quaternion")
+add_fmu("plant3d_chen1993_n5_interleaved", "flexrobot.plant.plant3d_fmu:Plant3dFmu", **_D3,
+        description="3-D chen1993 chain (paper 3) for docking-3d: 5 interleaved functions per bending plane, "
+                    "Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
+add_fmu("tracker3d_chen1993_n5_interleaved", "flexrobot.controllers.docking3d.tracker_fmu:Tracker3dFmu", **_D3,
+        description="paper 2 decoupled Liapunov tracker for a 6-D pose on plant3d_chen1993_n5_interleaved")
+add_fmu("vibration3d_chen1993_n5_interleaved", "flexrobot.controllers.docking3d.vibration_fmu:Docking3dVibrationFmu",
+        **_D3, description="paper 2 vibration control on plant3d_chen1993_n5_interleaved: planar law in the plane, compensation + LQR out of it")
+add_fmu("target3d_eq71", "flexrobot.blocks.target3d_fmu:Target3dFmu",
+        description="paper 2 docking target (Eq. 71) extended to a 6-D pose (z_t, pitch, roll), measured online")

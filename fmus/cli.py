@@ -1,0 +1,132 @@
+"""The ``flexrobot`` command line: the master's commands composed with the robotics commands.
+
+The runner (:mod:`flexrobot.runner`) contributes ``run``, ``scenes``, ``validate``, ``pack``
+and ``sweep``; this module adds ``modes`` and ``build`` and the ``bench`` and ``report``
+targets, installs the application's extensions (:func:`flexrobot.app.install`) and runs every
+command with BLAS limited to one thread (``threadpoolctl``): the matrices here are small
+(N <= ~70), and OpenBLAS threads made a 42x42 expm about 100x slower on a loaded 2-core
+machine (19 ms against 0.18 ms, measured).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from flexrobot import __version__
+
+__all__ = ["main", "build_parser", "BENCH_TARGETS", "REPORT_TARGETS"]
+
+
+def _modes(sub) -> None:
+    from flexrobot.studies.modes import register
+
+    register(sub)
+
+
+def _build(sub) -> None:
+    from flexrobot.build import register
+
+    register(sub)
+
+
+def _bench_plant(argv):
+    from flexrobot.studies.plant_bench import main as run
+
+    return run(argv)
+
+
+def _bench_plant3d(argv):
+    from flexrobot.studies.plant3d_bench import main as run
+
+    return run(argv)
+
+
+def _bench_runner(argv):
+    from flexrobot.runner.bench import main as run
+
+    return run(argv)
+
+
+def _bench_docking(argv):
+    from flexrobot.studies.docking.bench import main as run
+
+    return run(argv)
+
+
+def _bench_maneuver(argv):
+    from flexrobot.studies.maneuver.bench import main as run
+
+    return run(argv)
+
+
+def _bench_all(argv):
+    from flexrobot.studies.bench_all import main as run
+
+    return run(argv)
+
+
+def _report_docking(argv):
+    from flexrobot.studies.docking.report import main as run
+
+    return run(argv)
+
+
+def _report_maneuver(argv):
+    from flexrobot.studies.maneuver.report import main as run
+
+    return run(argv)
+
+
+#: ``flexrobot bench TARGET [args]``
+BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _bench_runner,
+                 "docking": _bench_docking, "maneuver": _bench_maneuver, "all": _bench_all}
+#: ``flexrobot report SCENE [args]``
+REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver}
+
+
+def build_parser():
+    """Return the ``flexrobot`` argument parser.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    from flexrobot.runner.cli import RUNNER_REGISTRARS, build_parser as _build_parser
+
+    return _build_parser("flexrobot", "FMI 2.0 co-simulation components for the flexible space robots of "
+                         "NASA CR-195910, and their master.", __version__,
+                         [*RUNNER_REGISTRARS, _modes, _build],
+                         {"bench": BENCH_TARGETS, "report": REPORT_TARGETS})
+
+
+def _single_blas_thread(func, ns):
+    import numpy  # noqa: F401  -- threadpoolctl limits the libraries loaded when it is entered
+    import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return func(ns)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``flexrobot`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    from flexrobot.app import install
+    from flexrobot.runner.cli import dispatch
+
+    install()
+    return dispatch(build_parser(), argv, around=_single_blas_thread)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,357 @@
+"""Vibration control of paper 2 (Chen & Meirovitch), Secs. 5-6: disturbance compensation plus a
+sampled LQR on the elastic state, applied through the piezoelectric actuators.
+
+Core law (pure numpy/scipy; no pythonfmu). The FMU adapter is
+:mod:`flexrobot.controllers.docking.vibration_fmu`.
+
+Partitioned model (paper 2, Eqs. 22-24, Appendix B), evaluated numerically from the exact
+quadrature model :class:`flexrobot.robot.model.RobotModel` at q_e = 0 (the issue's
+definitions, which agree with Appendix B once its typos are corrected; see SEED-ERRATA.md):
+
+    M_r = M_rr, M_re, M_e = M_ee                      blocks of M(q_r, q_e = 0)
+    d_r = M_reᵀ q̈_r + h_e(q_r, q̇_r, 0, 0)             (Eq. 63 / B.16)
+    C_e = ∂h_e/∂q̇_e,  C_re = ∂h_r/∂q̇_e               at q_e = 0, q̇_e = 0   (B.11, B.5)
+    K_e = K + ∂/∂q_e [(M(q) [q̈_r; 0])_e + h_e(q, [q̇_r; 0])]               (B.12-B.15)
+    K_M^e + K_C^e = ∂/∂q_e [(M(q) [q̈_r; 0])_r + h_r(q, [q̇_r; 0])]          (B.6-B.9)
+
+C_e and C_re are in closed form (h is quadratic in q̇ and C does not depend on it); K_e and
+K_re are central differences in q_e, exact up to round-off because M q̈_r + h is quadratic in
+q_e (see :func:`partition`), with step ``fd_step`` (default 1e-3; steps of 1e-2 and 1e-4
+agree to 2e-14 relative). The 1 + 2 n_e = 21 configurations go through one batched model
+assembly.
+
+Compensation Q_er (Eq. 54):
+    ``compensation="naive"``    Eq. 55: d_r(q_r, q̇_r, q̈_r) with q̈_r the plant's published
+                                acceleration at t_k (that of the previous sample's input);
+    ``compensation="modified"`` Eq. 64: d_r(q_r, q̇_r, u_r), u_r from the tracker.
+
+LQR (Eqs. 56-62) on x = [ξ1, ξ2, ξ̇1, ξ̇2]:
+    A = [[0, I], [-M⁻¹K, -M⁻¹C]], B = [0; M⁻¹]             (Eq. 59)
+    with (M, C, K) = (M_e, C_e, K_e) for ``model="eq56"`` (the naive design),
+    (M_e*, C_e*, K_e*) of Eq. 68 for ``model="eq67"`` (the modified design, default with
+    ``compensation="modified"``), or (M_e*, C_e, K_e) for ``model="eq69"`` (mass only);
+    Â = e^{AT}, B̂ = ∫₀ᵀ e^{As} ds B (zero-order hold, augmented exponential; Eq. 58 as
+    corrected in SEED-ERRATA.md); P from the DARE (Eq. 62) at every sample;
+    Q_ee = -(R + B̂ᵀPB̂)⁻¹ B̂ᵀ P Â x (Eq. 61 corrected),
+    Q = diag[2e4 I, 1e4 I, 2e4 I, 1e4 I], R = I (Eq. 76).
+
+Riccati solver (``riccati``):
+    ``"exact"``  scipy.linalg.solve_discrete_are at every sample;
+    ``"newton"`` Newton-Kleinman (Hewer) iteration warm-started from the previous sample's P,
+                 each step a Stein equation solved by Smith's doubling; it falls back to the
+                 exact solve at the first sample, when the warm start is not stabilizing, or
+                 when it has not converged (relative residual <= ``riccati_tol``) within
+                 ``riccati_maxit`` steps.
+
+Warm start (``warm_start``):
+    ``"predict"``  (default) P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
+                 extrapolation that is exact for P_k = A(t_k) + (−1)^k B(t_k) with A quadratic
+                 and B linear in t (characteristic polynomial (E − 1)³(E + 1)²): a P that drifts
+                 smoothly, and one that alternates between two values as in the sgn(z)δ
+                 chattering, where the design model flips with q̇_r every sample. Until five
+                 solutions exist, P_{k-1} + P_{k-2} − P_{k-3} (then P_{k-1}). Measured along
+                 docking-case2 the guess is 1e-7 from the solution (median), against 1e-3 to
+                 1e-2 for P_{k-1}, so one Newton step usually suffices. If it is not
+                 stabilizing, P_{k-1} is tried next.
+    ``"previous"`` P_{k-1}.
+
+Piezo moments (Eq. 18, A.7-A.8): Q_e = Q_er + Q_ee; the hinge torques M2, M3 act on ξ1, ξ2
+through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), split into
+τ_er,i = G_i⁻¹ (Q_er,i + Φ_i'(L_i) M_{i+1}) (disturbance rejection, Fig. 8) and
+τ_ee,i = G_i⁻¹ Q_ee,i (LQR, Fig. 9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from flexrobot.errors import InvalidParameter
+
+__all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "dare_exact", "dare_newton", "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
+
+COMPENSATIONS = ("modified", "naive", "none")
+
+
+
+MODELS = ("auto", "eq56", "eq67", "eq69")
+RICCATI = ("exact", "newton")
+WARM_STARTS = ("predict", "previous")
+
+
+@dataclass(frozen=True)
+class VibrationParams:
+    compensation: str = "modified"
+    model: str = "auto"            # auto: eq56 for naive/none, eq67 for modified
+    riccati: str = "newton"
+    riccati_tol: float = 1e-6       # Newton step size at which to stop (error ~ step², measured 1e-9)
+    riccati_maxit: int = 8
+    warm_start: str = "predict"     # Newton's initial guess: see the module docstring
+    q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
+    r_weight: float = 1.0
+    fd_step: float = 1e-3          # q_e step of the (exact) central differences
+    #: every N samples also solve the DARE exactly and record the fast solve's error (0: off)
+    audit_every: int = 0
+    #: naive compensation at the first sample, where no previous q̈_r exists: "measured" (the
+    #: plant's published q̈_r at t_0, i.e. at rest) or "ur" (u_r, as the modified scheme)
+    naive_first: str = "measured"
+
+    def __post_init__(self):
+        if self.compensation not in COMPENSATIONS:
+            raise InvalidParameter("compensation", self.compensation, f"expected one of {COMPENSATIONS}",
+                                   "vibration")
+        if self.model not in MODELS:
+            raise InvalidParameter("model", self.model, f"expected one of {MODELS}", "vibration")
+        if self.riccati not in RICCATI:
+            raise InvalidParameter("riccati", self.riccati, f"expected one of {RICCATI}", "vibration")
+        if self.warm_start not in WARM_STARTS:
+            raise InvalidParameter("warm_start", self.warm_start, f"expected one of {WARM_STARTS}", "vibration")
+
+    @property
+    def resolved_model(self) -> str:
+        if self.model != "auto":
+            return self.model
+        return "eq67" if self.compensation == "modified" else "eq56"
+
+
+def q_r_eq76(nA: int, nB: int, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0):
+    """Q and R of Eq. 76 for x = [ξ1 (nA), ξ2 (nB), ξ̇1, ξ̇2]."""
+    q = np.concatenate([np.full(nA, weights[0]), np.full(nB, weights[1]),
+                        np.full(nA, weights[2]), np.full(nB, weights[3])])
+    return np.diag(q), r * np.eye(nA + nB)
+
+
+def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
+    """The partitioned matrices of Eqs. 22-24 / 66 at (q_r, q̇_r), q_e = 0, with q̈_r := acc_r.
+
+    Returns a dict with Mr, Mre, Me, hr0, he0 (h at q_e = q̇_e = 0), dr, Ce, Cre, Ke, Kre
+    (K_M^e + K_C^e).
+
+    C_e, C_re = ∂h/∂q̇_e come in closed form (:meth:`RobotModel.h_qd_jacobian_elastic`).
+    K_M^e + K_C^e = ∂(M q̈ + h)/∂q_e are central differences, exact up to round-off: in the
+    virtual-point form M = CᵀC, h = Cᵀγ both C and γ are affine in q_e, so M q̈ + h is
+    quadratic in q_e. The 1 + 2 n_e configurations go through one batched assembly
+    (:meth:`RobotModel._virtual_batch`); ``fd_step`` is the q_e step (it only sets the
+    round-off).
+    """
+    n = model.n
+    ne = n - 6
+    q = np.zeros(n)
+    qd = np.zeros(n)
+    q[:6] = qr
+    qd[:6] = qdr
+    acc = np.zeros(n)
+    acc[:6] = acc_r
+    s = float(fd_step)
+    Qb = np.tile(q, (1 + 2 * ne, 1))
+    QDb = np.tile(qd, (1 + 2 * ne, 1))
+    j = np.arange(ne)
+    Qb[1 + j, 6 + j] += s                        # q_e ± s e_j
+    Qb[1 + ne + j, 6 + j] -= s
+    # M = CᵀC, h = Cᵀγ; M q̈ + h = Cᵀ(C q̈ + γ) needs no batch of full mass matrices
+    C, g = model._virtual_batch(Qb, QDb)
+    Ct = np.swapaxes(C, 1, 2)
+    M = Ct[0] @ C[0]
+    v = g
+    v[1:] += C[1:] @ acc
+    f = (Ct @ v[:, :, None])[:, :, 0]              # h (base row), M q̈ + h (q_e rows)
+    h0 = f[0]
+    Cfull = model.h_qd_jacobian_elastic(q, qd, C=C[0])
+    Kfull = ((f[1:1 + ne] - f[1 + ne:]) / (2.0 * s)).T
+    Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
+    return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
+            "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
+            "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6]}
+
+
+def lqr_model(part: dict, which: str):
+    """(M, C, K) of the elastic design model: Eq. 56, Eq. 67-68 or Eq. 69."""
+    if which == "eq56":
+        return part["Me"], part["Ce"], part["Ke"]
+    X = np.linalg.solve(part["Mr"], np.hstack([part["Mre"], part["Cre"], part["Kre"]]))
+    ne = part["Me"].shape[0]
+    MreT = part["Mre"].T
+    Ms = part["Me"] - MreT @ X[:, :ne]
+    Ms = 0.5 * (Ms + Ms.T)
+    if which == "eq69":
+        return Ms, part["Ce"], part["Ke"]
+    return Ms, part["Ce"] - MreT @ X[:, ne:2 * ne], part["Ke"] - MreT @ X[:, 2 * ne:]
+
+
+def discretize_zoh(M, C, K, T: float):
+    """Â, B̂ of Eq. 58 (corrected) for ẋ = A x + B u, Eq. 59, by the augmented exponential."""
+    ne = M.shape[0]
+    Minv = np.linalg.inv(M)
+    Z = np.zeros((3 * ne, 3 * ne))
+    Z[:ne, ne:2 * ne] = np.eye(ne)
+    Z[ne:2 * ne, :ne] = -Minv @ K
+    Z[ne:2 * ne, ne:2 * ne] = -Minv @ C
+    Z[ne:2 * ne, 2 * ne:] = Minv
+    E = sla.expm(Z * T)
+    return E[:2 * ne, :2 * ne], E[:2 * ne, 2 * ne:]
+
+
+def dare_exact(A, B, Q, R):
+    return sla.solve_discrete_are(A, B, Q, R)
+
+
+def dare_residual(P, A, B, Q, R) -> float:
+    """‖AᵀPA - P - AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q‖_F / ‖P‖_F."""
+    BtP = B.T @ P
+    G = np.linalg.solve(R + BtP @ B, BtP @ A)
+    Res = A.T @ P @ A - P - (A.T @ P @ B) @ G + Q
+    return float(np.linalg.norm(Res) / max(np.linalg.norm(P), 1e-300))
+
+
+def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
+    """X = Acᵀ X Ac + W by Smith's doubling (requires ρ(Ac) < 1).
+
+    Raises ``np.linalg.LinAlgError`` if the sum has not converged in ``maxit`` doublings
+    (2^maxit terms) or has overflowed, which is what happens when ρ(Ac) ≥ 1.
+    """
+    X = W.copy()
+    Ak = Ac
+    tol2 = tol * tol
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(maxit):
+            dX = Ak.T @ X @ Ak
+            X += dX
+            d2, x2 = np.vdot(dX, dX), np.vdot(X, X)
+            if not np.isfinite(x2):
+                break
+            if d2 <= tol2 * x2:                              # ‖dX‖_F ≤ tol ‖X‖_F
+                return X
+            Ak = Ak @ Ak
+    raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
+
+
+def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
+    """Newton-Kleinman (Hewer) iteration for the DARE from a stabilizing guess P0.
+
+    Returns (P, iterations, relative residual); raises ``np.linalg.LinAlgError`` if the warm
+    start is not stabilizing or the iteration does not reach ``tol``.
+    """
+    P = P0
+    for it in range(1, maxit + 1):
+        BtP = B.T @ P
+        Kg = np.linalg.solve(R + BtP @ B, BtP @ A)
+        Ac = A - B @ Kg
+        # a warm start that does not stabilize (ρ(A_c) ≥ 1) makes the doubling diverge, and
+        # stein_smith raises: the caller falls back to the exact solve
+        P_new = stein_smith(Ac, Q + Kg.T @ R @ Kg)
+        P_new = 0.5 * (P_new + P_new.T)
+        step = np.linalg.norm(P_new - P) / max(np.linalg.norm(P_new), 1e-300)
+        P = P_new
+        if step <= tol:
+            return P, it, float("nan")
+    res = dare_residual(P, A, B, Q, R)
+    if res <= 1e-10:
+        return P, maxit, res
+    raise np.linalg.LinAlgError(f"Newton-Kleinman did not converge in {maxit} steps (residual {res:.3e})")
+
+
+def elastic_energy(model, q, qd) -> float:
+    """Elastic energy ½ q_eᵀ K q_e + ½ q̇_eᵀ M_ee(q) q̇_e [J] (the divergence test's measure)."""
+    q = np.asarray(q, float)
+    qd = np.asarray(qd, float)
+    qe, qde = q[6:], qd[6:]
+    M = model.mass_matrix(q)
+    return float(0.5 * qe @ model.K[6:, 6:] @ qe + 0.5 * qde @ M[6:, 6:] @ qde)
+
+
+class VibrationController:
+    """Sampled disturbance compensation + LQR; holds the warm-start P (its only state)."""
+
+    def __init__(self, model, params: VibrationParams, T: float):
+        self.model = model
+        self.p = params
+        self.T = float(T)
+        self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
+        self.P: np.ndarray | None = None
+        self._older: list = []                 # [P_{k-2}, ..., P_{k-5}] for the predicted warm start
+        self.G1inv = np.linalg.inv(model.G1)
+        self.G2inv = np.linalg.inv(model.G2)
+        self.dphiA = np.asarray(model.modA.dphi_L, float)
+        self.dphiB = np.asarray(model.modB.dphi_L, float)
+        self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0,
+                      "predictions_rejected": 0,
+                      "audits": 0, "audit_max_rel_err_P": 0.0, "audit_max_rel_err_gain": 0.0}
+        self._k = 0
+
+    def get_state(self):
+        return {"P": None if self.P is None else self.P.tolist(), "older": [X.tolist() for X in self._older],
+                "stats": dict(self.stats), "k": self._k}
+
+    def set_state(self, d):
+        self.P = None if d["P"] is None else np.array(d["P"], float)
+        self._older = [np.array(X, float) for X in d.get("older", [])]
+        self.stats = dict(d["stats"])
+        self._k = int(d.get("k", 0))
+
+    def _guesses(self):
+        if self.p.warm_start == "predict":
+            o = self._older
+            if len(o) == 4:
+                yield self.P + 2.0 * (o[0] - o[1]) - o[2] + o[3], True
+            elif len(o) >= 2:
+                yield self.P + o[0] - o[1], True
+        yield self.P, False
+
+    def solve_riccati(self, Ad, Bd):
+        if self.p.riccati == "newton" and self.P is not None:
+            for P0, predicted in self._guesses():
+                try:
+                    P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit)
+                except np.linalg.LinAlgError:
+                    self.stats["predictions_rejected" if predicted else "fallbacks"] += 1
+                    continue
+                self.stats["newton"] += 1
+                self.stats["newton_iterations"] += it
+                return P
+        self.stats["exact"] += 1
+        return dare_exact(Ad, Bd, self.Q, self.R)
+
+    def _remember(self, P):
+        if self.P is not None:
+            self._older = [self.P] + self._older[:3]
+        self.P = P
+
+    def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
+        p, m = self.p, self.model
+        q = np.asarray(q, float)
+        qd = np.asarray(qd, float)
+        qr, qdr = q[:6], qd[:6]
+        if p.compensation == "naive" and not (self._k == 0 and p.naive_first == "ur"):
+            acc = np.asarray(qdd_meas, float)[:6]
+        else:
+            acc = np.asarray(ur, float)
+        part = partition(m, qr, qdr, acc, p.fd_step)
+        Qer = part["dr"] if p.compensation != "none" else np.zeros(m.n - 6)
+        Mx, Cx, Kx = lqr_model(part, p.resolved_model)
+        Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)
+        P = self.solve_riccati(Ad, Bd)
+        self._remember(P)
+        BtP = Bd.T @ P
+        Lg = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
+        if p.audit_every and self._k % p.audit_every == 0:
+            Pe = dare_exact(Ad, Bd, self.Q, self.R)
+            BtPe = Bd.T @ Pe
+            Le = np.linalg.solve(self.R + BtPe @ Bd, BtPe @ Ad)
+            st = self.stats
+            st["audits"] += 1
+            st["audit_max_rel_err_P"] = max(st["audit_max_rel_err_P"],
+                                            float(np.linalg.norm(P - Pe) / np.linalg.norm(Pe)))
+            st["audit_max_rel_err_gain"] = max(st["audit_max_rel_err_gain"],
+                                               float(np.linalg.norm(Lg - Le) / np.linalg.norm(Le)))
+        self._k += 1
+        x = np.concatenate([q[6:], qd[6:]])
+        Qee = -Lg @ x
+        nA = m.nA
+        hinge = np.concatenate([self.dphiA * M2, self.dphiB * M3])
+        comp = Qer + hinge
+        tau_er = np.concatenate([self.G1inv @ comp[:nA], self.G2inv @ comp[nA:]])
+        tau_ee = np.concatenate([self.G1inv @ Qee[:nA], self.G2inv @ Qee[nA:]])
+        return {"tau": tau_er + tau_ee, "tau_er": tau_er, "tau_ee": tau_ee, "Qer": Qer, "Qee": Qee,
+                "gain": Lg}

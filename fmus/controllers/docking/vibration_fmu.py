@@ -1,0 +1,123 @@
+"""Vibration-control FMU (paper 2, Secs. 5-6): compensation Q_er (Eq. 55 or 64) plus a per-sample
+DARE-based LQR (Eqs. 56-62 / 67-69), realized by the piezoelectric moments τ1, τ2.
+
+Thin adapter over :class:`flexrobot.controllers.docking.vibration.VibrationController`. Build-time
+constants: ``preset`` (chen1993), ``modes``, ``family`` (the plant's; the ``model_signature``
+parameter must match the plant's). Sampled with period ``T``; computes at t_k and holds.
+
+Ports
+-----
+Inputs: ``q[1..N]``, ``qd[1..N]``, ``qdd[1..N]`` (plant outputs at t_k; qdd is used by the
+naive compensation only), ``ur[1..6]`` (tracker), ``M2``, ``M3`` (tracker's hinge torques, N m).
+Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
+(disturbance-rejection part, Fig. 8), ``tau_ee[1..2m]`` (LQR part, Fig. 9), ``Qer[1..2m]``,
+``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
+0 = exact solve), ``t_sample`` (s).
+Parameters: ``T``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
+eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (predict | previous), ``q_weights[1..4]`` (Eq. 76),
+``r_weight``, ``energy_bound_J`` (divergence test), ``model_signature``.
+Hidden state: the last three samples' Riccati solutions (warm start) and solver statistics.
+
+Failures: elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard with a
+timed message ("diverged"); a failed Riccati solve -> error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexrobot.errors import IntegrationFailed, SignatureMismatch
+from flexrobot.fmi import FlexrobotSlave, Port
+
+__all__ = ["VibrationFmu"]
+
+
+def _model(c):
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
+
+    return RobotModel(preset(c["preset"], modes=int(c["modes"]), family=c["family"]))
+
+
+class VibrationFmu(FlexrobotSlave):
+    """Disturbance compensation + sampled LQR through piezo actuators, paper 2 (flexrobot)."""
+
+    PERIOD_PORT = "T"
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        c = dict(constants)
+        m = _model(c)
+        c["model"] = {"n": int(m.n), "nA": int(m.nA), "nB": int(m.nB), "signature": str(m.signature)}
+        return c
+
+    def ports(self):
+        md = self.constants.get("model", {"n": 16, "nA": 5, "nB": 5, "signature": ""})
+        n, nA, nB = md["n"], md["nA"], md["nB"]
+        ne = nA + nB
+        return (
+            Port("q", "input", size=n, description="plant generalized coordinates at t_k"),
+            Port("qd", "input", size=n, description="plant generalized velocities at t_k"),
+            Port("qdd", "input", size=n, description="plant accelerations published at t_k (naive compensation)"),
+            Port("ur", "input", size=6, description="tracker's u_r (Eq. 64)"),
+            Port("M2", "input", description="hinge torque M2 from the tracker [N m]"),
+            Port("M3", "input", description="hinge torque M3 from the tracker [N m]"),
+            Port("tau1", "output", size=nA, description="piezo moment on arm 1 [N m]"),
+            Port("tau2", "output", size=nB, description="piezo moment on arm 2 [N m]"),
+            Port("tau_er", "output", size=ne, description="disturbance-rejection part of tau [N m]"),
+            Port("tau_ee", "output", size=ne, description="LQR part of tau [N m]"),
+            Port("Qer", "output", size=ne, description="compensation Q_er (Eq. 55/64)"),
+            Port("Qee", "output", size=ne, description="LQR force Q_ee (Eq. 61)"),
+            Port("elastic_energy", "output", description="elastic energy at t_k [J]"),
+            Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
+            Port("t_sample", "output", description="time of the sample, s"),
+            Port("T", "parameter", start=1e-3, description="sampling period, s"),
+            Port("compensation", "parameter", type="String", start="modified", description="modified (Eq. 64) | naive (Eq. 55) | none"),
+            Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
+            Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
+            Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
+            Port("warm_start", "parameter", type="String", start="predict",
+                 description="Newton's guess: predict (P_k-1 + P_k-2 - P_k-3) | previous (P_k-1)"),
+            Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
+            Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
+            Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the elastic energy, J"),
+            Port("model_signature", "parameter", type="String", start=md["signature"], description="must match the plant's"),
+        )
+
+    def _initialize(self):
+        from flexrobot.controllers.docking.vibration import VibrationController, VibrationParams
+
+        c = self.constants
+        if self.model_signature != c["model"]["signature"]:
+            raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
+        self._m = _model(c)
+        vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
+                             riccati_tol=self.riccati_tol, warm_start=self.warm_start,
+                             q_weights=tuple(self.q_weights), r_weight=self.r_weight)
+        self._vc = VibrationController(self._m, vp, self.T)
+        self.t_sample = float("nan")
+
+    def _do_step(self, t, h):
+        from flexrobot.controllers.docking.vibration import elastic_energy
+
+        q, qd = np.asarray(self.q, float), np.asarray(self.qd, float)
+        Ee = elastic_energy(self._m, q, qd)
+        self.elastic_energy = Ee
+        if not Ee <= self.energy_bound_J:
+            raise IntegrationFailed(f"elastic state diverged: elastic energy {Ee:.3e} J above the bound "
+                                    f"{self.energy_bound_J:.3g} J", t)
+        before = dict(self._vc.stats)
+        out = self._vc.step(t, q, qd, self.qdd, self.ur, self.M2, self.M3)
+        nA = self._m.nA
+        self.tau1[:], self.tau2[:] = out["tau"][:nA], out["tau"][nA:]
+        self.tau_er[:], self.tau_ee[:] = out["tau_er"], out["tau_ee"]
+        self.Qer[:], self.Qee[:] = out["Qer"], out["Qee"]
+        self.riccati_iterations = int(self._vc.stats["newton_iterations"] - before["newton_iterations"])
+        self.t_sample = float(t)
+        return True
+
+    def _get_extra_state(self):
+        return {"vc": self._vc.get_state()}
+
+    def _set_extra_state(self, state):
+        self._vc.set_state(state["vc"])

@@ -1,0 +1,1 @@
+"""flexrobot.controllers.docking3d."""

@@ -1,0 +1,141 @@
+"""Vibration-control FMU of the ``docking-3d`` scene: paper 2's compensation (Eq. 64) plus
+per-sample DARE LQR (Eqs. 56-62, 67-69), in the plane and out of it.
+
+Thin adapter over :class:`flexrobot.studies.docking3d.loop.Vibration3D`:
+
+- in the plane, the planar :class:`flexrobot.controllers.docking.vibration.VibrationController`
+  unchanged, fed with the in-plane part of the 3-D state and command
+  (:func:`~flexrobot.studies.docking3d.loop.planar_projection`,
+  :func:`~flexrobot.studies.docking3d.loop.planar_command`); its τ1, τ2 drive the bending
+  moments about z (``piezo<j>_z``). Exact in the planar special case;
+- out of the plane (``out_of_plane = lqr``, default), the same scheme on the u_z coordinates
+  in the 3-D chain's coordinates (:class:`~flexrobot.studies.docking3d.loop.OutOfPlaneVibration`),
+  through the moments about y (``piezo<j>_y``); ``out_of_plane = none`` leaves them zero.
+
+Build-time constants: the 3-D plant's (as :mod:`.tracker3d_fmu`); the planar design model is
+chen1993 with the plant's ``modes`` and ``family``.
+
+Ports
+-----
+Inputs: ``q[1..nq]``, ``v[1..nv]``, ``vdot[1..nv]`` (plant), ``ur[1..nr]`` (tracker),
+``M2``, ``M3`` (the elbow and wrist z torques ``T3_z``, ``T4_z`` from the tracker, N m).
+Outputs: ``piezo<j>_y``, ``piezo<j>_z`` (N m, to the plant), ``tau_er[1..2m]``,
+``tau_ee[1..2m]`` (N m), ``elastic_energy_inplane`` (J, of the projected planar state),
+``riccati_iterations``, ``t_sample``.
+Parameters: ``T``, ``compensation`` (modified | naive | none), ``model``, ``riccati``,
+``riccati_tol``, ``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none), ``model_signature``
+(the 3-D plant's).
+
+Failures: in-plane elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard
+with a timed message; signature mismatch -> error at initialization.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexrobot.errors import IntegrationFailed, SignatureMismatch
+from flexrobot.fmi import FlexrobotSlave, Port, ports_from_names
+
+__all__ = ["Docking3dVibrationFmu"]
+
+
+def _models(c):
+    from flexrobot.robot.factories import model_for_docking
+    from flexrobot.robot3d.factories import docking3d_models
+
+    keys = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
+    m, _, _ = docking3d_models({k: c[k] for k in keys if k in c})
+    return m, model_for_docking(modes=int(c["modes"]), family=c["family"])
+
+
+class Docking3dVibrationFmu(FlexrobotSlave):
+    """Planar vibration control acting on the in-plane part of the 3-D docking robot (flexrobot)."""
+
+    PERIOD_PORT = "T"
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        c = dict(constants)
+        m, pm = _models(c)
+        npz = len(m.chain.piezos)
+        i0 = m.input_names.index("piezo1_y")
+        c["model"] = {"nq": int(m.nq), "nv": int(m.nv), "nr": int(i0), "ne": int(pm.nA + pm.nB),
+                      "signature": str(m.signature), "piezo_names": list(m.input_names[i0:i0 + 2 * npz]),
+                      "piezo_descriptions": list(m.input_descriptions[i0:i0 + 2 * npz])}
+        return c
+
+    def ports(self):
+        md = self.constants.get("model") or {"nq": 0, "nv": 0, "nr": 0, "ne": 0, "signature": "",
+                                             "piezo_names": [], "piezo_descriptions": []}
+        nq, nv, nr, ne = md["nq"], md["nv"], md["nr"], md["ne"]
+        outs = ports_from_names(md["piezo_names"], "output", md["piezo_descriptions"])
+        self._out_ports = [p.name for p in outs]
+        return (
+            Port("q", "input", size=nq, description="3-D plant coordinates at t_k"),
+            Port("v", "input", size=nv, description="3-D plant quasi-velocities at t_k"),
+            Port("vdot", "input", size=nv, description="3-D plant published v' at t_k (naive compensation)"),
+            Port("ur", "input", size=nr, description="3-D tracker's rigid command u_r (v-space)"),
+            Port("M2", "input", description="elbow z torque T3_z from the tracker [N m] (planar M2)"),
+            Port("M3", "input", description="wrist z torque T4_z from the tracker [N m] (planar M3)"),
+            *outs,
+            Port("tau_er", "output", size=ne, description="disturbance-rejection part of the in-plane tau [N m]"),
+            Port("tau_ee", "output", size=ne, description="LQR part of the in-plane tau [N m]"),
+            Port("elastic_energy_inplane", "output", description="elastic energy of the projected planar state [J]"),
+            Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
+            Port("t_sample", "output", description="time of the sample, s"),
+            Port("T", "parameter", start=1e-3, description="sampling period, s"),
+            Port("compensation", "parameter", type="String", start="modified", description="modified (Eq. 64) | naive (Eq. 55) | none"),
+            Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
+            Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
+            Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
+            Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
+            Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
+            Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the in-plane elastic energy, J"),
+            Port("out_of_plane", "parameter", type="String", start="lqr",
+                 description="out-of-plane bending: lqr (compensation + LQR through piezo_y) | none"),
+            Port("model_signature", "parameter", type="String", start=md["signature"], description="the 3-D plant's"),
+        )
+
+    def _initialize(self):
+        from flexrobot.controllers.docking3d.vibration import Vibration3D
+        from flexrobot.robot3d.factories import docking3d_models
+        from flexrobot.controllers.docking.vibration import VibrationParams
+
+        c = self.constants
+        if self.model_signature != c["model"]["signature"]:
+            raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
+        m, pm = _models(c)
+        vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
+                             riccati_tol=self.riccati_tol, q_weights=tuple(self.q_weights), r_weight=self.r_weight)
+        self._pm = pm
+        keys = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
+        _, _, r = docking3d_models({k: c[k] for k in keys if k in c})
+        self._vib = Vibration3D(m, pm, vp, self.T, r.nq, r.nv, self.out_of_plane)
+        self.t_sample = float("nan")
+
+    def _do_step(self, t, h):
+        from flexrobot.controllers.docking3d.vibration import planar_projection
+        from flexrobot.controllers.docking.vibration import elastic_energy
+
+        qp, qdp, _ = planar_projection(self._vib.model, self.q, self.v)
+        Ee = elastic_energy(self._pm, qp, qdp)
+        self.elastic_energy_inplane = Ee
+        if not Ee <= self.energy_bound_J:
+            raise IntegrationFailed(f"in-plane elastic state diverged: elastic energy {Ee:.3e} J above the bound "
+                                    f"{self.energy_bound_J:.3g} J", t)
+        vc = self._vib.inplane.vc
+        before = vc.stats["newton_iterations"]
+        out = self._vib.step(t, self.q, self.v, self.vdot, self.ur, self.M2, self.M3)
+        for name, val in zip(self._out_ports, out["piezo"]):
+            setattr(self, name, float(val))
+        self.tau_er[:], self.tau_ee[:] = out["tau_er"], out["tau_ee"]
+        self.riccati_iterations = int(vc.stats["newton_iterations"] - before)
+        self.t_sample = float(t)
+        return True
+
+    def _get_extra_state(self):
+        return {"vib": self._vib.get_state()}
+
+    def _set_extra_state(self, state):
+        self._vib.set_state(state["vib"])

@@ -1,0 +1,265 @@
+"""FMU adapters of paper 1's maneuver: generator, discrete LQR and pass-through.
+
+All three are **discrete-time** components with period ``period_s`` (T): in
+``do_step(t_k, T)`` they read their inputs at t_k and publish, for [t_k, t_k + T), outputs
+computed from those inputs and from t_k (k = round(t/T)). Build-time constants ``preset``,
+``modes``, ``family`` fix the robot model; each FMU carries the robot's ``model_signature`` so
+the runner refuses to wire it to a different plant.
+
+Maneuver parameters, shared by the generator and the LQR (both must be given the same values;
+the LQR checks the generator's F0 against its own design and fails with a timed error if they
+disagree): ``xe_i``, ``ye_i``, ``thetae_i``, ``xe_f``, ``ye_f``, ``thetae_f`` (paper 1 §8 poses,
+m and rad), ``tf`` (s), ``platform_x``, ``platform_y``, ``platform_theta`` (the prescribed,
+fixed platform pose), ``elbow`` (±1, inverse-kinematics branch) and ``max_jm_condition`` (the
+largest condition number of J_M accepted on the path, default 100: a path through a
+near-singular configuration fails with the time instead of commanding huge torques).
+
+``maneuver_generator``
+    Outputs ``F0[i]`` (zero-order actuator forces, in the plant's input order; paper 1 Eq. 31),
+    ``q_nom[1..6]``, ``qd_nom[1..6]``, ``qdd_nom[1..6]`` (zero-order rigid coordinates, Eq. 45),
+    ``xe_ref``, ``ye_ref``, ``thetae_ref`` (the planned end-effector pose).
+``maneuver_lqr``
+    Inputs ``q[i]``, ``qd[i]`` (plant state at t_k), ``F0[i]``, ``q_nom[1..6]``, ``qd_nom[1..6]``
+    (from the generator). Outputs the total command F = F0 + F1o + F1c under the plant's input
+    names (``Fx1``, ``Fy1``, ``M1`` … ``M8``), and ``F1o[i]``, ``F1c[i]`` for diagnosis.
+    Parameters ``alpha`` (per sample), ``q_weight``, ``r_weight``, ``pn_weight``, ``horizon``,
+    ``schedule`` (infinite | paper), ``feedforward`` (mass-weighted | pinv | none); the design
+    (:func:`flexrobot.controllers.maneuver.lqr_design.design`) runs at initialization.
+``maneuver_passthrough``
+    The LQR's ports, commanding F = F0 only (open loop): the uncontrolled scene.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexrobot.errors import InvalidParameter, SingularConfiguration
+from flexrobot.fmi import FlexrobotSlave, Port, ports_from_names
+
+N_RIGID = 6
+
+
+def _model(c):
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
+
+    return RobotModel(preset(c["preset"], modes=int(c["modes"]), family=c["family"]))
+
+
+class _ManeuverBase(FlexrobotSlave):
+    """Shared ports and set-up of the maneuver components."""
+
+    PERIOD_PORT = "period_s"
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        c = dict(constants)
+        for key in ("preset", "modes", "family"):
+            if key not in c:
+                raise KeyError(f"maneuver FMU needs build constant {key!r}")
+        m = _model(c)
+        c["model"] = {"n": int(m.n), "input_names": list(m.input_names),
+                      "input_descriptions": list(m.input_descriptions),
+                      "coord_names": list(m.coord_names), "signature": str(m.signature)}
+        return c
+
+    def maneuver_ports(self):
+        from flexrobot.controllers.maneuver.plan import Maneuver
+        d = Maneuver()
+        return (
+            Port("period_s", "parameter", start=0.01, description="sampling period T [s]"),
+            Port("xe_i", "parameter", start=d.pose_initial[0], description="initial end-effector x [m] (paper 1 §8)"),
+            Port("ye_i", "parameter", start=d.pose_initial[1], description="initial end-effector y [m]"),
+            Port("thetae_i", "parameter", start=d.pose_initial[2], description="initial end-effector angle [rad]"),
+            Port("xe_f", "parameter", start=d.pose_final[0], description="final end-effector x [m]"),
+            Port("ye_f", "parameter", start=d.pose_final[1], description="final end-effector y [m]"),
+            Port("thetae_f", "parameter", start=d.pose_final[2], description="final end-effector angle [rad]"),
+            Port("tf", "parameter", start=d.tf, description="maneuver time t_f [s]"),
+            Port("platform_x", "parameter", start=0.0, description="prescribed platform X [m] (fixed)"),
+            Port("platform_y", "parameter", start=0.0, description="prescribed platform Y [m] (fixed)"),
+            Port("platform_theta", "parameter", start=0.0, description="prescribed platform angle [rad] (fixed)"),
+            Port("elbow", "parameter", type="Integer", start=d.elbow,
+                 description="inverse-kinematics branch: +1 first arm above the hinge-wrist line, -1 below"),
+            Port("max_jm_condition", "parameter", start=d.max_jm_condition,
+                 description="largest condition number of J_M accepted on the path; above it the step fails "
+                             "with the time (near-singular configuration, arms nearly aligned)"),
+            Port("model_signature", "parameter", type="String", start=self.constants["model"]["signature"],
+                 description="robot model signature (fixed; the runner refuses a mismatched plant)"),
+        )
+
+    def _maneuver(self):
+        from flexrobot.controllers.maneuver.plan import Maneuver
+        if int(self.elbow) not in (-1, 1):
+            raise InvalidParameter("elbow", int(self.elbow), "must be +1 or -1")
+        return Maneuver((self.xe_i, self.ye_i, self.thetae_i), (self.xe_f, self.ye_f, self.thetae_f),
+                        float(self.tf), (self.platform_x, self.platform_y, self.platform_theta), int(self.elbow),
+                        float(self.max_jm_condition))
+
+    def _setup(self):
+        from flexrobot.controllers.maneuver.lqr_design import ticks
+        if self.model_signature != self.constants["model"]["signature"]:
+            raise InvalidParameter("model_signature", self.model_signature, "does not match this FMU's robot model")
+        self.model = _model(self.constants)
+        self.man = self._maneuver()
+        self.kf = ticks(self.man.tf, float(self.period_s))
+
+
+class ManeuverGeneratorFmu(_ManeuverBase):
+    """Paper 1 maneuver generator: zero-order trajectory, inverse kinematics and dynamics (discrete-time)."""
+
+    def ports(self):
+        md = self.constants["model"]
+        m = len(md["input_names"])
+        rn = md["coord_names"][:N_RIGID]
+        return (
+            Port("F0", "output", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]]),
+            Port("q_nom", "output", size=N_RIGID, description=[f"zero-order {n}" for n in rn]),
+            Port("qd_nom", "output", size=N_RIGID, description=[f"zero-order rate of {n}" for n in rn]),
+            Port("qdd_nom", "output", size=N_RIGID, description=[f"zero-order acceleration of {n}" for n in rn]),
+            Port("xe_ref", "output", description="planned end-effector x [m]"),
+            Port("ye_ref", "output", description="planned end-effector y [m]"),
+            Port("thetae_ref", "output", description="planned end-effector angle [rad]"),
+            *self.maneuver_ports(),
+        )
+
+    def _initialize(self):
+        self._setup()
+        self._publish(self.start_time)
+
+    def _publish(self, t):
+        from flexrobot.controllers.maneuver.plan import nominal_state, zero_order_forces
+        try:
+            q, qd, qdd = nominal_state(self.model, self.man, t)
+        except SingularConfiguration as exc:
+            raise SingularConfiguration(str(exc)) from None
+        F0, _ = zero_order_forces(self.model, q, qd, qdd)
+        self.F0[:] = F0
+        self.q_nom[:], self.qd_nom[:], self.qdd_nom[:] = q[:N_RIGID], qd[:N_RIGID], qdd[:N_RIGID]
+        X, _, _ = self.man.pose(t)
+        self.xe_ref, self.ye_ref, self.thetae_ref = (float(v) for v in X)
+
+    def _do_step(self, t, h):
+        self._publish(self.tick * float(self.period_s))
+        return True
+
+
+class _CommandBase(_ManeuverBase):
+    """Ports shared by the LQR and its pass-through replacement."""
+
+    def command_ports(self):
+        md = self.constants["model"]
+        n, m, cn = md["n"], len(md["input_names"]), md["coord_names"]
+        rn = cn[:N_RIGID]
+        outs = ports_from_names(md["input_names"], "output", [f"command {d}" for d in md["input_descriptions"]])
+        return (
+            Port("q", "input", size=n, description=[f"plant coordinate {c} at t_k" for c in cn]),
+            Port("qd", "input", size=n, description=[f"plant rate of {c} at t_k" for c in cn]),
+            Port("F0", "input", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]]),
+            Port("q_nom", "input", size=N_RIGID, description=[f"zero-order {c}" for c in rn]),
+            Port("qd_nom", "input", size=N_RIGID, description=[f"zero-order rate of {c}" for c in rn]),
+            *outs,
+            Port("F1o", "output", size=m, description=[f"feedforward part of {nm}" for nm in md["input_names"]]),
+            Port("F1c", "output", size=m, description=[f"feedback part of {nm}" for nm in md["input_names"]]),
+        )
+
+    def _bind_outputs(self):
+        # vector outputs (tau1[1], ...) are stored as arrays: keep (name, index) pairs
+        self._out_slots = []
+        counts: dict = {}
+        for nm in self.constants["model"]["input_names"]:
+            base = nm.split("[")[0]
+            if "[" in nm:
+                self._out_slots.append((base, counts.get(base, 0)))
+                counts[base] = counts.get(base, 0) + 1
+            else:
+                self._out_slots.append((base, None))
+
+    def _write(self, F, F1o, F1c):
+        for (base, i), v in zip(self._out_slots, F):
+            if i is None:
+                setattr(self, base, float(v))
+            else:
+                getattr(self, base)[i] = float(v)
+        self.F1o[:] = F1o
+        self.F1c[:] = F1c
+
+
+class ManeuverPassthroughFmu(_CommandBase):
+    """Open-loop pass-through (F = F0): the LQR's replacement in the uncontrolled scene (discrete-time)."""
+
+    def ports(self):
+        return (*self.command_ports(), *self.maneuver_ports())
+
+    def _initialize(self):
+        self._setup()
+        self._bind_outputs()
+        self._write(self.F0, np.zeros_like(self.F0), np.zeros_like(self.F0))
+
+    def _do_step(self, t, h):
+        self._write(self.F0, np.zeros_like(self.F0), np.zeros_like(self.F0))
+        return True
+
+
+class ManeuverLqrFmu(_CommandBase):
+    """Paper 1 discrete time-varying LQR with prescribed degree of stability plus feedforward (discrete-time)."""
+
+    def ports(self):
+        return (
+            *self.command_ports(),
+            *self.maneuver_ports(),
+            Port("alpha", "parameter", start=0.1, description="prescribed degree of stability per sample (Eq. 54)"),
+            Port("q_weight", "parameter", start=10.0, description="Q = q_weight I (paper 1 §8: 10)"),
+            Port("r_weight", "parameter", start=1.0, description="R = r_weight I (paper 1 §8: 1)"),
+            Port("pn_weight", "parameter", start=10.0, description="P_N = pn_weight I (paper 1 §8: 10)"),
+            Port("horizon", "parameter", type="Integer", start=350,
+                 description="Riccati horizon N in samples (paper 1 §8: 350; used by schedule 'paper')"),
+            Port("schedule", "parameter", type="String", start="infinite",
+                 description="gain schedule: 'infinite' (steady-state gain from t_f on) or 'paper' (horizon N, hold G_{N-1})"),
+            Port("feedforward", "parameter", type="String", start="mass-weighted",
+                 description="feedforward of the persistent disturbance: 'mass-weighted', 'pinv' (Eq. 47, sign corrected) or 'none'"),
+            Port("f0_tolerance", "parameter", start=1e-6,
+                 description="largest accepted difference between the generator's F0 and this design's [N, N m]"),
+        )
+
+    def _initialize(self):
+        from flexrobot.controllers.maneuver.lqr_design import design
+        self._setup()
+        self._bind_outputs()
+        self.design = design(self.model, self.man, float(self.period_s), float(self.alpha), float(self.q_weight),
+                             float(self.r_weight), float(self.pn_weight), int(self.horizon), str(self.schedule),
+                             str(self.feedforward))
+        # the inputs do not hold connected values yet: publish the command at x = x0 (F1c = 0)
+        self._apply(self.start_time, initial=True)
+
+    def _apply(self, t, initial=False):
+        """F = F0 + F1o + G_k (x − x0) with F0 and the nominal x0 as *received* from the
+        generator (under Jacobi ordering they arrive one sample late, consistently with the
+        plant state: the controller then acts on delayed data, which is the effect studied),
+        and the gain G_k and feedforward F1o of this sample."""
+        d = self.design
+        N = self.constants["model"]["n"]
+        k = int(round(t / d.T))
+        kn = min(k, d.k_f)
+        if initial:
+            F0, x0 = d.F0[kn], d.x0[kn]
+        else:
+            F0 = np.asarray(self.F0, float)
+            # the generator's F0 must be this design's F0 at t_k or (one-sample delay) t_{k-1}
+            gaps = [np.max(np.abs(F0 - d.F0[min(j, d.k_f)])) for j in (k, max(k - 1, 0))]
+            tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(d.F0[kn]))))
+            if min(gaps) > tol:
+                raise InvalidParameter("F0", float(min(gaps)), f"the generator's zero-order forces differ from "
+                                       f"this LQR's design by {min(gaps):.3g} at t = {t:.6g} s: give both the same "
+                                       f"maneuver parameters")
+            x0 = np.zeros(2 * N)
+            x0[:N_RIGID] = self.q_nom
+            x0[N:N + N_RIGID] = self.qd_nom
+        x = x0 if initial else np.concatenate([self.q, self.qd])
+        G = d.G[min(k, len(d.G) - 1)]
+        F1c = G @ (x - x0)
+        F1o = d.F1o[kn]
+        self._write(F0 + F1o + F1c, F1o, F1c)
+
+    def _do_step(self, t, h):
+        self._apply(self.tick * float(self.period_s))
+        return True

@@ -1,0 +1,151 @@
+"""Base adapter for continuous-time FMUs integrated internally by a :class:`~.integrator.Stepper`.
+
+A subclass supplies the dynamics through hooks and gets the integrator parameters, the
+restart-per-communication-point stepping, the failure mapping and the hidden state for
+get/set FMU state.
+
+Ports added by this base
+------------------------
+Parameters:
+    ``method`` (String)    integrator, one of :data:`~.integrator.METHODS`
+    ``rtol`` (Real, 1)     relative tolerance of the adaptive methods
+    ``atol`` (Real, 1)     absolute tolerance of the adaptive methods (units of the state)
+    ``max_step`` (Real, s) largest internal step; 0 = unlimited (RK4: sub-step length)
+
+Hooks
+-----
+``_x0() -> ndarray``                initial state, from the parameters
+``_input_vector() -> ndarray``      inputs, read at the communication point and held
+``_rhs(t, x, u) -> ndarray``        x' = f(t, x, u)
+``_jacobian(t, x, u)``              d f / d x, or None to let implicit solvers difference
+``_publish(t, x, u)``               set the outputs from the state at t
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Sequence
+
+import numpy as np
+
+from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
+from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port
+from flexrobot.numerics.integrator import METHODS, Stepper
+
+__all__ = ["ContinuousSlave", "ModelPlantSlave"]
+
+
+class ContinuousSlave(FlexrobotSlave):
+    """Continuous-time FMU: integrates over each ``do_step``, publishes the state at t + h."""
+
+    DEFAULT_METHOD: ClassVar[str] = "RK45"
+    #: a communication step that needs more internal steps is reported as a divergence
+    #: (fmi2Discard with the time) instead of grinding on: the host must never hang
+    MAX_INTERNAL_STEPS: ClassVar[int] = 200_000
+    DEFAULT_RTOL: ClassVar[float] = 1e-8
+    DEFAULT_ATOL: ClassVar[float] = 1e-10
+    DEFAULT_MAX_STEP: ClassVar[float] = 0.0
+    HAS_JACOBIAN: ClassVar[bool] = False
+
+    def integrator_ports(self) -> Sequence[Port]:
+        return (
+            Port("method", "parameter", type="String", start=self.DEFAULT_METHOD,
+                 description=f"integrator: one of {', '.join(METHODS)} (restarted at every "
+                             f"communication point)"),
+            Port("rtol", "parameter", start=self.DEFAULT_RTOL,
+                 description="relative tolerance of the adaptive integrators, dimensionless"),
+            Port("atol", "parameter", start=self.DEFAULT_ATOL,
+                 description="absolute tolerance of the adaptive integrators, units of the state"),
+            Port("max_step", "parameter", start=self.DEFAULT_MAX_STEP,
+                 description="largest internal step, s; 0 = unlimited (RK4: one sub-step per "
+                             "communication step)"),
+        )
+
+    # ------------------------------------------------------------------ hooks to override
+    def _x0(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _input_vector(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _rhs(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _jacobian(self, t: float, x: np.ndarray, u: np.ndarray):
+        return None
+
+    def _publish(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _setup_model(self) -> None:
+        """Heavy model construction (before the stepper is made)."""
+
+    # ------------------------------------------------------------------ machinery
+    def _check_parameters(self) -> None:
+        super()._check_parameters()
+        if self.method not in METHODS:
+            raise InvalidParameter("method", self.method, f"expected one of {list(METHODS)}", self.instance_name)
+        for field in ("rtol", "atol"):
+            value = getattr(self, field)
+            if not value > 0.0:
+                raise InvalidParameter(field, value, "must be > 0", self.instance_name)
+        if not self.max_step >= 0.0:
+            raise InvalidParameter("max_step", self.max_step, "must be >= 0 (0: unlimited)", self.instance_name)
+
+    def _initialize(self) -> None:
+        self._setup_model()
+        jac = self._jacobian_callable()
+        self.stepper = Stepper(self._rhs, method=self.method, rtol=self.rtol, atol=self.atol,
+                               max_step=self.max_step, jac=jac, name=self.instance_name,
+                               max_internal_steps=self.MAX_INTERNAL_STEPS)
+        self.stepper.reset(self.start_time, self._x0())
+        u = self._input_vector()
+        self._publish(self.start_time, self.stepper.x, u)
+
+    def _jacobian_callable(self):
+        return self._jacobian if self.HAS_JACOBIAN else None
+
+    def _do_step(self, t: float, h: float) -> bool:
+        st = self.stepper
+        if abs(st.t - t) > STEP_REL_TOL * max(1.0, abs(t)):
+            self.log_error(f"{self._where(t)}: communication point t = {t!r} s does not continue the "
+                           f"state at t = {st.t!r} s (restore an FMU state to go back)")
+            return False
+        st.t = t  # the master's time is authoritative (no accumulated round-off)
+        u = np.array(self._input_vector(), dtype=float)
+        saved = (st.t, st.x, st.h_abs)  # step() replaces, never mutates, these
+        try:
+            # overflow on the way to a non-finite state is detected and reported as a discard;
+            # numpy's RuntimeWarnings would only be noise on the host's stderr
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                x = st.step(h, u)
+                self._publish(t + h, x, u)
+        except IntegrationFailed:
+            st.t, st.x, st.h_abs = saved
+            raise
+        except (FlexrobotError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            st.t, st.x, st.h_abs = saved  # transactional: outputs and state stay at t
+            raise IntegrationFailed(f"outputs at t + h = {t + h:.9g} s failed: {type(exc).__name__}: {exc}",
+                                    t) from exc
+        return True
+
+    def _get_extra_state(self):
+        return {"stepper": self.stepper.get_state()}
+
+    def _set_extra_state(self, state) -> None:
+        self.stepper.set_state(state["stepper"])
+
+
+
+class ModelPlantSlave(ContinuousSlave):
+    """A continuous-time FMU over a core model object with ``derivatives(t, x, u)`` and
+    ``jacobian(t, x, u)`` (the planar and 3-D plants): the inputs are the Real input ports named
+    in ``self._input_ports``, concatenated in order and held over the step."""
+
+    def _input_vector(self):
+        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
+
+    def _rhs(self, t, x, u):
+        return self.model.derivatives(t, x, u)
+
+    def _jacobian(self, t, x, u):
+        return self.model.jacobian(t, x, u)

@@ -1,0 +1,109 @@
+"""Writes the paper 2 docking scenes ``ssp/docking-case1`` and ``ssp/docking-case2`` (and their
+parameter sets) in the runner's SSP dialect. Run ``python -m flexrobot.studies.docking.scenes``
+to regenerate them; the files are checked in.
+
+Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72):
+
+    target.yt/ydt/yddt           -> tracker.yt/ydt/yddt
+    plant.q[1..6], qd[1..6]      -> tracker.qr, tracker.qdr
+    plant.u12, u23 (+_dot, _ddot) -> tracker.qu, qdu, qddu
+    tracker.Fx, Fy, M0..M3       -> plant
+    tracker.ur, M2, M3           -> vibration
+    plant.q, qd, qdd             -> vibration
+    vibration.tau1, tau2         -> plant
+
+Parameter sets (variants of the same scene, ``<folder>-<stem>``): ``original`` (tracker
+law = original, the bursting study), ``naive`` (compensation = naive, the instability),
+``boundary`` (sat(z/φ) with φ = 0.05), ``exact`` (exact DARE at every sample).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flexrobot.runner.sspwriter import Comp, ssd_xml, ssv_xml
+
+N = 16
+M = 5
+PLANT = "plant_chen1993_n5_interleaved"
+#: the plant: one fixed step of the 8th-order Dormand-Prince tableau per 1 ms sample (the same error
+#: against the rtol 1e-11 reference as adaptive DOP853 at rtol 1e-6, 9e-12, at 12 instead of 13.6
+#: right-hand sides per sample and without the adaptive solver's overhead; `flexrobot bench docking`)
+PLANT_PARAMS = {"method": "DOP853-fixed", "max_step": 1e-3}
+
+
+def components(case: int):
+    real = "Real"
+    tgt = Comp("target", "resources/target_eq71.fmu",
+               outputs={**{f"yt[{i}]": real for i in range(1, 4)}, **{f"ydt[{i}]": real for i in range(1, 4)},
+                        **{f"yddt[{i}]": real for i in range(1, 4)}},
+               params={"T": 0.001})
+    trk_in = {**{f"qr[{i}]": real for i in range(1, 7)}, **{f"qdr[{i}]": real for i in range(1, 7)},
+              **{f"{p}[{i}]": real for p in ("qu", "qdu", "qddu") for i in (1, 2)},
+              **{f"{p}[{i}]": real for p in ("yt", "ydt", "yddt") for i in range(1, 4)}}
+    trk_out = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **{f"ur[{i}]": real for i in range(1, 7)}}
+    trk = Comp("tracker", "resources/tracker_chen1993.fmu", inputs=trk_in, outputs=trk_out,
+               params={"T": 0.001, "case": int(case)})
+    vib_in = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
+              **{f"ur[{i}]": real for i in range(1, 7)}, "M2": real, "M3": real}
+    vib_out = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
+    vib = Comp("vibration", f"resources/vibration_chen1993_n5_interleaved.fmu", inputs=vib_in, outputs=vib_out,
+               params={"T": 0.001})
+    pl_in = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **vib_out}
+    pl_out = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
+              **{k: real for k in ("u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")}}
+    plant = Comp("plant", f"resources/{PLANT}.fmu", inputs=pl_in, outputs=pl_out, params=dict(PLANT_PARAMS))
+    return [tgt, trk, vib, plant]
+
+
+def connections():
+    c = []
+    for p in ("yt", "ydt", "yddt"):
+        c += [("target", f"{p}[{i}]", "tracker", f"{p}[{i}]") for i in range(1, 4)]
+    c += [("plant", f"q[{i}]", "tracker", f"qr[{i}]") for i in range(1, 7)]
+    c += [("plant", f"qd[{i}]", "tracker", f"qdr[{i}]") for i in range(1, 7)]
+    for k, tip in ((1, "u12"), (2, "u23")):
+        c += [("plant", tip, "tracker", f"qu[{k}]"), ("plant", f"{tip}_dot", "tracker", f"qdu[{k}]"),
+              ("plant", f"{tip}_ddot", "tracker", f"qddu[{k}]")]
+    c += [("tracker", k, "plant", k) for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")]
+    c += [("tracker", f"ur[{i}]", "vibration", f"ur[{i}]") for i in range(1, 7)]
+    c += [("tracker", "M2", "vibration", "M2"), ("tracker", "M3", "vibration", "M3")]
+    for p in ("q", "qd", "qdd"):
+        c += [("plant", f"{p}[{i}]", "vibration", f"{p}[{i}]") for i in range(1, N + 1)]
+    c += [("vibration", f"tau{a}[{j}]", "plant", f"tau{a}[{j}]") for a in (1, 2) for j in range(1, M + 1)]
+    return c
+
+
+VARIANTS = {
+    "original": ({"tracker.law": "original"}, "original coupled Liapunov law (Eqs. 29-33), w = J_r^T z"),
+    "naive": ({"vibration.compensation": "naive"}, "naive compensation (Eq. 55) with the Eq. 56 LQR model"),
+    "boundary": ({"tracker.phi": 0.05}, "boundary layer sat(z/phi), phi = 0.05, instead of sgn(z)"),
+    "exact": ({"vibration.riccati": "exact"}, "exact scipy DARE at every sample"),
+}
+
+
+def write(root: str | Path | None = None) -> list[Path]:
+    root = Path(root) if root else Path(__file__).resolve().parents[2] / "ssp"
+    out = []
+    for case in (1, 2):
+        folder = root / f"docking-case{case}"
+        folder.mkdir(parents=True, exist_ok=True)
+        xml = ssd_xml(f"docking-case{case}", components=components(case), connections=connections(),
+                      base_step=0.001, stop=5.0, order=["target", "tracker", "vibration", "plant"],
+                      metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
+                               "record": "tracker.*,vibration.*,plant.u12,plant.u23,plant.q*"},
+                      description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "
+                                  f"modified vibration control, T = 1 ms, 5 s, Eq. 72")
+        p = folder / "SystemStructure.ssd"
+        p.write_text(xml)
+        out.append(p)
+        for stem, (params, desc) in VARIANTS.items():
+            q = folder / f"{stem}.ssv"
+            q.write_text(ssv_xml(stem, params, description=desc))
+            out.append(q)
+    return out
+
+
+if __name__ == "__main__":
+    for p in write():
+        print(p)

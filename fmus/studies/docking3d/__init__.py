@@ -1,0 +1,1 @@
+"""flexrobot.studies.docking3d."""

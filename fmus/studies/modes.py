@@ -1,0 +1,60 @@
+"""``flexrobot modes``: free-floating elastic frequencies and discrete open-loop poles."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from flexrobot.robot.configs import configuration
+from flexrobot.robot.linear import elastic_frequencies, open_loop_poles
+from flexrobot.robot.model import RobotModel
+from flexrobot.robot.presets import PRESETS, preset
+from flexrobot.robot.shapes import FAMILIES
+
+
+def register(sub) -> None:
+    p = sub.add_parser("modes", help="free-floating elastic natural frequencies (rad/s) of the linearized robot")
+    p.add_argument("--preset", required=True, choices=PRESETS)
+    p.add_argument("--at", default="initial", help="configuration: initial|final (lim1992), initial (chen1993)")
+    p.add_argument("--T", type=float, default=None, help="sampling period [s]: also print the poles exp(sT)")
+    p.add_argument("--modes", type=int, default=None, help="shape functions per arm (preset default: 5)")
+    p.add_argument("--family", default=None, choices=FAMILIES)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run_modes)
+
+
+def modes_report(preset_name: str, at: str = "initial", T: float | None = None,
+                 modes: int | None = None, family: str | None = None) -> dict:
+    """The data behind ``flexrobot modes`` (also used by tests and the README)."""
+    model = RobotModel(preset(preset_name, modes=modes, family=family))
+    q = configuration(model, at)
+    w = elastic_frequencies(model, q)
+    out = {"preset": preset_name, "family": model.params.family, "modes": model.nA,
+           "at": at, "frequencies_rad_s": [float(v) for v in w], "poles": [],
+           "basis": list(model.basisA.names),
+           "modal_mass_condition": [model.modA.condition, model.modB.condition]}
+    if T is not None:
+        z = open_loop_poles(model, q, T)
+        z = z[np.lexsort((z.imag, -np.abs(np.angle(z))))]
+        out["T"] = T
+        out["poles"] = [[float(v.real), float(v.imag)] for v in z]
+    return out
+
+
+def run_modes(ns) -> int:
+    r = modes_report(ns.preset, ns.at, ns.T, ns.modes, ns.family)
+    if ns.json:
+        print(json.dumps(r))
+        return 0
+    print(f"preset {r['preset']}  family {r['family']}  modes/arm {r['modes']}  at {r['at']}")
+    print(f"basis {', '.join(r['basis'])}; condition number of the modal mass matrix "
+          f"{r['modal_mass_condition'][0]:.3g} / {r['modal_mass_condition'][1]:.3g}")
+    print(f"{'#':>3} {'omega [rad/s]':>14} {'f [Hz]':>10}")
+    for i, w in enumerate(r["frequencies_rad_s"], 1):
+        print(f"{i:>3} {w:>14.4f} {w / (2 * np.pi):>10.4f}")
+    if r["poles"]:
+        print(f"discrete open-loop poles z = exp(sT), T = {r['T']} s:")
+        for i, (re, im) in enumerate(r["poles"], 1):
+            print(f"{i:>3} {re:>9.4f} {im:+9.4f}i   |z| = {abs(complex(re, im)):.4f}")
+    return 0

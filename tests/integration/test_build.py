@@ -55,7 +55,7 @@ def test_names_are_build_unique(demo, demo2):
     with zipfile.ZipFile(demo) as z:
         names = z.namelist()
         assert f"resources/{p1.script}.py" in names
-        assert f"resources/{p1.package}/fmi.py" in names
+        assert f"resources/{p1.package}/fmi/__init__.py" in names
         assert z.read("resources/slavemodule.txt").decode().strip() == p1.script
         md = z.read("modelDescription.xml").decode()
     assert 'modelName="demo_oscillator"' in md and 'modelIdentifier="FlexrobotDemoOscillator"' in md

@@ -1,4 +1,4 @@
-"""Write SSDs in our dialect (see ``SSP_DIALECT.md``) from plain Python data.
+"""Write SSDs in our dialect (see ``docs/ssp-dialect.md``) from plain Python data.
 
 Used by the tests and the benchmark; scene authors may use it to generate scenes.
 

@@ -8,7 +8,7 @@ then checks everything the schema cannot and raises one
 - each connector maps to a variable of the right type and causality;
 - each connection's ends exist (only component-to-component connections), are an output
   and an input of the same type, and no input has two sources; every declared input is
-  connected (our SSP dialect, see ``SSP_DIALECT.md``);
+  connected (our SSP dialect, see ``docs/ssp-dialect.md``);
 - parameter values name settable variables, have the right type and are finite;
 - the base step, stop time and step-size hints are consistent (integer decimation), and
   ``flexrobot:Decimation publish=`` is ``end`` or ``start``;

@@ -90,7 +90,7 @@ def actuator_variant(src: Path, dst: Path, *, plant: str, actuator_fmu: str, cha
     publish : {"end", "start"}
         ``flexrobot:Decimation publish=`` of the decimated components: ``"end"`` (the runner's
         default, nothing written) or ``"start"`` (they publish right after their step starts:
-        no computational delay, see ``runner/SSP_DIALECT.md``).
+        no computational delay, see ``docs/ssp-dialect.md``).
     suffix : str
         The variant's name suffix (``<scene>-<suffix>``).
     """

@@ -1,15 +1,15 @@
 """Vibration-control FMU of the ``docking-3d`` scene: paper 2's compensation (Eq. 64) plus
 per-sample DARE LQR (Eqs. 56-62, 67-69), in the plane and out of it.
 
-Thin adapter over :class:`flexrobot.studies.docking3d.loop.Vibration3D`:
+Thin adapter over :class:`flexrobot.controllers.docking3d.vibration.Vibration3D`:
 
 - in the plane, the planar :class:`flexrobot.controllers.docking.vibration.VibrationController`
   unchanged, fed with the in-plane part of the 3-D state and command
-  (:func:`~flexrobot.studies.docking3d.loop.planar_projection`,
-  :func:`~flexrobot.studies.docking3d.loop.planar_command`); its τ1, τ2 drive the bending
+  (:func:`~flexrobot.controllers.docking3d.vibration.planar_projection`,
+  :func:`~flexrobot.controllers.docking3d.vibration.planar_command`); its τ1, τ2 drive the bending
   moments about z (``piezo<j>_z``). Exact in the planar special case;
 - out of the plane (``out_of_plane = lqr``, default), the same scheme on the u_z coordinates
-  in the 3-D chain's coordinates (:class:`~flexrobot.studies.docking3d.loop.OutOfPlaneVibration`),
+  in the 3-D chain's coordinates (:class:`~flexrobot.controllers.docking3d.vibration.OutOfPlaneVibration`),
   through the moments about y (``piezo<j>_y``); ``out_of_plane = none`` leaves them zero.
 
 Build-time constants: the 3-D plant's (as :mod:`.tracker3d_fmu`); the planar design model is

@@ -77,11 +77,17 @@ def _report_maneuver(argv):
     return run(argv)
 
 
+def _report_all(argv):
+    from flexrobot.studies.docs import main as run
+
+    return run(argv)
+
+
 #: ``flexrobot bench TARGET [args]``
 BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _bench_runner,
                  "docking": _bench_docking, "maneuver": _bench_maneuver, "all": _bench_all}
 #: ``flexrobot report SCENE [args]``
-REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver}
+REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver, "all": _report_all}
 
 
 def build_parser():

@@ -244,26 +244,28 @@ def test_scene_names(scene, tmp_path):
     assert run_scene(names["maneuver-alpha1"]).final["gain.y"] == 2.0
 
 
-def test_repository_resolver_uses_ensure_built(scene, mock_fmus, monkeypatch, capsys):
+def test_repository_resolver_uses_the_injected_fmu_resolver(scene, mock_fmus, capsys):
+    """The runner builds nothing itself: FMUs not beside the SSD come from the application's
+    resolver (flexrobot.runner.extensions), here a fake one."""
     import shutil
-    import types
+
+    from flexrobot.runner.extensions import install
 
     folder = basic(scene, name="repo")
     shutil.rmtree(folder / "resources")  # as in ssp/<scene>/: no FMUs next to the SSD
     calls = []
 
-    def ensure_built(name, out_dir=None):
+    def resolver(source, root):
+        name = source.rsplit("/", 1)[-1].removesuffix(".fmu")
         calls.append(name)
-        if name not in mock_fmus:
-            raise KeyError(name)
-        return mock_fmus[name]
+        return mock_fmus.get(name)
 
-    fake = types.ModuleType("flexrobot.build")
-    fake.ensure_built = ensure_built
-    fake.register = lambda subparsers: None
-    monkeypatch.setitem(__import__("sys").modules, "flexrobot.build", fake)
-    from flexrobot.runner import run_scene
-    assert run_scene(folder).final["gain.y"] == 6.0
+    old = install(fmu_resolver=resolver)
+    try:
+        from flexrobot.runner import run_scene
+        assert run_scene(folder).final["gain.y"] == 6.0
+    finally:
+        install(old)
     assert sorted(calls) == ["gain", "source"]
     p = folder / "SystemStructure.ssd"
     p.write_text(p.read_text().replace("resources/gain.fmu", "resources/unknown_thing.fmu"))

@@ -24,6 +24,7 @@ not describe the paper's 5 s runs).
 from __future__ import annotations
 
 import argparse
+import sys
 import json
 import math
 import time
@@ -342,11 +343,18 @@ def _index(summary, detail, figs, quick) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="flexrobot report docking", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="build/report/docking", help="output folder (default %(default)s)")
+    ap.add_argument("--out", default=None, help="output folder (default results/report/docking; with --docs "
+                    "docs/results/docking)")
+    ap.add_argument("--docs", action="store_true", help="write the results page under docs/results/docking")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test)")
     ns = ap.parse_args(list(argv or []))
-    out = Path(ns.out)
+    from flexrobot.studies.docs import DOCS_RESULTS, stamp_page
+
+    out = Path(ns.out) if ns.out else (DOCS_RESULTS / "docking" if ns.docs else Path("results/report/docking"))
+    if ns.out is None and not ns.docs and Path("build/report/docking").is_dir():
+        print("flexrobot report docking: note: the report moved from build/report/docking/ to "
+              "results/report/docking/", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
 
     def log(msg):
@@ -359,6 +367,8 @@ def main(argv=None) -> int:
     figs = _figures(runs, out)
     (out / "summary.json").write_text(json.dumps({"summary": summary, "detail": detail}, indent=1, default=float))
     (out / "index.md").write_text(_index(summary, detail, figs, ns.quick))
+    if ns.docs:
+        stamp_page(out / "index.md", "flexrobot report docking --docs")
     if ns.json:
         print(json.dumps(summary))
     else:

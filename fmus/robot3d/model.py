@@ -33,9 +33,42 @@ and then, exactly,
 The cross-sections' kinetic energy ½Ωᵀ Ĵ_c Ω (Eq. 17) is reproduced by the section points
 to the paper's order, with Ĵ_xx = Ĵ_yy + Ĵ_zz (thin section). Because every velocity is the
 exact time derivative of one position map, the equations conserve energy and linear and
-angular momentum exactly (up to the integrator) in free flight — without the
-paper's axial shortening, so there is no geometric (centrifugal) stiffening: keep spin
-rates small against the first bending frequency.
+angular momentum exactly (up to the integrator) in free flight. By default (the paper's
+model) the kinematics are linear in q_e, without axial shortening, so there is no geometric
+(centrifugal) stiffening: keep spin rates small against the first bending frequency.
+
+Geometric stiffening (``FlexibleBody3D.stiffening = "foreshortening"``)
+-----------------------------------------------------------------------
+The centre line of an inextensible bar shortens axially to second order in the slopes,
+
+    u_x(x) = −½ ∫₀ˣ (u_y′² + u_z′²) dξ = −½ q_eᵀ S(x) q_e,
+
+(Kane, Ryan & Banerjee 1987, J. Guidance 10(2), 139–151: the "stretch"/foreshortening
+variable; Banerjee & Dickens 1990, J. Guidance 13(2), 221–227; Sharf 1996, J. Guidance 19(2),
+441–448, with a review of when the linear floating-frame model fails). That term enters the
+position map of the centre-line points (and the successor's hinge position at the tip), so the
+virtual points get, per point c, ρ_c,x += ½ q_eᵀ H_c q_e (H_c from the Gram factor of the
+functions S_jk), a configuration-dependent Jacobian Pe_c + e_x (H_c q_e)ᵀ and the velocity
+product q̇_eᵀ H_c q̇_e. M and h follow from the same M = Σ CᵀC, h = Σ Cᵀγ, so the equations
+stay the exact Lagrange equations of the kinetic energy of that position map: energy and
+momentum stay conserved, and the centrifugal terms Ω × (Ω × ρ) acting on the shortened positions
+give the geometric stiffness ∫N(x) w′² (Southwell's spin stiffening; ω² = ω₀² + κΩ² out of the
+plane of rotation, ω₀² + (κ − 1)Ω² in it, κ = 1.193 for a cantilever's first mode). The strain
+energy stays the bending/shear/torsion energy of Eq. 26 (inextensible centre line; the
+curvature's higher-order terms, of fourth order in the energy, are left out, as in the
+references). The tip cross-section's rotation (the successor's frame) stays ψ(ℓ). Cost: the
+centre-line block gains n_y(n_y+1)/2 + n_z(n_z+1)/2 functions.
+
+Prescribed motion (``ChainModel(..., prescribed={name: profile})``)
+-------------------------------------------------------------------
+A plant mode for hinge angles driven along θ(t) (with θ̇, θ̈ from ``profile(t)``; profiles in
+:mod:`flexrobot.robot3d.prescribed`): a rheonomic constraint of the model. The prescribed
+velocities are removed from the unknowns, M_ff v̇_f = rhs_f − M_fp θ̈ is solved for the others,
+and the state's prescribed entries are overwritten by the profile at every evaluation
+(:meth:`ChainModel.impose`), so they cannot drift. The drive's reaction (the generalized force
+it adds to the inputs, e.g. the hub torque of a spin-up) is :meth:`ChainModel.reaction` and the
+``"reaction"`` entry of :meth:`ChainModel.outputs`. With the base locked (its six velocities in
+``locked``) and a prescribed root hinge this is a beam on a hub with a given rotation.
 
 Orientation along the chain (Eqs. 7, 13): body i's axes are the predecessor's tip
 cross-section axes, R_tip = R_z(ψ_z(ℓ)) R_y(ψ_y(ℓ)) R_x(ψ_x(ℓ)) — an exact rotation whose
@@ -140,6 +173,7 @@ class _FlexData:
             self.by = make_basis(b.family, b.modes_y, L, b.normalized)
             self.bz = make_basis(b.family, b.modes_z, L, b.normalized)
         self.bt = _Torsion(b.modes_torsion, L)
+        self.Hx = None
         ny, nz, nt, npy, npz = b.modes_y, b.modes_z, b.modes_torsion, b.n_psi_y, b.n_psi_z
         o = np.cumsum([0, ny, nz, nt, npy, npz])
         self.sl = dict(uy=slice(o[0], o[1]), uz=slice(o[1], o[2]), px=slice(o[2], o[3]),
@@ -180,6 +214,20 @@ class _FlexData:
             F[..., 4, sl["uy"]] = self.by.eval(x, deriv + 1)
         return F
 
+    def shortening(self, x) -> np.ndarray:
+        """S(x) = ∫₀ˣ (Φ_yʹᵀΦ_yʹ + Φ_zʹᵀΦ_zʹ) dξ, shape x.shape + (n, n): the axial shortening of
+        the centre line is u_x(x) = −½ q_eᵀ S(x) q_e (Gauss–Legendre on [0, x], N_QUAD points;
+        exact for polynomial bases, to round-off for the beam functions)."""
+        x = np.asarray(x, float)
+        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        xf = x.reshape(-1)
+        xi = 0.5 * xf[:, None] * (xg + 1.0)                 # (m, Q)
+        w = 0.5 * xf[:, None] * wg
+        F1 = self.fields(xi, 1)                              # (m, Q, 5, n)
+        S = np.einsum("mq,mqi,mqj->mij", w, F1[:, :, 0], F1[:, :, 0]) \
+            + np.einsum("mq,mqi,mqj->mij", w, F1[:, :, 1], F1[:, :, 1])
+        return S.reshape(x.shape + (self.n, self.n))
+
     def stiffness(self) -> np.ndarray:
         """K = ∫ (strain map)ᵀ (rigidity) (strain map) dx (paper 3, Eq. 26)."""
         b = self.body
@@ -201,7 +249,12 @@ class _FlexData:
 
     def virtual_points(self):
         """(L0, ρ0, Pe): virtual-point mass weights (P,), constant positions (P, 3) and
-        position-per-coordinate maps (P, 3, n) of the exact quadrature."""
+        position-per-coordinate maps (P, 3, n) of the exact quadrature.
+
+        With ``stiffening="foreshortening"`` the centre-line block also carries the functions
+        S_jk(x) (j ≤ k) of u_x = −½ q_eᵀ S(x) q_e, and ``self.Hx`` (P, n, n) is set: the axial
+        (x) body-axes position of virtual point c is then ρ0_c,x + (Pe_c q_e)_x + ½ q_eᵀ Hx_c q_e.
+        Without it ``self.Hx`` is None and the points are those of the linear model."""
         b = self.body
         L = b.length
         xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
@@ -219,6 +272,21 @@ class _FlexData:
                     B = np.zeros((3, n))
                     B[ax, j] = 1.0
                     funcs.append(col), b0.append(np.zeros(3)), be.append(B)
+        quad = []                              # quadratic maps of the shortening functions
+        if b.stiffening == "foreshortening":
+            nlin = len(funcs)
+            S = self.shortening(x)             # (Q, n, n)
+            for j in range(n):
+                for k in range(j, n):
+                    col = S[:, j, k]
+                    if np.any(col):
+                        H = np.zeros((n, n))
+                        H[j, k] -= 1.0
+                        H[k, j] -= 1.0
+                        if j == k:
+                            H *= 0.5
+                        funcs.append(col), b0.append(np.zeros(3)), be.append(np.zeros((3, n)))
+                        quad.append(H)
         blocks.append((b.mass_per_length, funcs, b0, be, True))
         if b.section_rotation or b.modes_torsion:
             rotz = b.section_rotation          # section points follow bending rotations?
@@ -239,7 +307,7 @@ class _FlexData:
                             B[ax, j] = sgn
                             funcs.append(col), b0.append(np.zeros(3)), be.append(B)
                 blocks.append((weight, funcs, b0, be, False))
-        L0s, R0s, Pes = [], [], []
+        L0s, R0s, Pes, Hxs = [], [], [], []
         for weight, funcs, b0, be, has_one in blocks:
             Fm = np.array(funcs)                 # (nf, Q)
             G = weight * (Fm * w) @ Fm.T
@@ -247,6 +315,10 @@ class _FlexData:
             L0s.append(Lf[0] if has_one else np.zeros(Lf.shape[1]))
             R0s.append(Lf.T @ np.array(b0))
             Pes.append(np.einsum("ap,aij->pij", Lf, np.array(be)))
+            if quad:
+                Hxs.append(np.einsum("ap,ajk->pjk", Lf[nlin:], np.array(quad)) if has_one
+                           else np.zeros((Lf.shape[1], n, n)))
+        self.Hx = np.concatenate(Hxs) if quad else None
         return np.concatenate(L0s), np.concatenate(R0s), np.concatenate(Pes)
 
 
@@ -273,9 +345,15 @@ class ChainModel:
         Velocities held at zero (a locked hinge: its angle stays constant; the reduced
         equations are exact and conserve energy and momentum). Names from
         :attr:`velocity_names` or indices.
+    prescribed : mapping {velocity name or index: profile}, optional
+        Hinge rates driven along a given motion (a rheonomic constraint; see "Prescribed
+        motion" in the module docstring). ``profile(t)`` returns (θ [rad], θ̇ [rad/s],
+        θ̈ [rad/s²]); e.g. :class:`flexrobot.robot3d.prescribed.SpinUp`. Only velocities of
+        ``velocities="rates"`` hinges (q̇ = v there). The reaction (the generalized force the
+        drive must add) is :meth:`reaction` and the ``"reaction"`` output.
     """
 
-    def __init__(self, chain: Chain3D, locked=()):
+    def __init__(self, chain: Chain3D, locked=(), prescribed=None):
         self.chain = ch = chain
         self.nb = len(ch.bodies)
         self.base_axes = parse_sequence(ch.euler_axes)
@@ -317,11 +395,14 @@ class ChainModel:
         self.nq_el = nq - (3 + na + sum(h.dof for h in ch.hinges))
         # --- virtual points and stiffness -----------------------------------------------
         self._pts = []
+        self._stiff = {}                               # body -> Hx (foreshortening)
         K = np.zeros((nv, nv))
         for i, b in enumerate(ch.bodies):
             if i in self.flex:
                 L0, R0, Pe = self.flex[i].virtual_points()
                 K[self.ev[i], self.ev[i]] = self.flex[i].stiffness()
+                if self.flex[i].Hx is not None:
+                    self._stiff[i] = self.flex[i].Hx
             else:
                 L0, R0, Pe = _rigid_points(b)
             self._pts.append((L0, R0, Pe))
@@ -343,6 +424,8 @@ class ChainModel:
         for i, fd in self.flex.items():
             Ft = fd.fields(np.array(fd.body.length))   # (5, n)
             self._tip[i] = Ft
+        # foreshortening: tip shortening a = ½ q_eᵀ H_tip q_e, H_tip = −S(ℓ)
+        self._tipH = {i: -self.flex[i].shortening(np.array(self.flex[i].body.length)) for i in self._stiff}
         self._hinfo = []
         self._offsets = []
         for k, hg in enumerate(ch.hinges):
@@ -362,7 +445,27 @@ class ChainModel:
             else:
                 idx.append(int(l))
         self.locked = tuple(sorted(set(idx)))
-        self._free = np.array([j for j in range(nv) if j not in self.locked], dtype=np.intp)
+        # --- prescribed hinge rates -----------------------------------------------------
+        self.prescribed = {}
+        for key, prof in dict(prescribed or {}).items():
+            if isinstance(key, str):
+                if key not in vn:
+                    raise InvalidParameter("prescribed", key, f"not a velocity name ({vn})")
+                j = vn.index(key)
+            else:
+                j = int(key)
+            kh = next((k for k, sv in enumerate(self.hv) if sv.start <= j < sv.stop), None)
+            if kh is None or ch.hinges[kh].velocities != "rates":
+                raise InvalidParameter("prescribed", vn[j] if 0 <= j < nv else key,
+                                       "only hinge rates of velocities='rates' hinges can be prescribed")
+            if j in self.locked:
+                raise InvalidParameter("prescribed", vn[j], "is also locked")
+            if not callable(prof):
+                raise InvalidParameter(f"prescribed[{vn[j]!r}]", prof, "must be callable: t -> (angle, rate, accel)")
+            self.prescribed[j] = (self.hq[kh].start + (j - self.hv[kh].start), prof)
+        self._pidx = np.array(sorted(self.prescribed), dtype=np.intp)
+        self._free = np.array([j for j in range(nv) if j not in self.locked and j not in self.prescribed],
+                              dtype=np.intp)
         self._build_inputs()
         self._station_fields = {}
         self.q0 = self.default_q()
@@ -426,19 +529,31 @@ class ChainModel:
                 qe = q[self.eq[k]]
                 Ft2 = self._tip[k][0:2]
                 s = np.array((self.chain.bodies[k].length, *(Ft2 @ qe)))
+                Ht = self._tipH.get(k)
+                if Ht is not None:                       # foreshortened tip: s_x = ℓ + ½ qᵀ H q
+                    Htq = Ht @ qe
+                    s[0] += 0.5 * float(Htq @ qe)
             else:
                 s = self._offsets[k]
+                Ht = None
             Rs = Rp @ s
             JOc = P["JO"] - _skew_cols(Rs, P["JW"])
             if tipsteps is not None:
                 JOc[:, ev] += Rp[:, 1:3] @ Ft2
+                if Ht is not None:
+                    JOc[:, ev] += np.outer(Rp[:, 0], Htq)
             JWc = P["JW"].copy()
             fr = dict(O=P["O"] + Rs, JO=JOc)
             if withv:
                 Wp = P["W"]
                 aO = P["aO"] + _c3(P["alpha"], Rs) + _c3(Wp, _c3(Wp, Rs))
                 if tipsteps is not None:
-                    aO = aO + 2.0 * _c3(Wp, Rp[:, 1:3] @ (Ft2 @ v[ev]))
+                    if Ht is None:
+                        aO = aO + 2.0 * _c3(Wp, Rp[:, 1:3] @ (Ft2 @ v[ev]))
+                    else:
+                        vk = v[ev]
+                        aO = aO + 2.0 * _c3(Wp, Rp[:, 1:3] @ (Ft2 @ vk) + Rp[:, 0] * float(Htq @ vk)) \
+                            + Rp[:, 0] * float(vk @ Ht @ vk)
                 W = Wp.copy()
                 alpha = P["alpha"].copy()
             Rc = Rp
@@ -494,8 +609,17 @@ class ChainModel:
             VJ = R.T @ fr["JO"]
             WJ = R.T @ fr["JW"]
             flex = i in self.flex
+            Hx = self._stiff.get(i)
             if flex:
-                rho = R0 + Pe @ q[self.eq[i]]
+                qe = q[self.eq[i]]
+                if Hx is not None:                   # foreshortening: ρ_x += ½ qᵀHq, ∂ρ_x/∂q += Hq
+                    Hq = Hx @ qe
+                    Pe = Pe.copy()
+                    Pe[:, 0, :] += Hq
+                    rho = R0 + self._pts[i][2] @ qe
+                    rho[:, 0] += 0.5 * (Hq @ qe)
+                else:
+                    rho = R0 + Pe @ qe
                 S = np.zeros((P, 9))
                 S[:, _SKEW_IDX] = rho[:, _SKEW_SRC] * _SKEW_SGN       # −ρ̃ (Ω × ρ = −ρ̃ Ω)
                 S = S.reshape(P, 3, 3)
@@ -517,9 +641,24 @@ class ChainModel:
             A = _skew(al) + Ot @ Ot
             g = L0[:, None] * ab[None] + rho @ A.T
             if flex:
-                g += (Pe @ v[self.ev[i]]) @ (2.0 * Ot.T)
+                ve = v[self.ev[i]]
+                g += (Pe @ ve) @ (2.0 * Ot.T)
+                if Hx is not None:
+                    g[:, 0] += (Hx @ ve) @ ve            # velocity product of ρ̈_x: q̇ᵀ H q̇
             B[rows, nv] = g.reshape(-1)
         return B
+
+    def _rho(self, i, q):
+        """Body-axes positions of body i's virtual points (P, 3)."""
+        L0, R0, Pe = self._pts[i]
+        if i not in self.flex:
+            return R0
+        qe = q[self.eq[i]]
+        rho = R0 + Pe @ qe
+        Hx = self._stiff.get(i)
+        if Hx is not None:
+            rho[:, 0] += 0.5 * ((Hx @ qe) @ qe)
+        return rho
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Σ_c C_cᵀ C_c (nv × nv, in the quasi-velocities v)."""
@@ -682,8 +821,13 @@ class ChainModel:
         return self._solve_vdot(M, rhs, t)
 
     def _solve_vdot(self, M, rhs, t=None):
-        """M v̇ = rhs for the free velocities (locked ones held at zero)."""
+        """M v̇ = rhs for the free velocities (locked ones held at zero, prescribed ones at
+        their profile's acceleration, moved to the right-hand side)."""
         out = np.zeros(self.nv)
+        if self.prescribed:
+            acc = self._prescribed_values(t)[2]
+            out[self._pidx] = acc
+            rhs = rhs - M[:, self._pidx] @ acc
         fr = self._free
         if len(fr) < self.nv:
             M = M[np.ix_(fr, fr)]
@@ -694,9 +838,45 @@ class ChainModel:
         out[fr] = x
         return out
 
+    # ------------------------------------------------------------------------------------
+    # prescribed motion (rheonomic hinge constraints)
+    # ------------------------------------------------------------------------------------
+    def _prescribed_values(self, t):
+        if t is None:
+            raise InvalidParameter("t", None, "a model with prescribed motion needs the time")
+        vals = np.array([self.prescribed[j][1](t) for j in self._pidx], float).reshape(-1, 3)
+        return vals[:, 0], vals[:, 1], vals[:, 2]
+
+    def impose(self, t, x) -> np.ndarray:
+        """State x with the prescribed angles and rates set to their profile's values at t
+        (a copy; x itself when nothing is prescribed)."""
+        if not self.prescribed:
+            return np.asarray(x, float)
+        x = np.array(x, float)
+        ang, rate, _ = self._prescribed_values(t)
+        qi = [self.prescribed[j][0] for j in self._pidx]
+        x[qi] = ang
+        x[self.nq + self._pidx] = rate
+        return x
+
+    def reaction(self, t, x, u) -> np.ndarray:
+        """Generalized forces λ the prescribed-motion drive applies at the prescribed velocities,
+        on top of the inputs (hinge torques [N m], order of the sorted prescribed indices):
+        λ = (M v̇ + h + K q_e − Q* u) at those rows, with v̇ from :meth:`vdot`."""
+        x = self.impose(t, x)
+        q, v = x[:self.nq], x[self.nq:]
+        frames = self.frames(q, v)
+        M, h = self.mass_and_h(q, v, frames)
+        rhs = self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q)
+        vd = self._solve_vdot(M, rhs, t)
+        return (M @ vd - rhs)[self._pidx]
+
     def derivatives(self, t, x, u) -> np.ndarray:
-        """ẋ = [q̇, v̇] for x = [q, v]."""
+        """ẋ = [q̇, v̇] for x = [q, v] (prescribed angles and rates taken from their profiles at
+        t, so q̇ and v̇ there are the profile's rate and acceleration)."""
         x = np.asarray(x, float)
+        if self.prescribed:
+            x = self.impose(t, x)
         q, v = x[:self.nq], x[self.nq:]
         out = np.empty(self.nx)
         out[:self.nq] = self.qdot(q, v, t)
@@ -761,7 +941,7 @@ class ChainModel:
             P = len(L0)
             wk = wv[start:start + P]
             start += P
-            rho = R0 + Pe @ q[self.eq[i]] if i in self.flex else R0
+            rho = self._rho(i, q)
             pb = fr["R"] @ (L0 @ wk)
             p += pb
             H += _cross(fr["O"], pb) + fr["R"] @ np.sum(_cross(rho, wk), axis=0)
@@ -795,6 +975,19 @@ class ChainModel:
             raise InvalidParameter("bodies[-1]", self.chain.bodies[-1].name, "the last body must be rigid")
         return J
 
+    def shortening(self, q) -> np.ndarray:
+        """Axial tip shortening a = u_x(ℓ) = −½ q_eᵀ S(ℓ) q_e of every flexible body [m]
+        (≤ 0; zero for bodies without foreshortening)."""
+        out = []
+        for i in self._tip:
+            Ht = self._tipH.get(i)
+            if Ht is None:
+                out.append(0.0)
+            else:
+                qe = q[self.eq[i]]
+                out.append(0.5 * float(qe @ Ht @ qe))
+        return np.array(out)
+
     def tip_deflections(self, q) -> np.ndarray:
         """(u_y(ℓ), u_z(ℓ), ψ_x(ℓ)) of every flexible body, in its body axes (rows)."""
         rows = []
@@ -819,6 +1012,11 @@ class ChainModel:
                     F = self._station_fields[i] = self.flex[i].fields(xs)
                 qe = q[self.eq[i]]
                 loc = np.stack([xs, F[:, 0] @ qe, F[:, 1] @ qe], axis=1)
+                if i in self._stiff:
+                    Sst = self._station_fields.get(("S", i))
+                    if Sst is None:
+                        Sst = self._station_fields[("S", i)] = self.flex[i].shortening(xs)
+                    loc[:, 0] -= 0.5 * ((Sst @ qe) @ qe)
                 pts.append(fr["O"] + loc @ fr["R"].T)
             else:
                 pts.append(np.array([fr["O"], fr["O"] + fr["R"] @ np.asarray(b.com, float)]))
@@ -838,13 +1036,16 @@ class ChainModel:
         :meth:`vdot`, :meth:`end_effector`, :meth:`momentum`, :meth:`energy` and
         :meth:`body_points` called one by one, at about a third of their cost."""
         x = np.asarray(x, float)
+        if self.prescribed:
+            x = self.impose(t, x)
         q, v = x[:self.nq], x[self.nq:]
         frames = self.frames(q, v)
         B = self._virtual(q, v, frames)
         nv = self.nv
         Mh = B[:, :nv].T @ B
         M, h = Mh[:, :nv], Mh[:, nv]
-        vd = self._solve_vdot(M, self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q), t)
+        rhs = self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q)
+        vd = self._solve_vdot(M, rhs, t)
         fr = frames[-1]
         pe = np.asarray(self.chain.ee_point, float)
         pos = fr["O"] + fr["R"] @ pe
@@ -854,15 +1055,29 @@ class ChainModel:
         for i, sl in self.ev.items():
             qe = q[self.eq[i]]
             pe_el += 0.5 * float(qe @ self._Kv[sl, sl] @ qe)
-        return {"q": q.copy(), "v": v.copy(), "vdot": vd, "ee_pos": pos, "ee_R": fr["R"], "ee_vel": tw[:3],
-                "ee_omega": tw[3:], "tip": self.tip_deflections(q), "body_points": self.body_points(q, frames),
-                "energy": 0.5 * float(v @ M @ v) + pe_el, "p": p, "H": H}
+        out = {"q": q.copy(), "v": v.copy(), "vdot": vd, "ee_pos": pos, "ee_R": fr["R"], "ee_vel": tw[:3],
+               "ee_omega": tw[3:], "tip": self.tip_deflections(q), "body_points": self.body_points(q, frames),
+               "energy": 0.5 * float(v @ M @ v) + pe_el, "p": p, "H": H}
+        if self._stiff:
+            out["shortening"] = self.shortening(q)
+        if self.prescribed:
+            out["reaction"] = (M @ vd - rhs)[self._pidx]
+        return out
 
     def _signature(self) -> str:
         ch = self.chain
-        blob = json.dumps({"chain": repr(ch), "core": __version__, "locked": self.locked}, sort_keys=True)
+        d = {"chain": repr(ch), "core": __version__, "locked": self.locked}
+        stiff = [ch.bodies[i].name for i in sorted(self._stiff)]
+        if stiff:                              # only when on: the paper-model signatures stay as they were
+            d["stiffening"] = stiff
+        if self.prescribed:
+            d["prescribed"] = [self.velocity_names[j] for j in self._pidx]
+        blob = json.dumps(d, sort_keys=True)
         digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
-        return f"flexrobot3d/{__version__} chain={ch.name} attitude={ch.attitude} nq={self.nq} nv={self.nv} params={digest}"
+        sig = f"flexrobot3d/{__version__} chain={ch.name} attitude={ch.attitude} nq={self.nq} nv={self.nv} params={digest}"
+        if stiff:
+            sig += " stiffening=foreshortening"
+        return sig
 
 
 #: −ρ̃ entries (flattened 3×3 index, source component, sign): −ρ̃ = [[0, ρz, −ρy], [−ρz, 0, ρx], [ρy, −ρx, 0]]

@@ -27,6 +27,7 @@ ATTITUDES = ("euler", "quaternion")
 FORCE_FRAMES = ("body", "inertial")
 HINGE_VELOCITIES = ("rates", "quasi")
 PSI_BASES = ("auto", "legendre", "derivative", "rod")
+STIFFENING = ("none", "foreshortening")
 
 
 def _finite(where, name, v, positive=False, nonneg=False):
@@ -112,6 +113,15 @@ class FlexibleBody3D:
                                  "legendre" family, else "derivative". ψ must be able to equal
                                  u' (the Euler–Bernoulli limit), or the bar locks in shear:
                                  do not pair "rod" with beam functions.
+    stiffening : "none" | "foreshortening"
+                                 "none" (default): the paper's kinematics, linear in the elastic
+                                 coordinates (no geometric stiffening). "foreshortening": the
+                                 centre line also shortens axially by
+                                 u_x(x) = −½∫₀ˣ (u_y′² + u_z′²) dξ (inextensible bar; Kane, Ryan
+                                 & Banerjee 1987), which gives the motion-induced (centrifugal)
+                                 stiffening; see :mod:`flexrobot.robot3d.model`. Kept out of
+                                 ``repr`` so that the paper-model chains keep their signatures;
+                                 the model signature names it when it is on.
     """
 
     name: str
@@ -134,9 +144,12 @@ class FlexibleBody3D:
     family: str = "clamped-free"
     normalized: bool = False
     psi_basis: str = "auto"
+    stiffening: str = field(default="none", repr=False)
 
     def __post_init__(self):
         w = f"FlexibleBody3D({self.name!r})"
+        if self.stiffening not in STIFFENING:
+            raise InvalidParameter("stiffening", self.stiffening, f"choose from {STIFFENING}", w)
         if self.psi_basis not in PSI_BASES:
             raise InvalidParameter("psi_basis", self.psi_basis, f"choose from {PSI_BASES}", w)
         _finite(w, "length", self.length, positive=True)

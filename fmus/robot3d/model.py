@@ -43,9 +43,10 @@ The centre line of an inextensible bar shortens axially to second order in the s
 
     u_x(x) = −½ ∫₀ˣ (u_y′² + u_z′²) dξ = −½ q_eᵀ S(x) q_e,
 
-(Kane, Ryan & Banerjee 1987, J. Guidance 10(2), 139–151: the "stretch"/foreshortening
-variable; Banerjee & Dickens 1990, J. Guidance 13(2), 221–227; Sharf 1996, J. Guidance 19(2),
-441–448, with a review of when the linear floating-frame model fails). That term enters the
+(Kane, Ryan & Banerjee 1987, "Dynamics of a cantilever beam attached to a moving base",
+J. Guidance 10(2); Banerjee & Dickens 1990, "Dynamics of an arbitrary flexible body in large
+rotation and translation", J. Guidance 13(2); Sharf 1996, on geometric stiffening in multibody
+formulations — cited for the formulation, their numbers are not used here). That term enters the
 position map of the centre-line points (and the successor's hinge position at the tip), so the
 virtual points get, per point c, ρ_c,x += ½ q_eᵀ H_c q_e (H_c from the Gram factor of the
 functions S_jk), a configuration-dependent Jacobian Pe_c + e_x (H_c q_e)ᵀ and the velocity

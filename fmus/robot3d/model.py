@@ -830,6 +830,8 @@ class ChainModel:
             out[self._pidx] = acc
             rhs = rhs - M[:, self._pidx] @ acc
         fr = self._free
+        if fr.size == 0:                       # everything locked or prescribed
+            return out
         if len(fr) < self.nv:
             M = M[np.ix_(fr, fr)]
             rhs = rhs[fr]

@@ -1,0 +1,1 @@
+"""Geometrically exact references (Exudyn, test and bench extra only)."""

@@ -4,7 +4,7 @@ the stiffened 3-D chain (stiffening="foreshortening", prescribed hub angle) agai
 
 The reference (tests/data/exact/spinup_ancf.csv) was made by
 ``python -m flexrobot.studies.exact.exudyn_spinup study --write tests/data/exact/spinup_ancf.csv``
-(64 elements, h = 5e-4 s; its header records the Exudyn version and every setting)."""
+(64 elements, h = 1e-3 s; its header records the Exudyn version and every setting)."""
 
 from __future__ import annotations
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 
@@ -43,7 +44,7 @@ from ...robot3d.prescribed import SpinUp
 #: the case (SI)
 CASE = dict(length=10.0, mass_per_length=1.2, EI=14000.0, EA=2.8e7, rate=6.0, duration=15.0)
 #: settings of the committed reference
-REFERENCE = dict(n_el=64, h=5e-4, t_end=20.0, sample=0.05)
+REFERENCE = dict(n_el=64, h=1e-3, t_end=20.0, sample=0.05)
 CSV_COLUMNS = ("t", "theta", "tip_transverse", "tip_axial")
 
 
@@ -197,30 +198,51 @@ def read_csv(path) -> dict:
     return out
 
 
-def convergence_study(t_end: float = 20.0, out=sys.stdout, write: str | None = None) -> list:
-    """Tip deflection of runs in n_el (h fixed) and in h (n_el fixed) and with 10 × EA, each
-    against the finest run of its dimension: max |Δ tip_transverse| over [0, t_end]; prints a
-    table. ``write``: also write the :data:`REFERENCE` run (n_el = 64, h = 5e-4) as CSV."""
-    runs = [(32, 1e-3, None), (64, 1e-3, None), (128, 1e-3, None), (64, 2e-3, None), (64, 5e-4, None),
-            (64, 1e-3, 10 * CASE["EA"])]
+#: convergence study: n_el at h = 1e-3 s, h at n_el = 32, and 10 × EA
+STUDY_RUNS = ((16, 1e-3, None), (32, 1e-3, None), (64, 1e-3, None), (32, 2e-3, None), (32, 5e-4, None),
+              (32, 1e-3, 10 * CASE["EA"]))
+
+
+def convergence_study(t_end: float = 20.0, out=sys.stdout, write: str | None = None,
+                      cache: str | None = None) -> list:
+    """Tip deflection of the :data:`STUDY_RUNS` against the finest run of their dimension
+    (n_el: 64 elements; h: 5e-4 s; EA: the same run with the nominal EA): max |Δ tip_transverse|
+    over [0, t_end] [m]; prints a table. ``write``: also write the :data:`REFERENCE` run as CSV.
+    ``cache``: a directory where each run is kept (``.npz``) and reused."""
     res = {}
-    for n, h, EA in runs:
-        res[(n, h, EA)] = spinup_reference(n_el=n, h=h, t_end=t_end, EA=EA)
-    ref_n = res[(128, 1e-3, None)]
-    ref_h = res[(64, 5e-4, None)]
+    for n, h, EA in STUDY_RUNS + ((REFERENCE["n_el"], REFERENCE["h"], None),):
+        key = (n, h, EA)
+        if key in res:
+            continue
+        f = os.path.join(cache, f"spinup_n{n}_h{h:g}_EA{EA or CASE['EA']:g}_t{t_end:g}.npz") if cache else None
+        if f and os.path.exists(f):
+            z = np.load(f, allow_pickle=True)
+            res[key] = {k: z[k] for k in z.files}
+            res[key]["settings"] = res[key]["settings"].item()
+            continue
+        res[key] = spinup_reference(n_el=n, h=h, t_end=t_end, EA=EA)
+        if f:
+            os.makedirs(cache, exist_ok=True)
+            np.savez(f, **{k: v for k, v in res[key].items()})
     if write:
-        write_csv(write, ref_h)
+        write_csv(write, res[(REFERENCE["n_el"], REFERENCE["h"], None)])
     rows = []
-    print(f"{'n_el':>5} {'h [s]':>8} {'EA [N]':>9} {'max|tip| [m]':>13} {'max|d tip| [m]':>15} {'against':>14} "
+    print(f"{'n_el':>5} {'h [s]':>8} {'EA [N]':>9} {'max|tip| [m]':>13} {'max|d tip| [m]':>15} {'against':>16} "
           f"{'CPU [s]':>8}", file=out)
-    for (n, h, EA), r in res.items():
-        against = ref_h if (h != 1e-3 or EA) else ref_n
-        name = "n=64,h=5e-4" if against is ref_h else "n=128,h=1e-3"
-        d = float(np.max(np.abs(r["tip_transverse"] - against["tip_transverse"])))
+    for (n, h, EA) in STUDY_RUNS:
+        r = res[(n, h, EA)]
+        if EA:
+            against = (n, h, None)
+        elif h == 1e-3:
+            against = (64, 1e-3, None)
+        else:
+            against = (32, 5e-4, None)
+        name = f"n={against[0]},h={against[1]:g}"
+        d = float(np.max(np.abs(r["tip_transverse"] - res[against]["tip_transverse"])))
         rows.append(dict(n_el=n, h=h, EA=EA or CASE["EA"], tip_max=float(np.max(np.abs(r["tip_transverse"]))),
-                         diff=d, against=name, cpu_s=r["cpu_s"]))
-        print(f"{n:5d} {h:8.1e} {EA or CASE['EA']:9.2e} {rows[-1]['tip_max']:13.6f} {d:15.3e} {name:>14} "
-              f"{r['cpu_s']:8.1f}", file=out)
+                         diff=d, against=name, cpu_s=float(r["cpu_s"])))
+        print(f"{n:5d} {h:8.1e} {EA or CASE['EA']:9.2e} {rows[-1]['tip_max']:13.6f} "
+              f"{(d if (n, h, EA) != against else 0.0):15.3e} {name:>16} {float(r['cpu_s']):8.1f}", file=out)
     return rows
 
 
@@ -230,7 +252,8 @@ def main(argv=None):
     w = sub.add_parser("write", help="run the reference settings and write the CSV")
     w.add_argument("path")
     st = sub.add_parser("study", help="print the convergence study (n_el, h, EA)")
-    st.add_argument("--write", metavar="PATH", help="also write the reference run (n_el=64, h=5e-4) as CSV")
+    st.add_argument("--write", metavar="PATH", help="also write the reference run (n_el=64, h=1e-3) as CSV")
+    st.add_argument("--cache", metavar="DIR", help="keep each run there (.npz) and reuse it")
     a = ap.parse_args(argv)
     if a.cmd == "write":
         res = spinup_reference(**REFERENCE)
@@ -238,7 +261,7 @@ def main(argv=None):
         print(f"wrote {a.path}: {len(res['t'])} rows, CPU {res['cpu_s']:.1f} s, "
               f"max |tip| {np.max(np.abs(res['tip_transverse'])):.6f} m")
     else:
-        convergence_study(write=a.write)
+        convergence_study(write=a.write, cache=a.cache)
 
 
 if __name__ == "__main__":

@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from ..robot3d.model import ChainModel
-from ..robot3d.prescribed import SpinUp
-from ..robot3d.presets import preset3d
-from ..robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
+from flexrobot.robot3d.model import ChainModel
+from flexrobot.robot3d.prescribed import SpinUp
+from flexrobot.robot3d.presets import preset3d
+from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
 
 
 def _stiffened(ch):

@@ -42,7 +42,7 @@ def _spinner(stiffening, profile, n=5, nz=None, L=L, mu=MU, EI=EI):
 # ------------------------------------------------------------------------------------------
 # the default is the paper's model, bit for bit
 # ------------------------------------------------------------------------------------------
-BASE_COMMIT = "5ab37c0"   # the branch point: robot3d/model.py before the option
+BASE_COMMIT = "7534022"   # the branch point (main after the house): robot3d/model.py before the option
 
 
 def _old_model_module():

@@ -38,8 +38,8 @@ import time
 
 import numpy as np
 
-from ...errors import InvalidParameter
-from ...robot3d.prescribed import SpinUp
+from flexrobot.errors import InvalidParameter
+from flexrobot.robot3d.prescribed import SpinUp
 
 #: the case (SI)
 CASE = dict(length=10.0, mass_per_length=1.2, EI=14000.0, EA=2.8e7, rate=6.0, duration=15.0)

@@ -26,9 +26,10 @@ CSV = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 
 #: φ₁'(L) L / φ₁(L) of the first cantilever mode: tip slope = 1.377 × tip deflection / L
 TIP_SLOPE_FACTOR = 1.3765
 #: coarse rerun against the reference: 16 elements and h = 2e-3 s differ from the 64-element,
-#: h = 5e-4 s run by the discretization errors measured in the convergence study (module
-#: docstring of exudyn_spinup; ≤ 2e-5 m in n_el from 16 up, ≤ 1e-6 m in h); 1e-4 m leaves room
-#: for another Exudyn build's round-off, and is 5000× below the peak deflection
+#: h = 1e-3 s reference by 2.6e-5 m, almost all of it the time-step error (convergence study in
+#: flexrobot.studies.exact.exudyn_spinup: 2.7e-5 m between h = 2e-3 and 1e-3 s at 32 elements,
+#: 1e-6 m between 16 and 64 elements); 1e-4 m allows another Exudyn build's round-off and is still
+#: 5700× below the peak deflection
 COARSE_TOL = 1e-4
 
 
@@ -82,7 +83,7 @@ def test_stiffened_model_matches_the_exact_spin_up(reference):
     s = 1.377 u_max/L (first-mode shape). So |Δ tip| ≤ s² u_max ≈ 3.7 mm for u_max = 0.57 m,
     plus the reference's discretization error (< 2e-5 m) and the model's 4-function Ritz error
     (< 2e-5 m, 3 against 8 functions). The axial shortening is held to the same relative order
-    (ANCF includes the centrifugal stretch, ρAΩ²L³/3EA = 5 mm at Ω_s = 6 rad/s, which the
+    (ANCF includes the centrifugal stretch, ρAΩ²L³/3EA = 0.5 mm at Ω_s = 6 rad/s, which the
     inextensible model has not: that is added to its tolerance)."""
     t = reference["t"]
     ref = reference["tip_transverse"]

@@ -20,12 +20,26 @@ Model
   rotated into the hub frame: transverse deflection y_hub(L) (the linear/stiffened models'
   u_y(ℓ)) and axial displacement x_hub(L) − L (shortening plus stretch).
 
+Convergence (measured 2026-12-16, Exudyn 1.13.6; max |Δ tip_transverse| over 0–20 s, peak
+|tip| = 0.5738 m at t = 6.75 s; ``study`` reprints it):
+
+    n_el   h [s]   EA [N]    max|Δ| [m]  against           CPU [s]
+     16    1e-3    2.8e7     9.8e-7      n=64, h=1e-3       15.0
+     32    1e-3    2.8e7     3.6e-7      n=64, h=1e-3       24.0
+     32    2e-3    2.8e7     3.3e-5      n=32, h=5e-4       13.1
+     32    1e-3    2.8e7     6.6e-6      n=32, h=5e-4       24.0
+     32    1e-3    2.8e8     8.4e-5      the same, EA       21.8
+
+so the committed reference (n_el = 64, h = 1e-3 s) is converged to ≈ 7e-6 m (time step; second
+order: 3.3e-5 at 2e-3 s against 6.6e-6 at 1e-3 s, both against 5e-4 s), and the axial compliance of EA = 2.8e7 N moves
+the tip by 8e-5 m against the nearly inextensible 2.8e8 N. (CPU times on a host with load ≈ 12.)
+
 Exudyn is imported lazily: it is a ``test`` extra, never a runtime dependency.
 
 Usage::
 
-    python -m flexrobot.studies.exact.exudyn_spinup write tests/data/exact/spinup_ancf.csv
-    python -m flexrobot.studies.exact.exudyn_spinup study
+    python -m flexrobot.studies.exact.exudyn_spinup study --write tests/data/exact/spinup_ancf.csv
+    python -m flexrobot.studies.exact.exudyn_spinup write <path>      # the reference run only
 """
 
 from __future__ import annotations
@@ -167,7 +181,8 @@ def write_csv(path, res: dict) -> None:
     st = res["settings"]
     head = ["# spin-up reference (Kane, Ryan & Banerjee 1987 case), geometrically exact: Exudyn "
             f"{st['exudyn']} {st['element']}",
-            "# made by: python -m flexrobot.studies.exact.exudyn_spinup write <path>",
+            "# made by: python -m flexrobot.studies.exact.exudyn_spinup study --write tests/data/exact/spinup_ancf.csv "
+            "(or: write <path>)",
             "# settings: " + " ".join(f"{k}={st[k]}" for k in sorted(st)),
             "# tip_transverse, tip_axial: tip position in the hub frame (y, x - L) [m]; theta [rad]; t [s]",
             ",".join(CSV_COLUMNS)]
@@ -243,6 +258,8 @@ def convergence_study(t_end: float = 20.0, out=sys.stdout, write: str | None = N
                          diff=d, against=name, cpu_s=float(r["cpu_s"])))
         print(f"{n:5d} {h:8.1e} {EA or CASE['EA']:9.2e} {rows[-1]['tip_max']:13.6f} "
               f"{(d if (n, h, EA) != against else 0.0):15.3e} {name:>16} {float(r['cpu_s']):8.1f}", file=out)
+    d = float(np.max(np.abs(res[(32, 1e-3, None)]["tip_transverse"] - res[(32, 5e-4, None)]["tip_transverse"])))
+    print(f"time-step error of h = 1e-3 s (32 elements, against h = 5e-4 s): {d:.3e} m", file=out)
     return rows
 
 

@@ -11,6 +11,10 @@ class FlexrobotError(Exception):
     """Mixin base of every flexrobot error (the CLI prints these without a traceback)."""
 
 
+class UsageError(FlexrobotError, ValueError):
+    """A malformed command-line argument or option combination (exit status 2)."""
+
+
 # --- physics / core library -------------------------------------------------------
 class InvalidParameter(FlexrobotError, ValueError):
     """A model or controller parameter is out of its domain (names field and value)."""

@@ -46,6 +46,51 @@ def load_scene(ref: SceneRef, *, params: Mapping[str, object] | None = None,
                           order=list(order) if order is not None else None)
 
 
+def _rows_so_far(exc: BaseException, chosen: Sequence[tuple[str, str]]):
+    """The rows a failed :func:`~flexrobot.runner.algorithm.simulate` had recorded, or None.
+
+    The contract: a failing ``simulate`` may attach ``exc.partial`` (a ``RawSeries`` of the
+    rows ``0..k`` completed before the failing step ``k``). Until it does, the rows are read
+    from the traceback: the ``rec`` buffers and ``index`` of the ``simulate`` frame, and the
+    step ``k`` of its inner ``run`` frame (rows ``0..k`` are complete).
+
+    Returns
+    -------
+    (time, names, columns) or None
+    """
+    import numpy as np
+
+    from flexrobot.runner import algorithm
+
+    partial = getattr(exc, "partial", None)
+    if partial is not None:
+        return partial.time, list(partial.names), list(partial.columns)
+    sim = inner = None
+    tb = exc.__traceback__
+    while tb is not None:
+        f = tb.tb_frame
+        if f.f_code is algorithm.simulate.__code__:
+            sim = f
+        elif sim is not None and f.f_back is sim and f.f_code.co_name == "run":
+            inner = f
+        tb = tb.tb_next
+    if sim is None:
+        return None
+    loc = sim.f_locals
+    rec, index = loc.get("rec"), loc.get("index")
+    if rec is None or index is None:  # failed during initialization: no rows
+        return np.empty(0), [f"{c}.{v}" for c, v in chosen], [np.empty(0) for _ in chosen]
+    k = inner.f_locals.get("k", 0) if inner is not None else loc.get("k", 0)
+    n_rows = int(k) + 1
+    time = loc["t0"] + np.arange(n_rows) * loc["h"]
+    names, columns = [], []
+    for comp, var in chosen:
+        kind, i = index[(comp, var)]
+        names.append(f"{comp}.{var}")
+        columns.append(np.array(rec[kind][:n_rows, i]))
+    return time, names, columns
+
+
 def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel",
                   record: Sequence[str] | None = None, out_dir: str | os.PathLike | None = None,
                   plot_pattern: str | None = None, quiet: bool = True,
@@ -60,6 +105,8 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
         fnmatch patterns over ``<instance>.<variable>`` (default: connected outputs + metrics).
     out_dir : path-like, optional
         Folder for ``<scene>.csv``, ``<scene>.json`` and plots; nothing is written if None.
+        The folder is locked for the run (:class:`~flexrobot.runner.outcome.FolderLock`):
+        a second run into it fails at once with :class:`~flexrobot.runner.outcome.OutputLocked`.
     plot_pattern : str, optional
         Comma-separated patterns of the series to plot (also recorded).
     quiet : bool
@@ -70,33 +117,86 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     Returns
     -------
     Result
+
+    Raises
+    ------
+    StepFailed, MetricsFailed
+        The run failed (exit 1). With ``out_dir``, the rows so far are in
+        ``<scene>.csv.partial`` (first line ``# partial: failed at t = ... s: <cause>``) and
+        ``<scene>.json`` says ``"status": "failed"`` with ``error``, ``component`` and
+        ``t_fail_s``; a stale ``<scene>.csv`` of an earlier run is removed. The exception carries
+        the written files (:func:`flexrobot.runner.outcome.annotate`). An interrupt
+        (``KeyboardInterrupt``, :class:`~flexrobot.runner.outcome.Terminated`) is handled the
+        same way with ``"status": "interrupted"``.
     """
+    from flexrobot.runner import outcome
+
     chosen = select(structure, list(record) if record is not None else None)
     if plot_pattern:
         for cv in select(structure, plot_pattern.split(",")):
             if cv not in chosen:
                 chosen.append(cv)
-    bar = Progress(structure.n_steps, quiet=quiet, desc=structure.name)
-    t_start = _time.perf_counter()
-    try:
-        with Execution(structure) as ex:
-            raw = simulate(structure, ex, algorithm=algorithm, record=chosen, progress=bar)
-    finally:
-        bar.close()
-    wall = _time.perf_counter() - t_start
-    result = Result(structure.name, raw.time, dict(zip(raw.names, raw.columns)), raw.steps, wall,
-                    algorithm, structure)
-    result.metrics = call_metrics(result)
-    if out_dir is not None:
-        out = Path(out_dir)
-        if plot_pattern:
-            for i, p in enumerate(plot(out / f"{structure.name}", result, plot_pattern)):
-                result.files[f"plot{i + 1}" if i else "plot"] = str(p)
-        result.files["csv"] = str(write_csv(out / f"{structure.name}.csv", result.time, result.series))
-        if write_summary:
-            result.files["json"] = str(out / f"{structure.name}.json")
-            write_json(out / f"{structure.name}.json", result.summary())
+    out = Path(out_dir) if out_dir is not None else None
+    with (outcome.FolderLock(out) if out is not None else contextlib.nullcontext()):
+        csv_path = out / f"{structure.name}.csv" if out is not None else None
+        bar = Progress(structure.n_steps, quiet=quiet, desc=structure.name)
+        t_start = _time.perf_counter()
+        result = None
+        try:
+            try:
+                with Execution(structure) as ex:
+                    raw = simulate(structure, ex, algorithm=algorithm, record=chosen, progress=bar)
+            finally:
+                bar.close()
+            wall = _time.perf_counter() - t_start
+            result = Result(structure.name, raw.time, dict(zip(raw.names, raw.columns)), raw.steps, wall,
+                            algorithm, structure)
+            result.metrics = call_metrics(result)
+        except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
+            code, status = outcome.classify(exc)
+            if out is not None and code != outcome.EXIT_USAGE:
+                done = None  # the metrics hook failed after a complete run: every row is there
+                if result is not None:
+                    done = (result.time, list(result.series), list(result.series.values()))
+                _write_failure(exc, status, structure, algorithm, chosen, csv_path,
+                               _time.perf_counter() - t_start, write_summary, done)
+            raise
+        if out is not None:
+            if plot_pattern:
+                for i, p in enumerate(plot(out / f"{structure.name}", result, plot_pattern)):
+                    result.files[f"plot{i + 1}" if i else "plot"] = str(p)
+            result.files["csv"] = str(write_csv(csv_path, result.time, result.series))
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(outcome.partial_path(csv_path))  # a stale partial of an earlier run
+            if write_summary:
+                result.files["json"] = str(out / f"{structure.name}.json")
+                write_json(out / f"{structure.name}.json", result.summary())
     return result
+
+
+def _write_failure(exc, status, structure, algorithm, chosen, csv_path, wall, write_summary,
+                   done=None) -> None:
+    """Write ``<scene>.csv.partial`` and the failed summary; annotate ``exc`` with the files."""
+    from flexrobot.runner import outcome
+
+    fields = outcome.failure_fields(exc)
+    rows = done if done is not None else _rows_so_far(exc, chosen)
+    files = {}
+    if rows is not None:
+        time, names, columns = rows
+        files["partial"] = str(outcome.write_partial_csv(csv_path, time, dict(zip(names, columns)),
+                                                        fields["t_fail_s"], fields["error"], status))
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(csv_path)  # a complete-looking result of an earlier run must not stay beside it
+    if write_summary:
+        json_path = csv_path.with_suffix(".json")
+        files["json"] = str(json_path)
+        summary = {"scene": structure.name, "status": status, **fields, "algorithm": algorithm,
+                   "start": structure.start_time, "stop": structure.stop_time, "step": structure.base_step,
+                   "steps_done": (len(rows[0]) - 1 if rows is not None and len(rows[0]) else 0),
+                   "wall_s": round(wall, 6), "files": files}
+        outcome.write_json(json_path, summary)
+    outcome.annotate(exc, files=files)
 
 
 def run_scene(scene: str | os.PathLike | SceneRef, *, stop: float | None = None,

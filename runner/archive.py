@@ -90,7 +90,8 @@ def safe_extract(path: str | os.PathLike, target: str | os.PathLike) -> Path:
 
 
 def write_archive(out: str | os.PathLike, members: dict[str, bytes | Path]) -> Path:
-    """Write a zip archive atomically (temporary file, then ``os.replace``).
+    """Write a zip archive atomically (:func:`flexrobot.runner.outcome.atomic_write`; the umask
+    decides the mode).
 
     Parameters
     ----------
@@ -104,19 +105,13 @@ def write_archive(out: str | os.PathLike, members: dict[str, bytes | Path]) -> P
     pathlib.Path
         The written archive.
     """
+    from flexrobot.runner.outcome import atomic_write
+
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".tmp", dir=out.parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for name, content in members.items():
-                if isinstance(content, (bytes, bytearray)):
-                    zf.writestr(name, content)
-                else:
-                    zf.write(content, name)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_write(out, "wb") as fh, zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, content in members.items():
+            if isinstance(content, (bytes, bytearray)):
+                zf.writestr(name, content)
+            else:
+                zf.write(content, name)
     return out

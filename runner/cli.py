@@ -7,8 +7,12 @@ returning an exit code) and *target tables* (``flexrobot bench TARGET [args]``: 
 (run, scenes, validate, pack) and :func:`flexrobot.runner.sweep.register` (sweep); the
 ``flexrobot`` CLI (:mod:`flexrobot.cli`) adds the robotics commands.
 
-Errors derived from :class:`flexrobot.errors.FlexrobotError` are printed as one clear message
-(no traceback) and give exit status 2.
+:func:`dispatch` applies the outcome contract (:mod:`flexrobot.runner.outcome`): an error is
+printed as one clear line (no traceback) and gives exit status 1 for a run failure (a
+simulation, sweep point or build that failed), 2 for a usage or input error found before any
+simulation starts, 130 for SIGINT and 143 for SIGTERM. With ``--json`` the command's JSON
+object, or on an error the status object ``{"status": ..., "error": ..., "component": ...,
+"t_fail_s": ...}``, is the only thing on stdout; argparse errors give that object too.
 """
 
 from __future__ import annotations
@@ -18,8 +22,25 @@ import sys
 from typing import Callable, Mapping, Sequence
 
 from flexrobot.errors import FlexrobotError
+from flexrobot.runner import outcome
 
-__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS"]
+__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS", "ArgumentError", "Parser"]
+
+
+class ArgumentError(FlexrobotError, ValueError):
+    """An argparse usage error (exit 2); ``usage`` is the parser's usage line."""
+
+    def __init__(self, message: str, usage: str = ""):
+        self.usage = usage
+        super().__init__(message)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors raise :class:`ArgumentError` instead of exiting,
+    so that :func:`dispatch` reports them by the outcome contract (sub-parsers inherit it)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise ArgumentError(message, self.format_usage())
 
 
 def _runner_commands(sub) -> None:
@@ -38,10 +59,21 @@ def _runner_sweep(sub) -> None:
 RUNNER_REGISTRARS: tuple[Callable, ...] = (_runner_commands, _runner_sweep)
 
 
-def _targets_command(table: Mapping[str, Callable[[list], int]], kind: str):
+class UnknownTarget(FlexrobotError, ValueError):
+    """``flexrobot bench|report TARGET`` with an unknown TARGET (a usage error, exit 2)."""
+
+
+def _targets_command(table: Mapping[str, Callable[[list], int]], kind: str, parser):
     def run(ns) -> int:
+        if ns.help or ns.target is None:
+            parser.print_help()
+            return 0 if ns.help else outcome.EXIT_USAGE
         if ns.target not in table:
-            raise FlexrobotError(f"unknown {kind} target {ns.target!r}; choose from {sorted(table)}")
+            import difflib
+
+            near = difflib.get_close_matches(ns.target, list(table), n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise UnknownTarget(f"unknown {kind} target {ns.target!r}{hint} (choose from {', '.join(sorted(table))})")
         return int(table[ns.target](ns.rest) or 0)
     return run
 
@@ -67,23 +99,33 @@ def build_parser(prog: str, description: str, version: str, registrars: Sequence
     -------
     argparse.ArgumentParser
     """
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    p = Parser(prog=prog, description=description)
     p.add_argument("--version", action="version", version=f"{prog} {version}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for register in registrars:
         register(sub)
     for kind, table in (targets or {}).items():
-        sp = sub.add_parser(kind, help=f"{kind} targets: {', '.join(sorted(table)) or '(none yet)'}",
-                            add_help=False)
-        sp.add_argument("target")
-        sp.add_argument("rest", nargs=argparse.REMAINDER)
-        sp.set_defaults(func=_targets_command(table, kind))
+        names = ", ".join(sorted(table)) or "(none yet)"
+        sp = sub.add_parser(kind, help=f"{kind} targets: {names}", add_help=False,
+                            description=f"Run a {kind} target: flexrobot {kind} TARGET [ARGS...]; "
+                                        f"flexrobot {kind} TARGET --help shows the target's options.")
+        sp.add_argument("-h", "--help", action="store_true", help="show this help message and exit")
+        sp.add_argument("target", nargs="?", metavar="TARGET", help=f"one of: {names}")
+        sp.add_argument("rest", nargs=argparse.REMAINDER, metavar="ARGS", help="the target's own arguments")
+        sp.set_defaults(func=_targets_command(table, kind, sp))
     return p
+
+
+def _wants_json(argv: Sequence[str]) -> bool:
+    args = list(argv)
+    if "--" in args:
+        args = args[:args.index("--")]
+    return "--json" in args
 
 
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
              around: Callable | None = None) -> int:
-    """Parse ``argv`` and run the chosen command.
+    """Parse ``argv``, run the chosen command and apply the outcome contract.
 
     Parameters
     ----------
@@ -97,20 +139,51 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     Returns
     -------
     int
-        The exit status: the command's, 2 for a :class:`~flexrobot.errors.FlexrobotError`,
-        130 for an interrupt.
+        The exit status (:mod:`flexrobot.runner.outcome`): the command's own, 1 for a run
+        failure, 2 for a usage or input error, 130 for SIGINT, 143 for SIGTERM. An error is
+        printed on stderr as ``PROG: error: MESSAGE``; with ``--json`` the status object is
+        printed on stdout as well.
     """
-    ns = parser.parse_args(argv)
-    if not getattr(ns, "func", None):
-        parser.print_help()
-        return 1
-    try:
-        if around is None:
-            return int(ns.func(ns) or 0)
-        return int(around(ns.func, ns) or 0)
-    except FlexrobotError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted", file=sys.stderr)
-        return 130
+    argv = list(sys.argv[1:] if argv is None else argv)
+    as_json = _wants_json(argv)
+    prog = parser.prog
+
+    def report(code: int, status: str, exc: BaseException, usage: str = "") -> int:
+        if usage:
+            sys.stderr.write(usage)
+        first, *more = str(outcome.failure_fields(exc)["error"]).split("\n")
+        print(f"{prog}: {first}" if status == outcome.INTERRUPTED else f"{prog}: error: {first}",
+              file=sys.stderr)
+        for line in more:
+            print(line, file=sys.stderr)
+        if as_json:
+            print(outcome.dumps(outcome.status_object(status, exc)))
+        sys.stdout.flush()
+        return code
+
+    with outcome.terminate_on_sigterm():
+        try:
+            try:
+                ns = parser.parse_args(argv)
+            except ArgumentError as exc:
+                return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
+            except SystemExit as exc:  # --help, --version
+                return exc.code if isinstance(exc.code, int) else 0
+            if not getattr(ns, "func", None):
+                parser.print_help()
+                return outcome.EXIT_USAGE
+            try:
+                if around is None:
+                    return int(ns.func(ns) or 0)
+                return int(around(ns.func, ns) or 0)
+            except ArgumentError as exc:
+                return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
+            except SystemExit as exc:  # a target's own argparse (bench/report mains)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+                if code == outcome.EXIT_USAGE and as_json:
+                    print(outcome.dumps(outcome.status_object(outcome.USAGE_ERROR, error="usage error (see stderr)",
+                                                              component=None, t_fail_s=None)))
+                return code
+        except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
+            code, status = outcome.classify(exc)
+            return report(code, status, exc)

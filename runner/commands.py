@@ -13,7 +13,9 @@ SCENE is a scene name under ``ssp/`` (see :mod:`flexrobot.runner.scenes`), a fol
 ``SystemStructure.ssd``, an ``.ssd`` file or an ``.ssp`` archive. Results go to
 ``results/<scene>/`` unless ``--out`` is given. Errors are raised as
 :class:`~flexrobot.errors.FlexrobotError` subclasses; the dispatcher prints them on one
-line and exits with status 2.
+line and exits by the outcome contract (:mod:`flexrobot.runner.outcome`): 1 when the run
+failed (``<scene>.csv.partial`` and a failed ``<scene>.json`` are left), 2 for bad input found
+before the run; ``validate`` exits 1 when it found problems.
 """
 
 from __future__ import annotations
@@ -23,11 +25,7 @@ import json
 import sys
 from pathlib import Path
 
-from flexrobot.errors import FlexrobotError, InvalidSystemStructure
-
-
-class UsageError(FlexrobotError, ValueError):
-    """A malformed command-line argument."""
+from flexrobot.errors import FlexrobotError, InvalidSystemStructure, UsageError  # noqa: F401 (re-exported)
 
 
 def _kv(items, flag: str, sep: str = "=") -> dict[str, str]:
@@ -54,7 +52,9 @@ def cmd_run(ns) -> int:
         result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
                                plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
     if ns.json:
-        print(json.dumps(result.summary(), indent=2))
+        from flexrobot.runner.outcome import dumps
+
+        print(dumps(result.summary()))
     elif not ns.quiet:
         print(f"{result.scene}: {result.steps} steps to t = {result.time[-1]:g} s in {result.wall_s:.3g} s "
               f"wall ({ns.algorithm}); wrote {', '.join(result.files.values())}")

@@ -1,10 +1,12 @@
 """Observers: results (CSV, JSON summary), plots, progress bar, the metrics hook.
 
-- CSV: header ``time`` then ``<instance>.<variable>``, one row per base tick, written to a
-  temporary file in the output folder and moved into place with :func:`os.replace` only
-  after the run succeeded -- a failed run leaves no partial file.
-- JSON summary (:meth:`Result.summary`): ``scene``, ``wall_s``, ``steps``, ``final`` (last
-  value of every recorded variable), ``files`` (written paths) and ``metrics``.
+- CSV: header ``time`` then ``<instance>.<variable>``, one row per base tick, written
+  atomically (:func:`flexrobot.runner.outcome.atomic_write`: temporary name in the output
+  folder, fsync, rename; the umask decides the mode) only after the run succeeded. A failed
+  run leaves ``<scene>.csv.partial`` instead (:mod:`flexrobot.runner.outcome`).
+- JSON summary (:meth:`Result.summary`): ``scene``, ``status`` (``ok``), ``wall_s``, ``steps``,
+  ``final`` (last value of every recorded variable), ``files`` (written paths) and
+  ``metrics``. Non-finite values are ``null``.
 - Metrics hook: a scene may declare, in the ``ssd:System`` annotations of type
   ``org.flexrobot``::
 
@@ -22,11 +24,7 @@
 from __future__ import annotations
 
 import fnmatch
-import json
-import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -90,6 +88,7 @@ class Result:
         """The JSON summary (see the module docstring)."""
         return {
             "scene": self.scene,
+            "status": "ok",
             "algorithm": self.algorithm,
             "start": float(self.time[0]),
             "stop": float(self.time[-1]),
@@ -103,18 +102,10 @@ class Result:
 
 
 def _jsonable(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else str(f)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_jsonable(x) for x in v]
-    return v
+    """JSON-ready values: numpy scalars to Python, NaN and +-inf to None (JSON null)."""
+    from flexrobot.runner.outcome import jsonable
+
+    return jsonable(v)
 
 
 def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple[str, str]]:
@@ -152,37 +143,23 @@ def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple
 
 
 def write_csv(path: Path, time: np.ndarray, series: Mapping[str, np.ndarray]) -> Path:
-    """Write ``time`` + series as CSV atomically (temp file + ``os.replace``)."""
+    """Write ``time`` + series as CSV atomically (:func:`flexrobot.runner.outcome.atomic_write`)."""
+    from flexrobot.runner.outcome import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     cols = [time] + [np.asarray(v, dtype=float) for v in series.values()]
     data = np.column_stack(cols) if cols else np.empty((0, 0))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(",".join(["time", *series.keys()]) + "\n")
-            np.savetxt(fh, data, delimiter=",", fmt="%.17g")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_write(path, newline="") as fh:
+        fh.write(",".join(["time", *series.keys()]) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.17g")
     return path
 
 
 def write_json(path: Path, obj: dict) -> Path:
-    """Write a JSON file atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(_jsonable(obj), fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    """Write a JSON file atomically (strict JSON: NaN -> null; see :mod:`flexrobot.runner.outcome`)."""
+    from flexrobot.runner.outcome import write_json as _write
+
+    return _write(path, obj)
 
 
 def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 8) -> list[Path]:

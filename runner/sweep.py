@@ -377,11 +377,9 @@ def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence
             continue
         w.writerow([*p.values(), r["status"], r["error"], _fmt(t_fail(r)), _fmt(r["wall_s"]),
                     *(_fmt(r["metrics"].get(n)) for n in names)])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.tmp")
-    tmp.write_text(buf.getvalue(), encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    from flexrobot.runner.outcome import write_text
+
+    return write_text(path, buf.getvalue())
 
 
 # --------------------------------------------------------------------------- engines
@@ -443,9 +441,16 @@ class SweepResult:
     png: list[Path]
     records: list[dict]
 
+    @property
+    def failed_total(self) -> int:
+        """Failed points in the table (this run's and those kept from the journal)."""
+        return sum(r["status"] != "ok" for r in self.records)
+
     def summary(self) -> dict:
-        return {"scene": self.scene, "out": str(self.out), "points": self.total, "ran": self.ran,
-                "skipped": self.skipped, "failed": self.failed, "csv": str(self.csv),
+        """The ``--json`` object: ``status`` is ``ok``, or ``failed`` when any point of the table
+        failed, in this run or a resumed one (exit 1)."""
+        return {"status": "ok" if self.failed_total == 0 else "failed", "scene": self.scene, "out": str(self.out), "points": self.total, "ran": self.ran,
+                "skipped": self.skipped, "failed": self.failed, "failed_total": self.failed_total, "csv": str(self.csv),
                 "png": [str(p) for p in self.png]}
 
 
@@ -475,7 +480,15 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
     metrics = tuple(metrics)
     validate(scene, grid, fixed, expand)
     out_dir = Path(out) if out is not None else _default_out(scene, study)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from flexrobot.runner.outcome import FolderLock
+
+    with FolderLock(out_dir):  # a second sweep into this folder fails at once, naming the first
+        return _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed,
+                             quiet, expand, study, plot, on_record)
+
+
+def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed, quiet, expand,
+                  study, plot, on_record) -> SweepResult:
     ctx = context_id(scene, fixed, study, metrics)
     journal = out_dir / JOURNAL
     done = read_journal(journal, ctx)
@@ -655,11 +668,16 @@ def cmd_sweep(ns) -> int:
                 out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
                 study=ns.study)
     if ns.json:
-        print(json.dumps(res.summary(), indent=2))
+        from flexrobot.runner.outcome import dumps
+
+        print(dumps(res.summary()))
     elif not ns.quiet:
         print(f"{res.total} points ({res.skipped} already done, {res.ran} run, {res.failed} failed) -> "
               f"{res.csv}" + (f", {', '.join(str(p) for p in res.png)}" if res.png else ""))
-    return 0 if res.failed == 0 else 1
+    if res.failed_total:
+        print(f"flexrobot: {res.failed_total} of {res.total} point(s) failed (status, error and t_fail_s "
+              f"in {res.csv})", file=sys.stderr)
+    return 0 if res.failed_total == 0 else 1
 
 
 def _positive_int(s: str) -> int:

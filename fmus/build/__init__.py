@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from flexrobot.errors import BuildFailed, InvalidParameter
+from flexrobot.errors import BuildFailed, InvalidParameter, UsageError
 
 __all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
            "default_out_dir", "plan", "register", "main"]
@@ -400,21 +400,50 @@ def default_out_dir() -> Path:
     return Path.cwd() / "build" / "fmus"
 
 
+_FOLDER_LOCKS: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) -> [fd, depth]
+
+
 @contextlib.contextmanager
-def _lock(path: Path):
-    """An inter-process lock file (so parallel test runs do not build the same FMU twice)."""
+def _lock(folder: Path):
+    """Hold an exclusive ``flock`` on the output folder's own descriptor (waits for others).
+
+    One lock per folder and no lock file: nothing is left behind and nothing is unlinked after
+    unlocking (which races). Re-entrant within a process (:func:`build` under
+    :func:`ensure_built`). Same scheme as :class:`flexrobot.runner.outcome.FolderLock`, which the
+    builder may not import. Zero-byte ``.<name>.lock`` files of the former per-FMU scheme are
+    removed while the lock is held.
+    """
     try:
         import fcntl
     except ImportError:  # pragma: no cover - non-POSIX
         yield
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
+    st = os.fstat(fd)
+    key = (st.st_dev, st.st_ino)
+    if key in _FOLDER_LOCKS:
+        os.close(fd)
+        _FOLDER_LOCKS[key][1] += 1
+    else:
         try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except BaseException:
+            os.close(fd)
+            raise
+        _FOLDER_LOCKS[key] = [fd, 1]
+        for old in folder.glob(".*.lock"):  # the former per-FMU lock files
+            with contextlib.suppress(OSError):
+                if old.is_file() and old.stat().st_size == 0:
+                    old.unlink()
+    try:
+        yield
+    finally:
+        entry = _FOLDER_LOCKS[key]
+        entry[1] -= 1
+        if entry[1] == 0:
+            del _FOLDER_LOCKS[key]
+            os.close(entry[0])  # releases the flock
 
 
 def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True) -> Path:
@@ -435,7 +464,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     from pythonfmu import FmuBuilder
 
     try:
-        with tempfile.TemporaryDirectory(prefix="flexrobot_build_") as tmp:
+        with _lock(out), tempfile.TemporaryDirectory(prefix="flexrobot_build_") as tmp:
             stage = Path(tmp) / "stage"
             stage.mkdir()
             script = _write_stage(p, stage)
@@ -478,7 +507,7 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
         raise KeyError(f"unknown FMU {name!r}; registered: {sorted(REGISTRY)}")
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     fmu = out / f"{name}.fmu"
-    with _lock(out / f".{name}.lock"):
+    with _lock(out):
         if is_stale(name, out):
             build(name, out)
     return fmu
@@ -512,20 +541,20 @@ def _cli(ns) -> int:
             print(f"{name:45s} {'default' if spec.default else 'extra  '} {spec.adapter}  {dict(spec.constants)}")
         return 0
     if ns.preset is None and (ns.modes is not None or ns.family is not None):
-        raise BuildFailed("--modes/--family need --preset")
+        raise UsageError("--modes/--family need --preset")
     names = list(ns.names)
     if ns.preset is not None:
         d_modes, d_family = PLANT_DEFAULTS.get(ns.preset, (None, None))
         modes = ns.modes if ns.modes is not None else d_modes
         family = ns.family or d_family
         if modes is None or family is None:
-            raise BuildFailed(f"preset {ns.preset!r}: give --modes and --family")
+            raise UsageError(f"preset {ns.preset!r}: give --modes and --family")
         names.append(add_plant(ns.preset, modes, family, default=False).name)
     if not names:
         names = [n for n, s in sorted(REGISTRY.items()) if s.default]
     unknown = [n for n in names if n not in REGISTRY]
     if unknown:
-        raise BuildFailed(f"unknown FMU(s) {unknown}; registered: {sorted(REGISTRY)}")
+        raise UsageError(f"unknown FMU(s) {unknown}; registered: {sorted(REGISTRY)}")
     for name in names:
         if ns.if_stale:
             path = ensure_built(name, ns.out)

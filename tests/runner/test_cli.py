@@ -29,8 +29,10 @@ def cli(capsys, *argv):
     return code, out, err
 
 
-def assert_clean_error(code, err, *needles):
-    assert code == 2, err
+def assert_clean_error(code, err, *needles, rc=2):
+    """One clear line, no traceback, and the exit code of the outcome contract: 2 for bad input
+    found before the run (the default), 1 for a run that failed."""
+    assert code == rc, err
     assert "Traceback" not in err
     assert err.startswith("flexrobot: error:")
     for n in needles:
@@ -155,9 +157,21 @@ def test_fmu_failing_mid_run(scene, tmp_path, capsys):
                                     params={"fail_at": 0.5})],
                    connections=[("src", "y", "bad", "u")])
     out = tmp_path / "out"
+    (out).mkdir()
+    (out / "fails.csv").write_text("time\n0\n")  # a complete-looking result of an earlier run
     code, _, err = cli(capsys, "run", folder, "--out", out)
-    assert_clean_error(code, err, "'bad'", "t = 0.5", "fmi2Discard", "deliberate failure at t=0.5")
-    assert not out.exists() or not any(out.iterdir())  # no partial result file
+    # a run failure: exit 1 (not 2, which is bad input found before the run)
+    assert_clean_error(code, err, "'bad'", "t = 0.5", "fmi2Discard", "deliberate failure at t=0.5", rc=1)
+    assert sorted(p.name for p in out.iterdir()) == ["fails.csv.partial", "fails.json"]
+    lines = (out / "fails.csv.partial").read_text().splitlines()
+    assert lines[0].startswith("# partial: failed at t = 0.5 s: component 'bad' failed at t = 0.5 s")
+    assert lines[1] == "time,src.y,bad.y"
+    data = np.loadtxt(out / "fails.csv.partial", delimiter=",", skiprows=2, ndmin=2)
+    np.testing.assert_allclose(data[:, 0], np.arange(6) * 0.1, atol=1e-15)  # rows t = 0 .. 0.5 s
+    summary = json.loads((out / "fails.json").read_text())
+    assert summary["status"] == "failed" and summary["component"] == "bad"
+    assert summary["t_fail_s"] == 0.5 and "deliberate failure" in summary["error"]
+    assert summary["files"]["partial"] == str(out / "fails.csv.partial")
 
 
 def test_signature_mismatch(scene, capsys):

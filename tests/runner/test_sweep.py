@@ -135,7 +135,7 @@ def test_cli_json_summary(loop_scene, tmp_path, capsys):
                "--workers", "1", "--out", str(tmp_path / "o"), "--json"])
     assert rc == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["points"] == 2 and s["failed"] == 0
+    assert s["status"] == "ok" and s["points"] == 2 and s["failed"] == 0
     assert list(rows(s["csv"])[0]) == ["gain.k", "status", "error", "t_fail_s", "wall_s", "integ.x:final"]
 
 

@@ -1,0 +1,31 @@
+"""The outcome contract on the real failing scene: ``maneuver-alpha1`` diverges at t = 0.24 s."""
+
+import json
+
+import numpy as np
+import pytest
+
+from flexrobot.cli import main
+from flexrobot.runner import outcome
+
+pytestmark = pytest.mark.integration
+
+
+def test_maneuver_alpha1_fails_with_exit_1_a_partial_csv_and_a_failed_summary(tmp_path, capsys):
+    out = tmp_path / "a1"
+    code = main(["run", "maneuver-alpha1", "--out", str(out), "--json"])
+    stdout, err = capsys.readouterr()
+    assert code == 1, err
+    obj = json.loads(stdout)
+    assert obj["status"] == "failed" and obj["component"] == "plant"
+    assert obj["t_fail_s"] == pytest.approx(0.24, abs=1e-12)
+    assert sorted(p.name for p in out.iterdir()) == ["maneuver-alpha1.csv.partial", "maneuver-alpha1.json"]
+    part = out / "maneuver-alpha1.csv.partial"
+    assert part.read_text().splitlines()[0].startswith("# partial: failed at t = 0.24 s: component 'plant'")
+    data = np.loadtxt(part, delimiter=",", skiprows=2)
+    np.testing.assert_allclose(data[:, 0], np.arange(25) * 0.01, atol=1e-12)  # rows t = 0 .. 0.24 s
+    assert np.isfinite(data).all()
+    summary = json.loads((out / "maneuver-alpha1.json").read_text())
+    assert summary["status"] == "failed" and summary["t_fail_s"] == obj["t_fail_s"]
+    assert summary["error"] == obj["error"] and summary["steps_done"] == 24
+    assert outcome.read_partial_header(part)["t_fail_s"] == pytest.approx(0.24)

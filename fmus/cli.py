@@ -17,16 +17,16 @@ from flexrobot import __version__
 __all__ = ["main", "build_parser", "BENCH_TARGETS", "REPORT_TARGETS"]
 
 
-def _modes(sub) -> None:
+def _load_modes():
     from flexrobot.studies.modes import register
 
-    register(sub)
+    return register
 
 
-def _build(sub) -> None:
+def _load_build():
     from flexrobot.build import register
 
-    register(sub)
+    return register
 
 
 def _bench_plant(argv):
@@ -90,19 +90,30 @@ BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _be
 REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver, "all": _report_all}
 
 
-def build_parser():
+def build_parser(command: str | None = None):
     """Return the ``flexrobot`` argument parser.
+
+    Parameters
+    ----------
+    command : str, optional
+        The sub-command about to run: only its own module is imported to build its options
+        (the others are listed by name and help). None: the full parser of every command.
 
     Returns
     -------
     argparse.ArgumentParser
     """
-    from flexrobot.runner.cli import RUNNER_REGISTRARS, build_parser as _build_parser
+    from flexrobot.runner.cli import RUNNER_REGISTRARS, LazyCommand, build_parser as _build_parser
 
+    registrars = [*RUNNER_REGISTRARS,
+                  LazyCommand("modes", "free-floating elastic natural frequencies (rad/s) of the linearized robot",
+                              _load_modes),
+                  LazyCommand("build", "build FMUs into build/fmus/", _load_build)]
+    if command is None:  # the full parser (documentation, tests): every command's options
+        registrars = [(lambda sub, r=r: r.load()(sub)) if isinstance(r, LazyCommand) else r for r in registrars]
     return _build_parser("flexrobot", "FMI 2.0 co-simulation components for the flexible space robots of "
-                         "NASA CR-195910, and their master.", __version__,
-                         [*RUNNER_REGISTRARS, _modes, _build],
-                         {"bench": BENCH_TARGETS, "report": REPORT_TARGETS})
+                         "NASA CR-195910, and their master.", __version__, registrars,
+                         {"bench": BENCH_TARGETS, "report": REPORT_TARGETS}, command=command)
 
 
 def _single_blas_thread(func, ns):
@@ -128,10 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         Exit status.
     """
     from flexrobot.app import install
-    from flexrobot.runner.cli import dispatch
+    from flexrobot.runner.cli import command_of, dispatch
 
     install()
-    return dispatch(build_parser(), argv, around=_single_blas_thread)
+    # "" (not None) when no command is named: --help and --version list the commands without
+    # importing their modules
+    return dispatch(build_parser(command_of(argv) or ""), argv, around=_single_blas_thread)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,10 +11,34 @@ Layers (as libcosim splits its master):
   -- the CLI sub-commands; :mod:`~flexrobot.runner.bench` -- ``flexrobot bench runner``.
 """
 
-from flexrobot.runner.api import load_scene, open_scene, pack_scene, run_scene, run_structure, validate_path
-from flexrobot.runner.results import Result
-from flexrobot.runner.scenes import SceneRef, list_scenes, resolve_scene
-from flexrobot.runner.structure import SystemStructure, load_structure
+#: public name -> module; imported on first use (PEP 562) so that ``flexrobot --help`` and
+#: ``import flexrobot.runner.cli`` import no numpy, lxml or fmpy
+_EXPORTS = {
+    "run_scene": "api", "run_structure": "api", "load_scene": "api", "open_scene": "api",
+    "pack_scene": "api", "validate_path": "api", "Result": "results", "SceneRef": "scenes",
+    "list_scenes": "scenes", "resolve_scene": "scenes", "SystemStructure": "structure",
+    "load_structure": "structure",
+}
 
-__all__ = ["run_scene", "run_structure", "load_scene", "open_scene", "pack_scene", "validate_path",
-           "Result", "SceneRef", "list_scenes", "resolve_scene", "SystemStructure", "load_structure"]
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    where = _EXPORTS.get(name)
+    if where == "api":
+        from flexrobot.runner import api as module
+    elif where == "results":
+        from flexrobot.runner import results as module
+    elif where == "scenes":
+        from flexrobot.runner import scenes as module
+    elif where == "structure":
+        from flexrobot.runner import structure as module
+    else:
+        raise AttributeError(f"module 'flexrobot.runner' has no attribute {name!r}")
+    value = getattr(module, name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

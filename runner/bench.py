@@ -194,9 +194,10 @@ def measure(ssp: Path, master, short: int, long: int, repeats: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``flexrobot bench runner``."""
-    p = argparse.ArgumentParser(prog="flexrobot bench runner", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+    p = argparse.ArgumentParser(prog="flexrobot bench runner", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
     p.add_argument("--json", action="store_true", help="print {'us_per_fmu_step': {...}}")
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", "--repeat", type=int, default=5, help="interleaved repeats per configuration (medians)")
     p.add_argument("--steps", type=int, default=3000, help="extra macro steps of the long run")
     ns = p.parse_args(argv)
     per_scene: dict[str, dict[str, float]] = {}

@@ -18,13 +18,15 @@ object, or on an error the status object ``{"status": ..., "error": ..., "compon
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from typing import Callable, Mapping, Sequence
 
 from flexrobot.errors import FlexrobotError
 from flexrobot.runner import outcome
 
-__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS", "ArgumentError", "Parser"]
+__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS", "ArgumentError", "Parser", "LazyCommand",
+           "command_of", "PlainHelpFormatter", "plain"]
 
 
 class ArgumentError(FlexrobotError, ValueError):
@@ -35,12 +37,79 @@ class ArgumentError(FlexrobotError, ValueError):
         super().__init__(message)
 
 
+_ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc|obj|ref):`~?([^`]+)`")
+
+
+def plain(text: str) -> str:
+    """Strip reST inline markup for the terminal: ````x```` -> ``x``, ``:func:`~a.b``` -> ``b``.
+
+    Examples
+    --------
+    >>> plain("``flexrobot sweep``: see :func:`~flexrobot.runner.sweep.sweep` and :mod:`flexrobot.cli`")
+    'flexrobot sweep: see sweep and flexrobot.cli'
+    """
+    def role(m):
+        name = m.group(1)
+        return name.rsplit(".", 1)[-1] if m.group(0).split("`")[1].startswith("~") else name
+
+    return _ROLE.sub(role, text).replace("``", "")
+
+
+class PlainHelpFormatter(argparse.HelpFormatter):
+    """Help as plain text: reST markup of docstrings used as descriptions is removed (:func:`plain`)."""
+
+    def format_help(self) -> str:
+        return plain(super().format_help())
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors raise :class:`ArgumentError` instead of exiting,
-    so that :func:`dispatch` reports them by the outcome contract (sub-parsers inherit it)."""
+    so that :func:`dispatch` reports them by the outcome contract, and whose help is plain text
+    (:class:`PlainHelpFormatter`). Sub-parsers inherit both."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", PlainHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse API
         raise ArgumentError(message, self.format_usage())
+
+
+class LazyCommand:
+    """A sub-command whose module is imported only when that command runs.
+
+    ``flexrobot --help`` lists it from ``name`` and ``help`` alone; the real ``register(sub)``
+    (returned by ``load()``) is called only when ``name`` is the command being run, so the help
+    and ``--version`` import nothing heavy (scipy, matplotlib, fmpy, lxml).
+
+    Parameters
+    ----------
+    name : str
+        The sub-command.
+    help : str
+        Its one-line help in the command list.
+    load : callable
+        ``load() -> register(subparsers)``.
+    """
+
+    def __init__(self, name: str, help: str, load: Callable[[], Callable]):
+        self.name, self.help, self.load = name, help, load
+
+    def __call__(self, sub, command: str | None = None) -> None:
+        if command == self.name:
+            self.load()(sub)
+        else:
+            sub.add_parser(self.name, help=self.help, add_help=False)
+
+
+def command_of(argv: Sequence[str] | None) -> str | None:
+    """The sub-command named in ``argv`` (its first non-option word), or None."""
+    for a in (sys.argv[1:] if argv is None else argv):
+        if a == "--":
+            return None
+        if not a.startswith("-"):
+            return a
+    return None
 
 
 def _runner_commands(sub) -> None:
@@ -49,10 +118,13 @@ def _runner_commands(sub) -> None:
     register(sub)
 
 
-def _runner_sweep(sub) -> None:
+def _load_sweep():
     from flexrobot.runner.sweep import register
 
-    register(sub)
+    return register
+
+
+_runner_sweep = LazyCommand("sweep", "run a scene over a Cartesian parameter grid (CSV + PNG)", _load_sweep)
 
 
 #: the master's own sub-commands: run, scenes, validate, pack; sweep
@@ -79,7 +151,8 @@ def _targets_command(table: Mapping[str, Callable[[list], int]], kind: str, pars
 
 
 def build_parser(prog: str, description: str, version: str, registrars: Sequence[Callable],
-                 targets: Mapping[str, Mapping[str, Callable]] | None = None) -> argparse.ArgumentParser:
+                 targets: Mapping[str, Mapping[str, Callable]] | None = None,
+                 command: str | None = None) -> argparse.ArgumentParser:
     """Build the argument parser from registrars and target tables.
 
     Parameters
@@ -94,6 +167,9 @@ def build_parser(prog: str, description: str, version: str, registrars: Sequence
         ``register(subparsers)`` functions, called in order.
     targets : mapping, optional
         ``{kind: {target: main(argv) -> int}}``, e.g. ``{"bench": {...}, "report": {...}}``.
+    command : str, optional
+        The sub-command about to run (:func:`command_of`); a :class:`LazyCommand` registrar
+        registers its full parser only for that command (None: stubs for the command list).
 
     Returns
     -------
@@ -103,7 +179,10 @@ def build_parser(prog: str, description: str, version: str, registrars: Sequence
     p.add_argument("--version", action="version", version=f"{prog} {version}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for register in registrars:
-        register(sub)
+        if isinstance(register, LazyCommand):
+            register(sub, command)
+        else:
+            register(sub)
     for kind, table in (targets or {}).items():
         names = ", ".join(sorted(table)) or "(none yet)"
         sp = sub.add_parser(kind, help=f"{kind} targets: {names}", add_help=False,

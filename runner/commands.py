@@ -117,7 +117,9 @@ def register(subparsers) -> None:
     p.add_argument("scene", metavar="SCENE")
     p.add_argument("--stop", type=_positive, metavar="S", help="stop time [s] (default: DefaultExperiment)")
     p.add_argument("--step", type=_positive, metavar="S", help="base step [s] (default: OSP baseStepSize)")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default="gauss-seidel")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
+                   help="gauss-seidel: each component sees the outputs already stepped (no delay); "
+                        "jacobi: every component sees the previous step's outputs (default %(default)s)")
     p.add_argument("--order", metavar="a,b,c", help="Gauss-Seidel stepping order (others follow in SSD order)")
     p.add_argument("--set", action="append", metavar="comp.var=value", help="override a parameter (repeatable)")
     p.add_argument("--parameter-set", metavar="NAME", help="named parameter set (NAME.ssv in the scene folder)")
@@ -138,5 +140,5 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("pack", help="write a self-contained .ssp archive of a scene")
     p.add_argument("scene", metavar="SCENE")
-    p.add_argument("-o", "--output", required=True, metavar="scene.ssp")
+    p.add_argument("-o", "--output", required=True, metavar="scene.ssp", help="the archive to write")
     p.set_defaults(func=cmd_pack)

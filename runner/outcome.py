@@ -68,7 +68,6 @@ import math
 import os
 import re
 import signal
-import tempfile
 import threading
 from pathlib import Path
 from typing import IO, Iterator
@@ -283,6 +282,8 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, encoding: str | No
         Write the content to it. If the block raises, the temporary file is removed and
         ``path`` is untouched.
     """
+    import tempfile
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -187,5 +187,9 @@ def resolve_scene(ref: str | os.PathLike, extract_dir: Path | None = None) -> Sc
     for s in known:
         if s.name == str(ref):
             return s
+    import difflib
+
     names = ", ".join(s.name for s in known) or "(none found in %s)" % ssp_dir()
-    raise InvalidSystemStructure(str(ref), f"no such scene, file or folder; known scenes: {names}")
+    near = difflib.get_close_matches(str(ref), [s.name for s in known], n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    raise InvalidSystemStructure(str(ref), f"no such scene, file or folder{hint} (known scenes: {names})")

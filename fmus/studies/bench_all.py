@@ -497,11 +497,12 @@ def _json_safe(v):
 
 
 def _parse(argv):
-    p = argparse.ArgumentParser(prog="flexrobot bench all", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+    p = argparse.ArgumentParser(prog="flexrobot bench all", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
     p.add_argument("--scenes", default=",".join(SCENES), help="comma-separated scenes (default: all four)")
     p.add_argument("--stop", type=str, default=None, help="override every scene's stop time, s")
     p.add_argument("--quick", action="store_true", help="short stops and two or three configurations per scene")
-    p.add_argument("--repeats", type=str, default="1", help="runs per configuration; medians are quoted")
+    p.add_argument("--repeats", "--repeat", type=str, default="1", help="runs per configuration; medians are quoted")
     p.add_argument("--out", default="results/bench/all", help="folder for table.txt, rows.json, <scene>.png")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
     ns = p.parse_args(list(argv or []))

@@ -4,29 +4,39 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
-from flexrobot.robot.configs import configuration
-from flexrobot.robot.linear import elastic_frequencies, open_loop_poles
-from flexrobot.robot.model import RobotModel
-from flexrobot.robot.presets import PRESETS, preset
-from flexrobot.robot.shapes import FAMILIES
+#: the choices of ``--preset`` and ``--family``, spelled out so that building the parser imports
+#: no physics (scipy); a test checks them against ``flexrobot.robot.presets.PRESETS`` and
+#: ``flexrobot.robot.shapes.FAMILIES``
+PRESET_NAMES = ("lim1992", "chen1993")
+FAMILY_NAMES = ("clamped-free", "quasi-comparison", "interleaved", "eq13-literal")
 
 
 def register(sub) -> None:
-    p = sub.add_parser("modes", help="free-floating elastic natural frequencies (rad/s) of the linearized robot")
-    p.add_argument("--preset", required=True, choices=PRESETS)
+    """Add ``flexrobot modes`` to the CLI (imports no physics until the command runs)."""
+    p = sub.add_parser("modes", help="free-floating elastic natural frequencies (rad/s) of the linearized robot",
+                       description="Print the free-floating elastic natural frequencies of the linearized "
+                                   "robot and, with --T, its discrete open-loop poles z = exp(sT).")
+    p.add_argument("--preset", required=True, choices=PRESET_NAMES, help="robot parameters (paper 1: lim1992, "
+                   "paper 2: chen1993)")
     p.add_argument("--at", default="initial", help="configuration: initial|final (lim1992), initial (chen1993)")
-    p.add_argument("--T", type=float, default=None, help="sampling period [s]: also print the poles exp(sT)")
+    p.add_argument("--T", type=float, default=None, metavar="S",
+                   help="sampling period [s]: also print the poles exp(sT)")
     p.add_argument("--modes", type=int, default=None, help="shape functions per arm (preset default: 5)")
-    p.add_argument("--family", default=None, choices=FAMILIES)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--family", default=None, choices=FAMILY_NAMES, help="shape-function family (preset default)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run_modes)
 
 
 def modes_report(preset_name: str, at: str = "initial", T: float | None = None,
                  modes: int | None = None, family: str | None = None) -> dict:
     """The data behind ``flexrobot modes`` (also used by tests and the README)."""
+    import numpy as np
+
+    from flexrobot.robot.configs import configuration
+    from flexrobot.robot.linear import elastic_frequencies, open_loop_poles
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
+
     model = RobotModel(preset(preset_name, modes=modes, family=family))
     q = configuration(model, at)
     w = elastic_frequencies(model, q)
@@ -43,6 +53,9 @@ def modes_report(preset_name: str, at: str = "initial", T: float | None = None,
 
 
 def run_modes(ns) -> int:
+    """Run ``flexrobot modes`` (see :func:`register`)."""
+    import numpy as np
+
     r = modes_report(ns.preset, ns.at, ns.T, ns.modes, ns.family)
     if ns.json:
         print(json.dumps(r))

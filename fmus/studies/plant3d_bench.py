@@ -165,7 +165,8 @@ def bench(quick=False, duration=4.0, timoshenko_runs=False):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="flexrobot bench plant3d", description=__doc__.split("\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+    ap = argparse.ArgumentParser(prog="flexrobot bench plant3d", description=__doc__.split("\n")[0], formatter_class=PlainHelpFormatter)
     ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--quick", action="store_true", help="1 s runs")
     ap.add_argument("--duration", type=float, default=None, help="run length, s (default 4; --quick: 1)")

@@ -1,4 +1,4 @@
-"""``flexrobot bench plant [--json] [--quick] [--repeat R]``: cost of the plant model and FMU.
+"""``flexrobot bench plant [--json] [--quick] [--repeats R]``: cost of the plant model and FMU.
 
 Two parts, for both presets (``lim1992`` n5 quasi-comparison, ``chen1993`` n5 interleaved):
 
@@ -7,7 +7,7 @@ Two parts, for both presets (``lim1992`` n5 quasi-comparison, ``chen1993`` n5 in
 2. **Plant-FMU runs** through fmpy (``FMU2Slave``; every step sets all inputs to 0, calls
    ``doStep`` and reads ``xe``, ``ye``), driven at T = 0.01 s and T = 0.001 s for 4 s, for
    several integrators and tolerances. ``wall_s`` is the median wall time of the stepping
-   loop over ``--repeat`` runs; ``ee_error_m`` is the largest end-effector position error
+   loop over ``--repeats`` runs; ``ee_error_m`` is the largest end-effector position error
    ``|(xe, ye) - reference|`` over the communication points.
 
 The benchmark case is one where a reference means something: start at rest in the preset's
@@ -207,10 +207,12 @@ def format_table(result) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="flexrobot bench plant", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+    p = argparse.ArgumentParser(prog="flexrobot bench plant", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer integrator configurations")
-    p.add_argument("--repeat", type=int, default=1, help="runs per configuration (median wall time)")
+    p.add_argument("--repeats", "--repeat", dest="repeat", type=int, default=1,
+                   help="runs per configuration (median wall time); --repeat is an old alias")
     ns = p.parse_args(argv)
     progress = None if ns.json else (lambda r: print(_fmt_row(r), file=sys.stderr, flush=True))
     result = run(quick=ns.quick, repeat=ns.repeat, progress=progress)

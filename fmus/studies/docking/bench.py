@@ -44,11 +44,12 @@ def _err(a_t, a_e, a_ed, ref, t_max=None):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="flexrobot bench docking", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+    ap = argparse.ArgumentParser(prog="flexrobot bench docking", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
     ap.add_argument("--stop", type=float, default=5.0, help="stop time, s (default %(default)s)")
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--json", action="store_true", help="print the results as one JSON object")
     ap.add_argument("--boundary", action="store_true", help="also compare with sat(z/0.05) over the whole run")
-    ap.add_argument("--repeats", type=int, default=1,
+    ap.add_argument("--repeats", "--repeat", type=int, default=1,
                     help="runs per scene configuration; the wall time is their median (default %(default)s)")
     ns = ap.parse_args(list(argv or []))
     from flexrobot.runner import run_scene

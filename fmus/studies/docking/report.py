@@ -342,7 +342,10 @@ def _index(summary, detail, figs, quick) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="flexrobot report docking", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+
+    ap = argparse.ArgumentParser(prog="flexrobot report docking", description=__doc__.split("\n\n")[0],
+                                 formatter_class=PlainHelpFormatter)
     ap.add_argument("--out", default=None, help="output folder (default results/report/docking; with --docs "
                     "docs/results/docking)")
     ap.add_argument("--docs", action="store_true", help="write the results page under docs/results/docking")

@@ -34,9 +34,10 @@ def main(argv=None) -> int:
     from flexrobot.controllers.maneuver.lqr_design import design
     from flexrobot.studies.maneuver.loop import simulate
 
-    p = argparse.ArgumentParser(prog="flexrobot bench maneuver", description=__doc__.split("\n\n")[0])
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--repeats", type=int, default=3)
+    from flexrobot.runner.cli import PlainHelpFormatter
+    p = argparse.ArgumentParser(prog="flexrobot bench maneuver", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    p.add_argument("--repeats", "--repeat", type=int, default=3, help="runs per configuration (median wall time)")
     p.add_argument("--quick", action="store_true", help="two configurations only")
     ns = p.parse_args(argv)
 

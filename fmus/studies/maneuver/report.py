@@ -227,11 +227,14 @@ def build_report(out: Path, quick: bool = False) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="flexrobot report maneuver", description=__doc__.split("\n\n")[0])
+    from flexrobot.runner.cli import PlainHelpFormatter
+
+    p = argparse.ArgumentParser(prog="flexrobot report maneuver", description=__doc__.split("\n\n")[0],
+                                formatter_class=PlainHelpFormatter)
     p.add_argument("--out", default=None, help="output folder (default results/report/maneuver; with --docs "
                    "docs/results/maneuver)")
     p.add_argument("--docs", action="store_true", help="write the results page under docs/results/maneuver")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer maneuver speeds")
     ns = p.parse_args(argv)
     from flexrobot.studies.docs import DOCS_RESULTS, stamp_page

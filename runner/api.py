@@ -19,7 +19,8 @@ from typing import Iterator, Mapping, Sequence
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.algorithm import simulate
 from flexrobot.runner.execution import Execution
-from flexrobot.runner.results import Progress, Result, call_metrics, plot, select, write_csv, write_json
+from flexrobot.runner.results import (Progress, Result, call_metrics, plot, progress_chunk, select, write_csv,
+                                      write_json)
 from flexrobot.runner.scenes import SceneRef, resolve_scene
 from flexrobot.runner.structure import Resolver, SystemStructure, load_structure, parse_ssd, read_fmu
 
@@ -139,13 +140,15 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     out = Path(out_dir) if out_dir is not None else None
     with (outcome.FolderLock(out) if out is not None else contextlib.nullcontext()):
         csv_path = out / f"{structure.name}.csv" if out is not None else None
-        bar = Progress(structure.n_steps, quiet=quiet, desc=structure.name)
+        bar = Progress(structure.n_steps, quiet=quiet, desc=structure.name, step=structure.base_step,
+                       start=structure.start_time)
         t_start = _time.perf_counter()
         result = None
         try:
             try:
                 with Execution(structure) as ex:
-                    raw = simulate(structure, ex, algorithm=algorithm, record=chosen, progress=bar)
+                    raw = simulate(structure, ex, algorithm=algorithm, record=chosen, progress=bar,
+                                   chunk=progress_chunk(structure.n_steps))
             finally:
                 bar.close()
             wall = _time.perf_counter() - t_start

@@ -59,10 +59,64 @@ def cmd_run(ns) -> int:
         print(f"{result.scene}: {result.steps} steps to t = {result.time[-1]:g} s in {result.wall_s:.3g} s "
               f"wall ({ns.algorithm}); wrote {', '.join(result.files.values())}")
         # the scene's own metrics (computed by its post-processing hook), one per line
-        for key, value in (result.metrics or {}).items():
-            text = f"{value:.6g}" if isinstance(value, float) else str(value)
-            print(f"  {key:<28} {text}")
+        for line in format_metrics(result.metrics or {}):
+            print(line)
     return 0
+
+
+#: unit of a metric, from the suffix of its name (longest first)
+UNITS = (("_rad_s", "rad/s"), ("_Nm", "N m"), ("_Hz", "Hz"), ("_rad", "rad"), ("_m", "m"),
+         ("_s", "s"), ("_N", "N"), ("_J", "J"), ("_W", "W"), ("_kg", "kg"))
+
+
+def _unit(key: str) -> str:
+    for suffix, unit in UNITS:
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def _flat(metrics, prefix: str = ""):
+    for key, value in metrics.items():
+        if isinstance(value, dict):
+            yield from _flat(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def format_metrics(metrics, indent: str = "  ") -> list[str]:
+    """Metrics as aligned ``name  value unit`` lines (nested dicts flattened with dots).
+
+    The unit comes from the name's suffix (``_m`` m, ``_N`` N, ``_Nm`` N m, ``_J`` J, ``_s`` s,
+    ...); a None (JSON null) value prints as ``unknown``, a bool as ``yes``/``no``, a list as
+    its length.
+
+    Examples
+    --------
+    >>> for line in format_metrics({"force_peak_N": 6.888, "stable": None, "x": {"t_s": 1.0}}):
+    ...     print(line)
+      force_peak_N    6.888 N
+      stable        unknown
+      x.t_s               1 s
+    """
+    rows = []
+    for key, value in _flat(metrics):
+        if value is None or (isinstance(value, float) and value != value):
+            text = "unknown"
+        elif isinstance(value, bool):
+            text = "yes" if value else "no"
+        elif isinstance(value, float):
+            text = f"{value:.6g}"
+        elif isinstance(value, (list, tuple)):
+            text = f"[{len(value)} values]"
+        else:
+            text = str(value)
+        rows.append((key, text, _unit(key)))
+    if not rows:
+        return []
+    wk = max(len(k) for k, _, _ in rows)
+    wv = max(len(v) for _, v, _ in rows)
+    return [f"{indent}{k:<{wk}}  {v:>{wv}} {u}".rstrip() for k, v, u in rows]
 
 
 def cmd_scenes(ns) -> int:

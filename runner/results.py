@@ -17,8 +17,9 @@
   (``.time``, ``.series``, ``.parameters``...) and stores the returned dict under
   ``metrics``. ``record`` (optional, comma-separated patterns) adds variables to the default
   CSV selection. The generic master only calls the hook; it knows nothing of the metrics.
-- Progress: a tqdm bar on stderr that shows after about one second, only when stderr is a
-  terminal and ``--quiet`` is not given.
+- Progress: a tqdm bar on stderr showing the simulated time, redrawn about every 0.2 s of wall
+  time; it shows after about one second, only when stderr is a terminal and ``--quiet`` is
+  not given.
 """
 
 from __future__ import annotations
@@ -223,23 +224,72 @@ def call_metrics(result: Result) -> dict:
 
 
 class Progress:
-    """tqdm bar on stderr; silent when quiet, when stderr is no terminal, or for short runs."""
+    """A progress bar on stderr showing the simulated time, redrawn by wall time.
 
-    def __init__(self, total: int, quiet: bool = False, desc: str = ""):
+    Silent when ``quiet``, when stderr is no terminal, or for runs shorter than ``delay``.
+    The master calls it with the tick count every few steps (:func:`progress_chunk`); tqdm
+    redraws at most every ``interval`` seconds, so the cost is a counter update per call.
+
+    Parameters
+    ----------
+    total : int
+        Number of base steps.
+    quiet : bool
+        No bar.
+    desc : str
+        Label (the scene).
+    step : float, optional
+        Base step, s: the bar then counts simulated seconds ("t = 1.2/4 s") instead of steps.
+    start : float
+        Start time, s.
+    interval : float
+        Redraw period, s of wall time.
+    delay : float
+        Show the bar only after this many seconds of wall time.
+    file : file object, optional
+        Where to draw (default ``sys.stderr``; must be a terminal unless ``force``).
+    force : bool
+        Draw even when ``file`` is no terminal (tests).
+    """
+
+    def __init__(self, total: int, quiet: bool = False, desc: str = "", *, step: float | None = None,
+                 start: float = 0.0, interval: float = 0.2, delay: float = 1.0, file=None, force: bool = False):
         self.bar = None
-        self.last = 0
-        if quiet or not getattr(sys.stderr, "isatty", lambda: False)():
+        self.last = 0.0
+        self.step, self.start = step, start
+        file = sys.stderr if file is None else file
+        if quiet or not (force or getattr(file, "isatty", lambda: False)()):
             return
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, file=sys.stderr, delay=1.0, unit="step", desc=desc,
-                        leave=False, mininterval=0.25)
+        if step is None:
+            self.bar = tqdm(total=total, file=file, delay=delay, unit="step", desc=desc, leave=False,
+                            mininterval=interval, miniters=1)
+        else:
+            self.last = start
+            self.bar = tqdm(total=round(start + total * step, 12), initial=start, file=file, delay=delay,
+                            desc=desc, leave=False,
+                            mininterval=interval, miniters=1,
+                            bar_format="{desc}: t = {n:.3g}/{total:.3g} s simulated |{bar}| "
+                                       "{elapsed} elapsed, {remaining} left")
 
     def __call__(self, k: int) -> None:
         if self.bar is not None:
-            self.bar.update(k - self.last)
-            self.last = k
+            x = self.start + k * self.step if self.step is not None else k
+            self.bar.update(x - self.last)
+            self.last = x
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def progress_chunk(n_steps: int) -> int:
+    """Steps between progress calls: about 500 calls per run, at most every 2000 steps.
+
+    Examples
+    --------
+    >>> progress_chunk(400), progress_chunk(10), progress_chunk(10**7)
+    (1, 1, 2000)
+    """
+    return max(1, min(2000, n_steps // 500))

@@ -84,17 +84,40 @@ def elastic_energy(result, preset: str, modes: int, family: str):
     return 0.5 * np.einsum("ti,ij,tj->t", Q, K, Q)
 
 
-def stable_flag(t, Ve, tail: float = 0.25, growth: float = 1.0) -> bool:
+def stable_flag(t, Ve, tail: float = 0.25, growth: float = 1.0, settle_from: float | None = None) -> bool | None:
     """Divergence test on the elastic energy: finite everywhere, and its peak over the last
     ``tail`` of the run does not exceed ``growth`` x its peak before (a controlled arm rings
-    down after the maneuver; a diverging loop keeps pumping energy in)."""
+    down after the maneuver; a diverging loop keeps pumping energy in).
+
+    Parameters
+    ----------
+    t : array_like
+        Times, s.
+    Ve : array_like
+        Elastic energy, J.
+    tail : float
+        Fraction of the run that forms the late window.
+    growth : float
+        Allowed ratio of the late peak to the early peak.
+    settle_from : float, optional
+        Time from which the energy is expected to ring down (the maneuver's end t_f), s.
+
+    Returns
+    -------
+    bool or None
+        False for a non-finite energy or a late peak above the early one; True otherwise;
+        None (unknown, JSON null) when the run is too short to tell: no sample before the late
+        window, or the late window starts before ``settle_from`` (the arm is still driven).
+    """
     import numpy as np
     t, Ve = np.asarray(t, float), np.asarray(Ve, float)
     if not np.all(np.isfinite(Ve)):
         return False
     cut = t[0] + (1.0 - tail) * (t[-1] - t[0])
     late, early = Ve[t >= cut], Ve[t < cut]
-    return bool(early.size and late.max() <= growth * early.max())
+    if not early.size or not late.size or (settle_from is not None and cut < settle_from - 1e-9):
+        return None
+    return bool(late.max() <= growth * early.max())
 
 
 def maneuver_metrics(result) -> dict:
@@ -107,7 +130,9 @@ def maneuver_metrics(result) -> dict:
     Ve = elastic_energy(result, "lim1992", 5, "quasi-comparison")
     out["elastic_energy_peak_J"] = float(np.max(Ve))
     out["elastic_energy_final_J"] = float(Ve[-1])
-    out["stable"] = stable_flag(result.time, Ve)
+    from flexrobot.studies.maneuver.metrics import planned
+
+    out["stable"] = stable_flag(result.time, Ve, settle_from=planned(result, [0.0])[0].tf)
     return out
 
 

@@ -120,3 +120,93 @@ def test_repeats_is_the_one_spelling_and_repeat_an_alias(monkeypatch):
         assert "--repeat" not in flags or "--repeats" in flags, (kind, target)
     p = target_parser("bench", "plant", monkeypatch)
     assert p.parse_args(["--repeat", "3"]).repeat == p.parse_args(["--repeats", "3"]).repeat == 3
+
+
+# ------------------------------------------------------------------ progress, metrics, output
+def test_progress_shows_simulated_time_and_redraws_by_time():
+    import io
+    import time
+
+    from flexrobot.runner.results import Progress
+
+    buf = io.StringIO()
+    bar = Progress(400, desc="maneuver", step=0.01, interval=0.05, delay=0.0, file=buf, force=True)
+    for k in range(1, 401):
+        bar(k)
+        if k in (100, 200):
+            time.sleep(0.1)  # a redraw is due
+    bar.close()
+    text = buf.getvalue()
+    assert "maneuver: t = 1/4 s simulated" in text or "maneuver: t = 1.01/4 s simulated" in text, text
+    assert "t = 2" in text
+
+
+def test_the_master_reports_progress_every_few_steps(scene, tmp_path, monkeypatch):
+    import flexrobot.runner.api as api
+    from flexrobot.runner.sspwriter import Comp
+
+    calls = []
+
+    class Recorder:
+        def __init__(self, *a, **k):
+            pass
+
+        def __call__(self, k):
+            calls.append(k)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(api, "Progress", Recorder)
+    folder = scene("p", base_step=0.1, stop=1.0,
+                   components=[Comp("src", "resources/source.fmu", outputs={"y": "Real"})])
+    api.run_scene(folder)
+    assert calls == list(range(1, 11))  # not once per 2000 steps: a 400-step scene showed nothing
+
+
+def test_stable_is_unknown_when_the_run_is_too_short():
+    import numpy as np
+
+    from flexrobot.studies.sweeps import stable_flag
+
+    t = np.linspace(0.0, 1.0, 101)
+    rising = t ** 2  # the arm is still driven: energy rises
+    assert stable_flag(t, rising, settle_from=2.5) is None  # stopped before the maneuver ended
+    assert stable_flag(t[:1], rising[:1]) is None  # one sample
+    t4 = np.linspace(0.0, 4.0, 401)
+    ringdown = np.where(t4 < 2.5, t4, 2.5 * np.exp(-(t4 - 2.5)))
+    assert stable_flag(t4, ringdown, settle_from=2.5) is True
+    assert stable_flag(t4, np.exp(t4), settle_from=2.5) is False
+    assert stable_flag(t4, np.where(t4 > 3, np.nan, 1.0)) is False
+
+
+def test_ee_error_final_m_has_a_truthful_name_and_stays_as_an_alias():
+    import types
+
+    import numpy as np
+
+    from flexrobot.studies.maneuver.metrics import maneuver, planned
+
+    t = np.arange(401) * 0.01
+    fake = types.SimpleNamespace(time=t, series={}, parameters={})
+    _, ref = planned(fake, t)
+    err = np.where(t >= 2.5, 0.01 * np.exp(-(t - 2.5)), 0.05 * np.sin(t))  # largest just after t_f
+    series = {"plant.xe": ref[:, 0] + err, "plant.ye": ref[:, 1], "plant.u12": 0 * t, "plant.u23": 0 * t,
+              "controller.Fx1": 0 * t + 1.0, "controller.M1": 0 * t + 2.0}
+    m = maneuver(types.SimpleNamespace(time=t, series=series, parameters={}))
+    assert m["ee_error_settling_max_m"] == pytest.approx(0.01, rel=1e-12)  # the max over 2.5-4 s
+    assert m["ee_error_final_m"] == m["ee_error_settling_max_m"]  # the old key, an alias
+    assert m["ee_error_end_m"] == pytest.approx(0.01 * np.exp(-1.5), rel=1e-9)  # the error at t = 4 s
+
+
+def test_human_output_is_aligned_lines_with_units(scene, tmp_path, capsys):
+    from flexrobot.runner.commands import format_metrics
+
+    lines = format_metrics({"ee_error_max_m": 0.0256, "torque_peak_Nm": 14.87, "stable": None,
+                            "ok": True, "detail": {"t_settle_s": 1.5}})
+    assert lines == ["  ee_error_max_m" + " " * 6 + "0.0256 m",
+                     "  torque_peak_Nm" + " " * 7 + "14.87 N m",
+                     "  stable" + " " * 13 + "unknown",
+                     "  ok" + " " * 21 + "yes",
+                     "  detail.t_settle_s" + " " * 6 + "1.5 s"]
+    assert not any("{" in line for line in lines)  # no dict reprs

@@ -7,7 +7,10 @@ recomputed from the generator's parameters at the recorded times, so that it doe
 on when the generator's outputs are published:
 
 - ``ee_error_max_m``: max over 0–4 s (the whole run) of |(xe, ye) − (xe_ref, ye_ref)|;
-- ``ee_error_final_m``: max over the settling window t ≥ t_f (2.5–4 s);
+- ``ee_error_settling_max_m``: max over the settling window t ≥ t_f (2.5–4 s);
+  ``ee_error_final_m`` is its old name, kept as an alias (a ``--json`` key is a contract):
+  it is not the error at the final time but the maximum after the maneuver;
+- ``ee_error_end_m``: the error at the last recorded time;
 - ``ee_error_maneuver_m``: max over the maneuver, 0 ≤ t ≤ t_f;
 - ``force_peak_N``, ``torque_peak_Nm``: peak |force| (Fx1, Fy1) and |torque| (M1…M8) commanded;
 - ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``;
@@ -54,7 +57,9 @@ def maneuver(result) -> dict:
     torques = [s[f"{COMMAND}.M{i}"] for i in range(1, 9) if f"{COMMAND}.M{i}" in s]
     out = {
         "ee_error_max_m": float(err.max()),
-        "ee_error_final_m": float(err[after].max()) if after.any() else float("nan"),
+        "ee_error_settling_max_m": float(err[after].max()) if after.any() else float("nan"),
+        "ee_error_final_m": float(err[after].max()) if after.any() else float("nan"),  # old name (alias)
+        "ee_error_end_m": float(err[-1]),
         "ee_error_maneuver_m": float(err[during].max()),
         "force_peak_N": float(max(np.abs(f).max() for f in forces)) if forces else float("nan"),
         "torque_peak_Nm": float(max(np.abs(f).max() for f in torques)) if torques else float("nan"),

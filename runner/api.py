@@ -19,8 +19,8 @@ from typing import Iterator, Mapping, Sequence
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.algorithm import simulate
 from flexrobot.runner.execution import Execution
-from flexrobot.runner.results import (Progress, Result, call_metrics, plot, progress_chunk, select, write_csv,
-                                      write_json)
+from flexrobot.runner.results import (Progress, Result, call_metrics, check_patterns, plot, plot_patterns,
+                                      progress_chunk, select, write_csv, write_json)
 from flexrobot.runner.scenes import SceneRef, resolve_scene
 from flexrobot.runner.structure import Resolver, SystemStructure, load_structure, parse_ssd, read_fmu
 
@@ -109,7 +109,9 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
         The folder is locked for the run (:class:`~flexrobot.runner.outcome.FolderLock`):
         a second run into it fails at once with :class:`~flexrobot.runner.outcome.OutputLocked`.
     plot_pattern : str, optional
-        Comma-separated patterns of the series to plot (also recorded).
+        Comma-separated patterns of the series to plot (also recorded); ``"@default"``: the
+        scene's curated list (:func:`~flexrobot.runner.results.plot_patterns`). A pattern that
+        matches no variable is a :class:`~flexrobot.errors.UsageError` before the run.
     quiet : bool
         Suppress the progress bar.
     write_summary : bool
@@ -132,6 +134,9 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     """
     from flexrobot.runner import outcome
 
+    plot_pattern = plot_patterns(structure, plot_pattern)
+    if plot_pattern:
+        check_patterns(structure, plot_pattern, "--plot")  # before the run: exit 2
     chosen = select(structure, list(record) if record is not None else None)
     if plot_pattern:
         for cv in select(structure, plot_pattern.split(",")):

@@ -179,7 +179,10 @@ def register(subparsers) -> None:
     p.add_argument("--parameter-set", metavar="NAME", help="named parameter set (NAME.ssv in the scene folder)")
     p.add_argument("--replace", action="append", metavar="comp=path/to.fmu", help="swap a component's FMU")
     p.add_argument("--out", metavar="DIR", help="output folder (default results/<scene>/)")
-    p.add_argument("--plot", nargs="?", const="*", metavar="PATTERN", help="PNG time histories of matching series")
+    p.add_argument("--plot", nargs="?", const="@default", metavar="PATTERN",
+                   help="PNG time histories of the series matching PATTERN (comma-separated fnmatch "
+                        "patterns; a pattern matching nothing is an error); without PATTERN the scene's "
+                        "curated set (error, effort, tip deflections)")
     p.add_argument("--json", action="store_true", help="print the JSON summary")
     p.add_argument("--record", metavar="PATTERN", help="variables in the CSV (comma-separated fnmatch patterns)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no message")

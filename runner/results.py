@@ -25,6 +25,7 @@
 from __future__ import annotations
 
 import fnmatch
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -177,6 +178,7 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
     import matplotlib.pyplot as plt
 
     names = [n for n in result.series if any(fnmatch.fnmatchcase(n, p) for p in pattern.split(","))]
+    units = variable_units(result.structure)
     out = []
     for i in range(0, len(names), per_figure):
         chunk = names[i:i + per_figure]
@@ -184,7 +186,8 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
                                  figsize=(8, 1.8 * len(chunk) + 0.8))
         for ax, name in zip(axes[:, 0], chunk):
             ax.plot(result.time, result.series[name], lw=1)
-            ax.set_ylabel(name, rotation=0, ha="right", fontsize=8)
+            unit = units.get(name)
+            ax.set_ylabel(f"{name} [{unit}]" if unit else name, rotation=0, ha="right", fontsize=8)
             ax.grid(True, alpha=0.3)
         axes[-1, 0].set_xlabel("time [s]")
         fig.suptitle(f"{result.scene} ({result.algorithm})", fontsize=10)
@@ -195,6 +198,81 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
         plt.close(fig)
         out.append(p)
     return out
+
+
+_UNIT = re.compile(r"\[([^\[\]]{1,20})\]\s*(?:\([^()]*\))?\s*$")
+
+
+def variable_units(structure: SystemStructure) -> dict[str, str]:
+    """``"<instance>.<variable>"`` -> unit, from each FMU's modelDescription: the ``unit``
+    attribute of the type element, else a trailing ``[unit]`` in the description (the
+    project's FMUs write ``"... [N m] (paper 1, Eq. 19)"``)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    out: dict[str, str] = {}
+    cache: dict[str, dict[str, str]] = {}
+    for c in structure.components:
+        key = str(c.fmu.path)
+        if key not in cache:
+            found: dict[str, str] = {}
+            try:
+                with zipfile.ZipFile(c.fmu.path) as zf:
+                    root = ET.fromstring(zf.read("modelDescription.xml"))
+            except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+                root = None
+            for sv in root.iter("ScalarVariable") if root is not None else ():
+                unit = next((el.get("unit") for el in sv if el.get("unit")), None)
+                if unit is None:
+                    m = _UNIT.search(sv.get("description") or "")
+                    unit = m.group(1) if m else None
+                if unit:
+                    found[sv.get("name")] = unit
+            cache[key] = found
+        out.update({f"{c.name}.{v}": u for v, u in cache[key].items()})
+    return out
+
+
+def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None:
+    """The plot patterns to use: ``pattern`` as given, or for ``"@default"`` (``--plot`` without
+    a pattern) the scene's curated list (the metrics hook function's ``plot`` attribute), else
+    the first 8 recorded series."""
+    if pattern != "@default":
+        return pattern
+    hook = structure.metrics
+    if hook is not None:
+        from flexrobot.runner.extensions import current
+
+        resolve = current().metrics_resolver
+        try:
+            curated = getattr(resolve(hook.module, hook.function), "plot", None) if resolve else None
+        except (ImportError, AttributeError, LookupError):
+            curated = None
+        allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()]
+        kept = [q for q in (curated or "").split(",")
+                if q.strip() and any(fnmatch.fnmatchcase(n, q.strip()) for n in allv)]
+        if kept:  # a replaced component may lack some: the curated list is a default, not a demand
+            return ",".join(kept)
+    names = [f"{c}.{v}" for c, v in select(structure, None)][:8]
+    return ",".join(names) or "*"
+
+
+def check_patterns(structure: SystemStructure, patterns: str, flag: str) -> None:
+    """Raise :class:`~flexrobot.errors.UsageError` naming every pattern that matches no variable."""
+    from flexrobot.errors import UsageError
+
+    allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()
+            if v.type in ("Real", "Integer", "Enumeration", "Boolean")]
+    bad = [p for p in patterns.split(",") if p.strip() and not any(fnmatch.fnmatchcase(n, p.strip()) for n in allv)]
+    if bad:
+        import difflib
+
+        hints = []
+        for b in bad:
+            near = difflib.get_close_matches(b, allv, n=1)
+            hints.append(f"{b!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        raise UsageError(f"{flag}: {', '.join(hints)} matches no variable of {structure.name} "
+                         f"(patterns are fnmatch over instance.variable, e.g. plant.*)")
 
 
 def call_metrics(result: Result) -> dict:

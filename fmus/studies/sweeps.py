@@ -151,6 +151,10 @@ def docking_metrics(result) -> dict:
     return out
 
 
+maneuver_metrics.plot = "plant.xe,plant.ye,controller.Fx1,controller.Fy1,controller.M*,plant.u12,plant.u23"
+docking_metrics.plot = "tracker.e[[]*,tracker.Fx,tracker.Fy,tracker.M*,plant.u12,plant.u23"
+
+
 # --------------------------------------------------------------------------- expand functions
 #: reference sample period of paper 1 (alpha is per sample at this T)
 T_REF_MANEUVER = 0.01

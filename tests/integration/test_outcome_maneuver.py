@@ -29,3 +29,17 @@ def test_maneuver_alpha1_fails_with_exit_1_a_partial_csv_and_a_failed_summary(tm
     assert summary["status"] == "failed" and summary["t_fail_s"] == obj["t_fail_s"]
     assert summary["error"] == obj["error"] and summary["steps_done"] == 24
     assert outcome.read_partial_header(part)["t_fail_s"] == pytest.approx(0.24)
+
+
+@pytest.mark.parametrize("name", ["maneuver", "docking-case2"])
+def test_every_curated_plot_pattern_matches_the_scene(name):
+    from flexrobot.runner.api import load_scene, open_scene
+    from flexrobot.runner.extensions import current
+    from flexrobot.runner.results import check_patterns, plot_patterns
+
+    with open_scene(name) as ref:
+        structure = load_scene(ref)
+    hook = structure.metrics
+    curated = current().metrics_resolver(hook.module, hook.function).plot
+    assert plot_patterns(structure, "@default") == curated  # none dropped
+    check_patterns(structure, curated, "--plot")

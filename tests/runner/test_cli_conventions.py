@@ -210,3 +210,45 @@ def test_human_output_is_aligned_lines_with_units(scene, tmp_path, capsys):
                      "  ok" + " " * 21 + "yes",
                      "  detail.t_settle_s" + " " * 6 + "1.5 s"]
     assert not any("{" in line for line in lines)  # no dict reprs
+
+
+def test_plot_pattern_matching_nothing_is_an_error_before_the_run(scene, tmp_path, capsys):
+    from flexrobot.runner.sspwriter import Comp
+
+    folder = scene("pl", base_step=0.1, stop=1.0,
+                   components=[Comp("src", "resources/source.fmu", outputs={"y": "Real"})])
+    out = tmp_path / "o"
+    code = main(["run", str(folder), "--out", str(out), "--plot", "src.y,src.why*"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--plot: 'src.why*'" in err and "matches no variable" in err
+    assert not out.exists() or list(out.iterdir()) == []  # nothing ran, nothing written
+
+
+def test_plot_axes_carry_units_from_the_model_description(tmp_path):
+    import types
+    import zipfile
+
+    from flexrobot.runner.results import variable_units
+
+    fmu = tmp_path / "x.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", """<fmiModelDescription>
+          <ModelVariables>
+            <ScalarVariable name="M1" description="command M1: platform torquer [N m] (paper 1, Eq. 19)"><Real/></ScalarVariable>
+            <ScalarVariable name="xe" description="end-effector x [m]"><Real/></ScalarVariable>
+            <ScalarVariable name="th"><Real unit="rad"/></ScalarVariable>
+            <ScalarVariable name="n" description="a count"><Integer/></ScalarVariable>
+          </ModelVariables></fmiModelDescription>""")
+    comp = types.SimpleNamespace(name="ctrl", fmu=types.SimpleNamespace(path=fmu))
+    units = variable_units(types.SimpleNamespace(components=[comp]))
+    assert units == {"ctrl.M1": "N m", "ctrl.xe": "m", "ctrl.th": "rad"}
+
+
+def test_plot_without_pattern_uses_the_scenes_curated_set():
+    from flexrobot.studies.docking.metrics import scene_metrics
+    from flexrobot.studies.maneuver.metrics import maneuver
+
+    # error (end-effector position / tracking error), effort, tip deflections
+    assert maneuver.plot.split(",")[:2] == ["plant.xe", "plant.ye"] and "plant.u12" in maneuver.plot
+    assert "controller.M*" in maneuver.plot
+    assert "tracker.e[[]*" in scene_metrics.plot and "plant.u23" in scene_metrics.plot

@@ -46,3 +46,7 @@ def scene_metrics(result) -> dict:
     if "vibration.elastic_energy" in result.series:
         out["peak_elastic_energy_J"] = float(np.nanmax(np.asarray(result.series["vibration.elastic_energy"], float)))
     return out
+
+
+#: ``flexrobot run --plot`` without a pattern: tracking error, effort, tip deflections
+scene_metrics.plot = "tracker.e[[]*,tracker.Fx,tracker.Fy,tracker.M*,plant.u12,plant.u23"

@@ -71,6 +71,10 @@ def maneuver(result) -> dict:
     return out
 
 
+#: ``flexrobot run --plot`` without a pattern: end-effector position, effort, tip deflections
+maneuver.plot = "plant.xe,plant.ye,controller.Fx1,controller.Fy1,controller.M*,plant.u12,plant.u23"
+
+
 def plant_model(result):
     """The plant's core model, rebuilt from its ``model_signature`` (preset, family, modes);
     None if the signature is missing or the rebuilt model's signature differs."""

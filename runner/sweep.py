@@ -3,7 +3,7 @@
 ::
 
     flexrobot sweep SCENE --grid comp.var=v1,v2,... [--grid ...] [--set comp.var=v ...]
-                    [--metric NAME ...] [--workers N] [--scheduler ADDRESS] [--out DIR]
+                    [--stop S] [--step S] [--metric NAME ...] [--workers N] [--scheduler ADDRESS] [--out DIR]
                     [--retry-failed] [--json] [--quiet]
     flexrobot sweep --study NAME [--workers N] [--scheduler ADDRESS] [--out DIR] [--json]
 
@@ -646,7 +646,20 @@ def _study(name: str):
     return studies[name]
 
 
+def _time_settings(ns) -> list[str]:
+    """``--stop``/``--step`` as fixed ``@stop``/``@step`` settings (as in ``flexrobot run``)."""
+    out = []
+    for flag, key in (("stop", "@stop"), ("step", "@step")):
+        v = getattr(ns, flag, None)
+        if v is not None:
+            if any(g.partition("=")[0].strip() == key for g in ns.grid or []):
+                raise GridError("sweep", [f"--{flag} {v!r}: {key} is also swept by --grid"])
+            out.append(f"{key}={v!r}")
+    return out
+
+
 def cmd_sweep(ns) -> int:
+    ns.set = [*_time_settings(ns), *(ns.set or [])]
     study = None
     if ns.study:
         study = _study(ns.study)
@@ -680,6 +693,16 @@ def cmd_sweep(ns) -> int:
     return 0 if res.failed_total == 0 else 1
 
 
+def _positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{s!r} must be positive and finite")
+    return v
+
+
 def _positive_int(s: str) -> int:
     try:
         v = int(s)
@@ -700,6 +723,10 @@ def register(subparsers) -> None:
     p.add_argument("--grid", action="append", metavar="KEY=v1,v2,...",
                    help="swept key: comp.var, @step, @stop, @algorithm or comp.@period (repeatable)")
     p.add_argument("--set", action="append", metavar="KEY=value", help="fixed override (repeatable)")
+    p.add_argument("--stop", type=_positive_float, metavar="S",
+                   help="stop time [s] of every point (default: the scene's; same as --set @stop=S)")
+    p.add_argument("--step", type=_positive_float, metavar="S",
+                   help="base step [s] of every point (default: the scene's; same as --set @step=S)")
     p.add_argument("--metric", action="append", metavar="NAME",
                    help="metric of the scene's metrics hook to keep (repeatable; default all)")
     p.add_argument("--workers", type=_positive_int, metavar="N", help="local processes (default: CPU count)")

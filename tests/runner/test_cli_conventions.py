@@ -252,3 +252,27 @@ def test_plot_without_pattern_uses_the_scenes_curated_set():
     assert maneuver.plot.split(",")[:2] == ["plant.xe", "plant.ye"] and "plant.u12" in maneuver.plot
     assert "controller.M*" in maneuver.plot
     assert "tracker.e[[]*" in scene_metrics.plot and "plant.u23" in scene_metrics.plot
+
+
+def test_sweep_accepts_stop_and_step_like_run(scene, tmp_path, capsys):
+    import csv as _csv
+
+    from flexrobot.runner.sspwriter import Comp
+
+    folder = scene("sw", base_step=0.1, stop=1.0,
+                   components=[Comp("src", "resources/source.fmu", outputs={"y": "Real"}),
+                               Comp("f", "resources/failing.fmu", inputs={"u": "Real"}, outputs={"y": "Real"},
+                                    params={"fail_at": 0.75})],
+                   connections=[("src", "y", "f", "u")])
+    out = tmp_path / "o"
+    # stopped at 0.5 s, both points end before fail_at: ok; with the scene's stop (1 s) they fail
+    code = main(["sweep", str(folder), "--grid", "src.offset=1,2", "--stop", "0.5", "--step", "0.05",
+                 "--workers", "1", "--out", str(out), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    with open(out / "sweep.csv") as fh:
+        assert [r["status"] for r in _csv.DictReader(fh)] == ["ok", "ok"]
+    control = main(["sweep", str(folder), "--grid", "src.offset=1,2", "--workers", "1",
+                    "--out", str(tmp_path / "c"), "--quiet"])
+    assert control == 1  # the scene's own stop (1 s) passes fail_at: --stop took effect above
+    code = main(["sweep", str(folder), "--grid", "@stop=0.5,1", "--stop", "0.5", "--out", str(out / "x")])
+    assert code == 2 and "@stop is also swept by --grid" in capsys.readouterr().err

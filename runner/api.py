@@ -104,6 +104,8 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     algorithm : {"gauss-seidel", "jacobi"}
     record : sequence of str, optional
         fnmatch patterns over ``<instance>.<variable>`` (default: connected outputs + metrics).
+        With a metrics hook, the columns it reads are recorded too; ``Result.recorded`` says
+        which were asked for and which were added. A pattern matching nothing is an error.
     out_dir : path-like, optional
         Folder for ``<scene>.csv``, ``<scene>.json`` and plots; nothing is written if None.
         The folder is locked for the run (:class:`~flexrobot.runner.outcome.FolderLock`):
@@ -138,10 +140,19 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     if plot_pattern:
         check_patterns(structure, plot_pattern, "--plot")  # before the run: exit 2
     chosen = select(structure, list(record) if record is not None else None)
+    if record is not None:
+        check_patterns(structure, ",".join(record), "--record")
     if plot_pattern:
         for cv in select(structure, plot_pattern.split(",")):
             if cv not in chosen:
                 chosen.append(cv)
+    recorded = {}
+    if record is not None and structure.metrics is not None:
+        # the metrics hook reads the default selection (connected outputs + its record patterns):
+        # record those too, and say which columns were asked for and which the metrics need
+        extra = [cv for cv in select(structure, None) if cv not in chosen]
+        recorded = {"asked": [f"{c}.{v}" for c, v in chosen], "for_metrics": [f"{c}.{v}" for c, v in extra]}
+        chosen += extra
     out = Path(out_dir) if out_dir is not None else None
     with (outcome.FolderLock(out) if out is not None else contextlib.nullcontext()):
         csv_path = out / f"{structure.name}.csv" if out is not None else None
@@ -159,6 +170,7 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
             wall = _time.perf_counter() - t_start
             result = Result(structure.name, raw.time, dict(zip(raw.names, raw.columns)), raw.steps, wall,
                             algorithm, structure)
+            result.recorded = recorded
             result.metrics = call_metrics(result)
         except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
             code, status = outcome.classify(exc)

@@ -58,10 +58,18 @@ def cmd_run(ns) -> int:
     elif not ns.quiet:
         print(f"{result.scene}: {result.steps} steps to t = {result.time[-1]:g} s in {result.wall_s:.3g} s "
               f"wall ({ns.algorithm}); wrote {', '.join(result.files.values())}")
+        if result.recorded:
+            asked, extra = result.recorded["asked"], result.recorded["for_metrics"]
+            print(f"  recorded {len(asked)} column(s) asked for by --record"
+                  + (f" and {len(extra)} more the metrics hook reads ({_shorten(extra)})" if extra else ""))
         # the scene's own metrics (computed by its post-processing hook), one per line
         for line in format_metrics(result.metrics or {}):
             print(line)
     return 0
+
+
+def _shorten(names, n: int = 4) -> str:
+    return ", ".join(names[:n]) + (f", ... ({len(names) - n} more)" if len(names) > n else "")
 
 
 #: unit of a metric, from the suffix of its name (longest first)
@@ -184,7 +192,9 @@ def register(subparsers) -> None:
                         "patterns; a pattern matching nothing is an error); without PATTERN the scene's "
                         "curated set (error, effort, tip deflections)")
     p.add_argument("--json", action="store_true", help="print the JSON summary")
-    p.add_argument("--record", metavar="PATTERN", help="variables in the CSV (comma-separated fnmatch patterns)")
+    p.add_argument("--record", metavar="PATTERN",
+                   help="variables in the CSV (comma-separated fnmatch patterns); the columns the scene's "
+                        "metrics need are added and listed as such")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no message")
     p.set_defaults(func=cmd_run)
 

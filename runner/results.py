@@ -59,6 +59,9 @@ class Result:
         The validated structure that ran.
     files : dict of str to str
         Written files (``csv``, ``json``, ``plot...``).
+    recorded : dict
+        With an explicit ``record`` selection: ``asked`` (the user's columns) and
+        ``for_metrics`` (columns added for the metrics hook).
     metrics : dict
         What the scene's metrics hook returned (empty without a hook).
     """
@@ -72,6 +75,9 @@ class Result:
     structure: SystemStructure
     files: dict[str, str] = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
+    #: with ``--record``: ``{"asked": [...], "for_metrics": [...]}``, the columns the user asked
+    #: for and those added because the metrics hook reads them (empty without ``--record``)
+    recorded: dict = field(default_factory=dict)
 
     @property
     def parameters(self) -> dict[str, object]:
@@ -100,6 +106,7 @@ class Result:
             "final": self.final,
             "files": dict(self.files),
             "metrics": self.metrics,
+            **({"recorded": self.recorded} if self.recorded else {}),
         }
 
 

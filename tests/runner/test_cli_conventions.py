@@ -276,3 +276,34 @@ def test_sweep_accepts_stop_and_step_like_run(scene, tmp_path, capsys):
     assert control == 1  # the scene's own stop (1 s) passes fail_at: --stop took effect above
     code = main(["sweep", str(folder), "--grid", "@stop=0.5,1", "--stop", "0.5", "--out", str(out / "x")])
     assert code == 2 and "@stop is also swept by --grid" in capsys.readouterr().err
+
+
+def hook_reads_integ_x(result):
+    """A metrics hook (for the --record test): it reads a column the user did not ask for."""
+    return {"x_final": float(result.series["integ.x"][-1])}
+
+
+def test_record_adds_what_the_metrics_need_and_says_which(scene, tmp_path, capsys):
+    import json as _json
+
+    from flexrobot.runner.sspwriter import Comp
+
+    folder = scene("rec", base_step=0.05, stop=1.0,
+                   components=[Comp("gain", "resources/gain.fmu", inputs={"u": "Real"}, outputs={"y": "Real"},
+                                    params={"k": -2.0}),
+                               Comp("integ", "resources/integrator.fmu", inputs={"u": "Real"},
+                                    outputs={"x": "Real"}, params={"x0": 1.0})],
+                   connections=[("integ", "x", "gain", "u"), ("gain", "y", "integ", "u")],
+                   metrics={"module": __name__, "function": "hook_reads_integ_x"})
+    out = tmp_path / "o"
+    code = main(["run", str(folder), "--record", "gain.y", "--out", str(out), "--json"])
+    stdout, err = capsys.readouterr()
+    assert code == 0, err  # today: MetricsFailed KeyError 'integ.x'
+    s = _json.loads(stdout)
+    assert s["recorded"] == {"asked": ["gain.y"], "for_metrics": ["integ.x"]}
+    assert s["metrics"]["x_final"] == pytest.approx(0.9 ** 20, rel=1e-12)  # explicit Euler
+    assert (out / "rec.csv").read_text().splitlines()[0] == "time,gain.y,integ.x"
+    code = main(["run", str(folder), "--record", "gain.y", "--out", str(out)])
+    assert "1 column(s) asked for by --record and 1 more the metrics hook reads (integ.x)" in capsys.readouterr().out
+    assert main(["run", str(folder), "--record", "gain.zz", "--out", str(out)]) == 2
+    assert "--record: 'gain.zz'" in capsys.readouterr().err

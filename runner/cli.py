@@ -235,6 +235,9 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
               file=sys.stderr)
         for line in more:
             print(line, file=sys.stderr)
+        files = outcome.failure_fields(exc).get("files") or {}
+        if files:  # what the failed run left to look at (the partial rows, the failed summary)
+            print(f"{prog}: wrote {', '.join(str(f) for f in files.values())}", file=sys.stderr)
         if as_json:
             print(outcome.dumps(outcome.status_object(status, exc)))
         sys.stdout.flush()

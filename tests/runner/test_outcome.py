@@ -101,6 +101,7 @@ def test_run_failure_exits_1_with_json_status_and_partial(scene, tmp_path, capsy
     assert head["status"] == "failed" and head["t_fail_s"] == 0.5 and "'bad'" in head["cause"]
     assert not [p for p in out.iterdir() if p.name.endswith(".csv")]
     assert err.startswith("flexrobot: error: component 'bad' failed at t = 0.5 s")
+    assert f"flexrobot: wrote {out / 'fails.csv.partial'}, {out / 'fails.json'}" in err
 
 
 def test_success_clears_a_stale_partial(scene, tmp_path, capsys):

@@ -79,7 +79,7 @@ from flexrobot.errors import (BuildFailed, FlexrobotError, IntegrationFailed, Me
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_PROBLEMS", "EXIT_USAGE", "EXIT_SIGINT", "EXIT_SIGTERM",
     "OK", "FAILED", "INTERRUPTED", "USAGE_ERROR", "RUN_FAILURES",
-    "Terminated", "OutputLocked", "classify", "failure_fields", "annotate", "status_object",
+    "Terminated", "OutputLocked", "OutputUnusable", "classify", "failure_fields", "annotate", "status_object",
     "jsonable", "dumps", "umask", "atomic_write", "write_text", "write_json", "partial_header",
     "read_partial_header", "write_partial_csv", "partial_path", "FolderLock", "terminate_on_sigterm",
 ]
@@ -131,6 +131,10 @@ class OutputLocked(FlexrobotError, RuntimeError):
             who += f" ({command})"
         super().__init__(f"output folder {self.folder} is in use by {who}; wait for it to finish "
                          f"or choose another --out")
+
+
+class OutputUnusable(FlexrobotError, OSError):
+    """The output folder cannot be created or opened (found before the run: exit 2)."""
 
 
 # --------------------------------------------------------------------------- classification
@@ -449,8 +453,12 @@ class FolderLock:
     def __enter__(self) -> "FolderLock":
         import fcntl
 
-        self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0))
+        except OSError as exc:  # a file in the way, no permission, a name too long
+            raise OutputUnusable(f"output folder {self.folder}: cannot be used "
+                                 f"({exc.strerror or type(exc).__name__})") from None
         st = os.fstat(fd)
         key = (st.st_dev, st.st_ino)
         with _HELD_LOCK:

@@ -276,3 +276,11 @@ def test_builder_lock_leaves_no_lock_files(tmp_path):
             pass
     assert sorted(p.name for p in out.iterdir()) == [".notes.lock"]
     assert not legacy.exists() and keep.exists()
+
+
+def test_an_output_path_that_is_a_file_is_an_input_error(scene, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = cli(capsys, "run", basic(scene), "--out", blocker)
+    assert code == 2 and "output folder" in err and "cannot be used" in err and "Traceback" not in err
+    assert blocker.read_text() == "x"

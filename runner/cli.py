@@ -7,19 +7,109 @@ returning an exit code) and *target tables* (``flexrobot bench TARGET [args]``: 
 (run, scenes, validate, pack) and :func:`flexrobot.runner.sweep.register` (sweep); the
 ``flexrobot`` CLI (:mod:`flexrobot.cli`) adds the robotics commands.
 
-Errors derived from :class:`flexrobot.errors.FlexrobotError` are printed as one clear message
-(no traceback) and give exit status 2.
+:func:`dispatch` applies the outcome contract (:mod:`flexrobot.runner.outcome`): an error is
+printed as one clear line (no traceback) and gives exit status 1 for a run failure (a
+simulation, sweep point or build that failed), 2 for a usage or input error found before any
+simulation starts, 130 for SIGINT and 143 for SIGTERM. With ``--json`` the command's JSON
+object, or on an error the status object ``{"status": ..., "error": ..., "component": ...,
+"t_fail_s": ...}``, is the only thing on stdout; argparse errors give that object too.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from typing import Callable, Mapping, Sequence
 
 from flexrobot.errors import FlexrobotError
+from flexrobot.runner import outcome
 
-__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS"]
+__all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS", "ArgumentError", "Parser", "LazyCommand",
+           "command_of", "PlainHelpFormatter", "plain"]
+
+
+class ArgumentError(FlexrobotError, ValueError):
+    """An argparse usage error (exit 2); ``usage`` is the parser's usage line."""
+
+    def __init__(self, message: str, usage: str = ""):
+        self.usage = usage
+        super().__init__(message)
+
+
+_ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc|obj|ref):`~?([^`]+)`")
+
+
+def plain(text: str) -> str:
+    """Strip reST inline markup for the terminal: ````x```` -> ``x``, ``:func:`~a.b``` -> ``b``.
+
+    Examples
+    --------
+    >>> plain("``flexrobot sweep``: see :func:`~flexrobot.runner.sweep.sweep` and :mod:`flexrobot.cli`")
+    'flexrobot sweep: see sweep and flexrobot.cli'
+    """
+    def role(m):
+        name = m.group(1)
+        return name.rsplit(".", 1)[-1] if m.group(0).split("`")[1].startswith("~") else name
+
+    return _ROLE.sub(role, text).replace("``", "")
+
+
+class PlainHelpFormatter(argparse.HelpFormatter):
+    """Help as plain text: reST markup of docstrings used as descriptions is removed (:func:`plain`)."""
+
+    def format_help(self) -> str:
+        return plain(super().format_help())
+
+
+class Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors raise :class:`ArgumentError` instead of exiting,
+    so that :func:`dispatch` reports them by the outcome contract, and whose help is plain text
+    (:class:`PlainHelpFormatter`). Sub-parsers inherit both."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", PlainHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise ArgumentError(message, self.format_usage())
+
+
+class LazyCommand:
+    """A sub-command whose module is imported only when that command runs.
+
+    ``flexrobot --help`` lists it from ``name`` and ``help`` alone; the real ``register(sub)``
+    (returned by ``load()``) is called only when ``name`` is the command being run, so the help
+    and ``--version`` import nothing heavy (scipy, matplotlib, fmpy, lxml).
+
+    Parameters
+    ----------
+    name : str
+        The sub-command.
+    help : str
+        Its one-line help in the command list.
+    load : callable
+        ``load() -> register(subparsers)``.
+    """
+
+    def __init__(self, name: str, help: str, load: Callable[[], Callable]):
+        self.name, self.help, self.load = name, help, load
+
+    def __call__(self, sub, command: str | None = None) -> None:
+        if command == self.name:
+            self.load()(sub)
+        else:
+            sub.add_parser(self.name, help=self.help, add_help=False)
+
+
+def command_of(argv: Sequence[str] | None) -> str | None:
+    """The sub-command named in ``argv`` (its first non-option word), or None."""
+    for a in (sys.argv[1:] if argv is None else argv):
+        if a == "--":
+            return None
+        if not a.startswith("-"):
+            return a
+    return None
 
 
 def _runner_commands(sub) -> None:
@@ -28,26 +118,41 @@ def _runner_commands(sub) -> None:
     register(sub)
 
 
-def _runner_sweep(sub) -> None:
+def _load_sweep():
     from flexrobot.runner.sweep import register
 
-    register(sub)
+    return register
+
+
+_runner_sweep = LazyCommand("sweep", "run a scene over a Cartesian parameter grid (CSV + PNG)", _load_sweep)
 
 
 #: the master's own sub-commands: run, scenes, validate, pack; sweep
 RUNNER_REGISTRARS: tuple[Callable, ...] = (_runner_commands, _runner_sweep)
 
 
-def _targets_command(table: Mapping[str, Callable[[list], int]], kind: str):
+class UnknownTarget(FlexrobotError, ValueError):
+    """``flexrobot bench|report TARGET`` with an unknown TARGET (a usage error, exit 2)."""
+
+
+def _targets_command(table: Mapping[str, Callable[[list], int]], kind: str, parser):
     def run(ns) -> int:
+        if ns.help or ns.target is None:
+            parser.print_help()
+            return 0 if ns.help else outcome.EXIT_USAGE
         if ns.target not in table:
-            raise FlexrobotError(f"unknown {kind} target {ns.target!r}; choose from {sorted(table)}")
+            import difflib
+
+            near = difflib.get_close_matches(ns.target, list(table), n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise UnknownTarget(f"unknown {kind} target {ns.target!r}{hint} (choose from {', '.join(sorted(table))})")
         return int(table[ns.target](ns.rest) or 0)
     return run
 
 
 def build_parser(prog: str, description: str, version: str, registrars: Sequence[Callable],
-                 targets: Mapping[str, Mapping[str, Callable]] | None = None) -> argparse.ArgumentParser:
+                 targets: Mapping[str, Mapping[str, Callable]] | None = None,
+                 command: str | None = None) -> argparse.ArgumentParser:
     """Build the argument parser from registrars and target tables.
 
     Parameters
@@ -62,28 +167,44 @@ def build_parser(prog: str, description: str, version: str, registrars: Sequence
         ``register(subparsers)`` functions, called in order.
     targets : mapping, optional
         ``{kind: {target: main(argv) -> int}}``, e.g. ``{"bench": {...}, "report": {...}}``.
+    command : str, optional
+        The sub-command about to run (:func:`command_of`); a :class:`LazyCommand` registrar
+        registers its full parser only for that command (None: stubs for the command list).
 
     Returns
     -------
     argparse.ArgumentParser
     """
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    p = Parser(prog=prog, description=description)
     p.add_argument("--version", action="version", version=f"{prog} {version}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for register in registrars:
-        register(sub)
+        if isinstance(register, LazyCommand):
+            register(sub, command)
+        else:
+            register(sub)
     for kind, table in (targets or {}).items():
-        sp = sub.add_parser(kind, help=f"{kind} targets: {', '.join(sorted(table)) or '(none yet)'}",
-                            add_help=False)
-        sp.add_argument("target")
-        sp.add_argument("rest", nargs=argparse.REMAINDER)
-        sp.set_defaults(func=_targets_command(table, kind))
+        names = ", ".join(sorted(table)) or "(none yet)"
+        sp = sub.add_parser(kind, help=f"{kind} targets: {names}", add_help=False,
+                            description=f"Run a {kind} target: flexrobot {kind} TARGET [ARGS...]; "
+                                        f"flexrobot {kind} TARGET --help shows the target's options.")
+        sp.add_argument("-h", "--help", action="store_true", help="show this help message and exit")
+        sp.add_argument("target", nargs="?", metavar="TARGET", help=f"one of: {names}")
+        sp.add_argument("rest", nargs=argparse.REMAINDER, metavar="ARGS", help="the target's own arguments")
+        sp.set_defaults(func=_targets_command(table, kind, sp))
     return p
+
+
+def _wants_json(argv: Sequence[str]) -> bool:
+    args = list(argv)
+    if "--" in args:
+        args = args[:args.index("--")]
+    return "--json" in args
 
 
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
              around: Callable | None = None) -> int:
-    """Parse ``argv`` and run the chosen command.
+    """Parse ``argv``, run the chosen command and apply the outcome contract.
 
     Parameters
     ----------
@@ -97,20 +218,54 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     Returns
     -------
     int
-        The exit status: the command's, 2 for a :class:`~flexrobot.errors.FlexrobotError`,
-        130 for an interrupt.
+        The exit status (:mod:`flexrobot.runner.outcome`): the command's own, 1 for a run
+        failure, 2 for a usage or input error, 130 for SIGINT, 143 for SIGTERM. An error is
+        printed on stderr as ``PROG: error: MESSAGE``; with ``--json`` the status object is
+        printed on stdout as well.
     """
-    ns = parser.parse_args(argv)
-    if not getattr(ns, "func", None):
-        parser.print_help()
-        return 1
-    try:
-        if around is None:
-            return int(ns.func(ns) or 0)
-        return int(around(ns.func, ns) or 0)
-    except FlexrobotError as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted", file=sys.stderr)
-        return 130
+    argv = list(sys.argv[1:] if argv is None else argv)
+    as_json = _wants_json(argv)
+    prog = parser.prog
+
+    def report(code: int, status: str, exc: BaseException, usage: str = "") -> int:
+        if usage:
+            sys.stderr.write(usage)
+        first, *more = str(outcome.failure_fields(exc)["error"]).split("\n")
+        print(f"{prog}: {first}" if status == outcome.INTERRUPTED else f"{prog}: error: {first}",
+              file=sys.stderr)
+        for line in more:
+            print(line, file=sys.stderr)
+        files = outcome.failure_fields(exc).get("files") or {}
+        if files:  # what the failed run left to look at (the partial rows, the failed summary)
+            print(f"{prog}: wrote {', '.join(str(f) for f in files.values())}", file=sys.stderr)
+        if as_json:
+            print(outcome.dumps(outcome.status_object(status, exc)))
+        sys.stdout.flush()
+        return code
+
+    with outcome.terminate_on_sigterm():
+        try:
+            try:
+                ns = parser.parse_args(argv)
+            except ArgumentError as exc:
+                return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
+            except SystemExit as exc:  # --help, --version
+                return exc.code if isinstance(exc.code, int) else 0
+            if not getattr(ns, "func", None):
+                parser.print_help()
+                return outcome.EXIT_USAGE
+            try:
+                if around is None:
+                    return int(ns.func(ns) or 0)
+                return int(around(ns.func, ns) or 0)
+            except ArgumentError as exc:
+                return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
+            except SystemExit as exc:  # a target's own argparse (bench/report mains)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+                if code == outcome.EXIT_USAGE and as_json:
+                    print(outcome.dumps(outcome.status_object(outcome.USAGE_ERROR, error="usage error (see stderr)",
+                                                              component=None, t_fail_s=None)))
+                return code
+        except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
+            code, status = outcome.classify(exc)
+            return report(code, status, exc)

@@ -1,10 +1,12 @@
 """Observers: results (CSV, JSON summary), plots, progress bar, the metrics hook.
 
-- CSV: header ``time`` then ``<instance>.<variable>``, one row per base tick, written to a
-  temporary file in the output folder and moved into place with :func:`os.replace` only
-  after the run succeeded -- a failed run leaves no partial file.
-- JSON summary (:meth:`Result.summary`): ``scene``, ``wall_s``, ``steps``, ``final`` (last
-  value of every recorded variable), ``files`` (written paths) and ``metrics``.
+- CSV: header ``time`` then ``<instance>.<variable>``, one row per base tick, written
+  atomically (:func:`flexrobot.runner.outcome.atomic_write`: temporary name in the output
+  folder, fsync, rename; the umask decides the mode) only after the run succeeded. A failed
+  run leaves ``<scene>.csv.partial`` instead (:mod:`flexrobot.runner.outcome`).
+- JSON summary (:meth:`Result.summary`): ``scene``, ``status`` (``ok``), ``wall_s``, ``steps``,
+  ``final`` (last value of every recorded variable), ``files`` (written paths) and
+  ``metrics``. Non-finite values are ``null``.
 - Metrics hook: a scene may declare, in the ``ssd:System`` annotations of type
   ``org.flexrobot``::
 
@@ -15,18 +17,16 @@
   (``.time``, ``.series``, ``.parameters``...) and stores the returned dict under
   ``metrics``. ``record`` (optional, comma-separated patterns) adds variables to the default
   CSV selection. The generic master only calls the hook; it knows nothing of the metrics.
-- Progress: a tqdm bar on stderr that shows after about one second, only when stderr is a
-  terminal and ``--quiet`` is not given.
+- Progress: a tqdm bar on stderr showing the simulated time, redrawn about every 0.2 s of wall
+  time; it shows after about one second, only when stderr is a terminal and ``--quiet`` is
+  not given.
 """
 
 from __future__ import annotations
 
 import fnmatch
-import json
-import math
-import os
+import re
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
@@ -59,6 +59,9 @@ class Result:
         The validated structure that ran.
     files : dict of str to str
         Written files (``csv``, ``json``, ``plot...``).
+    recorded : dict
+        With an explicit ``record`` selection: ``asked`` (the user's columns) and
+        ``for_metrics`` (columns added for the metrics hook).
     metrics : dict
         What the scene's metrics hook returned (empty without a hook).
     """
@@ -72,6 +75,9 @@ class Result:
     structure: SystemStructure
     files: dict[str, str] = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
+    #: with ``--record``: ``{"asked": [...], "for_metrics": [...]}``, the columns the user asked
+    #: for and those added because the metrics hook reads them (empty without ``--record``)
+    recorded: dict = field(default_factory=dict)
 
     @property
     def parameters(self) -> dict[str, object]:
@@ -90,6 +96,7 @@ class Result:
         """The JSON summary (see the module docstring)."""
         return {
             "scene": self.scene,
+            "status": "ok",
             "algorithm": self.algorithm,
             "start": float(self.time[0]),
             "stop": float(self.time[-1]),
@@ -99,22 +106,15 @@ class Result:
             "final": self.final,
             "files": dict(self.files),
             "metrics": self.metrics,
+            **({"recorded": self.recorded} if self.recorded else {}),
         }
 
 
 def _jsonable(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else str(f)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_jsonable(x) for x in v]
-    return v
+    """JSON-ready values: numpy scalars to Python, NaN and +-inf to None (JSON null)."""
+    from flexrobot.runner.outcome import jsonable
+
+    return jsonable(v)
 
 
 def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple[str, str]]:
@@ -152,37 +152,23 @@ def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple
 
 
 def write_csv(path: Path, time: np.ndarray, series: Mapping[str, np.ndarray]) -> Path:
-    """Write ``time`` + series as CSV atomically (temp file + ``os.replace``)."""
+    """Write ``time`` + series as CSV atomically (:func:`flexrobot.runner.outcome.atomic_write`)."""
+    from flexrobot.runner.outcome import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     cols = [time] + [np.asarray(v, dtype=float) for v in series.values()]
     data = np.column_stack(cols) if cols else np.empty((0, 0))
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(",".join(["time", *series.keys()]) + "\n")
-            np.savetxt(fh, data, delimiter=",", fmt="%.17g")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_write(path, newline="") as fh:
+        fh.write(",".join(["time", *series.keys()]) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.17g")
     return path
 
 
 def write_json(path: Path, obj: dict) -> Path:
-    """Write a JSON file atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(_jsonable(obj), fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    """Write a JSON file atomically (strict JSON: NaN -> null; see :mod:`flexrobot.runner.outcome`)."""
+    from flexrobot.runner.outcome import write_json as _write
+
+    return _write(path, obj)
 
 
 def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 8) -> list[Path]:
@@ -199,6 +185,7 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
     import matplotlib.pyplot as plt
 
     names = [n for n in result.series if any(fnmatch.fnmatchcase(n, p) for p in pattern.split(","))]
+    units = variable_units(result.structure)
     out = []
     for i in range(0, len(names), per_figure):
         chunk = names[i:i + per_figure]
@@ -206,7 +193,8 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
                                  figsize=(8, 1.8 * len(chunk) + 0.8))
         for ax, name in zip(axes[:, 0], chunk):
             ax.plot(result.time, result.series[name], lw=1)
-            ax.set_ylabel(name, rotation=0, ha="right", fontsize=8)
+            unit = units.get(name)
+            ax.set_ylabel(f"{name} [{unit}]" if unit else name, rotation=0, ha="right", fontsize=8)
             ax.grid(True, alpha=0.3)
         axes[-1, 0].set_xlabel("time [s]")
         fig.suptitle(f"{result.scene} ({result.algorithm})", fontsize=10)
@@ -217,6 +205,81 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
         plt.close(fig)
         out.append(p)
     return out
+
+
+_UNIT = re.compile(r"\[([^\[\]]{1,20})\]\s*(?:\([^()]*\))?\s*$")
+
+
+def variable_units(structure: SystemStructure) -> dict[str, str]:
+    """``"<instance>.<variable>"`` -> unit, from each FMU's modelDescription: the ``unit``
+    attribute of the type element, else a trailing ``[unit]`` in the description (the
+    project's FMUs write ``"... [N m] (paper 1, Eq. 19)"``)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    out: dict[str, str] = {}
+    cache: dict[str, dict[str, str]] = {}
+    for c in structure.components:
+        key = str(c.fmu.path)
+        if key not in cache:
+            found: dict[str, str] = {}
+            try:
+                with zipfile.ZipFile(c.fmu.path) as zf:
+                    root = ET.fromstring(zf.read("modelDescription.xml"))
+            except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+                root = None
+            for sv in root.iter("ScalarVariable") if root is not None else ():
+                unit = next((el.get("unit") for el in sv if el.get("unit")), None)
+                if unit is None:
+                    m = _UNIT.search(sv.get("description") or "")
+                    unit = m.group(1) if m else None
+                if unit:
+                    found[sv.get("name")] = unit
+            cache[key] = found
+        out.update({f"{c.name}.{v}": u for v, u in cache[key].items()})
+    return out
+
+
+def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None:
+    """The plot patterns to use: ``pattern`` as given, or for ``"@default"`` (``--plot`` without
+    a pattern) the scene's curated list (the metrics hook function's ``plot`` attribute), else
+    the first 8 recorded series."""
+    if pattern != "@default":
+        return pattern
+    hook = structure.metrics
+    if hook is not None:
+        from flexrobot.runner.extensions import current
+
+        resolve = current().metrics_resolver
+        try:
+            curated = getattr(resolve(hook.module, hook.function), "plot", None) if resolve else None
+        except (ImportError, AttributeError, LookupError):
+            curated = None
+        allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()]
+        kept = [q for q in (curated or "").split(",")
+                if q.strip() and any(fnmatch.fnmatchcase(n, q.strip()) for n in allv)]
+        if kept:  # a replaced component may lack some: the curated list is a default, not a demand
+            return ",".join(kept)
+    names = [f"{c}.{v}" for c, v in select(structure, None)][:8]
+    return ",".join(names) or "*"
+
+
+def check_patterns(structure: SystemStructure, patterns: str, flag: str) -> None:
+    """Raise :class:`~flexrobot.errors.UsageError` naming every pattern that matches no variable."""
+    from flexrobot.errors import UsageError
+
+    allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()
+            if v.type in ("Real", "Integer", "Enumeration", "Boolean")]
+    bad = [p for p in patterns.split(",") if p.strip() and not any(fnmatch.fnmatchcase(n, p.strip()) for n in allv)]
+    if bad:
+        import difflib
+
+        hints = []
+        for b in bad:
+            near = difflib.get_close_matches(b, allv, n=1)
+            hints.append(f"{b!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        raise UsageError(f"{flag}: {', '.join(hints)} matches no variable of {structure.name} "
+                         f"(patterns are fnmatch over instance.variable, e.g. plant.*)")
 
 
 def call_metrics(result: Result) -> dict:
@@ -246,23 +309,72 @@ def call_metrics(result: Result) -> dict:
 
 
 class Progress:
-    """tqdm bar on stderr; silent when quiet, when stderr is no terminal, or for short runs."""
+    """A progress bar on stderr showing the simulated time, redrawn by wall time.
 
-    def __init__(self, total: int, quiet: bool = False, desc: str = ""):
+    Silent when ``quiet``, when stderr is no terminal, or for runs shorter than ``delay``.
+    The master calls it with the tick count every few steps (:func:`progress_chunk`); tqdm
+    redraws at most every ``interval`` seconds, so the cost is a counter update per call.
+
+    Parameters
+    ----------
+    total : int
+        Number of base steps.
+    quiet : bool
+        No bar.
+    desc : str
+        Label (the scene).
+    step : float, optional
+        Base step, s: the bar then counts simulated seconds ("t = 1.2/4 s") instead of steps.
+    start : float
+        Start time, s.
+    interval : float
+        Redraw period, s of wall time.
+    delay : float
+        Show the bar only after this many seconds of wall time.
+    file : file object, optional
+        Where to draw (default ``sys.stderr``; must be a terminal unless ``force``).
+    force : bool
+        Draw even when ``file`` is no terminal (tests).
+    """
+
+    def __init__(self, total: int, quiet: bool = False, desc: str = "", *, step: float | None = None,
+                 start: float = 0.0, interval: float = 0.2, delay: float = 1.0, file=None, force: bool = False):
         self.bar = None
-        self.last = 0
-        if quiet or not getattr(sys.stderr, "isatty", lambda: False)():
+        self.last = 0.0
+        self.step, self.start = step, start
+        file = sys.stderr if file is None else file
+        if quiet or not (force or getattr(file, "isatty", lambda: False)()):
             return
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, file=sys.stderr, delay=1.0, unit="step", desc=desc,
-                        leave=False, mininterval=0.25)
+        if step is None:
+            self.bar = tqdm(total=total, file=file, delay=delay, unit="step", desc=desc, leave=False,
+                            mininterval=interval, miniters=1)
+        else:
+            self.last = start
+            self.bar = tqdm(total=round(start + total * step, 12), initial=start, file=file, delay=delay,
+                            desc=desc, leave=False,
+                            mininterval=interval, miniters=1,
+                            bar_format="{desc}: t = {n:.3g}/{total:.3g} s simulated |{bar}| "
+                                       "{elapsed} elapsed, {remaining} left")
 
     def __call__(self, k: int) -> None:
         if self.bar is not None:
-            self.bar.update(k - self.last)
-            self.last = k
+            x = self.start + k * self.step if self.step is not None else k
+            self.bar.update(x - self.last)
+            self.last = x
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def progress_chunk(n_steps: int) -> int:
+    """Steps between progress calls: about 500 calls per run, at most every 2000 steps.
+
+    Examples
+    --------
+    >>> progress_chunk(400), progress_chunk(10), progress_chunk(10**7)
+    (1, 1, 2000)
+    """
+    return max(1, min(2000, n_steps // 500))

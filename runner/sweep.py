@@ -3,7 +3,7 @@
 ::
 
     flexrobot sweep SCENE --grid comp.var=v1,v2,... [--grid ...] [--set comp.var=v ...]
-                    [--metric NAME ...] [--workers N] [--scheduler ADDRESS] [--out DIR]
+                    [--stop S] [--step S] [--metric NAME ...] [--workers N] [--scheduler ADDRESS] [--out DIR]
                     [--retry-failed] [--json] [--quiet]
     flexrobot sweep --study NAME [--workers N] [--scheduler ADDRESS] [--out DIR] [--json]
 
@@ -377,11 +377,9 @@ def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence
             continue
         w.writerow([*p.values(), r["status"], r["error"], _fmt(t_fail(r)), _fmt(r["wall_s"]),
                     *(_fmt(r["metrics"].get(n)) for n in names)])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".csv.tmp")
-    tmp.write_text(buf.getvalue(), encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    from flexrobot.runner.outcome import write_text
+
+    return write_text(path, buf.getvalue())
 
 
 # --------------------------------------------------------------------------- engines
@@ -443,9 +441,16 @@ class SweepResult:
     png: list[Path]
     records: list[dict]
 
+    @property
+    def failed_total(self) -> int:
+        """Failed points in the table (this run's and those kept from the journal)."""
+        return sum(r["status"] != "ok" for r in self.records)
+
     def summary(self) -> dict:
-        return {"scene": self.scene, "out": str(self.out), "points": self.total, "ran": self.ran,
-                "skipped": self.skipped, "failed": self.failed, "csv": str(self.csv),
+        """The ``--json`` object: ``status`` is ``ok``, or ``failed`` when any point of the table
+        failed, in this run or a resumed one (exit 1)."""
+        return {"status": "ok" if self.failed_total == 0 else "failed", "scene": self.scene, "out": str(self.out), "points": self.total, "ran": self.ran,
+                "skipped": self.skipped, "failed": self.failed, "failed_total": self.failed_total, "csv": str(self.csv),
                 "png": [str(p) for p in self.png]}
 
 
@@ -475,7 +480,15 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
     metrics = tuple(metrics)
     validate(scene, grid, fixed, expand)
     out_dir = Path(out) if out is not None else _default_out(scene, study)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from flexrobot.runner.outcome import FolderLock
+
+    with FolderLock(out_dir):  # a second sweep into this folder fails at once, naming the first
+        return _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed,
+                             quiet, expand, study, plot, on_record)
+
+
+def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed, quiet, expand,
+                  study, plot, on_record) -> SweepResult:
     ctx = context_id(scene, fixed, study, metrics)
     journal = out_dir / JOURNAL
     done = read_journal(journal, ctx)
@@ -633,7 +646,20 @@ def _study(name: str):
     return studies[name]
 
 
+def _time_settings(ns) -> list[str]:
+    """``--stop``/``--step`` as fixed ``@stop``/``@step`` settings (as in ``flexrobot run``)."""
+    out = []
+    for flag, key in (("stop", "@stop"), ("step", "@step")):
+        v = getattr(ns, flag, None)
+        if v is not None:
+            if any(g.partition("=")[0].strip() == key for g in ns.grid or []):
+                raise GridError("sweep", [f"--{flag} {v!r}: {key} is also swept by --grid"])
+            out.append(f"{key}={v!r}")
+    return out
+
+
 def cmd_sweep(ns) -> int:
+    ns.set = [*_time_settings(ns), *(ns.set or [])]
     study = None
     if ns.study:
         study = _study(ns.study)
@@ -655,11 +681,26 @@ def cmd_sweep(ns) -> int:
                 out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
                 study=ns.study)
     if ns.json:
-        print(json.dumps(res.summary(), indent=2))
+        from flexrobot.runner.outcome import dumps
+
+        print(dumps(res.summary()))
     elif not ns.quiet:
         print(f"{res.total} points ({res.skipped} already done, {res.ran} run, {res.failed} failed) -> "
               f"{res.csv}" + (f", {', '.join(str(p) for p in res.png)}" if res.png else ""))
-    return 0 if res.failed == 0 else 1
+    if res.failed_total:
+        print(f"flexrobot: {res.failed_total} of {res.total} point(s) failed (status, error and t_fail_s "
+              f"in {res.csv})", file=sys.stderr)
+    return 0 if res.failed_total == 0 else 1
+
+
+def _positive_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{s!r} must be positive and finite")
+    return v
 
 
 def _positive_int(s: str) -> int:
@@ -682,6 +723,10 @@ def register(subparsers) -> None:
     p.add_argument("--grid", action="append", metavar="KEY=v1,v2,...",
                    help="swept key: comp.var, @step, @stop, @algorithm or comp.@period (repeatable)")
     p.add_argument("--set", action="append", metavar="KEY=value", help="fixed override (repeatable)")
+    p.add_argument("--stop", type=_positive_float, metavar="S",
+                   help="stop time [s] of every point (default: the scene's; same as --set @stop=S)")
+    p.add_argument("--step", type=_positive_float, metavar="S",
+                   help="base step [s] of every point (default: the scene's; same as --set @step=S)")
     p.add_argument("--metric", action="append", metavar="NAME",
                    help="metric of the scene's metrics hook to keep (repeatable; default all)")
     p.add_argument("--workers", type=_positive_int, metavar="N", help="local processes (default: CPU count)")

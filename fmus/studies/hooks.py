@@ -50,8 +50,15 @@ def _sweeps():
     return sweeps
 
 
+def _runner_sweep_metrics():
+    from flexrobot.runner import sweep_metrics
+
+    return sweep_metrics
+
+
 #: current hook modules of the project -> loader
 MODULES: dict[str, Callable] = {
+    "flexrobot.runner.sweep_metrics": _runner_sweep_metrics,
     "flexrobot.studies.maneuver.metrics": _maneuver,
     "flexrobot.studies.docking.metrics": _docking,
     "flexrobot.studies.docking3d.metrics": _docking3d,

@@ -4,7 +4,8 @@ The plant adapter is instantiated directly (no FMU build); ``do_step`` returning
 pythonfmu reports to a host as fmi2Discard.
 
 Cheap versions run by default; the full-length ones (minutes) are marked ``slow`` and run
-only with ``FLEXROBOT_SLOW=1 python3 -m pytest -m slow tests/unit/test_hardcases.py``.
+only with ``FLEXROBOT_SLOW=1 python3 -m pytest -m slow tests/adapters/test_hardcases.py``. The
+near-singular path in the core laws: tests/unit/test_singular_path.py.
 """
 
 from __future__ import annotations
@@ -144,35 +145,6 @@ def _model():
 
 #: first sample of the path at which cond(J_M) >= 100 (86.4 at 1.21 s, 115 at 1.22 s)
 T_SINGULAR = 1.22
-
-
-def test_near_singular_path_raises_a_timed_error_not_huge_torques():
-    from flexrobot.controllers.maneuver.plan import nominal_state, zero_order_forces
-    from flexrobot.errors import SingularConfiguration
-
-    model, man = _model(), _near_singular_path()
-    peak = 0.0
-    with pytest.raises(SingularConfiguration) as ei:
-        for k in range(251):
-            q, qd, qdd = nominal_state(model, man, k * T)
-            peak = max(peak, np.max(np.abs(zero_order_forces(model, q, qd, qdd)[0])))
-    assert ei.value.t == pytest.approx(T_SINGULAR, abs=1e-12)
-    msg = str(ei.value)
-    assert msg.startswith("t = 1.22 s:") and "J_M" in msg and "condition number" in msg and "aligned" in msg
-    assert peak < 10.0  # what was commanded before the error: paper-1-sized (its path peaks at 31 N m)
-    # what the guard prevents: with the limit lifted the samples through t_f/2 need 5.4e3 N m
-    from dataclasses import replace
-    loose = replace(man, max_jm_condition=1e6)
-    q, qd, qdd = nominal_state(model, loose, 1.25)
-    assert np.max(np.abs(zero_order_forces(model, q, qd, qdd)[0])) > 1e3
-
-
-def test_near_singular_path_lqr_design_fails_with_the_time():
-    from flexrobot.controllers.maneuver.lqr_design import design
-    from flexrobot.errors import SingularConfiguration
-
-    with pytest.raises(SingularConfiguration, match=r"^t = 1\.22 s: J_M"):
-        design(_model(), _near_singular_path(), T)
 
 
 def test_near_singular_path_generator_adapter_discards_with_time_and_cause():

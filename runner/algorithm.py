@@ -83,12 +83,16 @@ import numpy as np
 
 from flexrobot.errors import StepFailed
 from flexrobot.runner.execution import Execution, Instance, status_name
-from flexrobot.runner.structure import SystemStructure
+from flexrobot.runner.structure import Connection, SystemStructure
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _C = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Enumeration": ctypes.c_int,
       "Boolean": ctypes.c_int}
 _KIND = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Boolean": "Boolean"}
+#: the FMI value kinds moved by the runner, with their setter and getter
+_KINDS = (("Real", "fmi2SetReal", "fmi2GetReal"),
+          ("Integer", "fmi2SetInteger", "fmi2GetInteger"),
+          ("Boolean", "fmi2SetBoolean", "fmi2GetBoolean"))
 
 
 @dataclass
@@ -111,8 +115,137 @@ class _Port:
         self.buf = buf if buf is not None else (ct * self.n)()
 
 
-def _plan(structure: SystemStructure, ex: Execution, record: Sequence[tuple[str, str]]):
-    """Build buses, ports and connection lists."""
+@dataclass(frozen=True, slots=True)
+class Transfer:
+    """One connection as a buffer copy: ``target[target_index] := factor * source[source_index] + offset``.
+
+    Attributes
+    ----------
+    connection : Connection
+        The scene's connection.
+    target : ctypes array
+        The input buffer of the end component (its values are set before its next step).
+    target_index : int
+        Index of the end variable in ``target``.
+    source : ctypes array
+        The output bus of the start component's kind.
+    source_index : int
+        Index of the start variable in ``source``.
+    factor, offset : float
+        The connection's linear transformation.
+    period : int
+        Jacobi transfers it when ``(k + 1) % period == 0``: ``lcm(d_start, d_end)`` of the
+        decimation factors, with ``d_start = 1`` for a component publishing at step start.
+    kind : {"Real", "Integer", "Boolean"}
+        The value kind.
+    identity : bool
+        ``factor == 1 and offset == 0`` (a plain copy).
+    """
+
+    connection: Connection
+    target: object
+    target_index: int
+    source: object
+    source_index: int
+    factor: float
+    offset: float
+    period: int
+    kind: str
+    identity: bool
+
+
+def _move(transfers: Sequence[Transfer]) -> None:
+    """Copy the values along ``transfers`` (a plain copy when the transformation is the identity)."""
+    for tr in transfers:
+        sv = tr.source[tr.source_index]
+        tr.target[tr.target_index] = sv if tr.identity else sv * tr.factor + tr.offset
+
+
+@dataclass(frozen=True)
+class Wiring:
+    """Where every value lives: output buses, per-component ports and the connections as copies.
+
+    Attributes
+    ----------
+    outputs : dict
+        ``{component: {kind: [variable, ...]}}``: the outputs read after a step (connected or
+        recorded).
+    buses : dict
+        ``{kind: ctypes array}``: one contiguous bus per kind holding every component's outputs.
+    views : dict
+        ``{kind: numpy view}`` of each bus (the recorded row).
+    out_ports, in_ports : dict
+        ``{(component, kind): _Port}``: value references and buffers (an output port's buffer is
+        its slice of the bus).
+    index : dict
+        ``{(component, variable): (kind, bus index)}``.
+    transfers : list of Transfer
+        The non-String connections, in SSD order.
+    string_connections : list of Connection
+        String connections (moved through fmpy, one by one).
+    """
+
+    outputs: dict
+    buses: dict
+    views: dict
+    out_ports: dict
+    in_ports: dict
+    index: dict
+    transfers: list
+    string_connections: list
+
+
+@dataclass(frozen=True, slots=True)
+class PortCalls:
+    """One value kind of one component: the bound FMI setter and getter with their arguments."""
+
+    set_fn: Callable
+    in_vr: object
+    n_in: int
+    in_buf: object
+    get_fn: Callable
+    out_vr: object
+    n_out: int
+    out_buf: object
+
+
+@dataclass(frozen=True, slots=True)
+class StepEntry:
+    """One component in the stepping order, ready for the tick loop.
+
+    Attributes
+    ----------
+    inst : Instance
+        The FMU instance.
+    handle : ctypes pointer
+        Its ``fmi2Component``.
+    decimation : int
+        It steps at the ticks ``k % decimation == 0``.
+    step_size : float
+        ``decimation * base_step`` (s), the ``do_step`` communication step.
+    do_step : callable
+        The bound ``fmi2DoStep``.
+    ports : tuple of PortCalls
+        Its value kinds with inputs or outputs.
+    transfers : tuple of Transfer
+        The connections it is the source of (moved at once under Gauss--Seidel).
+    publish_now : bool
+        It publishes right after its step (undecimated, or ``publish="start"``); otherwise when
+        its step ends, after the macro step ending at ``t_{k + decimation}``.
+    """
+
+    inst: Instance
+    handle: object
+    decimation: int
+    step_size: float
+    do_step: Callable
+    ports: tuple
+    transfers: tuple
+    publish_now: bool
+
+
+def _wire(structure: SystemStructure, record: Sequence[tuple[str, str]]) -> Wiring:
+    """Build buses, ports and connection copies."""
     comps = {c.name: c for c in structure.components}
     # outputs to read per component and kind: connected outputs + recorded variables
     outs: dict[str, dict[str, list[str]]] = {n: {"Real": [], "Integer": [], "Boolean": []} for n in comps}
@@ -156,7 +289,6 @@ def _plan(structure: SystemStructure, ex: Execution, record: Sequence[tuple[str,
             for i, v in enumerate(names):
                 index[(n, v)] = (kind, off + i)
             in_ports[(n, kind)] = _Port(kind, [comp.fmu.variables[v].vr for v in ins[n][kind]])
-    # connections: (target buffer, target index, source bus, source index, factor, offset, L)
     transfers = []
     for con in structure.connections:
         if con in string_conns:
@@ -165,10 +297,30 @@ def _plan(structure: SystemStructure, ex: Execution, record: Sequence[tuple[str,
         tj = ins[con.end][kind].index(con.end_var)
         # a component publishing at step start transfers like an undecimated one
         ds = 1 if comps[con.start].publish == "start" else comps[con.start].decimation
-        d = math.lcm(ds, comps[con.end].decimation)
-        transfers.append((con, in_ports[(con.end, kind)].buf, tj, buses[kind], si, con.factor,
-                          con.offset, d, kind))
-    return outs, buses, views, out_ports, in_ports, index, transfers, string_conns
+        period = math.lcm(ds, comps[con.end].decimation)
+        transfers.append(Transfer(con, in_ports[(con.end, kind)].buf, tj, buses[kind], si, con.factor,
+                                  con.offset, period, kind, con.factor == 1.0 and con.offset == 0.0))
+    return Wiring(outs, buses, views, out_ports, in_ports, index, transfers, string_conns)
+
+
+def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring) -> list[StepEntry]:
+    """The components in stepping order, with their bound FMI calls and outgoing transfers."""
+    h = structure.base_step
+    by_source: dict[str, list[Transfer]] = {c.name: [] for c in structure.components}
+    for tr in wiring.transfers:
+        by_source[tr.connection.start].append(tr)
+    plan = []
+    for name in structure.order:
+        inst = ex.instances[name]
+        d = inst.component.decimation
+        ports = []
+        for kind, sname, gname in _KINDS:
+            ip, op = wiring.in_ports[(name, kind)], wiring.out_ports[(name, kind)]
+            if ip.n or op.n:
+                ports.append(PortCalls(inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
+        plan.append(StepEntry(inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
+                              tuple(by_source[name]), d == 1 or inst.component.publish == "start"))
+    return plan
 
 
 def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gauss-seidel",
@@ -202,36 +354,25 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     """
     if algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, not {algorithm!r}")
-    outs, buses, views, out_ports, in_ports, index, transfers, string_conns = _plan(structure, ex, record)
+    wiring = _wire(structure, record)
+    views, out_ports, in_ports = wiring.views, wiring.out_ports, wiring.in_ports
+    string_conns = wiring.string_connections
     h, t0, n = structure.base_step, structure.start_time, structure.n_steps
     insts = ex.instances
 
-    by_source: dict[str, list] = {c.name: [] for c in structure.components}
-    for tr in transfers:
-        by_source[tr[0].start].append(tr)
-
-    def compact(trs):
-        return [(tb, tj, sb, si, f, o, f == 1.0 and o == 0.0) for (_c, tb, tj, sb, si, f, o, _d, _k) in trs]
-
     def get_outputs(inst: Instance, t: float):
-        for kind, fname in (("Real", "fmi2GetReal"), ("Integer", "fmi2GetInteger"),
-                            ("Boolean", "fmi2GetBoolean")):
+        for kind, _sname, fname in _KINDS:
             p = out_ports[(inst.name, kind)]
             if p.n:
                 inst.check(inst.fn[fname](inst.handle, p.vr, p.n, p.buf), fname, t)
 
     def set_inputs(inst: Instance, t: float):
-        for kind, fname in (("Real", "fmi2SetReal"), ("Integer", "fmi2SetInteger"),
-                            ("Boolean", "fmi2SetBoolean")):
+        for kind, fname, _gname in _KINDS:
             p = in_ports[(inst.name, kind)]
             if p.n:
                 inst.check(inst.fn[fname](inst.handle, p.vr, p.n, p.buf), fname, t)
 
-    def transfer_all():
-        for (_c, tb, tj, sb, si, f, o, _d, _k) in transfers:
-            tb[tj] = sb[si] * f + o if (f != 1.0 or o != 0.0) else sb[si]
-
-    def strings(t: float, only_due=None):
+    def strings(t: float):
         for con in string_conns:
             src, dst = insts[con.start], insts[con.end]
             vs = src.component.fmu.variables[con.start_var].vr
@@ -244,7 +385,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     def init_pass():
         for inst in insts.values():
             get_outputs(inst, t0)
-        transfer_all()
+        _move(wiring.transfers)
         strings(t0)
         for inst in insts.values():
             set_inputs(inst, t0)
@@ -252,7 +393,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     ex.initialize(connections_pass=init_pass)
     for inst in insts.values():
         get_outputs(inst, t0)
-    transfer_all()
+    _move(wiring.transfers)
     strings(t0)
 
     # recording buffers: one row per tick
@@ -261,25 +402,12 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     for k in rec_kinds:
         rec[k][0] = views[k]
 
-    # the per-step plan, in stepping order
-    plan = []
-    for name in structure.order:
-        inst = insts[name]
-        d = inst.component.decimation
-        ports = []
-        for kind, sname, gname in (("Real", "fmi2SetReal", "fmi2GetReal"),
-                                   ("Integer", "fmi2SetInteger", "fmi2GetInteger"),
-                                   ("Boolean", "fmi2SetBoolean", "fmi2GetBoolean")):
-            ip, op = in_ports[(name, kind)], out_ports[(name, kind)]
-            if ip.n or op.n:
-                ports.append((inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
-        plan.append((inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
-                     compact(by_source[name]), d == 1 or inst.component.publish == "start"))
+    plan = _step_plan(structure, ex, wiring)
     gauss_seidel = algorithm == "gauss-seidel"
-    groups: dict[int, list] = {}
-    for tr in transfers:
-        groups.setdefault(tr[7], []).append(tr)
-    jacobi_groups = [(d, compact(trs)) for d, trs in sorted(groups.items())]
+    groups: dict[int, list[Transfer]] = {}
+    for tr in wiring.transfers:
+        groups.setdefault(tr.period, []).append(tr)
+    jacobi_groups = sorted(groups.items())
     real_view = views["Real"] if "Real" in rec else None
     rec_real = rec.get("Real")
     other = [(rec[k], views[k]) for k in rec_kinds if k != "Real"]
@@ -288,50 +416,49 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     def fail(inst, what, code, t):
         raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
 
-    deferred = [entry[:7] for entry in plan if not entry[7]]  # publish when their step ends
+    deferred = [entry for entry in plan if not entry.publish_now]  # publish when their step ends
 
-    def publish(inst, c, ports, outs_, t):
-        for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
-            if no:
-                st = getf(c, ovr, no, obuf)
+    def publish(entry: StepEntry, t: float):
+        """Read a component's outputs into the bus; under Gauss--Seidel, move them at once."""
+        c = entry.handle
+        for p in entry.ports:
+            if p.n_out:
+                st = p.get_fn(c, p.out_vr, p.n_out, p.out_buf)
                 if st > 1:
-                    fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
+                    fail(entry.inst, "fmi2GetReal/Integer/Boolean", st, t)
         if gauss_seidel:
-            for tb, tj, sb, si, f, o, ident in outs_:
-                tb[tj] = sb[si] if ident else sb[si] * f + o
+            _move(entry.transfers)
+
+    def step(entry: StepEntry, t: float):
+        """Set a component's inputs and step it from ``t`` over its communication step."""
+        c = entry.handle
+        for p in entry.ports:
+            if p.n_in:
+                st = p.set_fn(c, p.in_vr, p.n_in, p.in_buf)
+                if st > 1:
+                    fail(entry.inst, "fmi2SetReal/Integer/Boolean", st, t)
+        st = entry.do_step(c, t, entry.step_size, 1)
+        if st > 1:
+            fail(entry.inst, "fmi2DoStep", st, t)
 
     def run(k0: int, k1: int):
         for k in range(k0, k1):
             t = t0 + k * h
-            for inst, c, d, hc, dostep, ports, outs_, now in plan:
+            for entry in plan:
+                d = entry.decimation
                 if d != 1 and k % d:
                     continue
-                for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
-                    if ni:
-                        st = setf(c, ivr, ni, ibuf)
-                        if st > 1:
-                            fail(inst, "fmi2SetReal/Integer/Boolean", st, t)
-                st = dostep(c, t, hc, 1)
-                if st > 1:
-                    fail(inst, "fmi2DoStep", st, t)
-                if now:  # publish now (undecimated, or publish="start"); others when their step ends
-                    for setf, ivr, ni, ibuf, getf, ovr, no, obuf in ports:
-                        if no:
-                            st = getf(c, ovr, no, obuf)
-                            if st > 1:
-                                fail(inst, "fmi2GetReal/Integer/Boolean", st, t)
-                    if gauss_seidel:
-                        for tb, tj, sb, si, f, o, ident in outs_:
-                            tb[tj] = sb[si] if ident else sb[si] * f + o
+                step(entry, t)
+                if entry.publish_now:  # undecimated, or publish="start"; the others when their step ends
+                    publish(entry, t)
             kk = k + 1
-            for inst, c, d, hc, dostep, ports, outs_ in deferred:
-                if kk % d == 0:
-                    publish(inst, c, ports, outs_, t)
+            for entry in deferred:
+                if kk % entry.decimation == 0:
+                    publish(entry, t)
             if not gauss_seidel:
                 for d, trs in jacobi_groups:
                     if d == 1 or kk % d == 0:
-                        for tb, tj, sb, si, f, o, ident in trs:
-                            tb[tj] = sb[si] if ident else sb[si] * f + o
+                        _move(trs)
             if has_strings:
                 strings(t)
             if rec_real is not None:
@@ -350,7 +477,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     time = t0 + np.arange(n + 1) * h
     names, columns = [], []
     for comp, var in record:
-        kind, i = index[(comp, var)]
+        kind, i = wiring.index[(comp, var)]
         names.append(f"{comp}.{var}")
         columns.append(rec[kind][:, i])
     return RawSeries(time, names, columns, n)

@@ -38,7 +38,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 from lxml import etree
 
@@ -359,14 +359,679 @@ def parameter_sets(ref: SceneRef) -> list[str]:
     return sorted(f.stem for f in Path(ref.root).glob("*.ssv"))
 
 
-# --------------------------------------------------------------------------- loading
+# --------------------------------------------------------------------------- loading, phase 1: parse
+@dataclass(frozen=True)
+class ParsedConnector:
+    """A connector as declared in the SSD: ``name``, ``kind`` and the ``ssc:`` type element's
+    name (None if the connector declares none)."""
+
+    name: str
+    kind: str
+    type: str | None
+
+
+@dataclass(frozen=True)
+class ParameterValue:
+    """One textual parameter value, addressed to ``component.variable``, with its origin
+    (``SSD ParameterBinding ...``, ``parameter set 'X'``, ``--set``) and declared type (None
+    if untyped)."""
+
+    component: str
+    variable: str
+    value: object
+    type: str | None
+    origin: str
+
+
+@dataclass(frozen=True)
+class ParsedComponent:
+    """A component as written in the SSD, before its FMU is read.
+
+    Attributes
+    ----------
+    name, source : str
+        Instance name and ``source`` attribute.
+    connectors : tuple of ParsedConnector
+        In SSD order.
+    bindings : tuple of ParameterValue
+        Its ParameterBindings (names after the binding's ``prefix``).
+    step_size_hint : float or None
+        ``osp:StepSizeHint value`` (s).
+    decimation : str or None
+        ``flexrobot:Decimation factor`` as written.
+    publish : tuple of str
+        Every ``flexrobot:Decimation publish`` value as written.
+    """
+
+    name: str
+    source: str
+    connectors: tuple[ParsedConnector, ...]
+    bindings: tuple[ParameterValue, ...]
+    step_size_hint: float | None
+    decimation: str | None
+    publish: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ParsedConnection:
+    """A connection as written: ends (None for the system boundary) and the optional
+    ``ssc:LinearTransformation`` as ``(factor, offset)``."""
+
+    start: str | None
+    start_connector: str | None
+    end: str | None
+    end_connector: str | None
+    transformation: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
+class ParsedScene:
+    """Phase 1's output: everything the SSD says, as plain frozen data; nothing checked against
+    an FMU yet.
+
+    Attributes
+    ----------
+    ref : SceneRef
+        The scene.
+    unsupported : tuple of str
+        Names of the system's elements that are not ``ssd:Component``.
+    components : tuple of ParsedComponent
+        In SSD order.
+    connections : tuple of ParsedConnection
+        In SSD order.
+    bindings : tuple of ParameterValue
+        The system's ParameterBindings (names ``<instance>.<variable>``).
+    start_time : float
+        ``ssd:DefaultExperiment startTime`` (s), 0 if absent.
+    stop_time, base_step : float or None
+        ``stopTime`` and the OSP ``FixedStepAlgorithm baseStepSize`` (s), None if absent.
+    step_order : tuple of str
+        ``flexrobot:StepOrder components``, empty if absent.
+    metrics : tuple of (module, function, record)
+        Every ``flexrobot:Metrics`` annotation (system first, then the root), attributes as
+        written (None if missing); ``record`` already split at commas.
+    description : str
+        The system's, the root's or the scene reference's description, whitespace collapsed.
+    """
+
+    ref: SceneRef
+    unsupported: tuple[str, ...]
+    components: tuple[ParsedComponent, ...]
+    connections: tuple[ParsedConnection, ...]
+    bindings: tuple[ParameterValue, ...]
+    start_time: float
+    stop_time: float | None
+    base_step: float | None
+    step_order: tuple[str, ...]
+    metrics: tuple[tuple[str | None, str | None, tuple[str, ...]], ...]
+    description: str
+
+
+def _binding_values(element, scope: str | None) -> tuple[ParameterValue, ...]:
+    """The ParameterBindings of an fmpy element; ``scope`` is the component (None: the system,
+    whose names are ``<instance>.<variable>``)."""
+    out = []
+    for b in element.parameterBindings:
+        prefix = b.prefix or ""
+        for pset in b.parameterValues:
+            where = f"SSD ParameterBinding {b.source or 'inline'} ({pset.name})"
+            for p in pset.parameters:
+                name = prefix + p.name
+                if scope is None:
+                    comp, _, var = name.partition(".")
+                else:
+                    comp, var = scope, name
+                out.append(ParameterValue(comp, var, p.value, p.type, where))
+    return tuple(out)
+
+
+def parse_scene(ref: SceneRef) -> ParsedScene:
+    """Phase 1: read a scene's SSD (schema-validated by fmpy) into :class:`ParsedScene`.
+
+    Parameters
+    ----------
+    ref : SceneRef
+        The scene (see :func:`flexrobot.runner.scenes.resolve_scene`).
+
+    Returns
+    -------
+    ParsedScene
+
+    Raises
+    ------
+    InvalidSystemStructure
+        Malformed XML, schema violation or a missing referenced ``.ssv`` (from :func:`parse_ssd`).
+    """
+    from fmpy.ssp.ssd import Component as SsdComponent
+
+    ssd, root = parse_ssd(ref)
+    system = ssd.system
+    sys_el = root.find("ssd:System", NS)
+    comp_els = {c.get("name"): c for c in sys_el.findall("ssd:Elements/ssd:Component", NS)}
+
+    unsupported, components = [], []
+    for el in system.elements:
+        if not isinstance(el, SsdComponent):
+            unsupported.append(el.name)
+            continue
+        cel = comp_els.get(el.name)
+        conn_els = {e.get("name"): e for e in cel.findall("ssd:Connectors/ssd:Connector", NS)} \
+            if cel is not None else {}
+        connectors = tuple(ParsedConnector(con.name, con.kind,
+                                           _connector_type(conn_els[con.name]) if con.name in conn_els else None)
+                           for con in el.connectors)
+        hint = None
+        for a in _annotation_children(cel, OSP_ANNOTATION):
+            if _local(a) == "StepSizeHint":
+                hint = float(a.get("value"))
+        factor, publish = None, []
+        for a in _annotation_children(cel, FLEXROBOT_ANNOTATION):
+            if _local(a) == "Decimation":
+                factor = a.get("factor")
+                if a.get("publish") is not None:
+                    publish.append(a.get("publish"))
+        components.append(ParsedComponent(el.name, el.source, connectors, _binding_values(el, el.name),
+                                          hint, factor, tuple(publish)))
+
+    connections = []
+    for cel in sys_el.findall("ssd:Connections/ssd:Connection", NS):
+        lt = cel.find("ssc:LinearTransformation", NS)
+        transformation = None if lt is None else (float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0)))
+        connections.append(ParsedConnection(cel.get("startElement"), cel.get("startConnector"),
+                                            cel.get("endElement"), cel.get("endConnector"), transformation))
+
+    de = root.find("ssd:DefaultExperiment", NS)
+    start_time = float(de.get("startTime", 0.0)) if de is not None else 0.0
+    stop_time = float(de.get("stopTime")) if de is not None and de.get("stopTime") else None
+    base = None
+    for a in _annotation_children(de, OSP_ANNOTATION):
+        if _local(a) == "Algorithm":
+            for alg in a:
+                if isinstance(alg.tag, str) and _local(alg) == "FixedStepAlgorithm":
+                    base = float(alg.get("baseStepSize"))
+
+    step_order: tuple[str, ...] = ()
+    for a in _annotation_children(sys_el, FLEXROBOT_ANNOTATION):
+        if _local(a) == "StepOrder":
+            step_order = tuple(s.strip() for s in (a.get("components") or "").split(",") if s.strip())
+
+    metrics = []
+    for el in (sys_el, root):
+        for a in _annotation_children(el, FLEXROBOT_ANNOTATION):
+            if _local(a) == "Metrics":
+                rec = tuple(s.strip() for s in (a.get("record") or "").split(",") if s.strip())
+                metrics.append((a.get("module"), a.get("function"), rec))
+
+    desc = (sys_el.get("description") or root.get("description") or ref.description or "").strip()
+    return ParsedScene(ref, tuple(unsupported), tuple(components), tuple(connections),
+                       _binding_values(system, None), start_time, stop_time, base, step_order,
+                       tuple(metrics), " ".join(desc.split()))
+
+
+# --------------------------------------------------------------------------- phase 2: validate
+@dataclass(frozen=True)
+class ValidatedScene:
+    """Phase 2's output: the parsed scene checked against its FMUs, with the timing decided.
+
+    Attributes
+    ----------
+    fmus : Mapping[str, FmuInfo]
+        Component name -> its FMU (components whose FMU could not be read are absent).
+    declared : Mapping[str, Mapping[str, str]]
+        Component -> {connector: kind}.
+    connections : tuple of Connection
+        Component-to-component connections whose ends exist.
+    start_time : float
+    stop_time, base_step : float or None
+        (s); None when missing or invalid (a problem is then reported).
+    decimation : Mapping[str, int]
+        Component -> decimation factor.
+    publish : Mapping[str, str]
+        Component -> ``"end"`` or ``"start"``.
+    order : tuple of str
+        The Gauss--Seidel stepping order (named components first, the others in SSD order).
+    metrics : MetricsHook or None
+    problems : tuple of str
+        Every problem found (empty: valid).
+    """
+
+    fmus: Mapping[str, FmuInfo]
+    declared: Mapping[str, Mapping[str, str]]
+    connections: tuple[Connection, ...]
+    start_time: float
+    stop_time: float | None
+    base_step: float | None
+    decimation: Mapping[str, int]
+    publish: Mapping[str, str]
+    order: tuple[str, ...]
+    metrics: MetricsHook | None
+    problems: tuple[str, ...]
+
+
+def _check_elements(scene: ParsedScene, replace: Mapping, problems: list[str]) -> None:
+    """Only components, unique names, ``--replace`` naming existing components."""
+    for name in scene.unsupported:
+        problems.append(f"element {name!r}: only ssd:Component elements are supported "
+                        f"(no nested systems or signal dictionaries)")
+    names = [c.name for c in scene.components]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        problems.append(f"duplicate component names: {dup}")
+    for unknown in sorted(set(replace) - set(names)):
+        problems.append(f"--replace {unknown}=...: no component {unknown!r} (have {names})")
+
+
+def _check_experiment(scene: ParsedScene, stop: float | None, step: float | None,
+                      problems: list[str]) -> tuple[float | None, float | None]:
+    """The stop time and base step (overrides first), checked: ``(stop_time, base_step)``."""
+    start_time = scene.start_time
+    stop_time = stop if stop is not None else scene.stop_time
+    base_step = step if step is not None else scene.base_step
+    if base_step is None:
+        problems.append("no base step: add the OSP FixedStepAlgorithm baseStepSize annotation under "
+                        "ssd:DefaultExperiment or pass --step")
+    elif not (math.isfinite(base_step) and base_step > 0):
+        problems.append(f"base step {base_step!r} must be positive and finite")
+        base_step = None
+    if stop_time is None:
+        problems.append("no stop time: set ssd:DefaultExperiment stopTime or pass --stop")
+    elif not (math.isfinite(stop_time) and stop_time > start_time):
+        problems.append(f"stop time {stop_time!r} must be finite and after the start time {start_time}")
+        stop_time = None
+    if base_step and stop_time is not None:
+        n = (stop_time - start_time) / base_step
+        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+            problems.append(f"stop time {stop_time} - start {start_time} is not a whole number of "
+                            f"base steps {base_step}")
+    return stop_time, base_step
+
+
+def _resolve_fmus(scene: ParsedScene, replace: Mapping, resolver: Resolver,
+                  problems: list[str]) -> dict[str, FmuInfo]:
+    """Find and read every component's FMU (``--replace`` first, then ``resolver``)."""
+    root = Path(scene.ref.root)
+    fmus: dict[str, FmuInfo] = {}
+    for c in scene.components:
+        if c.name in replace:
+            path = Path(replace[c.name])
+            if not path.is_file():
+                problems.append(f"component {c.name!r}: replacement FMU {str(path)!r} not found")
+                continue
+        else:
+            try:
+                path = resolver(c.source, root)
+            except Exception as exc:  # a failing build must become one problem, not a traceback
+                problems.append(f"component {c.name!r}: cannot build FMU {c.source!r}: {exc}")
+                continue
+            if path is None:
+                problems.append(f"component {c.name!r}: FMU {c.source!r} not found (looked in "
+                                f"{root} and the repository's FMU builder)")
+                continue
+        info = read_fmu(path)
+        if isinstance(info, str):
+            problems.append(f"component {c.name!r}: {info}")
+        else:
+            fmus[c.name] = info
+    return fmus
+
+
+def _check_connectors(scene: ParsedScene, fmus: Mapping[str, FmuInfo],
+                      problems: list[str]) -> dict[str, dict[str, str]]:
+    """Each connector names a variable of its FMU with the declared causality and type;
+    return ``{component: {connector: kind}}``."""
+    declared: dict[str, dict[str, str]] = {}
+    for c in scene.components:
+        declared[c.name] = {}
+        for con in c.connectors:
+            declared[c.name][con.name] = con.kind
+            info = fmus.get(c.name)
+            if info is None:
+                continue
+            var = info.variables.get(con.name)
+            if var is None:
+                problems.append(f"component {c.name!r}: connector {con.name!r} is not a variable of "
+                                f"{info.path.name} (unknown variable)")
+                continue
+            if con.kind in ("input", "output", "parameter", "calculatedParameter") and var.causality != con.kind:
+                problems.append(f"component {c.name!r}: connector {con.name!r} has kind {con.kind!r} "
+                                f"but the variable's causality is {var.causality!r}")
+            if con.type is not None and not _same_type(con.type, var.type):
+                problems.append(f"component {c.name!r}: connector {con.name!r} is declared {con.type} "
+                                f"but the variable is {var.type} (type mismatch)")
+    return declared
+
+
+def _check_connections(scene: ParsedScene, fmus: Mapping[str, FmuInfo],
+                       declared: Mapping[str, Mapping[str, str]], problems: list[str]) -> list[Connection]:
+    """Ends exist, output to input of one type, one source per input, every declared input
+    connected; return the connections whose ends exist."""
+    connections: list[Connection] = []
+    sources_of: dict[tuple[str, str], str] = {}
+    for pc in scene.connections:
+        se, sc, ee, ec = pc.start, pc.start_connector, pc.end, pc.end_connector
+        label = f"connection {se}.{sc} -> {ee}.{ec}"
+        if se is None or ee is None:
+            problems.append(f"{label}: connections to the system boundary are not supported "
+                            f"(connect components only)")
+            continue
+        ok = True
+        for end, cname, conn in (("start", se, sc), ("end", ee, ec)):
+            if cname not in declared:
+                problems.append(f"{label}: {end} element {cname!r} does not exist")
+                ok = False
+            elif conn not in declared[cname]:
+                problems.append(f"{label}: {end} connector {conn!r} is not declared on {cname!r}")
+                ok = False
+        if not ok:
+            continue
+        factor, offset = pc.transformation or (1.0, 0.0)
+        if pc.transformation is not None and not (math.isfinite(factor) and math.isfinite(offset)):
+            problems.append(f"{label}: LinearTransformation factor/offset must be finite")
+        key = (ee, ec)
+        if key in sources_of:
+            problems.append(f"input {ee}.{ec} has two sources: {sources_of[key]} and {se}.{sc}")
+            continue
+        sources_of[key] = f"{se}.{sc}"
+        sv = fmus[se].variables.get(sc) if se in fmus else None
+        ev = fmus[ee].variables.get(ec) if ee in fmus else None
+        vtype = "Real"
+        if sv is not None and ev is not None:
+            vtype = sv.type
+            if sv.causality != "output":
+                problems.append(f"{label}: start {se}.{sc} is not an output (causality {sv.causality})")
+            if ev.causality != "input":
+                problems.append(f"{label}: end {ee}.{ec} is not an input (causality {ev.causality})")
+            if not _same_type(sv.type, ev.type):
+                problems.append(f"{label}: type mismatch, {sv.type} output to {ev.type} input")
+            if pc.transformation is not None and sv.type != "Real":
+                problems.append(f"{label}: LinearTransformation needs Real variables, not {sv.type}")
+        connections.append(Connection(se, sc, ee, ec, vtype, factor, offset))
+    for c in scene.components:
+        for con, kind in declared[c.name].items():
+            if kind == "input" and (c.name, con) not in sources_of:
+                problems.append(f"input connector {c.name}.{con} is not connected (our SSP dialect "
+                                f"requires every declared input to be connected)")
+    return connections
+
+
+def _check_rates(scene: ParsedScene, base_step: float | None,
+                 problems: list[str]) -> tuple[dict[str, int], dict[str, str]]:
+    """Each component's decimation factor (``flexrobot:Decimation`` first, else the
+    ``osp:StepSizeHint`` as a whole multiple of the base step) and publish time."""
+    decim: dict[str, int] = {}
+    publish: dict[str, str] = {}
+    for c in scene.components:
+        pub = "end"
+        for raw in c.publish:
+            if raw in PUBLISH:
+                pub = raw
+            else:
+                problems.append(f"component {c.name!r}: flexrobot:Decimation publish={raw!r} must be "
+                                f"one of {list(PUBLISH)} ('end': outputs published when the step ends, "
+                                f"the default; 'start': right after the step starts)")
+        publish[c.name] = pub
+        d = 1
+        if c.decimation is not None:
+            try:
+                d = int(c.decimation)
+                if d < 1:
+                    raise ValueError
+            except ValueError:
+                problems.append(f"component {c.name!r}: flexrobot:Decimation factor {c.decimation!r} must "
+                                f"be a positive integer")
+                d = 1
+        elif c.step_size_hint is not None and base_step:
+            hint = c.step_size_hint
+            q = hint / base_step
+            if q < 1 - 1e-9 or abs(q - round(q)) > 1e-9 * q:
+                problems.append(f"component {c.name!r}: osp:StepSizeHint {hint} is not an integer "
+                                f"multiple of the base step {base_step}")
+            else:
+                d = int(round(q))
+        decim[c.name] = d
+    return decim, publish
+
+
+def _check_order(scene: ParsedScene, order: Sequence[str] | None, problems: list[str]) -> tuple[str, ...]:
+    """The stepping order: ``order`` (``--order``) or the scene's ``flexrobot:StepOrder``, then
+    the components not named, in SSD order."""
+    declared_order = [c.name for c in scene.components]
+    if order is not None:
+        wanted, origin = [o for o in order if o], "--order"
+    else:
+        wanted, origin = list(scene.step_order), "flexrobot:StepOrder"
+    for w in wanted:
+        if w not in declared_order:
+            problems.append(f"{origin}: no component {w!r} (have {declared_order})")
+    if len(set(wanted)) != len(wanted):
+        problems.append(f"{origin}: a component is named twice: {wanted}")
+    named = [w for w in dict.fromkeys(wanted) if w in declared_order]
+    return tuple(named + [n for n in declared_order if n not in named])
+
+
+def _check_metrics(scene: ParsedScene, problems: list[str]) -> MetricsHook | None:
+    """The scene's metrics hook (the last complete ``flexrobot:Metrics``)."""
+    metrics = None
+    for mod, fun, rec in scene.metrics:
+        if not mod or not fun:
+            problems.append("flexrobot:Metrics needs module= and function= attributes")
+        else:
+            metrics = MetricsHook(mod, fun, rec)
+    return metrics
+
+
+def validate_scene(scene: ParsedScene, *, replace: Mapping[str, str | os.PathLike] | None = None,
+                   resolver: Resolver | None = None, stop: float | None = None,
+                   step: float | None = None, order: Sequence[str] | None = None) -> ValidatedScene:
+    """Phase 2: check a parsed scene against its FMUs and decide its timing; collect every problem.
+
+    Checks, in this order: elements, experiment (stop time, base step), FMUs, connectors,
+    connections, rates (decimation, publish), step order, metrics hook.
+
+    Parameters
+    ----------
+    scene : ParsedScene
+        Phase 1's output.
+    replace : Mapping[str, path], optional
+        ``{"comp": "path/to.fmu"}`` from ``--replace``.
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None``; default :func:`default_resolver`.
+    stop, step : float, optional
+        Override the stop time and the base step (s).
+    order : sequence of str, optional
+        Gauss--Seidel order (overrides the scene's ``flexrobot:StepOrder``).
+
+    Returns
+    -------
+    ValidatedScene
+        With ``problems`` listing every problem found (nothing is raised).
+    """
+    resolver = default_resolver if resolver is None else resolver
+    replace = dict(replace or {})
+    problems: list[str] = []
+    _check_elements(scene, replace, problems)
+    stop_time, base_step = _check_experiment(scene, stop, step, problems)
+    fmus = _resolve_fmus(scene, replace, resolver, problems)
+    declared = _check_connectors(scene, fmus, problems)
+    connections = _check_connections(scene, fmus, declared, problems)
+    decimation, publish = _check_rates(scene, base_step, problems)
+    final_order = _check_order(scene, order, problems)
+    metrics = _check_metrics(scene, problems)
+    return ValidatedScene(MappingProxyType(fmus), MappingProxyType(declared), tuple(connections),
+                          scene.start_time, stop_time, base_step, MappingProxyType(decimation),
+                          MappingProxyType(publish), final_order, metrics, tuple(problems))
+
+
+# --------------------------------------------------------------------------- phase 3: parameters
+@dataclass(frozen=True)
+class ResolvedParameters:
+    """Phase 3's output: each component's typed values and their origins, and the problems.
+
+    Attributes
+    ----------
+    values : Mapping[str, Mapping[str, object]]
+        Component -> {variable: typed value}, the highest-precedence value of each.
+    origins : Mapping[str, Mapping[str, str]]
+        Component -> {variable: where its value came from}.
+    problems : tuple of str
+    """
+
+    values: Mapping[str, Mapping[str, object]]
+    origins: Mapping[str, Mapping[str, str]]
+    problems: tuple[str, ...]
+
+
+def _parameter_set_values(ref: SceneRef, name: str, problems: list[str]) -> list[ParameterValue]:
+    """The values of the named parameter set (``--parameter-set``), names ``<instance>.<variable>``."""
+    path = _find_parameter_set(ref, name)
+    if path is None:
+        avail = parameter_sets(ref)
+        problems.append(f"--parameter-set {name!r}: no such parameter set in {ref.root} "
+                        f"(have {avail})")
+        return []
+    from fmpy.ssp.ssd import read_ssv
+    try:
+        pset = read_ssv(str(path), validate=True)
+    except etree.XMLSyntaxError as exc:
+        problems.append(f"parameter set {path.name}: malformed XML: {exc}")
+        return []
+    except Exception as exc:  # schema violation (bare Exception from fmpy)
+        problems.append(f"parameter set {path.name}: {exc}")
+        return []
+    out = []
+    for p in pset.parameters:
+        comp, _, var = p.name.partition(".")
+        out.append(ParameterValue(comp, var, p.value, p.type, f"parameter set {name!r}"))
+    return out
+
+
+def _override_values(overrides: Mapping[str, str], problems: list[str]) -> list[ParameterValue]:
+    """``--set comp.var=value`` as untyped values."""
+    out = []
+    for key, raw in overrides.items():
+        comp, dot, var = key.partition(".")
+        if not dot or not var:
+            problems.append(f"--set {key}={raw}: expected comp.var=value")
+            continue
+        out.append(ParameterValue(comp, var, raw, None, "--set"))
+    return out
+
+
+def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
+                       parameter_set: str | None = None,
+                       overrides: Mapping[str, str] | None = None) -> ResolvedParameters:
+    """Phase 3: apply the parameter values in rising precedence, typed and checked.
+
+    Precedence (rising): the SSD's system bindings, each component's bindings (in SSD order),
+    the named parameter set, ``--set`` (see the module docstring). Each value must name a
+    settable variable (causality parameter or input, not constant) of a component whose FMU
+    was read, match its type and parse (finite Real, integral Integer, true/false/1/0 Boolean).
+
+    Parameters
+    ----------
+    scene : ParsedScene
+        Phase 1's output.
+    fmus : Mapping[str, FmuInfo]
+        Phase 2's FMUs (values for a component without one are skipped silently: its FMU
+        problem is already reported).
+    parameter_set : str, optional
+        Named parameter set.
+    overrides : Mapping[str, str], optional
+        ``{"comp.var": "value"}`` from ``--set``.
+
+    Returns
+    -------
+    ResolvedParameters
+        With ``problems`` listing every bad value (nothing is raised).
+    """
+    problems: list[str] = []
+    names = [c.name for c in scene.components]
+    values: dict[str, dict[str, object]] = {n: {} for n in names}
+    origins: dict[str, dict[str, str]] = {n: {} for n in names}
+    given = list(scene.bindings)
+    for c in scene.components:
+        given.extend(c.bindings)
+    if parameter_set:
+        given.extend(_parameter_set_values(scene.ref, parameter_set, problems))
+    given.extend(_override_values(dict(overrides or {}), problems))
+    for pv in given:
+        comp, var, raw, origin = pv.component, pv.variable, pv.value, pv.origin
+        if comp not in values:
+            problems.append(f"{origin}: no component {comp!r} (for {comp}.{var} = {raw!r})")
+            continue
+        info = fmus.get(comp)
+        if info is None:
+            continue
+        v = info.variables.get(var)
+        if v is None:
+            near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
+            problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
+                            + (f"; similar: {near}" if near else ""))
+            continue
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            problems.append(f"{origin}: {comp}.{var} cannot be set (causality {v.causality}, "
+                            f"variability {v.variability})")
+            continue
+        if pv.type is not None and not _same_type(pv.type, v.type):
+            problems.append(f"{origin}: {comp}.{var} is {v.type} but the value is given as {pv.type} "
+                            f"(type mismatch)")
+            continue
+        try:
+            values[comp][var] = _parse_value(raw, v.type)
+        except (TypeError, ValueError) as exc:
+            problems.append(f"{origin}: {comp}.{var} = {raw!r}: {exc}")
+            continue
+        origins[comp][var] = origin
+    return ResolvedParameters(MappingProxyType(values), MappingProxyType(origins), tuple(problems))
+
+
+# --------------------------------------------------------------------------- phase 4: signatures
+def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str, Mapping[str, object]],
+                     connections: Sequence[Connection]) -> None:
+    """Connected components that both have a ``model_signature`` parameter must agree.
+
+    Parameters
+    ----------
+    src : str
+        The SSD (for the message).
+    fmus : Mapping[str, FmuInfo]
+        Every component's FMU.
+    values : Mapping[str, Mapping[str, object]]
+        The resolved parameter values (a set ``model_signature`` wins over the FMU's start).
+    connections : sequence of Connection
+
+    Raises
+    ------
+    SignatureMismatch
+        Listing every differing pair.
+    """
+    def signature(comp: str):
+        info = fmus[comp]
+        if "model_signature" not in info.variables:
+            return None
+        if "model_signature" in values[comp]:
+            return values[comp]["model_signature"]
+        return info.variables["model_signature"].start or ""
+
+    mism = []
+    for con in connections:
+        a, b = signature(con.start), signature(con.end)
+        if a is not None and b is not None and a != b:
+            mism.append(f"{con.start} ({a!r}) -> {con.end} ({b!r}) via {con.start}.{con.start_var}")
+    if mism:
+        raise SignatureMismatch(f"{src}: model_signature of connected components differ: "
+                                + "; ".join(sorted(set(mism))))
+
+
+# --------------------------------------------------------------------------- all phases
 def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
                    overrides: Mapping[str, str] | None = None,
                    replace: Mapping[str, str | os.PathLike] | None = None,
                    resolver: Resolver | None = None,
                    stop: float | None = None, step: float | None = None,
                    order: list[str] | tuple[str, ...] | None = None) -> SystemStructure:
-    """Parse, resolve and validate a scene.
+    """Parse, validate and resolve a scene: :func:`parse_scene`, :func:`validate_scene`,
+    :func:`resolve_parameters`, then :func:`check_signatures`.
 
     Parameters
     ----------
@@ -392,344 +1057,25 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
     Raises
     ------
     InvalidSystemStructure
-        Listing every problem found.
+        Listing every problem found by phases 2 and 3.
     SignatureMismatch
         Connected components carry different ``model_signature`` values.
     """
-    resolver = default_resolver if resolver is None else resolver
-    overrides = dict(overrides or {})
-    replace = dict(replace or {})
     parameter_set = parameter_set if parameter_set is not None else ref.parameter_set
-    ssd, root = parse_ssd(ref)
-    problems: list[str] = []
+    scene = parse_scene(ref)
+    checked = validate_scene(scene, replace=replace, resolver=resolver, stop=stop, step=step, order=order)
+    params = resolve_parameters(scene, checked.fmus, parameter_set=parameter_set, overrides=overrides)
     src = str(ref.ssd)
-
-    from fmpy.ssp.ssd import Component as SsdComponent
-    system = ssd.system
-    sys_el = root.find("ssd:System", NS)
-
-    # ---- elements
-    comps = []
-    for el in system.elements:
-        if isinstance(el, SsdComponent):
-            comps.append(el)
-        else:
-            problems.append(f"element {el.name!r}: only ssd:Component elements are supported "
-                            f"(no nested systems or signal dictionaries)")
-    comp_els = {c.get("name"): c for c in sys_el.findall("ssd:Elements/ssd:Component", NS)}
-    names = [c.name for c in comps]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        problems.append(f"duplicate component names: {dup}")
-    for unknown in sorted(set(replace) - set(names)):
-        problems.append(f"--replace {unknown}=...: no component {unknown!r} (have {names})")
-
-    # ---- experiment
-    de = root.find("ssd:DefaultExperiment", NS)
-    start_time = float(de.get("startTime", 0.0)) if de is not None else 0.0
-    stop_time = stop if stop is not None else (
-        float(de.get("stopTime")) if de is not None and de.get("stopTime") else None)
-    base = None
-    for a in _annotation_children(de, OSP_ANNOTATION):
-        if _local(a) == "Algorithm":
-            for alg in a:
-                if isinstance(alg.tag, str) and _local(alg) == "FixedStepAlgorithm":
-                    base = float(alg.get("baseStepSize"))
-    base_step = step if step is not None else base
-    if base_step is None:
-        problems.append("no base step: add the OSP FixedStepAlgorithm baseStepSize annotation under "
-                        "ssd:DefaultExperiment or pass --step")
-    elif not (math.isfinite(base_step) and base_step > 0):
-        problems.append(f"base step {base_step!r} must be positive and finite")
-        base_step = None
-    if stop_time is None:
-        problems.append("no stop time: set ssd:DefaultExperiment stopTime or pass --stop")
-    elif not (math.isfinite(stop_time) and stop_time > start_time):
-        problems.append(f"stop time {stop_time!r} must be finite and after the start time {start_time}")
-        stop_time = None
-    if base_step and stop_time is not None:
-        n = (stop_time - start_time) / base_step
-        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
-            problems.append(f"stop time {stop_time} - start {start_time} is not a whole number of "
-                            f"base steps {base_step}")
-
-    # ---- FMUs
-    fmus: dict[str, FmuInfo] = {}
-    for c in comps:
-        if c.name in replace:
-            path = Path(replace[c.name])
-            if not path.is_file():
-                problems.append(f"component {c.name!r}: replacement FMU {str(path)!r} not found")
-                continue
-        else:
-            try:
-                path = resolver(c.source, Path(ref.root))
-            except Exception as exc:  # a failing build must become one problem, not a traceback
-                problems.append(f"component {c.name!r}: cannot build FMU {c.source!r}: {exc}")
-                continue
-            if path is None:
-                problems.append(f"component {c.name!r}: FMU {c.source!r} not found (looked in "
-                                f"{ref.root} and the repository's FMU builder)")
-                continue
-        info = read_fmu(path)
-        if isinstance(info, str):
-            problems.append(f"component {c.name!r}: {info}")
-        else:
-            fmus[c.name] = info
-
-    # ---- connectors
-    declared: dict[str, dict[str, str]] = {}
-    for c in comps:
-        declared[c.name] = {}
-        cel = comp_els.get(c.name)
-        conn_els = {e.get("name"): e for e in cel.findall("ssd:Connectors/ssd:Connector", NS)} \
-            if cel is not None else {}
-        for con in c.connectors:
-            declared[c.name][con.name] = con.kind
-            info = fmus.get(c.name)
-            if info is None:
-                continue
-            var = info.variables.get(con.name)
-            if var is None:
-                problems.append(f"component {c.name!r}: connector {con.name!r} is not a variable of "
-                                f"{info.path.name} (unknown variable)")
-                continue
-            kind = "output" if con.kind == "output" else con.kind
-            if kind in ("input", "output", "parameter", "calculatedParameter") and var.causality != kind:
-                problems.append(f"component {c.name!r}: connector {con.name!r} has kind {con.kind!r} "
-                                f"but the variable's causality is {var.causality!r}")
-            ctype = _connector_type(conn_els[con.name]) if con.name in conn_els else None
-            if ctype is not None and not _same_type(ctype, var.type):
-                problems.append(f"component {c.name!r}: connector {con.name!r} is declared {ctype} "
-                                f"but the variable is {var.type} (type mismatch)")
-
-    # ---- connections
-    connections: list[Connection] = []
-    sources_of: dict[tuple[str, str], str] = {}
-    conn_els = sys_el.findall("ssd:Connections/ssd:Connection", NS)
-    for cel in conn_els:
-        se, sc, ee, ec = (cel.get("startElement"), cel.get("startConnector"),
-                          cel.get("endElement"), cel.get("endConnector"))
-        label = f"connection {se}.{sc} -> {ee}.{ec}"
-        if se is None or ee is None:
-            problems.append(f"{label}: connections to the system boundary are not supported "
-                            f"(connect components only)")
-            continue
-        ok = True
-        for end, cname, conn in (("start", se, sc), ("end", ee, ec)):
-            if cname not in declared:
-                problems.append(f"{label}: {end} element {cname!r} does not exist")
-                ok = False
-            elif conn not in declared[cname]:
-                problems.append(f"{label}: {end} connector {conn!r} is not declared on {cname!r}")
-                ok = False
-        if not ok:
-            continue
-        lt = cel.find("ssc:LinearTransformation", NS)
-        factor, offset = 1.0, 0.0
-        if lt is not None:
-            factor, offset = float(lt.get("factor", 1.0)), float(lt.get("offset", 0.0))
-            if not (math.isfinite(factor) and math.isfinite(offset)):
-                problems.append(f"{label}: LinearTransformation factor/offset must be finite")
-        key = (ee, ec)
-        if key in sources_of:
-            problems.append(f"input {ee}.{ec} has two sources: {sources_of[key]} and {se}.{sc}")
-            continue
-        sources_of[key] = f"{se}.{sc}"
-        sv = fmus[se].variables.get(sc) if se in fmus else None
-        ev = fmus[ee].variables.get(ec) if ee in fmus else None
-        vtype = "Real"
-        if sv is not None and ev is not None:
-            vtype = sv.type
-            if sv.causality != "output":
-                problems.append(f"{label}: start {se}.{sc} is not an output (causality {sv.causality})")
-            if ev.causality != "input":
-                problems.append(f"{label}: end {ee}.{ec} is not an input (causality {ev.causality})")
-            if not _same_type(sv.type, ev.type):
-                problems.append(f"{label}: type mismatch, {sv.type} output to {ev.type} input")
-            if lt is not None and sv.type != "Real":
-                problems.append(f"{label}: LinearTransformation needs Real variables, not {sv.type}")
-        connections.append(Connection(se, sc, ee, ec, vtype, factor, offset))
-    for c in comps:
-        for con, kind in declared[c.name].items():
-            if kind == "input" and (c.name, con) not in sources_of:
-                problems.append(f"input connector {c.name}.{con} is not connected (our SSP dialect "
-                                f"requires every declared input to be connected)")
-
-    # ---- parameters
-    values: dict[str, dict[str, object]] = {n: {} for n in names}
-    origins: dict[str, dict[str, str]] = {n: {} for n in names}
-
-    def assign(comp: str, var: str, raw, ptype: str | None, origin: str):
-        if comp not in values:
-            problems.append(f"{origin}: no component {comp!r} (for {comp}.{var} = {raw!r})")
-            return
-        info = fmus.get(comp)
-        if info is None:
-            return
-        v = info.variables.get(var)
-        if v is None:
-            near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
-            problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
-                            + (f"; similar: {near}" if near else ""))
-            return
-        if v.causality not in ("parameter", "input") or v.variability == "constant":
-            problems.append(f"{origin}: {comp}.{var} cannot be set (causality {v.causality}, "
-                            f"variability {v.variability})")
-            return
-        if ptype is not None and not _same_type(ptype, v.type):
-            problems.append(f"{origin}: {comp}.{var} is {v.type} but the value is given as {ptype} "
-                            f"(type mismatch)")
-            return
-        try:
-            values[comp][var] = _parse_value(raw, v.type)
-        except (TypeError, ValueError) as exc:
-            problems.append(f"{origin}: {comp}.{var} = {raw!r}: {exc}")
-            return
-        origins[comp][var] = origin
-
-    def bindings(element, scope: str | None):
-        for b in element.parameterBindings:
-            prefix = b.prefix or ""
-            for pset in b.parameterValues:
-                where = f"SSD ParameterBinding {b.source or 'inline'} ({pset.name})"
-                for p in pset.parameters:
-                    name = prefix + p.name
-                    if scope is None:
-                        comp, _, var = name.partition(".")
-                    else:
-                        comp, var = scope, name
-                    assign(comp, var, p.value, p.type, where)
-
-    bindings(system, None)
-    for c in comps:
-        bindings(c, c.name)
-    if parameter_set:
-        path = _find_parameter_set(ref, parameter_set)
-        if path is None:
-            avail = parameter_sets(ref)
-            problems.append(f"--parameter-set {parameter_set!r}: no such parameter set in {ref.root} "
-                            f"(have {avail})")
-        else:
-            from fmpy.ssp.ssd import read_ssv
-            try:
-                pset = read_ssv(str(path), validate=True)
-            except etree.XMLSyntaxError as exc:
-                problems.append(f"parameter set {path.name}: malformed XML: {exc}")
-                pset = None
-            except Exception as exc:  # schema violation (bare Exception from fmpy)
-                problems.append(f"parameter set {path.name}: {exc}")
-                pset = None
-            for p in (pset.parameters if pset else []):
-                comp, _, var = p.name.partition(".")
-                assign(comp, var, p.value, p.type, f"parameter set {parameter_set!r}")
-    for key, raw in overrides.items():
-        comp, dot, var = key.partition(".")
-        if not dot or not var:
-            problems.append(f"--set {key}={raw}: expected comp.var=value")
-            continue
-        assign(comp, var, raw, None, "--set")
-
-    # ---- rates
-    decim: dict[str, int] = {}
-    publish: dict[str, str] = {}
-    for c in comps:
-        cel = comp_els.get(c.name)
-        d = 1
-        hint = None
-        for a in _annotation_children(cel, OSP_ANNOTATION):
-            if _local(a) == "StepSizeHint":
-                hint = float(a.get("value"))
-        factor = None
-        pub = "end"
-        for a in _annotation_children(cel, FLEXROBOT_ANNOTATION):
-            if _local(a) == "Decimation":
-                factor = a.get("factor")
-                raw = a.get("publish")
-                if raw is not None:
-                    if raw in PUBLISH:
-                        pub = raw
-                    else:
-                        problems.append(f"component {c.name!r}: flexrobot:Decimation publish={raw!r} must be "
-                                        f"one of {list(PUBLISH)} ('end': outputs published when the step ends, "
-                                        f"the default; 'start': right after the step starts)")
-        publish[c.name] = pub
-        if factor is not None:
-            try:
-                d = int(factor)
-                if d < 1:
-                    raise ValueError
-            except ValueError:
-                problems.append(f"component {c.name!r}: flexrobot:Decimation factor {factor!r} must "
-                                f"be a positive integer")
-                d = 1
-        elif hint is not None and base_step:
-            q = hint / base_step
-            if q < 1 - 1e-9 or abs(q - round(q)) > 1e-9 * q:
-                problems.append(f"component {c.name!r}: osp:StepSizeHint {hint} is not an integer "
-                                f"multiple of the base step {base_step}")
-            else:
-                d = int(round(q))
-        decim[c.name] = d
-
-    # ---- order
-    declared_order = [c.name for c in comps]
-    wanted: list[str] = []
-    if order is not None:
-        wanted, origin = [o for o in order if o], "--order"
-    else:
-        origin = "flexrobot:StepOrder"
-        for a in _annotation_children(sys_el, FLEXROBOT_ANNOTATION):
-            if _local(a) == "StepOrder":
-                wanted = [s.strip() for s in (a.get("components") or "").split(",") if s.strip()]
-    for w in wanted:
-        if w not in declared_order:
-            problems.append(f"{origin}: no component {w!r} (have {declared_order})")
-    if len(set(wanted)) != len(wanted):
-        problems.append(f"{origin}: a component is named twice: {wanted}")
-    named = [w for w in dict.fromkeys(wanted) if w in declared_order]
-    final_order = tuple(named + [n for n in declared_order if n not in named])
-
-    # ---- metrics hook
-    metrics = None
-    for el in (sys_el, root):
-        for a in _annotation_children(el, FLEXROBOT_ANNOTATION):
-            if _local(a) == "Metrics":
-                mod, fun = a.get("module"), a.get("function")
-                if not mod or not fun:
-                    problems.append("flexrobot:Metrics needs module= and function= attributes")
-                else:
-                    rec = tuple(s.strip() for s in (a.get("record") or "").split(",") if s.strip())
-                    metrics = MetricsHook(mod, fun, rec)
-
+    problems = list(checked.problems) + list(params.problems)
     if problems:
         raise InvalidSystemStructure(src, problems)
-
-    # ---- signatures (after values are known)
-    def signature(comp: str):
-        info = fmus[comp]
-        if "model_signature" not in info.variables:
-            return None
-        if "model_signature" in values[comp]:
-            return values[comp]["model_signature"]
-        return info.variables["model_signature"].start or ""
-
-    mism = []
-    for con in connections:
-        a, b = signature(con.start), signature(con.end)
-        if a is not None and b is not None and a != b:
-            mism.append(f"{con.start} ({a!r}) -> {con.end} ({b!r}) via {con.start}.{con.start_var}")
-    if mism:
-        raise SignatureMismatch(f"{src}: model_signature of connected components differ: "
-                                + "; ".join(sorted(set(mism))))
-
+    check_signatures(src, checked.fmus, params.values, checked.connections)
     components = tuple(
-        Component(c.name, c.source, fmus[c.name], decim[c.name],
-                  tuple(declared[c.name].items()),
-                  MappingProxyType(dict(values[c.name])), MappingProxyType(dict(origins[c.name])),
-                  publish[c.name])
-        for c in comps)
-    desc = (sys_el.get("description") or root.get("description") or ref.description or "").strip()
-    return SystemStructure(ref.name, " ".join(desc.split()), Path(ref.ssd), Path(ref.root), components,
-                           tuple(connections), start_time, float(stop_time), float(base_step),
-                           final_order, metrics, parameter_set)
+        Component(c.name, c.source, checked.fmus[c.name], checked.decimation[c.name],
+                  tuple(checked.declared[c.name].items()),
+                  MappingProxyType(dict(params.values[c.name])), MappingProxyType(dict(params.origins[c.name])),
+                  checked.publish[c.name])
+        for c in scene.components)
+    return SystemStructure(ref.name, scene.description, Path(ref.ssd), Path(ref.root), components,
+                           checked.connections, checked.start_time, float(checked.stop_time),
+                           float(checked.base_step), checked.order, checked.metrics, parameter_set)

@@ -2,9 +2,49 @@
 
 Examples
 --------
->>> from flexrobot.runner import run_scene                          # doctest: +SKIP
->>> r = run_scene("maneuver", stop=2.0, params={"ctrl.alpha": 1.0})  # doctest: +SKIP
->>> r.time, r.series["plant.theta"]                                 # doctest: +SKIP
+A two-component scene on the runner benchmark's gain FMU (``y = k u + 1``, built with
+pythonfmu): ``a`` feeds ``b``; under Gauss--Seidel ``b`` sees ``a``'s output of the same
+macro step, so from row 1 on ``b.y = k_b (k_a 0 + 1) + 1``; row 0 holds the values after
+initialization.
+
+>>> import shutil, tempfile
+>>> from pathlib import Path
+>>> from pythonfmu.builder import FmuBuilder
+>>> from flexrobot.runner import load_scene, open_scene, run_scene, run_structure, validate_path
+>>> from flexrobot.runner.bench import GAIN_SRC
+>>> from flexrobot.runner.sspwriter import Comp, write_scene
+>>> tmp = Path(tempfile.mkdtemp())
+>>> _ = (tmp / "flexrobot_bench_gain.py").write_text(GAIN_SRC)
+>>> fmu = FmuBuilder.build_FMU(tmp / "flexrobot_bench_gain.py", dest=tmp)
+>>> _ = write_scene(tmp / "chain", "chain", fmus={"resources/gain.fmu": fmu}, base_step=0.1, stop=1.0,
+...                 components=[Comp("a", "resources/gain.fmu", outputs={"y": "Real"}),
+...                             Comp("b", "resources/gain.fmu", inputs={"u": "Real"},
+...                                  outputs={"y": "Real"}, params={"k": 2.0})],
+...                 connections=[("a", "y", "b", "u")])
+>>> r = run_scene(tmp / "chain", params={"b.k": 4.0})        # --set b.k=4 overrides the SSD's 2
+>>> r.steps, float(r.time[-1]), r.final["b.y"]
+(10, 1.0, 5.0)
+>>> r["b.y"][:3].tolist()
+[0.0, 5.0, 5.0]
+
+A scene loaded once (validated, no FMU instantiated) and run twice, once under Jacobi, where
+every connection carries one step of delay:
+
+>>> with open_scene(tmp / "chain") as ref:
+...     s = load_scene(ref, stop=0.3)
+>>> [c.name for c in s.components], s.n_steps, dict(s.component("b").parameters)
+(['a', 'b'], 3, {'k': 2.0})
+>>> run_structure(s)["b.y"].tolist(), run_structure(s, algorithm="jacobi")["b.y"].tolist()
+([0.0, 3.0, 3.0, 3.0], [0.0, 1.0, 3.0, 3.0])
+
+Bad input is reported, every problem at once:
+
+>>> validate_path(tmp / "chain")
+[]
+>>> (tmp / "chain" / "resources" / "gain.fmu").unlink()
+>>> validate_path(tmp / "chain")                              # doctest: +ELLIPSIS
+["component 'a': FMU 'resources/gain.fmu' not found ...", "component 'b': FMU ...not found ..."]
+>>> shutil.rmtree(tmp)
 """
 
 from __future__ import annotations

@@ -40,11 +40,23 @@ def test_rows_keys_and_files(quick):
     rc, rows, out = quick
     assert rc == 0
     assert [r["scene"] for r in rows] == ["maneuver"] * 4 + ["docking-case2"] * 3
+    # each configuration's name is its settings, and each row's outcome is the known one
+    expected = {  # (scene, config): (method, rtol, atol, max_step, status, monolithic_status)
+        ("maneuver", "DOP853:1e-12"): ("DOP853", 1e-12, 1e-14, 0.0, "ok", "ok"),
+        ("maneuver", "DOP853:1e-08"): ("DOP853", 1e-08, 1e-10, 0.0, "ok", "ok"),
+        ("maneuver", "RK4:h=1.0e-03"): ("RK4", None, None, 1e-3, "ok", "n/a"),   # solve_ivp has no RK4
+        ("maneuver", "RK4:h=T"): ("RK4", None, None, 0.0, "failed", "n/a"),      # unstable: discarded
+        ("docking-case2", "DOP853:1e-12"): ("DOP853", 1e-12, 1e-14, 0.0, "ok", "ok"),
+        ("docking-case2", "DOP853:1e-08"): ("DOP853", 1e-08, 1e-10, 0.0, "ok", "ok"),
+        ("docking-case2", "RK4:h=T"): ("RK4", None, None, 0.0, "ok", "ok"),
+    }
+    assert [(r["scene"], r["config"]) for r in rows] == list(expected)
     for r in rows:
         assert tuple(r) == bench_all.ROW_KEYS
         assert r["stop_s"] == 0.1 and r["repeats"] == 1
-        assert r["status"] in ("ok", "failed")
-        assert r["monolithic_status"] in ("ok", "failed", "n/a")
+        got = (r["method"], r["rtol"], r["atol"], r["max_step"], r["status"], r["monolithic_status"])
+        assert got == expected[(r["scene"], r["config"])], (r["scene"], r["config"])
+        assert r["is_reference"] == (r["config"] == "DOP853:1e-12")
     for s in SCENES:
         png = out / f"{s}.png"
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -54,9 +66,15 @@ def test_rows_keys_and_files(quick):
     assert table[1].split() == ["scene", "config", "method", "rtol", "max_step", "stop[s]", "wall[s]", "error",
                                 "kind", "mono[s]", "ratio", "status", "note"]
     body = table[2:2 + len(rows)]
+    head = bench_all._HEAD
     for line, r in zip(body, rows):
         assert line.split()[:2] == [r["scene"], r["config"]]
-        assert line[bench_all._HEAD.index("status"):].startswith(r["status"])
+        assert line[head.index("status"):].startswith(r["status"])
+        # the table prints the rows' values: wall time and error, blank where there is none
+        wall = line[head.index("stop[s]") + 7:head.index("wall[s]") + 7].strip()
+        err = line[head.index("wall[s]") + 7:head.index("error") + 5].strip()
+        assert wall == ("" if r["wall_s"] is None else f"{r['wall_s']:.3f}")
+        assert err == ("" if r["error"] is None else f"{r['error']:.1e}")
 
 
 def test_errors_are_against_the_reference(quick):

@@ -225,8 +225,38 @@ def test_validate(scene, mock_fmus, capsys):
     (folder / "resources" / "gain.fmu").unlink()
     code, out, _ = cli(capsys, "validate", folder)
     assert code == 1 and "not found" in out
-    code, out, _ = cli(capsys, "validate", mock_fmus["gain"])
-    assert code in (0, 1) and str(mock_fmus["gain"]) in out
+
+
+def _expected_validation(path) -> list[str]:
+    """What ``flexrobot validate FMU`` must print: fmpy's own validation, then our checks."""
+    from fmpy.validation import validate_fmu
+
+    return [str(p) for p in validate_fmu(str(path))]
+
+
+def test_validate_fmu_prints_every_problem(mock_fmus, tmp_path, capsys):
+    gain = mock_fmus["gain"]
+    fmpy_problems = _expected_validation(gain)
+    code, out, _ = cli(capsys, "validate", gain)
+    if fmpy_problems:   # pythonfmu 0.6 leaves ModelStructure/InitialUnknowns empty; fmpy says so
+        assert code == 1
+        assert out.splitlines() == [f"{gain}: {len(fmpy_problems)} problem(s):"] + [f"  - {p}" for p in fmpy_problems]
+    else:
+        assert (code, out) == (0, f"{gain}: OK\n")
+    # a '.' in a variable name (pythonfmu cannot register it): our check adds exactly one problem
+    bad = tmp_path / "dotted.fmu"
+    with zipfile.ZipFile(gain) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "modelDescription.xml":
+                assert data.count(b'name="k"') == 1
+                data = data.replace(b'name="k"', b'name="k.gain"')
+            zout.writestr(item, data)
+    code, out, _ = cli(capsys, "validate", bad)
+    lines = out.splitlines()
+    ours = "  - variable 'k.gain': '.' in FMI names breaks pythonfmu (use q[1] style)"
+    assert code == 1 and ours in lines
+    assert lines[0] == f"{bad}: {len(_expected_validation(bad)) + 1} problem(s):"
 
 
 def test_scene_names(scene, tmp_path):

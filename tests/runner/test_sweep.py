@@ -42,9 +42,18 @@ def rows(path):
         return list(csv.DictReader(fh))
 
 
-def test_metrics_hook_module_exists():
+def test_metrics_hook_values():
+    """``sweep_metrics.summary``: final value, peak |s| and RMS of every recorded series."""
     import importlib
-    assert hasattr(importlib.import_module(METRICS), "summary")
+    import math
+    from types import SimpleNamespace
+
+    summary = getattr(importlib.import_module(METRICS), "summary")
+    result = SimpleNamespace(series={"b.y": [1.0, -3.0, 2.0], "a.x": [0.5], "c.n": []})
+    assert summary(result) == {
+        "a.x:final": 0.5, "a.x:max_abs": 0.5, "a.x:rms": 0.5,
+        "b.y:final": 2.0, "b.y:max_abs": 3.0, "b.y:rms": math.sqrt(14.0 / 3.0),
+    }
 
 
 # ------------------------------------------------------------------ bad input, before any run

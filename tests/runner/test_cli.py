@@ -228,7 +228,7 @@ def test_validate(scene, mock_fmus, capsys):
 
 
 def _expected_validation(path) -> list[str]:
-    """What ``flexrobot validate FMU`` must print: fmpy's own validation, then our checks."""
+    """fmpy's own validation of an FMU: what ``flexrobot validate FMU`` prints before our checks."""
     from fmpy.validation import validate_fmu
 
     return [str(p) for p in validate_fmu(str(path))]

@@ -20,7 +20,7 @@ SLOW = pytest.mark.skipif(not os.environ.get("FLEXROBOT_SLOW"), reason="long run
 
 
 def _singular_path_params(components=("generator", "controller")):
-    """The near-singular path of tests/unit/test_hardcases.py (the wrist touches full reach
+    """The near-singular path of tests/unit/test_singular_path.py (the wrist touches full reach
     minus 1 um at t_f/2 = 1.25 s), for the generator and the command component, with the plant
     starting at rest on the path."""
     from flexrobot.robot.presets import preset, rigid_ik
@@ -46,7 +46,7 @@ def test_near_singular_path_generator_fails_with_time_through_the_runner():
     assert e.component == "generator" and e.t == pytest.approx(1.22)
     assert "fmi2Discard" in e.status
     assert "t = 1.22 s" in e.log and "J_M" in e.log and "max_jm_condition" in e.log
-    # (what it commanded before, below 10 N m, is checked on the adapter in tests/unit/test_hardcases.py)
+    # (what it commanded before, below 10 N m, is checked on the adapter in tests/adapters/test_hardcases.py)
 
 
 def test_near_singular_path_lqr_refuses_at_initialization_with_the_time():

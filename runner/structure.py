@@ -17,6 +17,19 @@ then checks everything the schema cannot and raises one
 Connected components that both carry a ``model_signature`` parameter must agree, else
 :class:`~flexrobot.errors.SignatureMismatch`.
 
+Phases
+------
+:func:`load_structure` runs, each producing frozen plain data:
+
+1. :func:`parse_scene` -- the SSD as written (:class:`ParsedScene`; no FMU read);
+2. :func:`validate_scene` -- FMUs found and read, connectors, connections, timing, rates,
+   order, metrics hook checked (:class:`ValidatedScene`, with its problems);
+3. :func:`resolve_parameters` -- values in rising precedence, typed and checked
+   (:class:`ResolvedParameters`, with its problems);
+
+then raises one :class:`~flexrobot.errors.InvalidSystemStructure` with the problems of 2 and 3,
+runs :func:`check_signatures` and assembles the :class:`SystemStructure`.
+
 Parameter precedence (rising)
 -----------------------------
 1. FMU start values (left untouched: nothing is set);

@@ -1,0 +1,384 @@
+"""The compiled dynamics kernel of the planar model, and its numpy fallback.
+
+:mod:`flexrobot.robot.model` stays the readable reference; this package holds the same
+equations in C (``planar.c``: M = CᵀC and h = Cᵀγ over the virtual points, K q, E F, the
+Cholesky solve for q̈ (paper 1, Eq. 28; paper 2, Eq. 21), whole RK4 and DOP853-fixed steps, and
+the plant's per-step outputs) and the ctypes marshalling that calls it. ``setup.py`` builds
+``planar.c`` into a plain shared library (``_planar.so``; a C ABI, no ``Python.h``, no Python
+version tag), so any CPython 3 host on the platform can load it.
+
+Selection
+---------
+:class:`~flexrobot.robot.model.RobotModel` calls :func:`select` when it is constructed:
+
+* the compiled kernel is used whenever the library loads, is current (its embedded SHA-256 of
+  ``planar.c`` matches the source beside it, when that source is present) and supports the
+  model's size (N ≤ :func:`max_coordinates`);
+* ``FLEXROBOT_KERNEL=numpy`` forces the numpy reference (with a
+  :class:`KernelFallbackWarning`);
+* a library that is missing, stale or refuses the model gives the numpy reference with a
+  :class:`KernelFallbackWarning` naming the cause, unless ``FLEXROBOT_REQUIRE_KERNEL=1`` (or
+  ``RobotModel(..., kernel="compiled")``), which makes it a :class:`KernelUnavailable` error;
+* ``RobotModel(..., kernel="numpy")`` chooses the reference explicitly, without a warning (the
+  tests compare the two).
+
+Under Python's default warning filter the warning is shown once per process.
+
+The DOP853-fixed tableau is scipy's (``scipy.integrate.DOP853.A``, ``B``, ``C``), read here at
+import and passed to the library with every step, so the Python and the C integrators share
+one source.
+
+Calls hold the GIL (the library is loaded as a :class:`ctypes.PyDLL`): each kernel object
+marshals through buffers of its own, which is then safe from several Python threads.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import DOP853
+
+from ..errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
+
+__all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "select", "load", "status",
+           "library_path", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
+
+#: ``numpy`` forces the fallback; ``compiled`` or unset: the compiled kernel when it loads
+ENV_KERNEL = "FLEXROBOT_KERNEL"
+#: ``1``: a missing compiled kernel is an error instead of a fallback
+ENV_REQUIRE = "FLEXROBOT_REQUIRE_KERNEL"
+#: the C library's ``fr_abi_version()`` this module speaks
+ABI_VERSION = 1
+KERNELS = ("compiled", "numpy")
+
+_HERE = Path(__file__).resolve().parent
+LIBRARY_NAME = "_planar.dll" if sys.platform == "win32" else "_planar.so"
+SOURCE_NAME = "planar.c"
+
+#: scipy's DOP853 tableau, C-contiguous: (stages, A (stages × stages), B, C)
+_DOP853 = (int(DOP853.n_stages),
+           np.ascontiguousarray(DOP853.A[:DOP853.n_stages, :DOP853.n_stages], dtype=np.float64),
+           np.ascontiguousarray(DOP853.B, dtype=np.float64),
+           np.ascontiguousarray(DOP853.C[:DOP853.n_stages], dtype=np.float64))
+
+_STEP_NONFINITE_DERIVATIVE, _STEP_NONFINITE_STATE, _STEP_NOT_SPD = 1, 2, 3
+
+
+class KernelUnavailable(FlexrobotError, ImportError):
+    """The compiled kernel was required (``FLEXROBOT_REQUIRE_KERNEL=1`` or
+    ``kernel="compiled"``) but cannot be used; the message names the cause."""
+
+
+class KernelFallbackWarning(RuntimeWarning):
+    """The numpy reference is used instead of the compiled kernel (the message says why)."""
+
+
+_lib = None
+_lib_error: str | None = None
+_loaded = False
+
+
+def library_path() -> Path:
+    """Where the compiled library is looked for: ``_planar.so`` beside this file."""
+    return _HERE / LIBRARY_NAME
+
+
+def _source_sha256() -> str | None:
+    src = _HERE / SOURCE_NAME
+    try:
+        return hashlib.sha256(src.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def load():
+    """The loaded library (a :class:`ctypes.PyDLL`), or None; the cause of a failure is kept
+    for :func:`status`. Loads once per process."""
+    global _lib, _lib_error, _loaded
+    if _loaded:
+        return _lib
+    _loaded = True
+    path = library_path()
+    if not path.exists():
+        _lib_error = (f"{path} is missing (no C compiler when flexrobot was installed? build it with "
+                      f"'pip install -e .' or 'python setup.py build_ext --inplace')")
+        return None
+    try:
+        lib = ctypes.PyDLL(str(path))
+        lib.fr_abi_version.restype = ctypes.c_int
+        lib.fr_max_n.restype = ctypes.c_int
+        lib.fr_source_sha256.restype = ctypes.c_char_p
+        abi = lib.fr_abi_version()
+        if abi != ABI_VERSION:
+            _lib_error = f"{path} speaks ABI {abi}, this module speaks {ABI_VERSION}: rebuild it"
+            return None
+        built = lib.fr_source_sha256().decode()
+        src = _source_sha256()
+        if src is not None and built != src:
+            _lib_error = (f"{path} is stale: built from planar.c with SHA-256 {built[:12]}, the source "
+                          f"beside it is {src[:12]}; rebuild with 'pip install -e .' or "
+                          f"'python setup.py build_ext --inplace'")
+            return None
+        lib.fr_planar_new.restype = ctypes.c_void_p
+        lib.fr_planar_new.argtypes = ([ctypes.c_int] * 6 + [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+                                      + [ctypes.c_void_p] * 10)
+        lib.fr_planar_free.restype = None
+        lib.fr_planar_free.argtypes = [ctypes.c_void_p]
+        for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
+                     "fr_planar_step"):
+            getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
+    except (OSError, AttributeError) as exc:
+        _lib_error = f"{path} cannot be loaded: {exc}"
+        return None
+    _lib = lib
+    return lib
+
+
+def max_coordinates() -> int:
+    """Largest N the compiled kernel accepts (0 when it is not loaded)."""
+    lib = load()
+    return int(lib.fr_max_n()) if lib is not None else 0
+
+
+def status() -> dict:
+    """``{"compiled": bool, "path": str, "reason": str | None}`` of this process's library."""
+    lib = load()
+    return {"compiled": lib is not None, "path": str(library_path()), "reason": _lib_error}
+
+
+def _requested(kernel: str | None) -> tuple[str, bool, bool]:
+    """(choice, required, from_env) for an explicit ``kernel`` argument or the environment."""
+    require = os.environ.get(ENV_REQUIRE, "").strip() not in ("", "0")
+    if kernel is not None:
+        if kernel not in KERNELS:
+            raise InvalidParameter("kernel", kernel, f"choose from {KERNELS}")
+        return kernel, kernel == "compiled" or require, False
+    env = os.environ.get(ENV_KERNEL, "").strip()
+    if env in ("", "auto"):
+        return "compiled", require, True
+    if env not in KERNELS:
+        raise InvalidParameter(ENV_KERNEL, env, f"choose from {KERNELS} (or leave it unset)")
+    return env, require, True
+
+
+def select(model, kernel: str | None = None) -> "PlanarKernel | None":
+    """The compiled kernel for ``model`` (a :class:`~flexrobot.robot.model.RobotModel`), or
+    None for its numpy reference; see the module docstring for the rules.
+
+    Raises
+    ------
+    KernelUnavailable
+        The compiled kernel is required but missing, stale or refuses the model, or
+        ``FLEXROBOT_KERNEL=numpy`` is set together with ``FLEXROBOT_REQUIRE_KERNEL=1``.
+    """
+    choice, require, from_env = _requested(kernel)
+    if choice == "numpy":
+        if from_env:
+            if require:
+                raise KernelUnavailable(f"{ENV_KERNEL}=numpy contradicts {ENV_REQUIRE}=1")
+            warnings.warn(f"flexrobot: {ENV_KERNEL}=numpy: using the numpy reference model, not the "
+                          f"compiled kernel", KernelFallbackWarning, stacklevel=3)
+        return None
+    lib = load()
+    reason = _lib_error
+    if lib is not None:
+        try:
+            return PlanarKernel(model, lib)
+        except KernelUnavailable as exc:
+            reason = str(exc)
+    if require:
+        raise KernelUnavailable(f"the compiled kernel is required ({ENV_REQUIRE}=1 or kernel='compiled') "
+                                f"but unavailable: {reason}")
+    warnings.warn(f"flexrobot: compiled kernel unavailable, using the numpy reference model (slower): "
+                  f"{reason}", KernelFallbackWarning, stacklevel=3)
+    return None
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class PlanarKernel:
+    """The compiled planar model of one :class:`~flexrobot.robot.model.RobotModel`.
+
+    Built from the model's precomputed constants (virtual-point factors, the constant part
+    of C, the masks, Φ(L), the γ map Γ, K, E), so geometry and modal data have one source.
+    Methods mirror the model's and return new arrays.
+    """
+
+    def __init__(self, model, lib):
+        N, nA, nB, nv = model.n, model.nA, model.nB, model._nv
+        if N > lib.fr_max_n():
+            raise KernelUnavailable(f"model has N = {N} coordinates; the compiled kernel supports "
+                                    f"N <= {lib.fr_max_n()}")
+        self.n, self.nu = N, len(model.input_names)
+        self._lib = lib
+        self._body_forces = bool(model._body_forces)
+        keep = dict(
+            ox=_f64(model._ox), rowbody=np.ascontiguousarray(model._rowbody, dtype=np.intc),
+            l0=_f64(model._L0big), cconst=_f64(model._Cconst2), mask=_f64(model._mask),
+            phila=_f64(model._phiLA), philb=_f64(model._phiLB), lphit=_f64(model._LphiTbig),
+            gmap=_f64(model._gammamap), k=_f64(model._K), e=_f64(model._E))
+        a = {k: v.ctypes.data for k, v in keep.items()}
+        h = lib.fr_planar_new(N, nA, nB, nv, self.nu, int(self._body_forces), a["ox"],
+                              float(model._hy), float(model.params.ee_length), a["rowbody"], a["l0"],
+                              a["cconst"], a["mask"], a["phila"], a["philb"], a["lphit"], a["gmap"],
+                              a["k"], a["e"])
+        if not h:
+            raise KernelUnavailable(f"fr_planar_new refused the model (N = {N}, nA = {nA}, nB = {nB}, "
+                                    f"virtual points = {nv}, inputs = {self.nu})")
+        self._handle = ctypes.c_void_p(h)
+        self._free = lib.fr_planar_free
+        # marshalling buffers, one block; ctypes pointers built once (the calls take them as is)
+        n2, nu = 2 * N, self.nu
+        sizes = dict(x=n2, u=nu, out=max(n2, N + 13), qext=N, M=N * N, h=N)
+        block = np.zeros(sum(sizes.values()))
+        self._buf = {}
+        self._ptr = {}
+        off = 0
+        for k, size in sizes.items():
+            self._buf[k] = block[off:off + size]
+            self._ptr[k] = ctypes.c_void_p(block.ctypes.data + 8 * off)
+            off += size
+        self._block = block
+        self._fail = (ctypes.c_int * 2)()
+        self._tab = {"DOP853-fixed": _DOP853}
+        self._tab_ptr = {m: (ctypes.c_int(s), ctypes.c_void_p(A.ctypes.data), ctypes.c_void_p(B.ctypes.data),
+                             ctypes.c_void_p(C.ctypes.data)) for m, (s, A, B, C) in self._tab.items()}
+        self._tab_ptr["RK4"] = (ctypes.c_int(0), None, None, None)
+        self._x, self._u, self._out = self._buf["x"], self._buf["u"], self._buf["out"]
+        self._M = self._buf["M"].reshape(N, N)
+        self._hb = self._buf["h"]
+        self._px, self._pu, self._pout = self._ptr["x"], self._ptr["u"], self._ptr["out"]
+        self._pq, self._pqd = self._px, ctypes.c_void_p(self._px.value + 8 * N)
+        self._rhs, self._qdd, self._mh = lib.fr_planar_rhs, lib.fr_planar_qdd, lib.fr_planar_mass_h
+        self._outputs, self._step = lib.fr_planar_outputs, lib.fr_planar_step
+        self._model = model
+
+    def __del__(self):
+        h = getattr(self, "_handle", None)
+        if h is not None and h.value:
+            self._free(h)
+            h.value = None
+
+    # ------------------------------------------------------------------ marshalling
+    def _set_x(self, x):
+        if len(x) != 2 * self.n:
+            raise ValueError(f"state has {len(x)} entries, the model has 2N = {2 * self.n}")
+        self._x[:] = x
+
+    def _set_qqd(self, q, qd):
+        N = self.n
+        if len(q) != N or (qd is not None and len(qd) != N):
+            raise ValueError(f"q and qd must have N = {N} entries")
+        self._x[:N] = q
+        if qd is not None:
+            self._x[N:] = qd
+
+    def _set_u(self, u):
+        if len(u) != self.nu:
+            raise ValueError(f"input has {len(u)} entries, the model has {self.nu}")
+        self._u[:] = u
+
+    def _singular(self, info, q, t):
+        M = self.mass_matrix(q)
+        with np.errstate(all="ignore"):
+            cond = np.linalg.cond(M) if np.all(np.isfinite(M)) else float("nan")
+        return SingularConfiguration(f"mass matrix not positive definite (compiled kernel, Cholesky "
+                                     f"info={info}); condition number {cond:.3g}", t)
+
+    # ------------------------------------------------------------------ model functions
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q), N × N (``RobotModel.mass_matrix``)."""
+        self._set_qqd(q, None)
+        self._mh(self._handle, self._pq, None, self._ptr["M"], None)
+        return self._M.copy()
+
+    def mass_and_h(self, q, qd):
+        """(M(q), h(q, q̇)) (``RobotModel.mass_and_h``)."""
+        self._set_qqd(q, qd)
+        self._mh(self._handle, self._pq, self._pqd, self._ptr["M"], self._ptr["h"])
+        return self._M.copy(), self._hb.copy()
+
+    def qdd(self, q, qd, F, t=None, Qext=None) -> np.ndarray:
+        """q̈ = M⁻¹ (E F + Q_ext − h − K q) (``RobotModel.qdd``)."""
+        self._set_qqd(q, qd)
+        self._set_u(F)
+        pext = None
+        if Qext is not None:
+            if len(Qext) != self.n:
+                raise ValueError(f"Qext must have N = {self.n} entries")
+            self._buf["qext"][:] = Qext
+            pext = self._ptr["qext"]
+        info = self._qdd(self._handle, self._pq, self._pqd, self._pu, pext, self._pout)
+        if info:
+            raise self._singular(info, self._x[:self.n].copy(), t)
+        return self._out[:self.n].copy()
+
+    def derivatives(self, t, x, u) -> np.ndarray:
+        """ẋ = [q̇, q̈] (``RobotModel.derivatives``)."""
+        self._set_x(x)
+        self._set_u(u)
+        info = self._rhs(self._handle, self._px, self._pu, self._pout)
+        if info:
+            raise self._singular(info, self._x[:self.n].copy(), t)
+        return self._out[:2 * self.n].copy()
+
+    def outputs(self, t, x, u, diagnostics: bool = True) -> dict:
+        """The plant outputs (``RobotModel.outputs``: same keys, same meaning); the drawing
+        points and the momentum (``diagnostics``) come from the numpy model."""
+        N = self.n
+        self._set_x(x)
+        self._set_u(u)
+        info = self._outputs(self._handle, self._px, self._pu, self._pout)
+        if info:
+            raise self._singular(info, self._x[:N].copy(), t)
+        q, qd = self._x[:N].copy(), self._x[N:].copy()
+        o = self._out[N:N + 13].tolist()
+        if diagnostics:
+            bx, by = self._model.body_points(q)
+            px, py, hz = self._model.momentum(q, qd)
+        else:
+            bx = by = px = py = hz = None
+        return {
+            "q": q, "qd": qd, "qdd": self._out[:N].copy(),
+            "xe": o[0], "ye": o[1], "thetae": o[2], "xe_dot": o[3], "ye_dot": o[4], "thetae_dot": o[5],
+            "u12": o[6], "u23": o[7], "u12_dot": o[8], "u23_dot": o[9], "u12_ddot": o[10], "u23_ddot": o[11],
+            "body_x": bx, "body_y": by, "energy": o[12], "px": px, "py": py, "hz": hz,
+        }
+
+    def whole_step(self, method: str, t0: float, x, h: float, n: int, u, name: str = "integrator"):
+        """``n`` fixed sub-steps of ``h / n`` s of ``method`` (``RK4`` or ``DOP853-fixed``) from
+        state ``x`` at ``t0`` with input ``u`` held, in one call; the state after them, or None
+        for a method the kernel does not cover. Failures raise what
+        :class:`~flexrobot.plant.integrator.Stepper` raises for the same step:
+        :class:`IntegrationFailed` (non-finite derivative or state, with the sub-step) or
+        :class:`SingularConfiguration` (a mass matrix not positive definite)."""
+        tab = self._tab_ptr.get(method)
+        if tab is None or u is None:
+            return None
+        self._set_x(x)
+        self._set_u(u)
+        code = self._step(self._handle, tab[0], tab[1], tab[2], tab[3], self._px, self._pu,
+                          ctypes.c_double(h), ctypes.c_int(n), self._pout, self._fail)
+        if code == 0:
+            return self._out[:2 * self.n].copy()
+        i, info = self._fail[0], self._fail[1]
+        dt = h / n
+        t = t0 + i * dt
+        if code == _STEP_NONFINITE_DERIVATIVE:
+            raise IntegrationFailed(f"{name} ({method}): non-finite derivative at t = {t:.9g} s", t0)
+        if code == _STEP_NONFINITE_STATE:
+            raise IntegrationFailed(f"{name} ({method}): state became non-finite at sub-step "
+                                    f"{i + 1}/{n} (dt = {dt:.3g} s)", t)
+        if code == _STEP_NOT_SPD:
+            raise SingularConfiguration(f"mass matrix not positive definite (compiled kernel, Cholesky "
+                                        f"info={info}) in sub-step {i + 1}/{n}", t)
+        raise IntegrationFailed(f"{name} ({method}): compiled step refused its arguments "
+                                f"(h = {h!r}, n = {n!r})", t0)

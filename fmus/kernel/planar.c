@@ -1,0 +1,500 @@
+/*
+ * planar.c -- compiled dynamics kernel of the planar flexible space robot (flexrobot).
+ *
+ * A plain C library with a C ABI, loaded by flexrobot.kernel through ctypes: it needs no
+ * Python.h, and any CPython 3 host on the platform can load it.
+ *
+ * It evaluates the same equations as flexrobot.robot.model.RobotModel, from the constants
+ * that model precomputes (one source for the geometry, the modal integrals and the maps):
+ *
+ *     M(q) q'' + h(q, q') + K q = E(q) F         (paper 1, Eq. 28 with Eq. 24;
+ *                                                 paper 2, Eq. 21 with Eq. 19)
+ *
+ * with M = C^T C and h = C^T gamma over the "virtual points" of the exact quadrature
+ * (model.py's module docstring): the rows of C (2P x N) are the body-frame Jacobians of the
+ * virtual points,
+ *
+ *     C[(v, i), :] = L0_v (R(theta_k)^T J_Ok)[i, :] * mask_k + Cconst[(v, i), :]
+ *                    - [i = x] e_theta_k^T sum_j LphiT[v, j] eta_j,
+ *
+ * and gamma = Gamma z with the velocity-product vector
+ * z = [R^T a_O^vp (x: 4, y: 4), theta_k'^2 (4), theta_k' eta_j' (ne), theta_k'^2 eta_j (ne)].
+ *
+ * Entry points (all return 0 on success):
+ *   fr_planar_new / fr_planar_free    copy the model's constants into one block / free it
+ *   fr_planar_mass_h                  M (N x N, full) and, given q', h
+ *   fr_planar_qdd                     q'' by a Cholesky factorization of the SPD M
+ *   fr_planar_rhs                     x' = [q', q''] for x = [q, q']
+ *   fr_planar_outputs                 q'', end-effector pose and rate, tip deflections and
+ *                                     their rates and accelerations, energy
+ *   fr_planar_step                    n fixed sub-steps of RK4 or of an explicit tableau
+ *                                     (A, B, C passed in: DOP853-fixed uses scipy's)
+ * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
+ * not positive, as LAPACK's info.
+ *
+ * A model block is read-only after fr_planar_new; every scratch array lives on the stack, so
+ * the functions are reentrant and may be called from several threads at once.
+ *
+ * Geometric stiffening (its own issue) is not here. It would add a term to the right-hand
+ * side (rhs_force below) and, if it changes the mass matrix, to assemble(); the model block
+ * carries a format version (FR_ABI_VERSION) that such an extension bumps.
+ *
+ * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
+ * follows the C source, as numpy's does.
+ */
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#if defined(_WIN32)
+#define FR_API __declspec(dllexport)
+#else
+#define FR_API __attribute__((visibility("default")))
+#endif
+
+#define FR_ABI_VERSION 1
+/* largest model: N = 6 + nA + nB coordinates */
+#define FR_MAX_N 48
+#define FR_MAX_NV (FR_MAX_N + 4)            /* virtual points: 3 + (nA + 2) + (nB + 2) + 3 */
+#define FR_MAX_ROWS (2 * FR_MAX_NV)
+#define FR_MAX_Z (12 + 2 * (FR_MAX_N - 6))
+#define FR_MAX_U 64
+#define FR_MAX_STAGES 16
+
+#ifndef FR_SOURCE_SHA256
+#define FR_SOURCE_SHA256 "unknown"
+#endif
+
+/* step failure codes (fr_planar_step's return value) */
+#define FR_STEP_OK 0
+#define FR_STEP_NONFINITE_DERIVATIVE 1     /* the first stage of a sub-step */
+#define FR_STEP_NONFINITE_STATE 2          /* the state after a sub-step */
+#define FR_STEP_NOT_SPD 3                  /* a mass matrix was not positive definite */
+#define FR_STEP_BAD_ARGUMENT 4
+
+typedef struct fr_planar {
+    int abi;
+    int n, na, nb, ne, nv, nu, nz;
+    int body_forces;                /* lim1992: Fx1, Fy1 along the platform's body axes */
+    double ox[3], hy, le;           /* next-origin offsets (hinge x, L_A, L_B), hinge y, L_E */
+    int rowbody[FR_MAX_NV];         /* body (0..3) of each virtual point */
+    double *l0;                     /* nv        L0 of each virtual point */
+    double *cconst;                 /* 2nv x n   constant part of C */
+    double *mask;                   /* 4 x n     1 where column j moves the origin of body k */
+    double *phila, *philb;          /* nA, nB    Phi_A(L_A), Phi_B(L_B) */
+    double *lphit;                  /* nv x ne   L_(2+j),c over the row's own arm */
+    double *gmap;                   /* 2nv x nz  Gamma: gamma = Gamma z */
+    double *k;                      /* n x n     stiffness */
+    double *e;                      /* n x nu    input map (lim1992: columns 0, 1 zero) */
+} fr_planar;
+
+/* kinematics of the body origins at (q, q') */
+typedef struct {
+    double c[4], s[4];              /* cos, sin of the absolute body angles */
+    double dx[3], dy[3];            /* R(theta_k) o_k: origin k -> origin k + 1, inertial */
+    double jf[2][FR_MAX_N];         /* Jacobian of the origins before masking */
+    double a[4][2];                 /* velocity-product accelerations of the origins */
+} fr_kin;
+
+FR_API int fr_abi_version(void) { return FR_ABI_VERSION; }
+FR_API const char *fr_source_sha256(void) { return FR_SOURCE_SHA256; }
+FR_API int fr_max_n(void) { return FR_MAX_N; }
+
+FR_API void fr_planar_free(fr_planar *m) { free(m); }
+
+FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_forces,
+                                const double *ox, double hy, double le, const int *rowbody,
+                                const double *l0, const double *cconst, const double *mask,
+                                const double *phila, const double *philb, const double *lphit,
+                                const double *gmap, const double *k, const double *e)
+{
+    int ne = na + nb, nz = 12 + 2 * ne, i;
+    size_t nd;
+    fr_planar *m;
+    double *p;
+    if (na < 0 || nb < 0 || n != 6 + ne || n > FR_MAX_N || nv != n + 4 || nu < 0 || nu > FR_MAX_U)
+        return NULL;
+    for (i = 0; i < nv; i++)
+        if (rowbody[i] < 0 || rowbody[i] > 3) return NULL;
+    nd = (size_t)nv + 2u * nv * n + 4u * n + ne + (size_t)nv * ne + 2u * nv * nz + (size_t)n * n
+         + (size_t)n * nu;
+    m = (fr_planar *)malloc(sizeof(fr_planar) + nd * sizeof(double));
+    if (!m) return NULL;
+    m->abi = FR_ABI_VERSION;
+    m->n = n; m->na = na; m->nb = nb; m->ne = ne; m->nv = nv; m->nu = nu; m->nz = nz;
+    m->body_forces = body_forces;
+    m->ox[0] = ox[0]; m->ox[1] = ox[1]; m->ox[2] = ox[2];
+    m->hy = hy; m->le = le;
+    memcpy(m->rowbody, rowbody, sizeof(int) * (size_t)nv);
+    p = (double *)(m + 1);
+#define FR_TAKE(field, src, count) do { m->field = p; if ((count) > 0) memcpy(p, src, sizeof(double) * (size_t)(count)); p += (count); } while (0)
+    FR_TAKE(l0, l0, nv);
+    FR_TAKE(cconst, cconst, 2 * nv * n);
+    FR_TAKE(mask, mask, 4 * n);
+    FR_TAKE(phila, phila, na);
+    FR_TAKE(philb, philb, nb);
+    FR_TAKE(lphit, lphit, nv * ne);
+    FR_TAKE(gmap, gmap, 2 * nv * nz);
+    FR_TAKE(k, k, n * n);
+    FR_TAKE(e, e, n * nu);
+#undef FR_TAKE
+    return m;
+}
+
+/* origins' kinematics (model.py, RobotModel._origins) */
+static void kinematics(const fr_planar *m, const double *q, const double *qd, fr_kin *kn)
+{
+    const int n = m->n, na = m->na, nb = m->nb;
+    const double *c = kn->c, *s = kn->s;
+    double ua = 0.0, ub = 0.0, oy[3];
+    int j, k;
+    for (k = 0; k < 4; k++) {
+        kn->c[k] = cos(q[2 + k]);
+        kn->s[k] = sin(q[2 + k]);
+    }
+    for (j = 0; j < na; j++) ua += m->phila[j] * q[6 + j];          /* u12 */
+    for (j = 0; j < nb; j++) ub += m->philb[j] * q[6 + na + j];     /* u23 */
+    oy[0] = m->hy; oy[1] = ua; oy[2] = ub;
+    for (k = 0; k < 3; k++) {
+        kn->dx[k] = c[k] * m->ox[k] - s[k] * oy[k];
+        kn->dy[k] = s[k] * m->ox[k] + c[k] * oy[k];
+    }
+    /* columns: e_X, e_Y, R(theta_k) S o_k, 0 (end-effector angle), R(theta_A,B) e_y Phi(L)^T */
+    kn->jf[0][0] = 1.0; kn->jf[1][0] = 0.0;
+    kn->jf[0][1] = 0.0; kn->jf[1][1] = 1.0;
+    for (k = 0; k < 3; k++) {
+        kn->jf[0][2 + k] = -kn->dy[k];
+        kn->jf[1][2 + k] = kn->dx[k];
+    }
+    kn->jf[0][5] = 0.0; kn->jf[1][5] = 0.0;
+    for (j = 0; j < na; j++) {
+        kn->jf[0][6 + j] = -s[1] * m->phila[j];
+        kn->jf[1][6 + j] = c[1] * m->phila[j];
+    }
+    for (j = 0; j < nb; j++) {
+        kn->jf[0][6 + na + j] = -s[2] * m->philb[j];
+        kn->jf[1][6 + na + j] = c[2] * m->philb[j];
+    }
+    (void)n;
+    if (qd) {
+        double uda = 0.0, udb = 0.0, ody[3], ax = 0.0, ay = 0.0;
+        for (j = 0; j < na; j++) uda += m->phila[j] * qd[6 + j];
+        for (j = 0; j < nb; j++) udb += m->philb[j] * qd[6 + na + j];
+        ody[0] = 0.0; ody[1] = uda; ody[2] = udb;
+        kn->a[0][0] = kn->a[0][1] = 0.0;
+        for (k = 0; k < 3; k++) {
+            const double wk = qd[2 + k];
+            const double bx = -wk * wk * m->ox[k] - 2.0 * wk * ody[k];
+            const double by = -wk * wk * oy[k];
+            ax += c[k] * bx - s[k] * by;
+            ay += s[k] * bx + c[k] * by;
+            kn->a[k + 1][0] = ax;
+            kn->a[k + 1][1] = ay;
+        }
+    }
+}
+
+/* C (2nv x n, row-major) and, given q', gamma (2nv) (model.py, RobotModel._virtual) */
+static void assemble(const fr_planar *m, const double *q, const double *qd, const fr_kin *kn,
+                     double *C, double *gamma)
+{
+    const int n = m->n, nv = m->nv, ne = m->ne, na = m->na, nz = m->nz;
+    double P[4][2][FR_MAX_N];       /* R(theta_k)^T J_f for the four bodies */
+    int v, j, k, r;
+    for (k = 0; k < 4; k++) {
+        const double ck = kn->c[k], sk = kn->s[k];
+        for (j = 0; j < n; j++) {
+            P[k][0][j] = ck * kn->jf[0][j] + sk * kn->jf[1][j];
+            P[k][1][j] = -sk * kn->jf[0][j] + ck * kn->jf[1][j];
+        }
+    }
+    for (v = 0; v < nv; v++) {
+        const int b = m->rowbody[v];
+        const double l0 = m->l0[v];
+        const double *mk = m->mask + b * n;
+        double *cx = C + (2 * v) * n, *cy = cx + n;
+        const double *kx = m->cconst + (2 * v) * n, *ky = kx + n;
+        const double *lt = m->lphit + v * ne;
+        double eta = 0.0;
+        for (j = 0; j < n; j++) {
+            const double lm = l0 * mk[j];
+            cx[j] = P[b][0][j] * lm + kx[j];
+            cy[j] = P[b][1][j] * lm + ky[j];
+        }
+        /* the [-eta_j, 0]^T e_theta^T part of B_phi_j, in the row's own theta column */
+        for (j = 0; j < ne; j++) eta += lt[j] * q[6 + j];
+        cx[2 + b] -= eta;
+    }
+    if (qd && gamma) {
+        double z[FR_MAX_Z];
+        const double w1 = qd[3], w2 = qd[4];
+        for (k = 1; k < 4; k++) {
+            const double ax = kn->a[k][0], ay = kn->a[k][1];
+            z[k] = kn->c[k] * ax + kn->s[k] * ay;
+            z[4 + k] = kn->c[k] * ay - kn->s[k] * ax;
+        }
+        z[0] = 0.0; z[4] = 0.0;
+        for (k = 0; k < 4; k++) z[8 + k] = qd[2 + k] * qd[2 + k];
+        for (j = 0; j < ne; j++) {
+            const int onA = j < na;
+            z[12 + j] = qd[6 + j] * (onA ? w1 : w2);
+            z[12 + ne + j] = q[6 + j] * (onA ? w1 * w1 : w2 * w2);
+        }
+        for (r = 0; r < 2 * nv; r++) {
+            const double *g = m->gmap + r * nz;
+            double acc = 0.0;
+            for (j = 0; j < nz; j++) acc += g[j] * z[j];
+            gamma[r] = acc;
+        }
+    }
+}
+
+/* M = C^T C (full, row-major) and, given gamma, h = C^T gamma: rank-one updates row by row
+ * of C (the exact zeros of C, about half its entries, are skipped) */
+static void mass_h(const fr_planar *m, const double *C, const double *gamma, double *M, double *h)
+{
+    const int n = m->n, rows = 2 * m->nv;
+    int r, a, b;
+    memset(M, 0, sizeof(double) * (size_t)(n * n));
+    if (h) memset(h, 0, sizeof(double) * (size_t)n);
+    for (r = 0; r < rows; r++) {
+        const double *cr = C + r * n;
+        const double g = gamma ? gamma[r] : 0.0;
+        for (a = 0; a < n; a++) {
+            const double ca = cr[a];
+            double *Ma = M + a * n;
+            if (ca == 0.0) continue;
+            if (h) h[a] += ca * g;
+            for (b = 0; b <= a; b++) Ma[b] += ca * cr[b];
+        }
+    }
+    for (a = 0; a < n; a++)
+        for (b = 0; b < a; b++) M[b * n + a] = M[a * n + b];
+}
+
+/* b := M^-1 b by Cholesky M = L L^T (L overwrites a copy of M); returns the LAPACK-style info */
+static int chol_solve(int n, const double *M, double *b)
+{
+    double L[FR_MAX_N * FR_MAX_N];
+    int i, j, k;
+    memcpy(L, M, sizeof(double) * (size_t)(n * n));
+    for (j = 0; j < n; j++) {
+        double *Lj = L + j * n;
+        double d = Lj[j];
+        for (k = 0; k < j; k++) d -= Lj[k] * Lj[k];
+        if (!(d > 0.0)) return j + 1;                   /* also NaN */
+        d = sqrt(d);
+        Lj[j] = d;
+        for (i = j + 1; i < n; i++) {
+            double *Li = L + i * n;
+            double acc = Li[j];
+            for (k = 0; k < j; k++) acc -= Li[k] * Lj[k];
+            Li[j] = acc / d;
+        }
+    }
+    for (i = 0; i < n; i++) {                           /* L y = b */
+        const double *Li = L + i * n;
+        double acc = b[i];
+        for (k = 0; k < i; k++) acc -= Li[k] * b[k];
+        b[i] = acc / Li[i];
+    }
+    for (i = n - 1; i >= 0; i--) {                      /* L^T x = y */
+        double acc = b[i];
+        for (k = i + 1; k < n; k++) acc -= L[k * n + i] * b[k];
+        b[i] = acc / L[i * n + i];
+    }
+    return 0;
+}
+
+/* rhs = E F - h - K q (+ the platform thrusters of lim1992) (+ qext) */
+static void rhs_force(const fr_planar *m, const double *q, const double *h, const double *F,
+                      const double *qext, double *rhs)
+{
+    const int n = m->n, nu = m->nu;
+    int i, j;
+    for (i = 0; i < n; i++) {
+        const double *ei = m->e + i * nu, *ki = m->k + i * n;
+        double ef = 0.0, kq = 0.0;
+        for (j = 0; j < nu; j++) ef += ei[j] * F[j];
+        for (j = 0; j < n; j++) kq += ki[j] * q[j];
+        rhs[i] = ef - h[i] - kq;
+    }
+    if (m->body_forces) {
+        /* lim1992: Fx1, Fy1 act along the platform's body axes (paper 1, Eq. 23) */
+        const double c = cos(q[2]), s = sin(q[2]), f1 = F[0], f2 = F[1];
+        rhs[0] += c * f1 - s * f2;
+        rhs[1] += s * f1 + c * f2;
+    }
+    if (qext)
+        for (i = 0; i < n; i++) rhs[i] += qext[i];
+}
+
+FR_API int fr_planar_mass_h(const fr_planar *m, const double *q, const double *qd, double *M, double *h)
+{
+    double C[FR_MAX_ROWS * FR_MAX_N], gamma[FR_MAX_ROWS];
+    fr_kin kn;
+    kinematics(m, q, qd, &kn);
+    assemble(m, q, qd, &kn, C, qd ? gamma : NULL);
+    mass_h(m, C, qd ? gamma : NULL, M, qd ? h : NULL);
+    return 0;
+}
+
+/* q'' at (q, q', F) and, if M_out is given, M there */
+static int solve_qdd(const fr_planar *m, const double *q, const double *qd, const double *F,
+                     const double *qext, double *qdd, double *M_out, fr_kin *kn_out)
+{
+    double C[FR_MAX_ROWS * FR_MAX_N], gamma[FR_MAX_ROWS], Mloc[FR_MAX_N * FR_MAX_N], h[FR_MAX_N];
+    double *M = M_out ? M_out : Mloc;
+    fr_kin knloc, *kn = kn_out ? kn_out : &knloc;
+    kinematics(m, q, qd, kn);
+    assemble(m, q, qd, kn, C, gamma);
+    mass_h(m, C, gamma, M, h);
+    rhs_force(m, q, h, F, qext, qdd);
+    return chol_solve(m->n, M, qdd);
+}
+
+FR_API int fr_planar_qdd(const fr_planar *m, const double *q, const double *qd, const double *F,
+                         const double *qext, double *qdd)
+{
+    return solve_qdd(m, q, qd, F, qext, qdd, NULL, NULL);
+}
+
+FR_API int fr_planar_rhs(const fr_planar *m, const double *x, const double *F, double *xdot)
+{
+    const int n = m->n;
+    memcpy(xdot, x + n, sizeof(double) * (size_t)n);
+    return solve_qdd(m, x, x + n, F, NULL, xdot + n, NULL, NULL);
+}
+
+/* out = [q'' (n), xe, ye, thetae, xe', ye', thetae', u12, u23, u12', u23', u12'', u23'', energy]
+ * (model.py, RobotModel.outputs without the drawing points and the momentum) */
+FR_API int fr_planar_outputs(const fr_planar *m, const double *x, const double *F, double *out)
+{
+    const int n = m->n, na = m->na, nb = m->nb;
+    const double *q = x, *qd = x + n;
+    const double *mk3 = m->mask + 3 * n;
+    double M[FR_MAX_N * FR_MAX_N], *qdd = out, *o = out + n;
+    double rx = 0.0, ry = 0.0, ekin = 0.0, epot = 0.0;
+    double tip[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    fr_kin kn;
+    int info, i, j;
+    info = solve_qdd(m, q, qd, F, NULL, qdd, M, &kn);
+    if (info) return info;
+    /* end-effector pose: O_3 + R(theta_3) [L_E, 0] (paper 2, Eq. 34) */
+    o[0] = q[0] + kn.dx[0] + kn.dx[1] + kn.dx[2] + kn.c[3] * m->le;
+    o[1] = q[1] + kn.dy[0] + kn.dy[1] + kn.dy[2] + kn.s[3] * m->le;
+    o[2] = q[5];
+    /* its rate J_E q' */
+    for (j = 0; j < n; j++) {
+        double jx = kn.jf[0][j] * mk3[j], jy = kn.jf[1][j] * mk3[j];
+        if (j == 5) {
+            jx += -kn.s[3] * m->le;
+            jy += kn.c[3] * m->le;
+        }
+        rx += jx * qd[j];
+        ry += jy * qd[j];
+    }
+    o[3] = rx; o[4] = ry; o[5] = qd[5];
+    /* tip deflections (paper 2, Eq. 11) and their rates and accelerations */
+    for (j = 0; j < na; j++) {
+        tip[0] += m->phila[j] * q[6 + j];
+        tip[2] += m->phila[j] * qd[6 + j];
+        tip[4] += m->phila[j] * qdd[6 + j];
+    }
+    for (j = 0; j < nb; j++) {
+        tip[1] += m->philb[j] * q[6 + na + j];
+        tip[3] += m->philb[j] * qd[6 + na + j];
+        tip[5] += m->philb[j] * qdd[6 + na + j];
+    }
+    for (i = 0; i < 6; i++) o[6 + i] = tip[i];
+    /* kinetic plus strain energy, 1/2 q'^T M q' + 1/2 q^T K q */
+    for (i = 0; i < n; i++) {
+        double mi = 0.0, ki = 0.0;
+        for (j = 0; j < n; j++) {
+            mi += M[i * n + j] * qd[j];
+            ki += m->k[i * n + j] * q[j];
+        }
+        ekin += qd[i] * mi;
+        epot += q[i] * ki;
+    }
+    o[12] = 0.5 * ekin + 0.5 * epot;
+    return 0;
+}
+
+static int all_finite(int n, const double *v)
+{
+    int i;
+    for (i = 0; i < n; i++)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/*
+ * n_sub fixed sub-steps of length dt = h / n_sub from x0 with F held; x_out may alias x0.
+ * stages == 0: classical RK4, written as flexrobot.plant.integrator.Stepper._rk4 writes it.
+ * stages > 0: the explicit tableau (a: stages x stages, row-major, b: stages, c: stages),
+ * as Stepper._fixed_tableau evaluates it (x + dt a_j . K, then x + dt b . K).
+ * On failure x_out is untouched and fail[0] = the 0-based sub-step, fail[1] = the Cholesky
+ * info (code FR_STEP_NOT_SPD) or 0.
+ */
+FR_API int fr_planar_step(const fr_planar *m, int stages, const double *a, const double *b,
+                          const double *c, const double *x0, const double *F, double h, int n_sub,
+                          double *x_out, int *fail)
+{
+    const int n2 = 2 * m->n;
+    const double dt = h / n_sub;
+    double x[2 * FR_MAX_N], xt[2 * FR_MAX_N], K[FR_MAX_STAGES][2 * FR_MAX_N];
+    double adt[FR_MAX_STAGES][FR_MAX_STAGES], bdt[FR_MAX_STAGES];
+    int i, j, l, s, info;
+    (void)c;                                   /* the right-hand side is autonomous with F held */
+    fail[0] = fail[1] = 0;
+    if (n_sub < 1 || stages < 0 || stages > FR_MAX_STAGES) return FR_STEP_BAD_ARGUMENT;
+    memcpy(x, x0, sizeof(double) * (size_t)n2);
+    for (j = 0; j < stages; j++) {
+        for (s = 0; s < j; s++) adt[j][s] = a[j * stages + s] * dt;
+        bdt[j] = b[j] * dt;
+    }
+    for (i = 0; i < n_sub; i++) {
+        fail[0] = i;
+        memcpy(xt, x, sizeof(double) * (size_t)n2);
+        if (stages == 0) {
+            const double hdt = 0.5 * dt, dt6 = dt / 6.0;
+            if ((info = fr_planar_rhs(m, x, F, K[0]))) goto not_spd;
+            if (!all_finite(n2, K[0])) return FR_STEP_NONFINITE_DERIVATIVE;
+            for (l = 0; l < n2; l++) xt[l] = x[l] + hdt * K[0][l];
+            if ((info = fr_planar_rhs(m, xt, F, K[1]))) goto not_spd;
+            for (l = 0; l < n2; l++) xt[l] = x[l] + hdt * K[1][l];
+            if ((info = fr_planar_rhs(m, xt, F, K[2]))) goto not_spd;
+            for (l = 0; l < n2; l++) xt[l] = x[l] + dt * K[2][l];
+            if ((info = fr_planar_rhs(m, xt, F, K[3]))) goto not_spd;
+            for (l = 0; l < n2; l++)
+                xt[l] = x[l] + dt6 * (K[0][l] + 2.0 * K[1][l] + 2.0 * K[2][l] + K[3][l]);
+        } else {
+            if ((info = fr_planar_rhs(m, x, F, K[0]))) goto not_spd;
+            if (!all_finite(n2, K[0])) return FR_STEP_NONFINITE_DERIVATIVE;
+            for (j = 1; j < stages; j++) {
+                for (l = 0; l < n2; l++) {
+                    double acc = 0.0;
+                    for (s = 0; s < j; s++) acc += adt[j][s] * K[s][l];
+                    xt[l] = x[l] + acc;
+                }
+                if ((info = fr_planar_rhs(m, xt, F, K[j]))) goto not_spd;
+            }
+            for (l = 0; l < n2; l++) {
+                double acc = 0.0;
+                for (s = 0; s < stages; s++) acc += bdt[s] * K[s][l];
+                xt[l] = x[l] + acc;
+            }
+        }
+        if (!all_finite(n2, xt)) return FR_STEP_NONFINITE_STATE;
+        memcpy(x, xt, sizeof(double) * (size_t)n2);
+    }
+    memcpy(x_out, x, sizeof(double) * (size_t)n2);
+    fail[0] = 0;
+    return FR_STEP_OK;
+not_spd:
+    /* a stage state that is no longer finite is reported as such, as Stepper reports it */
+    fail[1] = info;
+    return all_finite(n2, x) && all_finite(n2, xt) ? FR_STEP_NOT_SPD : FR_STEP_NONFINITE_STATE;
+}

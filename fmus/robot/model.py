@@ -44,6 +44,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from flexrobot import __version__
+from flexrobot import kernel as _kernel
 from flexrobot.errors import SingularConfiguration
 from flexrobot.robot.params import RobotParams
 from flexrobot.robot.shapes import make_basis, modal_integrals
@@ -67,9 +68,15 @@ class RobotModel:
     All methods are pure functions of their arguments (the instance only holds constants
     precomputed from the parameters). ``x = [q, q̇]`` is the state, ``u = F`` the actuator
     vector in the order of :attr:`input_names`.
+
+    ``kernel``: ``"compiled"``, ``"numpy"`` or None (the compiled kernel when it loads, see
+    :mod:`flexrobot.kernel`). The compiled kernel serves :meth:`mass_matrix`,
+    :meth:`mass_and_h`, :meth:`qdd`, :meth:`derivatives`, :meth:`outputs` and
+    :attr:`whole_step`; the numpy methods below stay the reference. :attr:`kernel` says which
+    is in use.
     """
 
-    def __init__(self, params: RobotParams):
+    def __init__(self, params: RobotParams, kernel: str | None = None):
         p = params
         self.params = p
         nA, nB = p.modes1, p.modes2
@@ -151,6 +158,10 @@ class RobotModel:
         self._phiB_st = self.basisB.eval(self._xB)
         self.signature = self._signature()
         self.output_descriptions = self._output_descriptions()
+        self._kernel = _kernel.select(self, kernel)
+        self.kernel = "numpy" if self._kernel is None else "compiled"
+        #: fixed-step integration in one compiled call (see Stepper), or None
+        self.whole_step = None if self._kernel is None else self._kernel.whole_step
 
     # ------------------------------------------------------------------------------------
     # actuators
@@ -482,6 +493,8 @@ class RobotModel:
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Σ∫JᵀJ dm (paper 1, Eq. 13; paper 2, Eq. 14 / A.1)."""
+        if self._kernel is not None:
+            return self._kernel.mass_matrix(q)
         N = self.n
         C = self._virtual(np.asarray(q, float))[:, :N]
         return C.T @ C
@@ -492,6 +505,8 @@ class RobotModel:
 
     def mass_and_h(self, q, qd):
         """M(q) and h(q, q̇) from one assembly."""
+        if self._kernel is not None:
+            return self._kernel.mass_and_h(q, qd)
         N = self.n
         Bf = self._virtual(q, qd)
         Mh = Bf[:, :N].T @ Bf
@@ -504,6 +519,8 @@ class RobotModel:
 
     def qdd(self, q, qd, F, t: float | None = None, Qext=None) -> np.ndarray:
         """q̈ = M⁻¹ (E F + Q_ext − h − K q); Q_ext is an optional generalized force (N-vector)."""
+        if self._kernel is not None:
+            return self._kernel.qdd(q, qd, F, t, Qext)
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
         M, h = self.mass_and_h(q, qd)
@@ -528,6 +545,8 @@ class RobotModel:
 
     def derivatives(self, t, x, u) -> np.ndarray:
         """ẋ = [q̇, q̈] for x = [q, q̇], u = F."""
+        if self._kernel is not None:
+            return self._kernel.derivatives(t, x, u)
         N = self.n
         q, qd = x[:N], x[N:]
         return np.concatenate((qd, self.qdd(q, qd, u, t)))
@@ -695,6 +714,8 @@ class RobotModel:
         ``diagnostics=False`` leaves out the drawing points and the momentum (``body_x``,
         ``body_y``, ``px``, ``py``, ``hz``), about 40 % of the cost, for callers that compute
         them only when asked (:meth:`body_points`, :meth:`momentum`)."""
+        if self._kernel is not None:
+            return self._kernel.outputs(t, x, u, diagnostics)
         N = self.n
         x = np.asarray(x, float)
         q, qd = x[:N], x[N:]

@@ -81,6 +81,11 @@ class Stepper:
         Guard against a runaway step loop (the host must never hang).
     name : str
         Used in messages.
+    whole_step : callable, optional
+        ``whole_step(method, t0, x, h, n, u, name) -> x`` integrating ``n`` fixed sub-steps of
+        ``RK4`` or ``DOP853-fixed`` in one call (the compiled kernel,
+        ``RobotModel.whole_step``), raising as the Python loops do; it returns None for a
+        method it does not cover, which then runs the Python loop.
 
     State
     -----
@@ -94,7 +99,7 @@ class Stepper:
 
     def __init__(self, fun: Callable, *, method: str = "RK45", rtol: float = 1e-6, atol: float = 1e-9,
                  max_step: float = 0.0, jac: Callable | None = None, max_internal_steps: int = 200_000,
-                 name: str = "integrator"):
+                 name: str = "integrator", whole_step: Callable | None = None):
         if method not in METHODS:
             raise InvalidParameter("method", method, f"expected one of {list(METHODS)}", name)
         for field, value in (("rtol", rtol), ("atol", atol)):
@@ -106,6 +111,7 @@ class Stepper:
         self.method, self.rtol, self.atol, self.max_step = method, float(rtol), float(atol), float(max_step)
         self.max_internal_steps = int(max_internal_steps)
         self.name = name
+        self.whole_step = whole_step
         self.t = 0.0
         self.x = np.zeros(0)
         self.h_abs: float | None = None
@@ -168,6 +174,10 @@ class Stepper:
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} (RK4): {n} sub-steps exceed max_internal_steps", t0)
         dt = h / n
+        x = self.whole_step and self.whole_step("RK4", t0, self.x, h, n, u, self.name)
+        if x is not None:
+            self.n_internal_steps = n
+            return x, dt
         x = self.x.copy()
         for i in range(n):
             t = t0 + i * dt
@@ -190,6 +200,10 @@ class Stepper:
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} ({self.method}): {n} sub-steps exceed max_internal_steps", t0)
         dt = h / n
+        x = self.whole_step and self.whole_step(self.method, t0, self.x, h, n, u, self.name)
+        if x is not None:
+            self.n_internal_steps = n
+            return x, dt
         x = self.x.copy()
         stages = len(B)
         K = np.empty((stages, x.size))

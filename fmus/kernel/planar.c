@@ -73,6 +73,15 @@
 #define FR_STEP_NOT_SPD 3                  /* a mass matrix was not positive definite */
 #define FR_STEP_BAD_ARGUMENT 4
 
+/* a sparse matrix by rows (the exact zeros of a dense one dropped; the order of each row's
+ * terms is kept, so a product sums the same terms in the same order as the dense loop) */
+typedef struct {
+    int rows;
+    int *start;                     /* rows + 1 */
+    int *col;
+    double *val;
+} fr_csr;
+
 typedef struct fr_planar {
     int abi;
     int n, na, nb, ne, nv, nu, nz;
@@ -83,11 +92,53 @@ typedef struct fr_planar {
     double *cconst;                 /* 2nv x n   constant part of C */
     double *mask;                   /* 4 x n     1 where column j moves the origin of body k */
     double *phila, *philb;          /* nA, nB    Phi_A(L_A), Phi_B(L_B) */
-    double *lphit;                  /* nv x ne   L_(2+j),c over the row's own arm */
-    double *gmap;                   /* 2nv x nz  Gamma: gamma = Gamma z */
-    double *k;                      /* n x n     stiffness */
-    double *e;                      /* n x nu    input map (lim1992: columns 0, 1 zero) */
+    double *k;                      /* n x n     stiffness (dense: the energy) */
+    fr_csr lphit;                   /* nv x ne   L_(2+j),c over the row's own arm */
+    fr_csr gmap;                    /* 2nv x nz  Gamma: gamma = Gamma z */
+    fr_csr ks;                      /* n x n     stiffness */
+    fr_csr es;                      /* n x nu    input map (lim1992: columns 0, 1 zero) */
 } fr_planar;
+
+static size_t csr_size(int rows, int cols)
+{
+    /* worst case: dense */
+    return (size_t)(rows + 1) * sizeof(int) + (size_t)rows * cols * (sizeof(int) + sizeof(double));
+}
+
+/* fill a CSR from a dense row-major matrix at *mem (aligned for doubles); advances *mem */
+static void csr_from_dense(fr_csr *a, int rows, int cols, const double *dense, char **mem)
+{
+    int r, j, nnz = 0;
+    for (r = 0; r < rows * cols; r++) nnz += dense[r] != 0.0;
+    a->rows = rows;
+    a->val = (double *)*mem;
+    *mem += sizeof(double) * (size_t)nnz;
+    a->start = (int *)*mem;
+    *mem += sizeof(int) * (size_t)(rows + 1);
+    a->col = (int *)*mem;
+    *mem += sizeof(int) * (size_t)nnz;
+    *mem += (8 - ((size_t)*mem % 8)) % 8;
+    nnz = 0;
+    for (r = 0; r < rows; r++) {
+        a->start[r] = nnz;
+        for (j = 0; j < cols; j++)
+            if (dense[r * cols + j] != 0.0) {
+                a->val[nnz] = dense[r * cols + j];
+                a->col[nnz] = j;
+                nnz++;
+            }
+    }
+    a->start[rows] = nnz;
+}
+
+/* a[r, :] . v */
+static double csr_dot(const fr_csr *a, int r, const double *v)
+{
+    double acc = 0.0;
+    int i;
+    for (i = a->start[r]; i < a->start[r + 1]; i++) acc += a->val[i] * v[a->col[i]];
+    return acc;
+}
 
 /* kinematics of the body origins at (q, q') */
 typedef struct {
@@ -117,9 +168,9 @@ FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_
         return NULL;
     for (i = 0; i < nv; i++)
         if (rowbody[i] < 0 || rowbody[i] > 3) return NULL;
-    nd = (size_t)nv + 2u * nv * n + 4u * n + ne + (size_t)nv * ne + 2u * nv * nz + (size_t)n * n
-         + (size_t)n * nu;
-    m = (fr_planar *)malloc(sizeof(fr_planar) + nd * sizeof(double));
+    nd = (size_t)nv + 2u * nv * n + 4u * n + ne + (size_t)n * n;
+    m = (fr_planar *)malloc(sizeof(fr_planar) + nd * sizeof(double) + csr_size(nv, ne)
+                            + csr_size(2 * nv, nz) + csr_size(n, n) + csr_size(n, nu) + 64);
     if (!m) return NULL;
     m->abi = FR_ABI_VERSION;
     m->n = n; m->na = na; m->nb = nb; m->ne = ne; m->nv = nv; m->nu = nu; m->nz = nz;
@@ -134,11 +185,15 @@ FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_
     FR_TAKE(mask, mask, 4 * n);
     FR_TAKE(phila, phila, na);
     FR_TAKE(philb, philb, nb);
-    FR_TAKE(lphit, lphit, nv * ne);
-    FR_TAKE(gmap, gmap, 2 * nv * nz);
     FR_TAKE(k, k, n * n);
-    FR_TAKE(e, e, n * nu);
 #undef FR_TAKE
+    {
+        char *mem = (char *)p;
+        csr_from_dense(&m->lphit, nv, ne, lphit, &mem);
+        csr_from_dense(&m->gmap, 2 * nv, nz, gmap, &mem);
+        csr_from_dense(&m->ks, n, n, k, &mem);
+        csr_from_dense(&m->es, n, nu, e, &mem);
+    }
     return m;
 }
 
@@ -199,7 +254,7 @@ static void kinematics(const fr_planar *m, const double *q, const double *qd, fr
 static void assemble(const fr_planar *m, const double *q, const double *qd, const fr_kin *kn,
                      double *C, double *gamma)
 {
-    const int n = m->n, nv = m->nv, ne = m->ne, na = m->na, nz = m->nz;
+    const int n = m->n, nv = m->nv, ne = m->ne, na = m->na;
     double P[4][2][FR_MAX_N];       /* R(theta_k)^T J_f for the four bodies */
     int v, j, k, r;
     for (k = 0; k < 4; k++) {
@@ -215,16 +270,13 @@ static void assemble(const fr_planar *m, const double *q, const double *qd, cons
         const double *mk = m->mask + b * n;
         double *cx = C + (2 * v) * n, *cy = cx + n;
         const double *kx = m->cconst + (2 * v) * n, *ky = kx + n;
-        const double *lt = m->lphit + v * ne;
-        double eta = 0.0;
         for (j = 0; j < n; j++) {
             const double lm = l0 * mk[j];
             cx[j] = P[b][0][j] * lm + kx[j];
             cy[j] = P[b][1][j] * lm + ky[j];
         }
         /* the [-eta_j, 0]^T e_theta^T part of B_phi_j, in the row's own theta column */
-        for (j = 0; j < ne; j++) eta += lt[j] * q[6 + j];
-        cx[2 + b] -= eta;
+        cx[2 + b] -= csr_dot(&m->lphit, v, q + 6);
     }
     if (qd && gamma) {
         double z[FR_MAX_Z];
@@ -241,56 +293,52 @@ static void assemble(const fr_planar *m, const double *q, const double *qd, cons
             z[12 + j] = qd[6 + j] * (onA ? w1 : w2);
             z[12 + ne + j] = q[6 + j] * (onA ? w1 * w1 : w2 * w2);
         }
-        for (r = 0; r < 2 * nv; r++) {
-            const double *g = m->gmap + r * nz;
-            double acc = 0.0;
-            for (j = 0; j < nz; j++) acc += g[j] * z[j];
-            gamma[r] = acc;
-        }
+        for (r = 0; r < 2 * nv; r++) gamma[r] = csr_dot(&m->gmap, r, z);
     }
 }
 
-/* M = C^T C (full, row-major) and, given gamma, h = C^T gamma: rank-one updates row by row
- * of C (the exact zeros of C, about half its entries, are skipped) */
+/* M = C^T C (full, row-major) and, given gamma, h = C^T gamma: rank-two updates, one per
+ * virtual point (its x and y rows); columns where both rows are exactly zero, about half of
+ * them, are skipped */
 static void mass_h(const fr_planar *m, const double *C, const double *gamma, double *M, double *h)
 {
-    const int n = m->n, rows = 2 * m->nv;
-    int r, a, b;
+    const int n = m->n, nv = m->nv;
+    int v, a, b;
     memset(M, 0, sizeof(double) * (size_t)(n * n));
     if (h) memset(h, 0, sizeof(double) * (size_t)n);
-    for (r = 0; r < rows; r++) {
-        const double *cr = C + r * n;
-        const double g = gamma ? gamma[r] : 0.0;
+    for (v = 0; v < nv; v++) {
+        const double *cx = C + (2 * v) * n, *cy = cx + n;
+        const double gx = gamma ? gamma[2 * v] : 0.0, gy = gamma ? gamma[2 * v + 1] : 0.0;
         for (a = 0; a < n; a++) {
-            const double ca = cr[a];
+            const double ax = cx[a], ay = cy[a];
             double *Ma = M + a * n;
-            if (ca == 0.0) continue;
-            if (h) h[a] += ca * g;
-            for (b = 0; b <= a; b++) Ma[b] += ca * cr[b];
+            if (ax == 0.0 && ay == 0.0) continue;
+            if (h) h[a] += ax * gx + ay * gy;
+            for (b = 0; b <= a; b++) Ma[b] += ax * cx[b] + ay * cy[b];
         }
     }
     for (a = 0; a < n; a++)
         for (b = 0; b < a; b++) M[b * n + a] = M[a * n + b];
 }
 
-/* b := M^-1 b by Cholesky M = L L^T (L overwrites a copy of M); returns the LAPACK-style info */
+/* b := M^-1 b by Cholesky M = L L^T (right-looking: after column j is scaled, the trailing
+ * lower triangle takes the rank-one update; L overwrites a copy of M's lower triangle);
+ * returns the LAPACK-style info */
 static int chol_solve(int n, const double *M, double *b)
 {
-    double L[FR_MAX_N * FR_MAX_N];
+    double L[FR_MAX_N * FR_MAX_N], col[FR_MAX_N];
     int i, j, k;
     memcpy(L, M, sizeof(double) * (size_t)(n * n));
     for (j = 0; j < n; j++) {
-        double *Lj = L + j * n;
-        double d = Lj[j];
-        for (k = 0; k < j; k++) d -= Lj[k] * Lj[k];
+        double d = L[j * n + j];
         if (!(d > 0.0)) return j + 1;                   /* also NaN */
         d = sqrt(d);
-        Lj[j] = d;
+        L[j * n + j] = d;
+        for (i = j + 1; i < n; i++) col[i] = L[i * n + j] /= d;
         for (i = j + 1; i < n; i++) {
             double *Li = L + i * n;
-            double acc = Li[j];
-            for (k = 0; k < j; k++) acc -= Li[k] * Lj[k];
-            Li[j] = acc / d;
+            const double lij = col[i];
+            for (k = j + 1; k <= i; k++) Li[k] -= lij * col[k];
         }
     }
     for (i = 0; i < n; i++) {                           /* L y = b */
@@ -311,15 +359,9 @@ static int chol_solve(int n, const double *M, double *b)
 static void rhs_force(const fr_planar *m, const double *q, const double *h, const double *F,
                       const double *qext, double *rhs)
 {
-    const int n = m->n, nu = m->nu;
-    int i, j;
-    for (i = 0; i < n; i++) {
-        const double *ei = m->e + i * nu, *ki = m->k + i * n;
-        double ef = 0.0, kq = 0.0;
-        for (j = 0; j < nu; j++) ef += ei[j] * F[j];
-        for (j = 0; j < n; j++) kq += ki[j] * q[j];
-        rhs[i] = ef - h[i] - kq;
-    }
+    const int n = m->n;
+    int i;
+    for (i = 0; i < n; i++) rhs[i] = csr_dot(&m->es, i, F) - h[i] - csr_dot(&m->ks, i, q);
     if (m->body_forces) {
         /* lim1992: Fx1, Fy1 act along the platform's body axes (paper 1, Eq. 23) */
         const double c = cos(q[2]), s = sin(q[2]), f1 = F[0], f2 = F[1];

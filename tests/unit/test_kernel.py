@@ -199,7 +199,7 @@ def test_torque_case_trajectory(method, T):
 def test_maneuver_input_history_trajectory():
     """Paper 1's maneuver (lim1992): the closed loop's plant input history, from the scene's
     design and law run on the compiled model, replayed open-loop on both models with
-    DOP853-fixed (4 sub-steps per 10 ms sample): end-effector within 1e-9 m."""
+    DOP853-fixed (2 sub-steps per 10 ms sample): end-effector within 1e-9 m."""
     from flexrobot.controllers.maneuver import Maneuver
     from flexrobot.controllers.maneuver_lqr import design
     from flexrobot.controllers.maneuver_sim import simulate
@@ -211,7 +211,7 @@ def test_maneuver_input_history_trajectory():
     T = d.T
     ee = {}
     for m in (ref, comp):
-        st = Stepper(m.derivatives, method="DOP853-fixed", max_step=T / 4, whole_step=m.whole_step)
+        st = Stepper(m.derivatives, method="DOP853-fixed", max_step=T / 2, whole_step=m.whole_step)
         st.reset(0.0, Xs[0])
         pts = [m.end_effector(Xs[0][:m.n])[:2]]
         for k in range(len(ts) - 1):

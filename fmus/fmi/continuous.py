@@ -96,7 +96,8 @@ class ContinuousSlave(FlexrobotSlave):
         jac = self._jacobian_callable()
         self.stepper = Stepper(self._rhs, method=self.method, rtol=self.rtol, atol=self.atol,
                                max_step=self.max_step, jac=jac, name=self.instance_name,
-                               max_internal_steps=self.MAX_INTERNAL_STEPS)
+                               max_internal_steps=self.MAX_INTERNAL_STEPS,
+                               whole_step=getattr(getattr(self, "model", None), "whole_step", None))
         self.stepper.reset(self.start_time, self._x0())
         u = self._input_vector()
         self._publish(self.start_time, self.stepper.x, u)

@@ -305,3 +305,40 @@ def test_required_kernel_is_in_use_in_process():
     st.reset(0.0, np.concatenate([m.q0, np.zeros(m.n)]))
     st.step(1e-3, np.zeros(len(m.input_names)))
     assert len(calls) == 1
+
+
+def test_plant_adapter_steps_through_the_compiled_kernel(monkeypatch):
+    """The plant FMU's adapter (instantiated directly) with RK4: each communication step is one
+    compiled whole-step call, and its published state matches a plant forced onto numpy to
+    the integrator-loop round-off."""
+    from flexrobot.fmi import instantiate
+    from flexrobot.plant.plant_fmu import PlantFmu
+
+    _pair(preset("lim1992", modes=3))
+    constants = PlantFmu.resolve_constants({"preset": "lim1992", "modes": 3, "family": "quasi-comparison"})
+
+    def run():
+        s = instantiate(PlantFmu, constants, instance_name="plant")
+        s.setup_experiment(0.0)
+        s.enter_initialization_mode()
+        s.method, s.max_step = "RK4", 2.5e-3
+        s.exit_initialization_mode()
+        assert s.failure is None
+        s.M1 = 1.0
+        for k in range(20):
+            assert s.do_step(k * 0.01, 0.01)
+        return s
+
+    comp = run()
+    assert comp.model.kernel == "compiled" and comp.stepper.whole_step is not None
+    calls = []
+    ws = comp.stepper.whole_step
+    comp.stepper.whole_step = lambda *a: calls.append(a[0]) or ws(*a)
+    assert comp.do_step(0.2, 0.01) and calls == ["RK4"]
+    monkeypatch.setenv(kernel.ENV_KERNEL, "numpy")
+    monkeypatch.delenv(kernel.ENV_REQUIRE, raising=False)
+    with pytest.warns(kernel.KernelFallbackWarning):
+        ref = run()
+    assert ref.model.kernel == "numpy" and ref.stepper.whole_step is None
+    assert ref.do_step(0.2, 0.01)
+    assert np.max(np.abs(comp.q - ref.q)) <= 1e-12 and abs(comp.xe - ref.xe) <= 1e-12

@@ -1,11 +1,14 @@
 """Cost of the compiled planar kernel against the numpy reference model.
 
-``python -m flexrobot.kernel.bench [--repeats R] [--quick]`` prints two tables:
+``python -m flexrobot.kernel.bench [--repeats R] [--quick]`` prints three tables:
 
 1. **Right-hand side** (µs per evaluation of ``RobotModel.derivatives``, and of M, h at once)
    for lim1992 and chen1993 with 5 modes per arm (N = 16) and a few other mode counts, numpy
    beside compiled, CPU time (``time.process_time``) and wall time.
-2. **Whole steps** on the torque case (:func:`torque_case`): seconds of CPU per simulated
+2. **One step call**: µs per ``Stepper.step`` of one RK4 or DOP853-fixed sub-step, numpy (a
+   Python loop of 4 or 12 right-hand sides) beside compiled (one call), and the compiled cost
+   per right-hand side that implies.
+3. **Whole runs** of the torque case (:func:`torque_case`): seconds of CPU per simulated
    second for RK4 and DOP853-fixed through :class:`~flexrobot.plant.integrator.Stepper`,
    numpy (a Python loop of right-hand sides) beside compiled (one call per step), with the
    end-effector difference between the two.
@@ -136,6 +139,36 @@ def rhs_table(variants, repeats: int, number: int):
     return rows
 
 
+def step_call_table(methods, repeats: int, number: int, h: float = 1e-3):
+    """µs (CPU, wall) per ``Stepper.step(h, u)`` of one sub-step, chen1993 n5 at the bench state."""
+    from ..plant.integrator import Stepper
+    from ..robot.model import RobotModel
+    from ..robot.presets import preset
+
+    p = preset("chen1993")
+    models = {k: RobotModel(p, kernel=k) for k in ("numpy", "compiled")}
+    x, u = bench_state(models["numpy"])
+    rows = []
+    for method in methods:
+        steppers = {}
+        for k, m in models.items():
+            st = Stepper(m.derivatives, method=method, whole_step=m.whole_step)
+            st.reset(0.0, x)
+            steppers[k] = st
+
+        res = {k: ([], []) for k in models}
+        for _ in range(repeats):
+            for k, st in steppers.items():
+                def one(st=st):
+                    st.t, st.x = 0.0, x
+                    st.step(h, u)
+                c, w = _timed(one, number)
+                res[k][0].append(c * 1e6)
+                res[k][1].append(w * 1e6)
+        rows.append((method, {k: (statistics.median(v[0]), statistics.median(v[1])) for k, v in res.items()}))
+    return rows
+
+
 def step_table(configs, repeats: int, duration: float):
     from ..robot.model import RobotModel
     from ..robot.presets import preset
@@ -180,14 +213,27 @@ def main(argv=None) -> int:
         rn, rc, mn, mc = med[("numpy", "rhs")], med[("compiled", "rhs")], med[("numpy", "Mh")], med[("compiled", "Mh")]
         print(f"{label:34s} {N:3d} | {rn[0]:13.2f} {rn[1]:7.2f} | {rc[0]:9.2f} {rc[1]:7.2f} | "
               f"{mn[0]:13.2f} {mc[0]:9.2f} | {rn[0] / rc[0]:11.1f}x")
+    print(f"\none Stepper.step of 1 ms (one sub-step), chen1993 n5: µs per call, median of {ns.repeats} "
+          f"interleaved repeats of {max(1, ns.number // 10)} calls")
+    print(f"{'method':13s} | {'numpy cpu':>10s} {'wall':>8s} | {'compiled cpu':>12s} {'wall':>8s} | {'per rhs C cpu':>13s} | "
+          f"{'speed-up':>8s}")
+    for method, med in step_call_table(("RK4", "DOP853-fixed"), ns.repeats, max(1, ns.number // 10)):
+        n, c = med["numpy"], med["compiled"]
+        stages = 4 if method == "RK4" else 12
+        print(f"{method:13s} | {n[0]:10.1f} {n[1]:8.1f} | {c[0]:12.1f} {c[1]:8.1f} | {c[0] / stages:13.2f} | "
+              f"{n[0] / c[0]:7.1f}x")
     duration = 1.0 if ns.quick else TORQUE_DURATION
-    configs = [("RK4", 2.5e-3, 0.0), ("RK4", 1e-3, 0.0), ("DOP853-fixed", 1e-2, 0.0), ("DOP853-fixed", 1e-3, 0.0)]
+    # DOP853-fixed at 10 ms is beyond its stability limit here (elastic modes up to ~800 rad/s)
+    configs = [("RK4", 2.5e-3, 0.0), ("RK4", 1e-3, 0.0), ("DOP853-fixed", 5e-3, 0.0), ("DOP853-fixed", 1e-3, 0.0)]
     print(f"\ntorque case (chen1993 n5 interleaved, {duration:g} s): CPU (wall) s per simulated second, "
           f"median of {ns.repeats} interleaved repeats")
-    print(f"{'method':13s} {'T [s]':>7s} | {'numpy':>17s} | {'compiled':>17s} | {'speed-up':>8s} | {'max |Δee| [m]':>13s}")
+    print("(a whole run: the stepping loop, the input and the end-effector per step; 'µs/step' is the compiled "
+          "run's CPU per communication step)")
+    print(f"{'method':13s} {'T [s]':>7s} | {'numpy':>17s} | {'compiled':>17s} | {'µs/step':>8s} | {'speed-up':>8s} | "
+          f"{'max |Δee| [m]':>13s}")
     for method, T, max_step, med, diff in step_table(configs, ns.repeats, duration):
         n, c = med["numpy"], med["compiled"]
-        print(f"{method:13s} {T:7.1e} | {n[0]:8.4f} ({n[1]:6.4f}) | {c[0]:8.4f} ({c[1]:6.4f}) | "
+        print(f"{method:13s} {T:7.1e} | {n[0]:8.4f} ({n[1]:6.4f}) | {c[0]:8.4f} ({c[1]:6.4f}) | {c[0] * T * 1e6:8.1f} | "
               f"{n[0] / c[0]:7.1f}x | {diff:13.2e}")
     print(f"\nload average after: {_loadavg()}")
     return 0

@@ -51,6 +51,22 @@ class build_plain_library(build_ext):
         super().build_extension(ext)
 
 
+cmdclass = {"build_ext": build_plain_library}
+try:                                    # the library does not depend on the Python version:
+    from setuptools.command.bdist_wheel import bdist_wheel      # setuptools >= 70.1
+except ImportError:                     # tag the wheel py3-none-<platform>
+    try:
+        from wheel.bdist_wheel import bdist_wheel
+    except ImportError:
+        bdist_wheel = None
+if bdist_wheel is not None:
+    class bdist_wheel_plain(bdist_wheel):
+        def get_tag(self):
+            return ("py3", "none", super().get_tag()[2])
+
+    cmdclass["bdist_wheel"] = bdist_wheel_plain
+
+
 setup(
     ext_modules=[
         Extension(
@@ -60,5 +76,5 @@ setup(
             optional=True,
         )
     ],
-    cmdclass={"build_ext": build_plain_library},
+    cmdclass=cmdclass,
 )

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import DOP853
 
-from ..errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
+from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
 
 __all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "select", "load", "status",
            "library_path", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]

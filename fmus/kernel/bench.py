@@ -70,8 +70,8 @@ def torque_case(model, method: str = "RK4", T: float = 2.5e-3, max_step: float =
     ee : ndarray (K + 1, 2)
         End-effector position (xe, ye), m (paper 2, Eq. 34), from the numpy kinematics.
     """
-    from ..plant.integrator import Stepper
-    from ..robot.configs import configuration
+    from flexrobot.numerics.integrator import Stepper
+    from flexrobot.robot.configs import configuration
 
     if model.params.actuators != "chen1993":
         raise ValueError("the torque case drives paper 2's robot (chen1993 actuators)")
@@ -117,8 +117,8 @@ def bench_state(model, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rhs_table(variants, repeats: int, number: int):
-    from ..robot.model import RobotModel
-    from ..robot.presets import preset
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
 
     rows = []
     for name, modes, family in variants:
@@ -141,9 +141,9 @@ def rhs_table(variants, repeats: int, number: int):
 
 def step_call_table(methods, repeats: int, number: int, h: float = 1e-3):
     """µs (CPU, wall) per ``Stepper.step(h, u)`` of one sub-step, chen1993 n5 at the bench state."""
-    from ..plant.integrator import Stepper
-    from ..robot.model import RobotModel
-    from ..robot.presets import preset
+    from flexrobot.numerics.integrator import Stepper
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
 
     p = preset("chen1993")
     models = {k: RobotModel(p, kernel=k) for k in ("numpy", "compiled")}
@@ -170,8 +170,8 @@ def step_call_table(methods, repeats: int, number: int, h: float = 1e-3):
 
 
 def step_table(configs, repeats: int, duration: float):
-    from ..robot.model import RobotModel
-    from ..robot.presets import preset
+    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.presets import preset
 
     p = preset("chen1993")
     models = {k: RobotModel(p, kernel=k) for k in ("numpy", "compiled")}
@@ -198,7 +198,7 @@ def main(argv=None) -> int:
     ap.add_argument("--number", type=int, default=2000, help="calls per right-hand-side timing")
     ap.add_argument("--quick", action="store_true", help="N = 16 only, 1 s of the torque case")
     ns = ap.parse_args(argv)
-    from . import status
+    from flexrobot.kernel import status
 
     st = status()
     print(f"compiled kernel: {st['path']} ({'loaded' if st['compiled'] else 'NOT loaded: ' + str(st['reason'])})")

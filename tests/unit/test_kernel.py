@@ -19,7 +19,7 @@ from scipy.integrate import DOP853
 from flexrobot import kernel
 from flexrobot.errors import IntegrationFailed
 from flexrobot.kernel.bench import torque_case
-from flexrobot.plant.integrator import Stepper
+from flexrobot.numerics.integrator import Stepper
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
 
@@ -200,9 +200,9 @@ def test_maneuver_input_history_trajectory():
     """Paper 1's maneuver (lim1992): the closed loop's plant input history, from the scene's
     design and law run on the compiled model, replayed open-loop on both models with
     DOP853-fixed (2 sub-steps per 10 ms sample): end-effector within 1e-9 m."""
-    from flexrobot.controllers.maneuver import Maneuver
-    from flexrobot.controllers.maneuver_lqr import design
-    from flexrobot.controllers.maneuver_sim import simulate
+    from flexrobot.controllers.maneuver.plan import Maneuver
+    from flexrobot.controllers.maneuver.lqr_design import design
+    from flexrobot.studies.maneuver.loop import simulate
 
     ref, comp = _pair(preset("lim1992"))
     d = design(comp, Maneuver())

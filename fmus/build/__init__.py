@@ -55,6 +55,7 @@ import contextlib
 import dataclasses
 import hashlib
 import importlib
+import importlib.machinery
 import importlib.util
 import json
 import os
@@ -183,12 +184,16 @@ def package_name(digest: str) -> str:
 # ---------------------------------------------------------------------------------------
 # import closure
 def _locate(modname: str) -> tuple[Path, bool] | None:
-    """(source file, is_package) of an importable module, or None."""
+    """(file, is_package) of an importable module, or None: a Python source, or a compiled
+    extension module (which :func:`closure` refuses: a bundle carries Python sources, plus the
+    compiled kernel's ctypes library as data, see :func:`_data_files`)."""
     try:
         spec = importlib.util.find_spec(modname)
     except (ImportError, ValueError, AttributeError):
         return None
-    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+    if spec is None or not spec.origin:
+        return None
+    if not spec.origin.endswith(".py") and not spec.origin.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)):
         return None
     return Path(spec.origin), spec.submodule_search_locations is not None
 
@@ -249,6 +254,10 @@ def closure(root_module: str) -> tuple[dict[str, tuple[Path, bool]], list[str], 
         loc = _locate(name)
         if loc is None:
             problems.append(f"cannot locate module {name!r}")
+            continue
+        if loc[0].suffix != ".py":
+            problems.append(f"module {name!r} is compiled ({loc[0].name}): an FMU bundle carries Python "
+                            f"sources only (the compiled kernel is a ctypes library, bundled as data)")
             continue
         modules[name] = loc
         parts = name.split(".")
@@ -325,11 +334,33 @@ def _adapter_class(spec: FmuSpec):
         raise BuildFailed(f"FMU {spec.name!r}: cannot import adapter {spec.adapter}: {exc}") from exc
 
 
+def _data_files(spec: FmuSpec, modules) -> tuple[dict[str, Path], list[str]]:
+    """Non-Python files of the closure: the compiled kernel's library and source when
+    ``flexrobot.kernel`` is bundled. A kernel that is imported but cannot be bundled is a build
+    error, unless ``FLEXROBOT_KERNEL=numpy`` asks for numpy-only FMUs (then a warning)."""
+    if "flexrobot.kernel" not in modules:
+        return {}, []
+    from flexrobot import kernel
+
+    if os.environ.get(kernel.ENV_KERNEL, "").strip() == "numpy":
+        return {}, [f"FMU {spec.name!r}: {kernel.ENV_KERNEL}=numpy: the compiled kernel is not bundled "
+                    f"(the FMU runs the numpy reference model)"]
+    try:
+        files = kernel.bundle_files()
+    except kernel.KernelUnavailable as exc:
+        raise BuildFailed(f"FMU {spec.name!r} imports flexrobot.kernel but cannot bundle it: {exc} "
+                          f"(set {kernel.ENV_KERNEL}=numpy to build numpy-only FMUs)") from exc
+    return {f"kernel/{name}": path for name, path in files.items()}, []
+
+
 def _sources(spec: FmuSpec) -> tuple[dict[str, Path], list[str]]:
     modules, problems, warnings = closure(spec.module)
     if problems:
         raise BuildFailed(f"FMU {spec.name!r} cannot be bundled:\n  - " + "\n  - ".join(problems))
-    return {_bundle_path(m, pkg): path for m, (path, pkg) in sorted(modules.items())}, warnings
+    sources = {_bundle_path(m, pkg): path for m, (path, pkg) in sorted(modules.items())}
+    data, more = _data_files(spec, modules)
+    sources.update(data)
+    return sources, warnings + more
 
 
 def plan(name: str, *, resolve: bool = True) -> BuildPlan:
@@ -381,7 +412,10 @@ def _write_stage(p: BuildPlan, stage: Path) -> Path:
     for rel, src in p.sources.items():
         dst = pkgdir / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
-        dst.write_text(rewrite_imports(src.read_text(encoding="utf-8"), p.package, str(src)), encoding="utf-8")
+        if rel.endswith(".py"):
+            dst.write_text(rewrite_imports(src.read_text(encoding="utf-8"), p.package, str(src)), encoding="utf-8")
+        else:                                           # the compiled kernel: bytes as built
+            shutil.copyfile(src, dst)
     module_rel = "." + ".".join(p.spec.module.split(".")[1:])
     script = stage / f"{p.script}.py"
     script.write_text(_SCRIPT.format(

@@ -47,7 +47,7 @@ from scipy.integrate import DOP853
 from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
 
 __all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "select", "load", "status",
-           "library_path", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
+           "library_path", "bundle_files", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
 
 #: ``numpy`` forces the fallback; ``compiled`` or unset: the compiled kernel when it loads
 ENV_KERNEL = "FLEXROBOT_KERNEL"
@@ -138,6 +138,21 @@ def load():
         return None
     _lib = lib
     return lib
+
+
+def bundle_files() -> dict[str, Path]:
+    """The non-Python files a bundled copy of this package needs (FMU builds,
+    :mod:`flexrobot.build`): ``{name beside __init__.py: path}``, the compiled library and the
+    source its SHA-256 check reads.
+
+    Raises
+    ------
+    KernelUnavailable
+        The library is missing, stale or does not load: it cannot be bundled.
+    """
+    if load() is None:
+        raise KernelUnavailable(f"the compiled kernel cannot be bundled: {_lib_error}")
+    return {LIBRARY_NAME: library_path(), SOURCE_NAME: _HERE / SOURCE_NAME}
 
 
 def max_coordinates() -> int:

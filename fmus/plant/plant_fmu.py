@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import IntegrationFailed, SignatureMismatch
+from flexrobot.errors import IntegrationFailed, InvalidParameter, SignatureMismatch
 from flexrobot.fmi import Port, ports_from_names
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot.factories import model_for
@@ -99,6 +99,7 @@ class PlantFmu(ModelPlantSlave):
             "n_body_points": int(m.n_body_points),
             "output_descriptions": {k: str(v) for k, v in m.output_descriptions.items()},
         }
+        c.setdefault("kernel", m.kernel)    # the path a build in this process bundles
         return c
 
     # ------------------------------------------------------------------ ports
@@ -132,6 +133,9 @@ class PlantFmu(ModelPlantSlave):
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: preset, basis, mode counts, parameter hash and core "
                              "version (fixed; the runner refuses mismatched components)"),
+            Port("kernel", "parameter", type="String", start=self.constants.get("kernel", "numpy"),
+                 description="dynamics kernel in use: compiled (the bundled C library) or numpy (the "
+                             "reference model); set numpy to force the reference. Logged at initialization"),
         )
 
     # ------------------------------------------------------------------ hooks
@@ -141,7 +145,10 @@ class PlantFmu(ModelPlantSlave):
         if self.model_signature != expected:
             raise SignatureMismatch(f"parameter 'model_signature' was set to {self.model_signature!r}; "
                                     f"this FMU is {expected!r}")
-        self.model = model_for(c["preset"], c["modes"], c["family"])
+        if self.kernel not in ("compiled", "numpy"):
+            raise InvalidParameter("kernel", self.kernel, "choose compiled or numpy", self.instance_name)
+        self.model = model_for(c["preset"], c["modes"], c["family"], kernel=self.kernel)
+        self.log(f"{self.instance_name}: dynamics kernel {self.model.kernel}")
         if self.model.signature != expected:
             raise SignatureMismatch(f"bundled core gives signature {self.model.signature!r}, the FMU was "
                                     f"built as {expected!r}")

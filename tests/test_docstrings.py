@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import inspect
 import pkgutil
 import re
@@ -42,6 +43,9 @@ def _modules():
         for info in pkgutil.walk_packages(pkg.__path__, prefix=pkg_name + "."):
             if info.name in SKIP_MODULES or info.name in seen:
                 continue
+            spec = importlib.util.find_spec(info.name)
+            if spec is not None and spec.origin and not spec.origin.endswith(".py"):
+                continue  # the compiled kernel: a C library loaded by ctypes, not a Python module
             seen[info.name] = importlib.import_module(info.name)
     return seen
 

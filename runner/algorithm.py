@@ -466,18 +466,28 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             for arr, view in other:
                 arr[kk] = view
 
+    def series(rows: int) -> RawSeries:
+        """The recorded rows ``0 .. rows - 1``."""
+        time = t0 + np.arange(rows) * h
+        names, columns = [], []
+        for comp, var in record:
+            kind, i = wiring.index[(comp, var)]
+            names.append(f"{comp}.{var}")
+            columns.append(rec[kind][:rows, i].copy() if rows <= n else rec[kind][:, i])
+        return RawSeries(time, names, columns, rows - 1)
+
     k = 0
     while k < n:
         k1 = min(n, k + chunk)
-        run(k, k1)
+        try:
+            run(k, k1)
+        except StepFailed as exc:
+            # rows 0 .. j are complete, j = the macro step that failed (its start is row j)
+            j = int(round((exc.t - t0) / h)) if getattr(exc, "t", None) is not None else k
+            exc.partial = series(max(1, min(j, n) + 1))
+            raise
         k = k1
         if progress is not None:
             progress(k)
 
-    time = t0 + np.arange(n + 1) * h
-    names, columns = [], []
-    for comp, var in record:
-        kind, i = wiring.index[(comp, var)]
-        names.append(f"{comp}.{var}")
-        columns.append(rec[kind][:, i])
-    return RawSeries(time, names, columns, n)
+    return series(n + 1)

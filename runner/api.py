@@ -90,46 +90,24 @@ def load_scene(ref: SceneRef, *, params: Mapping[str, object] | None = None,
 def _rows_so_far(exc: BaseException, chosen: Sequence[tuple[str, str]]):
     """The rows a failed :func:`~flexrobot.runner.algorithm.simulate` had recorded, or None.
 
-    The contract: a failing ``simulate`` may attach ``exc.partial`` (a ``RawSeries`` of the
-    rows ``0..k`` completed before the failing step ``k``). Until it does, the rows are read
-    from the traceback: the ``rec`` buffers and ``index`` of the ``simulate`` frame, and the
-    step ``k`` of its inner ``run`` frame (rows ``0..k`` are complete).
+    A failing ``simulate`` attaches ``exc.partial``, a ``RawSeries`` of the rows ``0..k``
+    completed before the failing macro step ``k``.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception ``simulate`` raised.
+    chosen : sequence of (component, variable)
+        The recorded variables (unused: the series names them).
 
     Returns
     -------
     (time, names, columns) or None
     """
-    import numpy as np
-
-    from flexrobot.runner import algorithm
-
     partial = getattr(exc, "partial", None)
-    if partial is not None:
-        return partial.time, list(partial.names), list(partial.columns)
-    sim = inner = None
-    tb = exc.__traceback__
-    while tb is not None:
-        f = tb.tb_frame
-        if f.f_code is algorithm.simulate.__code__:
-            sim = f
-        elif sim is not None and f.f_back is sim and f.f_code.co_name == "run":
-            inner = f
-        tb = tb.tb_next
-    if sim is None:
+    if partial is None:
         return None
-    loc = sim.f_locals
-    rec, index = loc.get("rec"), loc.get("index")
-    if rec is None or index is None:  # failed during initialization: no rows
-        return np.empty(0), [f"{c}.{v}" for c, v in chosen], [np.empty(0) for _ in chosen]
-    k = inner.f_locals.get("k", 0) if inner is not None else loc.get("k", 0)
-    n_rows = int(k) + 1
-    time = loc["t0"] + np.arange(n_rows) * loc["h"]
-    names, columns = [], []
-    for comp, var in chosen:
-        kind, i = index[(comp, var)]
-        names.append(f"{comp}.{var}")
-        columns.append(np.array(rec[kind][:n_rows, i]))
-    return time, names, columns
+    return partial.time, list(partial.names), list(partial.columns)
 
 
 def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel",

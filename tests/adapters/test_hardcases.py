@@ -24,13 +24,13 @@ T = 0.01
 EI_LIM1992 = 122.28
 
 
-def _stiff_model_for(preset_name, modes, family):
+def _stiff_model_for(preset_name, modes, family, **model_options):
     """lim1992 with EI x 100 on both arms (elastic frequencies x 10)."""
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
 
     return RobotModel(preset(preset_name, modes=int(modes), family=family,
-                             arm1_EI=100 * EI_LIM1992, arm2_EI=100 * EI_LIM1992))
+                             arm1_EI=100 * EI_LIM1992, arm2_EI=100 * EI_LIM1992), **model_options)
 
 
 def plant(modes, method=None, stiff=False, monkeypatch=None):

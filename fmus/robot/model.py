@@ -44,9 +44,10 @@ import numpy as np
 from scipy.linalg import lapack
 
 from .. import __version__
-from ..errors import SingularConfiguration
+from ..errors import InvalidParameter, SingularConfiguration
 from .params import RobotParams
 from .shapes import make_basis, modal_integrals
+from .stiffening import STIFFENING, Foreshortening, shortening_matrix
 
 N_RIGID = 6
 #: stations drawn along each arm (``body_x``/``body_y`` outputs)
@@ -67,11 +68,18 @@ class RobotModel:
     All methods are pure functions of their arguments (the instance only holds constants
     precomputed from the parameters). ``x = [q, q̇]`` is the state, ``u = F`` the actuator
     vector in the order of :attr:`input_names`.
+
+    ``stiffening="foreshortening"`` adds the second-order axial shortening of the arms to the
+    kinematics (geometric stiffening, :mod:`flexrobot.robot.stiffening`); the default
+    ``"none"`` is the paper's model, unchanged.
     """
 
-    def __init__(self, params: RobotParams):
+    def __init__(self, params: RobotParams, stiffening: str = "none"):
         p = params
         self.params = p
+        if stiffening not in STIFFENING:
+            raise InvalidParameter("stiffening", stiffening, f"choose from {STIFFENING}", "RobotModel")
+        self.stiffening = stiffening
         nA, nB = p.modes1, p.modes2
         self.nA, self.nB = nA, nB
         self.n = N = N_RIGID + nA + nB
@@ -100,6 +108,13 @@ class RobotModel:
         G0 = rigid_gram(p.base_mass, p.base_cx, p.base_cy, p.base_Jxx, p.base_Jyy)
         G3 = rigid_gram(p.ee_mass, p.ee_cx, 0.0, 0.5 * p.ee_J, 0.5 * p.ee_J)
         self._grams = [G0, self.modA.gram, self.modB.gram, G3]
+        self._fs = None
+        if stiffening == "foreshortening":
+            # f = (1, x, Φ, D_p): the extended Gram matrices of the arms (stiffening.py)
+            self._fs = [None, Foreshortening(self.basisA, p.arm1_mass / p.arm1_length, self.modA.gram),
+                        Foreshortening(self.basisB, p.arm2_mass / p.arm2_length, self.modB.gram), None]
+            self._grams[1] = self._fs[1].gram
+            self._grams[2] = self._fs[2].gram
         self._L = [_gram_factor(G) for G in self._grams]
         nbs = [G.shape[0] for G in self._grams]
         self._rows = []
@@ -120,12 +135,12 @@ class RobotModel:
                 Cc[rows, 0, ith] -= L[2, :]         # B_y = [−1, 0]ᵀ e_θᵀ
             else:
                 sl = etas[k]
-                Cc[rows, 1, sl] += L[2:, :].T       # [0, 1]ᵀ e_ηjᵀ part of B_φj
+                Cc[rows, 1, sl] += L[2:2 + (nA if k == 1 else nB), :].T   # [0, 1]ᵀ e_ηjᵀ part of B_φj
         self._Cconst = Cc
         self._L0 = [L[0, :] for L in self._L]
         self._L1 = [L[1, :] for L in self._L]
         self._L2r = [self._L[0][2, :], None, None, self._L[3][2, :]]
-        self._LphiT = [None, self._L[1][2:, :].T, self._L[2][2:, :].T, None]   # (nb, n)
+        self._LphiT = [None, self._L[1][2:2 + nA, :].T, self._L[2][2:2 + nB, :].T, None]   # (nb, n)
         self._precompute_vectorized()
 
         # --- stiffness (paper 1, Eqs. 16–18; paper 2, Eqs. 15–17) -------------------------
@@ -149,6 +164,9 @@ class RobotModel:
         self._xB = np.linspace(0.0, p.arm2_length, ARM_STATIONS)
         self._phiA_st = self.basisA.eval(self._xA)
         self._phiB_st = self.basisB.eval(self._xB)
+        if self._fs is not None:
+            self._DA_st = shortening_matrix(self.basisA, self._xA)
+            self._DB_st = shortening_matrix(self.basisB, self._xB)
         self.signature = self._signature()
         self.output_descriptions = self._output_descriptions()
 
@@ -322,6 +340,12 @@ class RobotModel:
         s = [sin(t) for t in th]
         uA, uB = (self._tipsel @ q[6:]).tolist()                      # u12, u23
         ox = self._ox
+        fs = self._fs
+        if fs is not None:
+            # the tips are drawn back by the shortening: o_k = [L_k + a_k(L), u_k(L)]
+            tA = fs[1].tip(q[self.sA], None if qd is None else qd[self.sA])
+            tB = fs[2].tip(q[self.sB], None if qd is None else qd[self.sB])
+            ox = (ox[0], ox[1] + tA[0], ox[2] + tB[0])
         oy = (self._hy, uA, uB)
         dx = [c[k] * ox[k] - s[k] * oy[k] for k in range(3)]          # R(θ_k) o_k
         dy = [s[k] * ox[k] + c[k] * oy[k] for k in range(3)]
@@ -334,6 +358,12 @@ class RobotModel:
         Jf[:, 2:5] = ((-dy[0], -dy[1], -dy[2]), dx)                    # R S o = [−(R o)_y, (R o)_x]
         # R(θ_A) e_y Φ_A(L)ᵀ and R(θ_B) e_y Φ_B(L)ᵀ in the elastic columns
         Jf[:, 6:] = np.array(((-s[1], -s[2]), (c[1], c[2]))) @ self._tipsel
+        if fs is not None:
+            # R(θ_k) e_x ∂a_k(L)/∂η_k = R(θ_k) e_x (−D_k(L) η_k)ᵀ
+            Jf[0, self.sA] += c[1] * tA[1]
+            Jf[1, self.sA] += s[1] * tA[1]
+            Jf[0, self.sB] += c[2] * tB[1]
+            Jf[1, self.sB] += s[2] * tB[1]
         # the origin of body k moves only with X, Y and the coordinates of bodies before k
         J = Jf[None] * self._mask[:, None, :] if positions else Jf
         if qd is None:
@@ -341,12 +371,17 @@ class RobotModel:
         w = qd[2:6].tolist()
         udA, udB = (self._tipsel @ qd[6:]).tolist()
         ody = (0.0, udA, udB)
+        odx = avp = (0.0, 0.0, 0.0)
+        if fs is not None:
+            odx = (0.0, tA[2], tB[2])           # ȧ_k(L)
+            avp = (0.0, tA[3], tB[3])           # −η̇ᵀD(L)η̇, the velocity-product part of ä_k(L)
         ax = ay = 0.0
         a = [(0.0, 0.0)]
         for k in range(3):
             wk = w[k]
-            bx = -wk * wk * ox[k] - 2.0 * wk * ody[k]
-            by = -wk * wk * oy[k]
+            # b = −θ̇² o + 2θ̇ S ȯ + [ä^vp, 0], S ȯ = [−ȯ_y, ȯ_x]
+            bx = -wk * wk * ox[k] - 2.0 * wk * ody[k] + avp[k]
+            by = -wk * wk * oy[k] + 2.0 * wk * odx[k]
             ax += c[k] * bx - s[k] * by
             ay += s[k] * bx + c[k] * by
             a.append((ax, ay))
@@ -374,6 +409,8 @@ class RobotModel:
         C[self._thetarow, self._rowtheta] -= self._LphiTbig @ q[6:]
         if qd is None:
             B[:, N] = 0.0
+            if self._fs is not None:
+                self._add_foreshortening(B, q, None)
             return B
         w0, w1, w2, w3 = qd[2:6].tolist()
         # z = [R(θ_k)ᵀ a_Ok^vp (x, y), θ̇_k², θ̇_k η̇_j, θ̇_k² η_j]: γ = Γ z, Γ precomputed
@@ -391,7 +428,33 @@ class RobotModel:
         sc[nE + nA:] = w2 * w2
         z = np.concatenate((head, np.concatenate((qd[6:], q[6:])) * sc))
         B[:, N] = self._gammamap @ z
+        if self._fs is not None:
+            self._add_foreshortening(B, q, qd)
         return B
+
+    def _add_foreshortening(self, B, q, qd):
+        """The f = D_p terms of the virtual points (:mod:`flexrobot.robot.stiffening`): in
+        each arm's rows, the x row gains Σ_p L_pc ∂ċ_p/∂η̇ (elastic columns) and the y row
+        Σ_p L_pc c_p (θ column); with ``qd``, γ gains Σ_p L_pc [−θ̇² c_p − e_p, 2θ̇ ċ_p]."""
+        N = self.n
+        for k, sl, n in ((1, self.sA, self.nA), (2, self.sB, self.nB)):
+            fs = self._fs[k]
+            if fs.P == 0:
+                continue
+            rows = self._rows[k]
+            LDt = self._L[k][2 + n:, :].T                    # (nb, P)
+            xr = slice(2 * rows.start, 2 * rows.stop, 2)
+            yr = slice(2 * rows.start + 1, 2 * rows.stop, 2)
+            eta = q[sl]
+            B[xr, sl] += LDt @ fs.coefficient_jacobian(eta)
+            if qd is None:
+                B[yr, 2 + k] += LDt @ fs.coefficients(eta)
+                continue
+            c, cd, e = fs.coefficients(eta, qd[sl])
+            B[yr, 2 + k] += LDt @ c
+            w = qd[2 + k]
+            B[xr, N] += LDt @ (-w * w * c - e)
+            B[yr, N] += LDt @ (2.0 * w * cd)
 
     def _virtual_batch(self, Q, QD):
         """:meth:`_virtual` for a batch of states: ``Q``, ``QD`` of shape (b, N) -> the
@@ -403,6 +466,9 @@ class RobotModel:
         Q = np.asarray(Q, float)
         QD = np.asarray(QD, float)
         b = Q.shape[0]
+        if self._fs is not None:
+            Bs = np.array([self._virtual(Q[i], QD[i]) for i in range(b)]).reshape(b, 2 * nv, N + 1)
+            return Bs[:, :, :N], Bs[:, :, N]
         th = Q[:, 2:6]
         c, s = np.cos(th), np.sin(th)
         tip = Q[:, 6:] @ self._tipsel.T                                # (b, 2): u12, u23
@@ -457,6 +523,14 @@ class RobotModel:
         N, nA, ne = self.n, self.nA, self.n - 6
         q = np.asarray(q, float)
         qd = np.asarray(qd, float)
+        if self._fs is not None:
+            # h is quadratic in q̇: central differences are exact up to round-off
+            D = np.empty((N, ne))
+            for j in range(ne):
+                d = np.zeros(N)
+                d[6 + j] = max(1.0, abs(qd[6 + j]))
+                D[:, j] = (self.h(q, qd + d) - self.h(q, qd - d)) / (2.0 * d[6 + j])
+            return D
         if C is None:
             C = self._virtual(q)[:, :N]
         th = q[2:6]
@@ -570,6 +644,19 @@ class RobotModel:
                 out += [self.modA.phi_L @ v[self.sA], self.modB.phi_L @ v[self.sB]]
         return tuple(float(z) for z in out)
 
+    def shortening(self, q, qd=None):
+        """(a12, a23): the axial shortening of the arms' tips along their root tangents,
+        a = −½∫₀ᴸ (u′)² dξ = −½ηᵀD(L)η [m] (zero without stiffening), and, with ``qd``,
+        their rates."""
+        if self._fs is None:
+            return (0.0, 0.0) if qd is None else (0.0, 0.0, 0.0, 0.0)
+        q = np.asarray(q, float)
+        if qd is None:
+            return tuple(self._fs[k].tip(q[sl])[0] for k, sl in ((1, self.sA), (2, self.sB)))
+        tA = self._fs[1].tip(q[self.sA], np.asarray(qd, float)[self.sA])
+        tB = self._fs[2].tip(q[self.sB], np.asarray(qd, float)[self.sB])
+        return tA[0], tB[0], tA[2], tB[2]
+
     def end_effector(self, q, qd=None):
         """Pose (xe, ye, θe) of the end-effector point, including the elastic tip
         displacements (paper 2, Eq. 34; the same construction for paper 1's robot) and, with
@@ -640,6 +727,9 @@ class RobotModel:
         pts = [O[0] + rect @ np.array([[c[0], s[0]], [-s[0], c[0]]])]
         for k, (xs, phi, sl) in ((1, (self._xA, self._phiA_st, self.sA)), (2, (self._xB, self._phiB_st, self.sB))):
             u = phi @ q[sl]
+            if self._fs is not None:
+                Dst = self._DA_st if k == 1 else self._DB_st
+                xs = xs - 0.5 * np.einsum("i,sij,j->s", q[sl], Dst, q[sl])
             pts.append(O[k] + np.stack([c[k] * xs - s[k] * u, s[k] * xs + c[k] * u], axis=1))
         Le = p.ee_length
         pts.append(np.array([O[3], O[3] + (c[3] * Le, s[3] * Le)]))
@@ -677,7 +767,10 @@ class RobotModel:
             if etas[k] is None:
                 rho[2, 1] = 1.0
             else:
-                rho[2:, 1] = etas[k]
+                n = len(etas[k])
+                rho[2:2 + n, 1] = etas[k]
+                if self._fs is not None:
+                    rho[2 + n:, 0] = self._fs[k].coefficients(etas[k])     # ρ_p = [c_p, 0]
             rv = L.T @ rho                                   # virtual-point positions
             pb = self._L0[k] @ wk                            # ∫ w dm in body axes
             pin = np.array([c[k] * pb[0] - s[k] * pb[1], s[k] * pb[0] + c[k] * pb[1]])
@@ -714,7 +807,7 @@ class RobotModel:
             px, py, hz = self._momentum(q, qd, O, c, s, C)
         else:
             bx = by = px = py = hz = None
-        return {
+        out = {
             "q": q.copy(), "qd": qd.copy(), "qdd": qdd,
             "xe": float(pose[0]), "ye": float(pose[1]), "thetae": float(pose[2]),
             "xe_dot": float(rate[0]), "ye_dot": float(rate[1]), "thetae_dot": float(rate[2]),
@@ -722,6 +815,9 @@ class RobotModel:
             "body_x": bx, "body_y": by,
             "energy": float(0.5 * qd @ M @ qd + 0.5 * q @ self._K @ q), "px": px, "py": py, "hz": hz,
         }
+        if self._fs is not None:
+            out["a12"], out["a23"] = self.shortening(q)
+        return out
 
     def _output_descriptions(self) -> dict:
         names = ", ".join(self.coord_names)
@@ -745,6 +841,9 @@ class RobotModel:
             "px": "linear momentum, inertial x [kg m/s]",
             "py": "linear momentum, inertial y [kg m/s]",
             "hz": "angular momentum about the inertial origin [kg m2/s]",
+            **({"a12": "axial shortening of arm 1 (A) at its tip, along its root tangent, -1/2 int (u')^2 [m]",
+                "a23": "axial shortening of arm 2 (B) at its tip, along its root tangent [m]"}
+               if self._fs is not None else {}),
         }
 
     def _signature(self) -> str:
@@ -755,5 +854,6 @@ class RobotModel:
         blob = json.dumps(d, sort_keys=True, default=float)
         digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
         return (f"flexrobot/{__version__} preset={p.preset} family={p.family} normalized={p.normalized} "
-                f"modes={p.modes1},{p.modes2} actuators={p.actuators} params={digest}")
+                f"modes={p.modes1},{p.modes2} actuators={p.actuators} params={digest}"
+                + (f" stiffening={self.stiffening}" if self.stiffening != "none" else ""))
 

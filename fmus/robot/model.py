@@ -47,18 +47,22 @@ from .. import __version__
 from ..errors import InvalidParameter, SingularConfiguration
 from .params import RobotParams
 from .shapes import make_basis, modal_integrals
-from .stiffening import STIFFENING, Foreshortening, shortening_matrix
+from .stiffening import GRAM_RTOL, STIFFENING, Foreshortening, shortening_matrix
 
 N_RIGID = 6
 #: stations drawn along each arm (``body_x``/``body_y`` outputs)
 ARM_STATIONS = 11
 
 
-def _gram_factor(G: np.ndarray) -> np.ndarray:
+def _gram_factor(G: np.ndarray, rtol: float | None = None) -> np.ndarray:
     """L with G = L Lᵀ for a positive semi-definite Gram matrix (eigen-factorization, robust
-    to near-dependence)."""
+    to near-dependence). With ``rtol``, the directions with eigenvalues below rtol × the
+    largest are left out (fewer columns, G reproduced to that relative accuracy)."""
     w, V = np.linalg.eigh(0.5 * (G + G.T))
     w = np.clip(w, 0.0, None)
+    if rtol is not None:
+        keep = w > rtol * w.max()
+        w, V = w[keep], V[:, keep]
     return V * np.sqrt(w)
 
 
@@ -115,8 +119,12 @@ class RobotModel:
                         Foreshortening(self.basisB, p.arm2_mass / p.arm2_length, self.modB.gram), None]
             self._grams[1] = self._fs[1].gram
             self._grams[2] = self._fs[2].gram
-        self._L = [_gram_factor(G) for G in self._grams]
-        nbs = [G.shape[0] for G in self._grams]
+        self._L = [_gram_factor(G, GRAM_RTOL if (self._fs is not None and k in (1, 2)) else None)
+                   for k, G in enumerate(self._grams)]
+        if self._fs is not None:
+            self._fs[1].set_factor(self._L[1][2 + nA:, :])
+            self._fs[2].set_factor(self._L[2][2 + nB:, :])
+        nbs = [L.shape[1] for L in self._L]            # virtual points per body
         self._rows = []
         start = 0
         for nb in nbs:
@@ -434,27 +442,24 @@ class RobotModel:
 
     def _add_foreshortening(self, B, q, qd):
         """The f = D_p terms of the virtual points (:mod:`flexrobot.robot.stiffening`): in
-        each arm's rows, the x row gains Σ_p L_pc ∂ċ_p/∂η̇ (elastic columns) and the y row
-        Σ_p L_pc c_p (θ column); with ``qd``, γ gains Σ_p L_pc [−θ̇² c_p − e_p, 2θ̇ ċ_p]."""
+        each arm's rows, the x row gains −(Y_cη)ᵀ in the elastic columns and the y row
+        a_c = −½ηᵀY_cη in the θ column; with ``qd``, γ_c gains [−θ̇² a_c − η̇ᵀY_cη̇, 2θ̇ȧ_c]."""
         N = self.n
-        for k, sl, n in ((1, self.sA, self.nA), (2, self.sB, self.nB)):
+        for k, sl in ((1, self.sA), (2, self.sB)):
             fs = self._fs[k]
             if fs.P == 0:
                 continue
             rows = self._rows[k]
-            LDt = self._L[k][2 + n:, :].T                    # (nb, P)
             xr = slice(2 * rows.start, 2 * rows.stop, 2)
             yr = slice(2 * rows.start + 1, 2 * rows.stop, 2)
-            eta = q[sl]
-            B[xr, sl] += LDt @ fs.coefficient_jacobian(eta)
             if qd is None:
-                B[yr, 2 + k] += LDt @ fs.coefficients(eta)
-                continue
-            c, cd, e = fs.coefficients(eta, qd[sl])
-            B[yr, 2 + k] += LDt @ c
-            w = qd[2 + k]
-            B[xr, N] += LDt @ (-w * w * c - e)
-            B[yr, N] += LDt @ (2.0 * w * cd)
+                Jx, a = fs.virtual_terms(q[sl])
+            else:
+                Jx, a, gx, gy = fs.virtual_terms(q[sl], qd[2 + k], qd[sl])
+                B[xr, N] += gx
+                B[yr, N] += gy
+            B[xr, sl] += Jx
+            B[yr, 2 + k] += a
 
     def _virtual_batch(self, Q, QD):
         """:meth:`_virtual` for a batch of states: ``Q``, ``QD`` of shape (b, N) -> the

@@ -40,8 +40,15 @@ and the velocity-product coefficient α_p = [−θ̇² c_p − e_p, 2θ̇ ċ_p].
 matrix G = ∫ρ f fᵀ dx = L Lᵀ, M = CᵀC and h = Cᵀγ stay *exact* (no quadrature error in M or h
 beyond the round-off of G itself, which is formed once by nested Gauss–Legendre quadrature:
 D(x) at every outer node by an inner rule on [0, x], both of :data:`N_QUAD_OUTER` and
-:data:`N_QUAD_INNER` points, relative error < 1e-14 for the 5-function bases). The cost is
-P more virtual points per arm (15 for five functions: 22 instead of 7).
+:data:`N_QUAD_INNER` points, relative error < 1e-14 for the 5-function bases). In the
+virtual-point form each point c carries a symmetric n × n matrix Y_c = Σ_p L_pc E_p (the
+pairs' share of the factor), and its terms are a_c = −½ηᵀY_cη, ȧ_c = −ηᵀY_cη̇,
+x-row Jacobian −(Y_cη)ᵀ, γ_c += [−θ̇² a_c − η̇ᵀY_cη̇, 2θ̇ ȧ_c] (:meth:`Foreshortening.virtual_terms`).
+
+The functions D_p are nearly dependent on the others: the extended Gram matrix of a
+5-function arm (22 × 22) has ~9 eigenvalues below 1e-14 of its largest. Those directions
+are dropped from the factor (:data:`GRAM_RTOL`; their share of M is below 1e-14 of M), which
+leaves 13 virtual points per arm instead of the paper's 7.
 
 The next body's origin moves with the tip: o_k = [L + a(L), u(L)] in arm k's axes, so the
 positions of joints 2 and 3 and the end-effector pose include the shortening.
@@ -58,6 +65,9 @@ N_QUAD_OUTER = 96
 N_QUAD_INNER = 64
 
 STIFFENING = ("none", "foreshortening")
+
+#: eigenvalues of the extended Gram matrix below GRAM_RTOL × the largest are dropped
+GRAM_RTOL = 1e-14
 
 
 def shortening_matrix(basis: Basis, x) -> np.ndarray:
@@ -117,23 +127,39 @@ class Foreshortening:
         self.gram = G
         self.DL = shortening_matrix(basis, L)
 
-    def coefficients(self, eta, etad=None):
-        """c_p (and, with ``etad``, ċ_p and e_p) of the expansion a(x) = Σ_p D_p(x) c_p."""
-        i, j, wp = self.iu, self.ju, self.wp
-        c = -0.5 * wp * eta[i] * eta[j]
-        if etad is None:
-            return c
-        cd = -0.5 * wp * (etad[i] * eta[j] + eta[i] * etad[j])
-        e = wp * etad[i] * etad[j]
-        return c, cd, e
+    def set_factor(self, LD: np.ndarray) -> None:
+        """Take the D_p rows ``LD`` (P × nb) of the arm's Gram factor L (G = L Lᵀ) and form
+        the symmetric matrix of every virtual point c, Y_c = Σ_p L_pc (E_ij + E_ji)/(1 + δ_ij):
+        its share of the shortening is −½ηᵀY_cη (the virtual-point form of
+        a(x) = −½ηᵀD(x)η)."""
+        n, nb = self.n, LD.shape[1]
+        Y = np.zeros((nb, n, n))
+        Y[:, self.iu, self.ju] = LD.T
+        Y[:, self.ju, self.iu] = LD.T
+        self.Y = Y
 
-    def coefficient_jacobian(self, eta) -> np.ndarray:
-        """∂ċ_p/∂η̇ (P × n): the x-row of B_p in the arm's elastic columns."""
-        B = np.zeros((self.P, self.n))
-        r = np.arange(self.P)
-        B[r, self.iu] -= 0.5 * self.wp * eta[self.ju]
-        B[r, self.ju] -= 0.5 * self.wp * eta[self.iu]
-        return B
+    def virtual_terms(self, eta, theta_dot=None, etad=None):
+        """The f = D_p terms of the arm's virtual points (the x rows and y rows of B_p, and of
+        the velocity-product accelerations α_p, summed with the factor L):
+
+        * ``Jx`` (nb × n): x-row entries in the arm's elastic columns, ∂ȧ_c/∂η̇ = −Y_c η;
+        * ``Jy`` (nb,): y-row entries in the arm's θ column, a_c = −½ ηᵀY_cη;
+        * with ``theta_dot`` and ``etad``: ``gx`` = −θ̇² a_c − η̇ᵀY_cη̇ and
+          ``gy`` = 2θ̇ ȧ_c, ȧ_c = −ηᵀY_cη̇ (nb,).
+        """
+        Yeta = self.Y @ eta                                    # (nb, n)
+        Jx = -Yeta
+        a = -0.5 * (Yeta @ eta)
+        if etad is None:
+            return Jx, a
+        ad = -(Yeta @ etad)
+        gx = -theta_dot * theta_dot * a - (self.Y @ etad) @ etad
+        gy = 2.0 * theta_dot * ad
+        return Jx, a, gx, gy
+
+    def coefficients(self, eta):
+        """c_p of the expansion a(x) = Σ_p D_p(x) c_p, c_p = −½ w_p η_i η_j."""
+        return -0.5 * self.wp * eta[self.iu] * eta[self.ju]
 
     def tip(self, eta, etad=None):
         """Tip shortening a(L) = −½ηᵀD(L)η [m], its gradient −D(L)η and, with ``etad``, its

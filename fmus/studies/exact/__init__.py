@@ -1,0 +1,1 @@
+"""Geometrically exact references (Exudyn ANCF models) for tests and benches; imports Exudyn lazily."""

@@ -32,6 +32,11 @@ SEED-ERRATA.md), and costs one (2P × N) matrix product.
 
 Generalized forces (paper 1, Eqs. 19–25 with the Eq. 23 typo corrected; paper 2, Eq. 18 and
 A.7–A.8) are assembled by :meth:`RobotModel.input_matrix`.
+
+``RobotModel(params, stiffening="foreshortening")`` adds the second-order axial shortening of
+the arms, a(x) = −½∫₀ˣ(u′)²dξ, to the kinematics of every arm point and of the next joints
+(geometric stiffening; Kane, Ryan & Banerjee 1987): the f basis gains the functions
+D_ij(x) = ∫₀ˣ φ_i′φ_j′ dξ and M = CᵀC, h = Cᵀγ stay exact (:mod:`flexrobot.robot.stiffening`).
 """
 
 from __future__ import annotations

@@ -114,8 +114,11 @@ def main(argv=None) -> int:
 
 def load_reference(path) -> dict:
     """Read a CSV written by :func:`main`: a dict of column arrays."""
-    a = np.genfromtxt(path, delimiter=",", comments="#", names=True)
-    return {n: np.asarray(a[n], float) for n in a.dtype.names}
+    with open(path) as f:
+        rows = [ln.strip() for ln in f if ln.strip() and not ln.startswith("#")]
+    names = rows[0].split(",")
+    data = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    return {n: data[:, i].copy() for i, n in enumerate(names)}
 
 
 if __name__ == "__main__":

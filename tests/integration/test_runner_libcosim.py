@@ -24,7 +24,7 @@ def packed(tmp_path_factory):
     for key in ("source", "gain", "integrator", "counter"):
         fmus[f"resources/{key}.fmu"] = FmuBuilder.build_FMU(MOCKS / f"flexrobot_mock_{key}.py", dest=tmp)
     folder = tmp / "interop"
-    write_scene(folder, "interop", fmus=fmus, base_step=0.01, stop=0.5, components=[
+    write_scene(folder, "interop", fmus=fmus, base_step=0.01, stop=0.5, generated_by=__name__, components=[
         Comp("src", "resources/source.fmu", outputs={"y": R}, params={"offset": 0.5, "slope": 2.0}),
         Comp("gain", "resources/gain.fmu", inputs={"u": R}, outputs={"y": R}, params={"k": -1.5}),
         Comp("integ", "resources/integrator.fmu", inputs={"u": R}, outputs={"x": R}, params={"x0": 1.0}),

@@ -1,15 +1,11 @@
-"""The shipped studies: expand functions, the stable flag, and the generated actuators variants."""
+"""The shipped studies: expand functions and the stable flag (the generated variants: tests/unit/test_scenes_sync.py)."""
 
 from __future__ import annotations
-
-import shutil
 
 import numpy as np
 import pytest
 
 from flexrobot.studies import sweeps as ss
-from flexrobot.studies import variants as sv
-from flexrobot.runner.scenes import ssp_dir
 
 
 def test_base_step_divides_T_and_respects_the_bound():
@@ -59,27 +55,6 @@ def test_studies_registered_with_valid_grids():
         st = ss.get(name)
         g = parse_grid(list(st.grid))
         assert g.size >= 8
-
-
-@pytest.mark.parametrize("scene,stem", [("maneuver", "actuators"), ("maneuver", "actuators-nodelay"),
-                                        ("docking-case2", "actuators"), ("docking-case2", "actuators-nodelay"),
-                                        ("maneuver", "tiny-payload")])
-def test_committed_variant_is_what_the_generator_writes(tmp_path, scene, stem):
-    src = ssp_dir()
-    if not (src / scene / "SystemStructure.ssd").is_file():
-        pytest.skip(f"scene {scene} not present")
-    for s in ("maneuver", "docking-case2"):
-        (tmp_path / s).mkdir()
-        shutil.copy(src / s / "SystemStructure.ssd", tmp_path / s / "SystemStructure.ssd")
-    sv.write_all(tmp_path)
-    assert (tmp_path / scene / f"{stem}.ssd").read_bytes() == (src / scene / f"{stem}.ssd").read_bytes(), \
-        f"ssp/{scene}/{stem}.ssd is stale: run python3 -m flexrobot.studies.variants"
-    text = (tmp_path / scene / f"{stem}.ssd").read_text()
-    if stem == "tiny-payload":
-        assert text.count("lim1992tiny_n5_quasi-comparison.fmu") == 3 and "_lim1992_n5_" not in text
-        return
-    assert 'name="actuator"' in text and "flexrobot:Decimation" in text
-    assert ('publish="start"' in text) == (stem == "actuators-nodelay")
 
 
 def test_expand_maneuver_base_step_from_tau():

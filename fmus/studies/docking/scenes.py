@@ -1,6 +1,7 @@
-"""Writes the paper 2 docking scenes ``ssp/docking-case1`` and ``ssp/docking-case2`` (and their
-parameter sets) in the runner's SSP dialect. Run ``python -m flexrobot.studies.docking.scenes``
-to regenerate them; the files are checked in.
+"""The paper 2 docking scenes ``ssp/docking-case1`` and ``ssp/docking-case2``, their parameter
+sets and the ``actuators`` variants of Case 2. Written by ``python -m flexrobot.studies.scenes``
+(the files are checked in and carry a "generated" comment; ``tests/unit/test_scenes_sync.py``
+checks them).
 
 Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72):
 
@@ -14,14 +15,17 @@ Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 
 
 Parameter sets (variants of the same scene, ``<folder>-<stem>``): ``original`` (tracker
 law = original, the bursting study), ``naive`` (compensation = naive, the instability),
-``boundary`` (sat(z/φ) with φ = 0.05), ``exact`` (exact DARE at every sample).
+``boundary`` (sat(z/φ) with φ = 0.05), ``exact`` (exact DARE at every sample). Structural
+variants of Case 2: ``actuators`` and ``actuators-nodelay`` (:mod:`flexrobot.studies.variants`).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from flexrobot.runner.sspwriter import Comp, ssd_xml, ssv_xml
+from flexrobot.blocks.target_fmu import TargetFmu
+from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
+from flexrobot.controllers.docking.vibration_fmu import VibrationFmu
+from flexrobot.runner.sspwriter import Comp, Scene, ssv_xml
+from flexrobot.studies.variants import BASE_STEP, DEFAULT_TAU, with_actuator
 
 N = 16
 M = 5
@@ -30,25 +34,36 @@ PLANT = "plant_chen1993_n5_interleaved"
 #: against the rtol 1e-11 reference as adaptive DOP853 at rtol 1e-6, 9e-12, at 12 instead of 13.6
 #: right-hand sides per sample and without the adaptive solver's overhead; `flexrobot bench docking`)
 PLANT_PARAMS = {"method": "DOP853-fixed", "max_step": 1e-3}
+#: the sampling period of the target, the tracker and the vibration control, s (also the base step)
+PERIOD_S = 0.001
+
+
+def period_names() -> dict:
+    """{component: the period parameter its adapter declares} (``T`` until the rename to
+    ``period_s``; the scene binds whatever the adapter's ``PERIOD_PORT`` is)."""
+    return {"target": TargetFmu.PERIOD_PORT, "tracker": TrackerFmu.PERIOD_PORT,
+            "vibration": VibrationFmu.PERIOD_PORT}
 
 
 def components(case: int):
+    """The four components of Case ``case`` (1 or 2), in SSD order."""
     real = "Real"
+    per = period_names()
     tgt = Comp("target", "resources/target_eq71.fmu",
                outputs={**{f"yt[{i}]": real for i in range(1, 4)}, **{f"ydt[{i}]": real for i in range(1, 4)},
                         **{f"yddt[{i}]": real for i in range(1, 4)}},
-               params={"T": 0.001})
+               params={per["target"]: PERIOD_S}, period=per["target"])
     trk_in = {**{f"qr[{i}]": real for i in range(1, 7)}, **{f"qdr[{i}]": real for i in range(1, 7)},
               **{f"{p}[{i}]": real for p in ("qu", "qdu", "qddu") for i in (1, 2)},
               **{f"{p}[{i}]": real for p in ("yt", "ydt", "yddt") for i in range(1, 4)}}
     trk_out = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **{f"ur[{i}]": real for i in range(1, 7)}}
     trk = Comp("tracker", "resources/tracker_chen1993.fmu", inputs=trk_in, outputs=trk_out,
-               params={"T": 0.001, "case": int(case)})
+               params={per["tracker"]: PERIOD_S, "case": int(case)}, period=per["tracker"])
     vib_in = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
               **{f"ur[{i}]": real for i in range(1, 7)}, "M2": real, "M3": real}
     vib_out = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
     vib = Comp("vibration", f"resources/vibration_chen1993_n5_interleaved.fmu", inputs=vib_in, outputs=vib_out,
-               params={"T": 0.001})
+               params={per["vibration"]: PERIOD_S}, period=per["vibration"])
     pl_in = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **vib_out}
     pl_out = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
               **{k: real for k in ("u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")}}
@@ -57,6 +72,7 @@ def components(case: int):
 
 
 def connections():
+    """The connections, as ``(start, startConnector, end, endConnector)``."""
     c = []
     for p in ("yt", "ydt", "yddt"):
         c += [("target", f"{p}[{i}]", "tracker", f"{p}[{i}]") for i in range(1, 4)]
@@ -82,28 +98,37 @@ VARIANTS = {
 }
 
 
-def write(root: str | Path | None = None) -> list[Path]:
-    root = Path(root) if root else Path(__file__).resolve().parents[2] / "ssp"
-    out = []
+def scene(case: int) -> Scene:
+    """The ``docking-case<case>`` scene (Case 1 or 2, Eqs. 74-75)."""
+    return Scene(f"docking-case{case}", components(case), connections(), base_step=PERIOD_S, stop=5.0,
+                 order=["target", "tracker", "vibration", "plant"],
+                 metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
+                          "record": "tracker.*,vibration.*,plant.u12,plant.u23,plant.q*"},
+                 description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "
+                             f"modified vibration control, T = 1 ms, 5 s, Eq. 72")
+
+
+def actuators(publish: str = "end") -> Scene:
+    """``docking-case2-actuators`` (``publish="end"``) or ``-actuators-nodelay`` (``"start"``)."""
+    h = BASE_STEP["docking-case2"]
+    delay = "" if publish == "end" else "; the controllers publish when their step starts (no computational delay)"
+    return with_actuator(
+        scene(2), plant="plant", actuator_fmu="actuator_chen1993", channels=N, base_step=h,
+        decimated=["tracker", "vibration"], at_base_step=["target"], actuator_params={"order": 1, "tau": DEFAULT_TAU},
+        metrics_function="docking_metrics", publish=publish,
+        suffix="actuators" if publish == "end" else "actuators-nodelay",
+        description=f"paper 2 docking Case 2 with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) "
+                    f"between the controllers and the plant; base step {h} s, controller T = 1 ms{delay}")
+
+
+def files() -> dict:
+    """``{path relative to ssp/: text}`` of every docking file."""
+    g = __name__
+    out = {}
     for case in (1, 2):
-        folder = root / f"docking-case{case}"
-        folder.mkdir(parents=True, exist_ok=True)
-        xml = ssd_xml(f"docking-case{case}", components=components(case), connections=connections(),
-                      base_step=0.001, stop=5.0, order=["target", "tracker", "vibration", "plant"],
-                      metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
-                               "record": "tracker.*,vibration.*,plant.u12,plant.u23,plant.q*"},
-                      description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "
-                                  f"modified vibration control, T = 1 ms, 5 s, Eq. 72")
-        p = folder / "SystemStructure.ssd"
-        p.write_text(xml)
-        out.append(p)
+        out[f"docking-case{case}/SystemStructure.ssd"] = scene(case).xml(g)
         for stem, (params, desc) in VARIANTS.items():
-            q = folder / f"{stem}.ssv"
-            q.write_text(ssv_xml(stem, params, description=desc))
-            out.append(q)
+            out[f"docking-case{case}/{stem}.ssv"] = ssv_xml(stem, params, description=desc, generated_by=g)
+    out["docking-case2/actuators.ssd"] = actuators("end").xml(g)
+    out["docking-case2/actuators-nodelay.ssd"] = actuators("start").xml(g)
     return out
-
-
-if __name__ == "__main__":
-    for p in write():
-        print(p)

@@ -1,0 +1,119 @@
+"""The paper 1 maneuver scenes (``ssp/maneuver``), as a base scene plus deltas.
+
+Written by ``python -m flexrobot.studies.scenes`` (the files are checked in and carry a
+"generated" comment; ``tests/unit/test_scenes_sync.py`` checks them).
+
+Wiring (Gauss-Seidel order generator -> controller -> plant, T = 0.01 s, 4 s; paper 1 §8):
+
+    generator.F0, q_nom, qd_nom  -> controller
+    plant.q[1..16], qd[1..16]    -> controller
+    controller.Fx1, Fy1, M1..M8  -> plant
+
+Scenes: ``maneuver`` (the discrete LQR, alpha = 0.1), ``maneuver-uncontrolled`` (the
+pass-through: F = F0), ``maneuver-tiny-payload`` (the FMUs of the derived preset
+``lim1992tiny``), ``maneuver-actuators`` and ``maneuver-actuators-nodelay`` (an actuator lag
+between the LQR and the plant, see :mod:`flexrobot.studies.variants`); parameter set
+``alpha1`` (paper 1 Fig. 7 / Table 4).
+"""
+
+from __future__ import annotations
+
+from flexrobot.controllers.maneuver.adapters import ManeuverGeneratorFmu
+from flexrobot.runner.sspwriter import Comp, Scene, ssv_xml
+from flexrobot.studies.variants import BASE_STEP, DEFAULT_TAU, with_actuator, with_fmus
+
+#: the robot of the scene's FMUs (``flexrobot.build`` registry names end in it)
+ROBOT = "lim1992_n5_quasi-comparison"
+TINY = "lim1992tiny_n5_quasi-comparison"
+#: the sampling period of the generator and the controller, s (it is also the base step)
+PERIOD_S = 0.01
+#: the period parameter the maneuver adapters declare (``period_s``)
+PERIOD = ManeuverGeneratorFmu.PERIOD_PORT
+#: the plant's inputs, in its input order
+FORCES = ("Fx1", "Fy1", "M1", "M2", "M3", "M4", "M5", "M6", "M7", "M8")
+NQ = 16
+NBODY = 29
+
+
+def _vec(name: str, n: int) -> list[str]:
+    return [f"{name}[{i}]" for i in range(1, n + 1)]
+
+
+def _real(names) -> dict:
+    return {k: "Real" for k in names}
+
+
+def base(controller: str = "lqr") -> Scene:
+    """The ``maneuver`` scene with the controller FMU ``maneuver_<controller>_<ROBOT>``.
+
+    Parameters
+    ----------
+    controller : {"lqr", "passthrough"}
+
+    Returns
+    -------
+    Scene
+    """
+    nominal = [*_vec("F0", len(FORCES)), *_vec("q_nom", 6), *_vec("qd_nom", 6)]
+    state = [*_vec("q", NQ), *_vec("qd", NQ)]
+    gen = Comp("generator", f"resources/maneuver_generator_{ROBOT}.fmu",
+               outputs=_real([*nominal, "xe_ref", "ye_ref", "thetae_ref"]),
+               params={PERIOD: PERIOD_S}, period=PERIOD)
+    ctl = Comp("controller", f"resources/maneuver_{controller}_{ROBOT}.fmu",
+               inputs=_real([*state, *nominal]),
+               outputs=_real([*FORCES, *_vec("F1o", len(FORCES)), *_vec("F1c", len(FORCES))]),
+               params={PERIOD: PERIOD_S}, period=PERIOD)
+    plant = Comp("plant", f"resources/plant_{ROBOT}.fmu", inputs=_real(FORCES),
+                 outputs=_real([*state, "xe", "ye", "thetae", "u12", "u23", "energy",
+                                *_vec("body_x", NBODY), *_vec("body_y", NBODY)]))
+    conns = [("generator", k, "controller", k) for k in nominal]
+    conns += [("plant", k, "controller", k) for k in state]
+    conns += [("controller", k, "plant", k) for k in FORCES]
+    return Scene("maneuver", [gen, ctl, plant], conns, base_step=PERIOD_S, stop=4.0,
+                 order=["generator", "controller", "plant"],
+                 metrics={"module": "flexrobot.studies.maneuver.metrics", "function": "maneuver"},
+                 description="paper 1 maneuver: generator -> discrete LQR (alpha = 0.1) -> lim1992 plant, "
+                             "T = 0.01 s, 4 s")
+
+
+def uncontrolled() -> Scene:
+    """``maneuver-uncontrolled``: the pass-through controller (F = F0, open loop)."""
+    s = base("passthrough")
+    s.name = "maneuver-uncontrolled"
+    s.description = "paper 1 maneuver, uncontrolled: generator -> pass-through (F0 only) -> lim1992 plant"
+    return s
+
+
+def tiny_payload() -> Scene:
+    """``maneuver-tiny-payload``: the near-singular mass matrix hard case (preset ``lim1992tiny``)."""
+    return with_fmus(base(), fmus={"generator": f"maneuver_generator_{TINY}", "controller": f"maneuver_lqr_{TINY}",
+                                   "plant": f"plant_{TINY}"}, suffix="tiny-payload",
+                     description="paper 1 maneuver with a tiny payload (m4 = 1e-4 kg, J2 = 3e-3 kg m2, preset "
+                                 "lim1992tiny): generator -> discrete LQR (alpha = 0.1) -> plant, T = 0.01 s, 4 s")
+
+
+def actuators(publish: str = "end") -> Scene:
+    """``maneuver-actuators`` (``publish="end"``) or ``maneuver-actuators-nodelay`` (``"start"``)."""
+    h = BASE_STEP["maneuver"]
+    delay = "" if publish == "end" else "; the controllers publish when their step starts (no computational delay)"
+    return with_actuator(
+        base(), plant="plant", actuator_fmu="actuator_lim1992", channels=len(FORCES), base_step=h,
+        decimated=["controller"], at_base_step=["generator"], actuator_params={"order": 1, "tau": DEFAULT_TAU},
+        metrics_function="maneuver_metrics", publish=publish,
+        suffix="actuators" if publish == "end" else "actuators-nodelay",
+        description=f"paper 1 maneuver with actuator dynamics (first-order lag, tau = {DEFAULT_TAU} s) between the "
+                    f"LQR and the plant; base step {h} s, controller T = {PERIOD_S} s{delay}")
+
+
+def files() -> dict:
+    """``{path relative to ssp/: text}`` of every maneuver file."""
+    g = __name__
+    return {
+        "maneuver/SystemStructure.ssd": base().xml(g),
+        "maneuver/uncontrolled.ssd": uncontrolled().xml(g),
+        "maneuver/tiny-payload.ssd": tiny_payload().xml(g),
+        "maneuver/actuators.ssd": actuators("end").xml(g),
+        "maneuver/actuators-nodelay.ssd": actuators("start").xml(g),
+        "maneuver/alpha1.ssv": ssv_xml("alpha1", {"controller.alpha": 1.0},
+                                       description="paper 1 Fig. 7 / Table 4: alpha = 1", generated_by=g),
+    }

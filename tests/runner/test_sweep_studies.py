@@ -1,4 +1,4 @@
-"""The shipped studies: expand functions and the stable flag (the generated variants: tests/unit/test_scenes_sync.py)."""
+"""The shipped studies: expand functions and the stable flag (the generated variants: tests/integration/test_scenes_sync.py)."""
 
 from __future__ import annotations
 

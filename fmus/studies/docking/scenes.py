@@ -1,6 +1,6 @@
 """The paper 2 docking scenes ``ssp/docking-case1`` and ``ssp/docking-case2``, their parameter
 sets and the ``actuators`` variants of Case 2. Written by ``python -m flexrobot.studies.scenes``
-(the files are checked in and carry a "generated" comment; ``tests/unit/test_scenes_sync.py``
+(the files are checked in and carry a "generated" comment; ``tests/integration/test_scenes_sync.py``
 checks them).
 
 Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72):

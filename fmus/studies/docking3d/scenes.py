@@ -1,6 +1,6 @@
 """The ``docking-3d`` scene (``ssp/docking-3d``) and its parameter sets. Written by
 ``python -m flexrobot.studies.scenes`` (the files are checked in and carry a "generated"
-comment; ``tests/unit/test_scenes_sync.py`` checks them).
+comment; ``tests/integration/test_scenes_sync.py`` checks them).
 
 Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72
 mapped to 3-D, Case 2 of Eq. 75):

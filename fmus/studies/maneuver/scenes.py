@@ -1,7 +1,7 @@
 """The paper 1 maneuver scenes (``ssp/maneuver``), as a base scene plus deltas.
 
 Written by ``python -m flexrobot.studies.scenes`` (the files are checked in and carry a
-"generated" comment; ``tests/unit/test_scenes_sync.py`` checks them).
+"generated" comment; ``tests/integration/test_scenes_sync.py`` checks them).
 
 Wiring (Gauss-Seidel order generator -> controller -> plant, T = 0.01 s, 4 s; paper 1 §8):
 

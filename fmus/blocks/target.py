@@ -32,8 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexrobot.errors import TargetOutsideWorkspace
+from flexrobot.params import param
 
-__all__ = ["eq71", "TargetParams", "measure", "make_rng", "rng_state", "set_rng_state", "check_workspace"]
+__all__ = ["eq71", "TargetParams", "measure", "make_rng", "rng_state", "set_rng_state", "check_workspace", "WORKSPACE"]
 
 _W = math.pi / 10.0
 _WTH = 3.0 * math.pi / 20.0
@@ -56,20 +57,25 @@ def eq71(t: float):
 
 @dataclass(frozen=True)
 class TargetParams:
-    """Measurement parameters (all defaults: the exact Eq. 71 signal)."""
+    """Measurement parameters (all defaults: the exact Eq. 71 signal) and the workspace box.
+    Each field's unit and meaning are its metadata (:func:`flexrobot.params.param`)."""
 
-    delay_s: float = 0.0
-    noise_std: float = 0.0          # on the pose [m, rad]
-    noise_std_rate: float = 0.0     # on the rates [m/s, rad/s]
-    noise_std_acc: float = 0.0      # on the accelerations [m/s^2, rad/s^2]
-    seed: int = 0
-    x_min: float = -50.0
-    x_max: float = 50.0
-    y_min: float = -50.0
-    y_max: float = 50.0
+    delay_s: float = param(0.0, "s", "measurement transport delay, s")
+    noise_std: float = param(0.0, "m", "std of the pose noise, m (rad for the angle)")
+    noise_std_rate: float = param(0.0, "m/s", "std of the rate noise, m/s (rad/s for the angle)")
+    noise_std_acc: float = param(0.0, "m/s2", "std of the acceleration noise, m/s^2 (rad/s^2 for the angle)")
+    seed: int = param(0, None, "seed of the PCG64 noise generator")
+    x_min: float = param(-50.0, "m", "workspace box, m")
+    x_max: float = param(50.0, "m", "workspace box, m")
+    y_min: float = param(-50.0, "m", "workspace box, m")
+    y_max: float = param(50.0, "m", "workspace box, m")
     #: extra offset added to the trajectory (for tests: move the target out of the workspace)
-    offset_x: float = 0.0
-    offset_y: float = 0.0
+    offset_x: float = param(0.0, "m", "offset added to x_t, m")
+    offset_y: float = param(0.0, "m", "offset added to y_t, m")
+
+
+#: the workspace box fields (checked by the trackers on the received target)
+WORKSPACE = ("x_min", "x_max", "y_min", "y_max")
 
 
 def make_rng(seed: int) -> np.random.Generator:

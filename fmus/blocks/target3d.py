@@ -37,14 +37,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexrobot.errors import InvalidParameter, TargetOutsideWorkspace
+from flexrobot.params import param
 from flexrobot.blocks.target import TargetParams, check_workspace, make_rng, measure
 
-__all__ = ["Target3DParams", "out_of_plane", "measure3d", "make_rngs", "check_workspace3d", "OOP_SEED_OFFSET",
+__all__ = ["Target3DParams", "WORKSPACE3D", "out_of_plane", "measure3d", "make_rngs", "check_workspace3d", "OOP_SEED_OFFSET",
            "POSE_NAMES"]
 
 #: seed offset of the generator of the out-of-plane noise
 OOP_SEED_OFFSET = 1_000_003
 POSE_NAMES = ("x", "y", "z", "yaw", "pitch", "roll")
+#: the 3-D workspace box fields
+WORKSPACE3D = ("x_min", "x_max", "y_min", "y_max", "z_min", "z_max")
 _W = math.pi / 10.0
 
 
@@ -54,15 +57,15 @@ class Target3DParams:
     motion and its workspace bound. Defaults: the planar target, z_t = 0."""
 
     planar: TargetParams = field(default_factory=TargetParams)
-    z_amp: float = 0.0            # m
-    z_omega: float = _W           # rad/s
-    pitch_amp: float = 0.0        # rad
-    pitch_omega: float = _W       # rad/s
-    roll_amp: float = 0.0         # rad
-    roll_omega: float = _W        # rad/s
-    offset_z: float = 0.0         # m, added to z_t
-    z_min: float = -50.0
-    z_max: float = 50.0
+    offset_z: float = param(0.0, "m", "offset added to z_t, m")
+    z_amp: float = param(0.0, "m", "z_t = z_amp sin(z_omega t): amplitude, m")
+    z_omega: float = param(_W, "rad/s", "z_t angular frequency, rad/s")
+    pitch_amp: float = param(0.0, "rad", "pitch_t = pitch_amp sin(pitch_omega t), rad (< pi/2)")
+    pitch_omega: float = param(_W, "rad/s", "pitch_t angular frequency, rad/s")
+    roll_amp: float = param(0.0, "rad", "roll_t = roll_amp sin(roll_omega t), rad")
+    roll_omega: float = param(_W, "rad/s", "roll_t angular frequency, rad/s")
+    z_min: float = param(-50.0, "m", "workspace box, m")
+    z_max: float = param(50.0, "m", "workspace box, m")
 
     def __post_init__(self):
         for n in ("z_amp", "z_omega", "pitch_amp", "pitch_omega", "roll_amp", "roll_omega", "offset_z",

@@ -8,7 +8,7 @@ Ports
 -----
 Outputs: ``yt[1..6]`` (x_t, y_t, z_t [m], yaw ψ_t, pitch θ_t, roll φ_t [rad], Z-Y-X angles),
 ``ydt[1..6]`` (rates), ``yddt[1..6]`` (accelerations), ``t_sample`` (s).
-Parameters: ``T`` (s), ``delay_s``, ``noise_std``, ``noise_std_rate``, ``noise_std_acc``,
+Parameters (derived from the law's parameter dataclass): ``period_s`` (s), ``delay_s``, ``noise_std``, ``noise_std_rate``, ``noise_std_acc``,
 ``seed`` (Integer), ``offset_x``, ``offset_y``, ``offset_z`` (m), ``z_amp`` (m), ``z_omega``
 (rad/s), ``pitch_amp`` (rad), ``pitch_omega`` (rad/s), ``roll_amp`` (rad), ``roll_omega``
 (rad/s). Defaults: the planar target (z_t = 0, no pitch or roll), ω = π/10 rad/s.
@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 
-from flexrobot.fmi import FlexrobotSlave, Port
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params
 from flexrobot.blocks.target import TargetParams, rng_state, set_rng_state
-from flexrobot.blocks.target3d import POSE_NAMES, Target3DParams, make_rngs, measure3d
+from flexrobot.blocks.target3d import POSE_NAMES, WORKSPACE3D, Target3DParams, make_rngs, measure3d
 
 __all__ = ["Target3dFmu"]
 
@@ -34,7 +34,8 @@ _UNITS = ("m", "m", "m", "rad", "rad", "rad")
 class Target3dFmu(FlexrobotSlave):
     """Docking target in 3-D: Eq. 71 plus z_t, pitch and roll, measured online (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
 
     def ports(self):
         comp = [f"{n} [{u}] (inertial; angles Z-Y-X)" for n, u in zip(POSE_NAMES, _UNITS)]
@@ -44,30 +45,12 @@ class Target3dFmu(FlexrobotSlave):
             Port("ydt", "output", size=6, description=[f"measured target rate of {c} per s" for c in comp]),
             Port("yddt", "output", size=6, description=[f"measured target acceleration of {c} per s^2" for c in comp]),
             Port("t_sample", "output", description="time of the published sample, s"),
-            Port("T", "parameter", start=1e-3, description="sampling period, s"),
-            Port("delay_s", "parameter", start=0.0, description="measurement transport delay, s"),
-            Port("noise_std", "parameter", start=0.0, description="std of the pose noise, m and rad"),
-            Port("noise_std_rate", "parameter", start=0.0, description="std of the rate noise, m/s and rad/s"),
-            Port("noise_std_acc", "parameter", start=0.0, description="std of the acceleration noise"),
-            Port("seed", "parameter", type="Integer", start=0, description="seed of the PCG64 noise generators"),
-            Port("offset_x", "parameter", start=0.0, description="offset added to x_t, m"),
-            Port("offset_y", "parameter", start=0.0, description="offset added to y_t, m"),
-            Port("offset_z", "parameter", start=0.0, description="offset added to z_t, m"),
-            Port("z_amp", "parameter", start=0.0, description="z_t = z_amp sin(z_omega t): amplitude, m"),
-            Port("z_omega", "parameter", start=w, description="z_t angular frequency, rad/s"),
-            Port("pitch_amp", "parameter", start=0.0, description="pitch_t = pitch_amp sin(pitch_omega t), rad (< pi/2)"),
-            Port("pitch_omega", "parameter", start=w, description="pitch_t angular frequency, rad/s"),
-            Port("roll_amp", "parameter", start=0.0, description="roll_t = roll_amp sin(roll_omega t), rad"),
-            Port("roll_omega", "parameter", start=w, description="roll_t angular frequency, rad/s"),
+            period_port(1e-3),
+            *ports_from_params(Target3DParams, exclude=WORKSPACE3D),
         )
 
     def _params(self) -> Target3DParams:
-        planar = TargetParams(delay_s=self.delay_s, noise_std=self.noise_std, noise_std_rate=self.noise_std_rate,
-                              noise_std_acc=self.noise_std_acc, seed=int(self.seed),
-                              offset_x=self.offset_x, offset_y=self.offset_y)
-        return Target3DParams(planar=planar, z_amp=self.z_amp, z_omega=self.z_omega, pitch_amp=self.pitch_amp,
-                              pitch_omega=self.pitch_omega, roll_amp=self.roll_amp, roll_omega=self.roll_omega,
-                              offset_z=self.offset_z)
+        return params_from_slave(Target3DParams, self)
 
     def _initialize(self):
         self._p = self._params()

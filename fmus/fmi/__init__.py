@@ -65,6 +65,7 @@ attribute nesting).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -78,10 +79,14 @@ import numpy as np
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
-from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, NonFiniteInput
+from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, NonFiniteInput, SignatureMismatch
 from flexrobot.numerics.threads import blas_single_thread
 
-__all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "STEP_REL_TOL"]
+__all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "ports_from_params", "params_from_slave",
+           "period_port", "signature_port", "PERIOD_NAME", "STEP_REL_TOL"]
+
+#: the one name of the sampling-period parameter of every discrete FMU (seconds)
+PERIOD_NAME = "period_s"
 
 #: relative tolerance used when comparing a step size or a time with a sampling period
 STEP_REL_TOL = 1e-9
@@ -116,6 +121,9 @@ class Port:
     variability : str, optional
         Default: parameter -> "fixed"; Real input/output/local -> "continuous";
         other types -> "discrete".
+    unit : str or sequence of str, optional
+        FMI unit of a Real (per element for a vector), written as ``unit=`` with a
+        ``UnitDefinitions`` entry; ``"1"`` for dimensionless.
     """
 
     name: str
@@ -125,6 +133,7 @@ class Port:
     size: int | None = None
     description: str | Sequence[str] = ""
     variability: str | None = None
+    unit: str | Sequence[str] | None = None
 
     def __post_init__(self):
         if not _NAME_RE.match(self.name):
@@ -159,6 +168,13 @@ class Port:
         if self.size is None:
             return [self.name]
         return [f"{self.name}[{i}]" for i in range(1, self.size + 1)]
+
+    def element_units(self) -> list[str | None]:
+        """The unit of every element (None: none declared)."""
+        n = 1 if self.size is None else self.size
+        if self.unit is None or isinstance(self.unit, str):
+            return [self.unit] * n
+        return [str(u) for u in self.unit]
 
     def element_descriptions(self) -> list[str]:
         if self.size is None:
@@ -237,6 +253,10 @@ class FlexrobotSlave(Fmi2Slave):
     FMU_DESCRIPTION: ClassVar[str | None] = None
     PERIOD_PORT: ClassVar[str | None] = None
     ALLOW_PERIOD_MULTIPLES: ClassVar[bool] = False
+    #: renamed parameters, old name -> new name: the old name stays declared (its own value
+    #: reference; getting it reads the new one, setting it sets the new one and logs a
+    #: deprecation warning), because a host silently skips a binding it cannot resolve
+    RENAMED: ClassVar[Mapping[str, str]] = {}
     author = "flexrobot"
 
     # ------------------------------------------------------------------ construction
@@ -266,6 +286,9 @@ class FlexrobotSlave(Fmi2Slave):
             self._port_by_name[port.name] = port
             setattr(self, port.name, port.initial_value())
             self._register_port(port)
+        self._renamed_used: set[str] = set()
+        for old, new in self.RENAMED.items():
+            self._register_renamed(old, new)
 
     @classmethod
     def resolve_constants(cls, constants: Mapping[str, Any]) -> dict:
@@ -301,6 +324,50 @@ class FlexrobotSlave(Fmi2Slave):
             self._setters[port.type][var.value_reference] = setter
             self._vr_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
 
+    def _register_renamed(self, old: str, new: str) -> None:
+        """Declare the old name of a renamed scalar parameter (see :attr:`RENAMED`)."""
+        port = self._port_by_name.get(new)
+        if port is None or port.size is not None or port.causality != "parameter" or old in self._port_by_name:
+            raise InvalidParameter("RENAMED", {old: new}, "needs a scalar parameter port under the new name "
+                                   "and a free old name", type(self).__name__)
+        conv = _PY[port.type]
+
+        def setter(v, old=old, new=new):
+            setattr(self, new, conv(v))
+            if old not in self._renamed_used:
+                self._renamed_used.add(old)
+                self.log_warning(f"{self.instance_name}: parameter {old!r} is deprecated, it sets {new!r} "
+                                 f"(now {getattr(self, new)!r}); bind {new!r} instead")
+
+        getter = (lambda new=new: getattr(self, new))
+        var = _TYPES[port.type](old, causality=Fmi2Causality.parameter,
+                                variability=getattr(Fmi2Variability, port.resolved_variability),
+                                description=f"deprecated name of {new!r} (reads and sets it)",
+                                getter=getter, setter=setter)
+        self.register_variable(var, nested=False)
+        # not in _vr_loc: the host's set goes through the setter above (the warning)
+        self._getters[port.type][var.value_reference] = getter
+        self._setters[port.type][var.value_reference] = setter
+
+    def check_signature(self) -> None:
+        """Refuse a ``model_signature`` parameter that differs from the built model's
+        (``constants["model"]["signature"]``): :class:`~flexrobot.errors.SignatureMismatch`.
+        Called by the base before :meth:`_initialize` when both exist."""
+        expected = (self.constants.get("model") or {}).get("signature")
+        if expected is None or "model_signature" not in self._port_by_name:
+            return
+        if self.model_signature != expected:
+            raise SignatureMismatch(f"parameter 'model_signature' was set to {self.model_signature!r}; "
+                                    f"this FMU is {expected!r}")
+
+    def check_model(self, model) -> None:
+        """Refuse a bundled core whose model signature differs from the one the FMU was built
+        with (:class:`~flexrobot.errors.SignatureMismatch`)."""
+        expected = self.constants["model"]["signature"]
+        if model.signature != expected:
+            raise SignatureMismatch(f"bundled core gives signature {model.signature!r}, the FMU was "
+                                    f"built as {expected!r}")
+
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options: Mapping[str, str] | None = None) -> Element:
         """pythonfmu's model description, completed so that ``fmpy validate`` finds nothing.
@@ -320,6 +387,8 @@ class FlexrobotSlave(Fmi2Slave):
             values = [start] if port.size is None else list(start)
             for vname, value in zip(port.element_names(), values):
                 starts[vname] = _xml_value(port.type, value)
+        for old, new in self.RENAMED.items():
+            starts[old] = starts[new]
         output_indices = []
         for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
             if sv.get("causality") == "output":
@@ -410,6 +479,7 @@ class FlexrobotSlave(Fmi2Slave):
         try:
             self._limit_blas_threads()
             self._check_parameters()
+            self.check_signature()
             self._initialize()
             self._initialized = True
         except FlexrobotError as exc:
@@ -616,6 +686,7 @@ class FlexrobotSlave(Fmi2Slave):
             base = state["base"]
             if base["initialized"] and not self._initialized:
                 self._check_parameters()
+                self.check_signature()
                 self._initialize()
             self._initialized = bool(base["initialized"])
             self._failure = base["failure"]
@@ -667,6 +738,154 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
         ports.append(Port(base, causality, type=type, start=start, size=j - i, description=descriptions[i:j]))
         i = j
     return ports
+
+
+_FMI_TYPE = {float: "Real", int: "Integer", bool: "Boolean", str: "String"}
+
+
+def _leaf_fields(cls, shadowed: frozenset = frozenset()):
+    """(field, nested path) of a parameter dataclass's leaves, in declaration order: a field
+    whose default is itself a dataclass is flattened in place, and a name declared at an outer
+    level shadows the inner field of that name (the inner one keeps its default)."""
+    fields = dataclasses.fields(cls)
+    nested = {f.name: _field_default(f) for f in fields if dataclasses.is_dataclass(_field_default(f))}
+    outer = frozenset(f.name for f in fields if f.name not in nested)
+    for f in fields:
+        if f.name in nested:
+            for leaf, path in _leaf_fields(type(nested[f.name]), shadowed | outer):
+                yield leaf, (f.name, *path)
+        elif f.name not in shadowed:
+            yield f, ()
+
+
+def _field_default(f):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _fmi_type(f, default) -> str:
+    kind = f.metadata.get("type")
+    if kind:
+        return kind
+    if isinstance(default, (tuple, list)):
+        return "Real"
+    if type(default) in _FMI_TYPE:
+        return _FMI_TYPE[type(default)]
+    raise InvalidParameter(f.name, default, "cannot infer the FMI type; give param(..., type=...)",
+                           "ports_from_params")
+
+
+def ports_from_params(params_cls, *, only: Sequence[str] | None = None, exclude: Sequence[str] = (),
+                      start: Mapping[str, Any] | None = None, description: Mapping[str, str] | None = None
+                      ) -> list[Port]:
+    """Parameter ports derived from a law's frozen parameter dataclass (one source of truth).
+
+    Every field becomes one port with the field's name, default (the port's start), FMI type
+    (from the default, or the ``type`` metadata), unit and description (the field's metadata,
+    see :func:`flexrobot.params.param`). A tuple field becomes a vector port of its default's
+    length, or one scalar port per element if the metadata names them (``names``). Nested
+    parameter dataclasses are flattened (an outer name shadows an inner one). Fields marked
+    ``port=False`` are skipped.
+
+    Parameters
+    ----------
+    params_cls : type
+        A dataclass type.
+    only : sequence of str, optional
+        Keep only these fields (leaf names), in declaration order.
+    exclude : sequence of str
+        Leave these fields out.
+    start : mapping, optional
+        Start values that differ from the dataclass defaults (e.g. a preset's value).
+    description : mapping, optional
+        Descriptions that differ from the metadata's (leaf name -> text).
+
+    Returns
+    -------
+    list of Port
+    """
+    start, description = dict(start or {}), dict(description or {})
+    ports: list[Port] = []
+    for f, _ in _leaf_fields(params_cls):
+        if not f.metadata.get("port", True) or f.name in exclude or (only is not None and f.name not in only):
+            continue
+        default = start.get(f.name, _field_default(f))
+        kind = _fmi_type(f, default)
+        unit = f.metadata.get("unit") if kind == "Real" else None
+        desc = description.get(f.name, f.metadata.get("description", ""))
+        names = f.metadata.get("names")
+        if names:
+            if isinstance(desc, str):
+                desc = [f"{desc} ({i})" if desc else "" for i in range(1, len(names) + 1)]
+            units = unit if isinstance(unit, (tuple, list)) else [unit] * len(names)
+            for name, value, d, u in zip(names, default, desc, units):
+                ports.append(Port(name, "parameter", type=kind, start=value, description=d, unit=u))
+        elif isinstance(default, (tuple, list)):
+            ports.append(Port(f.name, "parameter", type=kind, start=list(default), size=len(default),
+                              description=desc, unit=unit))
+        else:
+            ports.append(Port(f.name, "parameter", type=kind, start=default, description=desc, unit=unit))
+    return ports
+
+
+def params_from_slave(params_cls, slave: "FlexrobotSlave", **fixed):
+    """The law's parameter dataclass from an adapter's parameter values (inverse of
+    :func:`ports_from_params`).
+
+    A field takes, in this order: ``fixed[name]``; the adapter's port of that name (converted
+    to the field's Python type; a tuple field from its vector port or its named scalars); the
+    dataclass default. Nested dataclasses are rebuilt recursively (a nested ``fixed`` value
+    may be a dict of its own fields); shadowed inner fields keep their defaults.
+    """
+    return _rebuild(params_cls, slave, fixed, frozenset())
+
+
+def _rebuild(cls, slave, fixed, shadowed):
+    fields = dataclasses.fields(cls)
+    nested = {f.name for f in fields if dataclasses.is_dataclass(_field_default(f))}
+    outer = frozenset(f.name for f in fields if f.name not in nested)
+    ports = slave._port_by_name
+    kwargs = {}
+    for f in fields:
+        if f.name in nested:
+            sub = fixed.get(f.name, {})
+            if dataclasses.is_dataclass(sub):
+                kwargs[f.name] = sub
+            else:
+                kwargs[f.name] = _rebuild(type(_field_default(f)), slave, dict(sub), shadowed | outer)
+            continue
+        if f.name in fixed:
+            kwargs[f.name] = fixed[f.name]
+            continue
+        if f.name in shadowed or not f.metadata.get("port", True):
+            continue
+        default = _field_default(f)
+        names = f.metadata.get("names")
+        if names and all(n in ports for n in names):
+            conv = _PY[_fmi_type(f, default)]
+            kwargs[f.name] = tuple(conv(getattr(slave, n)) for n in names)
+        elif f.name in ports:
+            value = getattr(slave, f.name)
+            if isinstance(default, (tuple, list)):
+                conv = _PY[_fmi_type(f, default)]
+                kwargs[f.name] = tuple(conv(v) for v in value)
+            else:
+                kwargs[f.name] = type(default)(value) if type(default) in _FMI_TYPE else value
+    return cls(**kwargs)
+
+
+def period_port(default: float, what: str = "sampling period") -> Port:
+    """The sampling-period parameter of a discrete FMU, under its one name :data:`PERIOD_NAME`."""
+    return Port(PERIOD_NAME, "parameter", start=default, unit="s", description=f"{what} T, s")
+
+
+def signature_port(signature: str, description: str = "model signature of the plant this FMU is built for "
+                   "(fixed; must match the plant's, the runner refuses a mismatched plant)") -> Port:
+    """The ``model_signature`` String parameter (checked by :meth:`FlexrobotSlave.check_signature`)."""
+    return Port("model_signature", "parameter", type="String", start=signature, description=description)
 
 
 def instantiate(adapter: type[FlexrobotSlave], constants: Mapping[str, Any] | None = None,

@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import SignatureMismatch
 from flexrobot.fmi import Port, ports_from_names
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot3d.factories import DEFAULTS, model3d_for
@@ -120,14 +119,8 @@ class Plant3dFmu(ModelPlantSlave):
         )
 
     def _setup_model(self):
-        expected = self.constants["model"]["signature"]
-        if self.model_signature != expected:
-            raise SignatureMismatch(f"parameter 'model_signature' was set to {self.model_signature!r}; "
-                                    f"this FMU is {expected!r}")
         self.model, _ = model3d_for(self.constants)
-        if self.model.signature != expected:
-            raise SignatureMismatch(f"bundled core gives signature {self.model.signature!r}, the FMU was "
-                                    f"built as {expected!r}")
+        self.check_model(self.model)
 
     def _x0(self):
         return np.concatenate([self.q0, self.v0])

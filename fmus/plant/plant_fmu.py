@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import IntegrationFailed, InvalidParameter, SignatureMismatch
+from flexrobot.errors import IntegrationFailed, InvalidParameter
 from flexrobot.fmi import Port, ports_from_names
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot.factories import model_for
@@ -141,17 +141,11 @@ class PlantFmu(ModelPlantSlave):
     # ------------------------------------------------------------------ hooks
     def _setup_model(self):
         c = self.constants
-        expected = c["model"]["signature"]
-        if self.model_signature != expected:
-            raise SignatureMismatch(f"parameter 'model_signature' was set to {self.model_signature!r}; "
-                                    f"this FMU is {expected!r}")
         if self.kernel not in ("compiled", "numpy"):
             raise InvalidParameter("kernel", self.kernel, "choose compiled or numpy", self.instance_name)
         self.model = model_for(c["preset"], c["modes"], c["family"], kernel=self.kernel)
         self.log(f"{self.instance_name}: dynamics kernel {self.model.kernel}")
-        if self.model.signature != expected:
-            raise SignatureMismatch(f"bundled core gives signature {self.model.signature!r}, the FMU was "
-                                    f"built as {expected!r}")
+        self.check_model(self.model)
         self._n = self.model.n
 
     def _x0(self):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DEFAULTS", "model3d_for", "PLANT3D_CONSTANTS", "docking3d_models"]
+__all__ = ["DEFAULTS", "model3d_for", "PLANT3D_CONSTANTS", "CHAIN_KEYS", "docking3d_models", "docking3d_models_for"]
 
 
 DEFAULTS = dict(theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", family=None)
@@ -74,3 +74,13 @@ def docking3d_models(constants=None):
     model, x0 = model3d_for(c)
     rigid, _ = model3d_for({**c, "modes": 0, "family": None})
     return model, x0, rigid
+
+
+#: the build constants that define a 3-D chain
+CHAIN_KEYS = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
+
+
+def docking3d_models_for(constants):
+    """:func:`docking3d_models` of an FMU's build constants (the chain keys :data:`CHAIN_KEYS`
+    only; the others, e.g. the embedded port data, are ignored)."""
+    return docking3d_models({k: constants[k] for k in CHAIN_KEYS if k in constants})

@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flexrobot.errors import InvalidParameter, TrackerSingular
+from flexrobot.params import param
 
 __all__ = ["TrackerParams", "LiapunovTracker", "pose_eq34", "jacobians_eq36", "jdot_qdot",
            "case2_profile", "rigid_forces_to_actuators", "sigma_eq30b"]
@@ -75,24 +76,28 @@ WS = ("JTz", "constant")
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """Tracker parameters; defaults are paper 2, Eq. 73 (Case 1)."""
+    """Tracker parameters; defaults are paper 2, Eq. 73 (Case 1). Each field's unit and
+    meaning are its metadata (:func:`flexrobot.params.param`); the FMU adapters derive their
+    parameter ports from them."""
 
-    law: str = "decoupled"
-    beta: float = 20.0
-    eps: float = 1e-3
-    ts: float = 2.5
-    delta: tuple = (20.0, 20.0, 20.0)
-    case: int = 1
-    tf: float = 4.0
-    dtheta: tuple = (math.pi / 6, math.pi / 4, -math.pi / 6)
-    alpha: str = "sigma"
-    phi: float = 0.0
-    qdd_u: str = "zero"
-    fd_tau_s: float = 0.005
-    w: str = "JTz"
-    w_const: tuple = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    singular_tol: float = 1e-9
-    lengths: tuple = (2.5, 10.0, 10.0, 2.0)     # L0 (hinge offset along the base y axis), L1, L2, L3
+    law: str = param("decoupled", None, "decoupled (Eqs. 39-53) | original (Eqs. 29-33)")
+    beta: float = param(20.0, "1/s", "beta of Eq. 29b, 1/s")
+    eps: float = param(1e-3, "1", "epsilon of Eq. 30b (in the units of V = z^2/2)")
+    ts: float = param(2.5, "s", "t_s of Eq. 30b, s")
+    delta: tuple = param((20.0, 20.0, 20.0), ("m/s2", "m/s2", "rad/s2"), "delta_i of Eqs. 44-50")
+    case: int = param(1, None, "redundancy: 1 = Eq. 74, 2 = Eq. 75")
+    tf: float = param(4.0, "s", "t_f of Eq. 75, s")
+    dtheta: tuple = param((math.pi / 6, math.pi / 4, -math.pi / 6), "rad",
+                          ("Delta theta0 of Eq. 75 [rad]", "Delta theta1 [rad]", "Delta theta2 [rad]"))
+    alpha: str = param("sigma", None, "alpha_i of Eq. 46: sigma | per-component")
+    phi: float = param(0.0, "1", "boundary layer sat(z/phi), in the units of z; 0 = sgn (the paper)")
+    qdd_u: str = param("zero", None, "elastic accelerations q_u'' in Eq. 43: zero | previous | fd")
+    fd_tau_s: float = param(0.005, "s", "time constant of the fd filter, s")
+    w: str = param("JTz", None, "w of Eq. 32: JTz | constant")
+    w_const: tuple = param((1.0, 0.0, 0.0, 0.0, 0.0, 0.0), "1", "constant w of Eq. 32")
+    singular_tol: float = param(1e-9, "1", "zJw singularity tolerance (cosine)")
+    #: L0 (hinge offset along the base y axis), L1, L2, L3: from the robot model, not a port
+    lengths: tuple = param((2.5, 10.0, 10.0, 2.0), "m", "link lengths L0..L3", port=False)
 
     def __post_init__(self):
         if self.law not in LAWS:

@@ -1,7 +1,7 @@
 """Liapunov tracker FMU (paper 2, Eqs. 29-33 original, Eqs. 39-53 decoupled).
 
 Thin adapter over :class:`flexrobot.controllers.docking.tracker.LiapunovTracker`. Sampled with
-period ``T``: ``do_step(t_k, T)`` computes the control from its inputs at t_k (the plant
+period ``period_s`` (T; the old name ``T`` stays declared, deprecated): ``do_step(t_k, T)`` computes the control from its inputs at t_k (the plant
 state published at t_k, the target sample at t_k) and holds it over [t_k, t_k + T).
 
 Ports
@@ -15,11 +15,15 @@ Outputs:
     ``ur[1..6]``   rigid acceleration command u_r (for the vibration controller, Eq. 64)
     ``e[1..3]``, ``ed[1..3]``, ``z[1..3]``, ``V[1..3]`` (½ z_i²), ``zJw`` (original law),
     ``t_sample`` (time of the sample, s)
-Parameters (defaults Eq. 73, Case 1): ``T``, ``law`` (decoupled | original), ``case`` (1 | 2),
+Build-time constants: the plant's ``preset``, ``modes`` and ``family`` (default n5 interleaved); the
+tracker's own model is the rigid preset, and ``model_signature`` is the plant's.
+Parameters (derived from :class:`~flexrobot.controllers.docking.tracker.TrackerParams` and the
+workspace fields of :class:`~flexrobot.blocks.target.TargetParams`; defaults Eq. 73, Case 1):
+``period_s``, ``law`` (decoupled | original), ``case`` (1 | 2),
     ``beta``, ``eps``, ``ts``, ``delta[1..3]``, ``tf``, ``dtheta[1..3]``, ``alpha`` (sigma |
     per-component), ``phi`` (boundary layer; 0 = sgn), ``qdd_u`` (zero | previous | fd),
     ``fd_tau_s``, ``w`` (JTz | constant), ``w_const[1..6]``, ``singular_tol``, workspace box
-    ``x_min``, ``x_max``, ``y_min``, ``y_max`` (m) checked on the received target.
+    ``x_min``, ``x_max``, ``y_min``, ``y_max`` (m) checked on the received target, ``model_signature``.
 Hidden state: σ, α_i, V0 (frozen at the first sample) and the q̈_u estimator.
 
 Failures (error class, timed): a target outside the workspace
@@ -32,8 +36,9 @@ from __future__ import annotations
 
 import math
 
-from flexrobot.fmi import FlexrobotSlave, Port
-from flexrobot.blocks.target import TargetParams, check_workspace
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params,
+                           signature_port)
+from flexrobot.blocks.target import WORKSPACE, TargetParams, check_workspace
 from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
 
 __all__ = ["TrackerFmu"]
@@ -45,7 +50,16 @@ _COMP = ("x", "y", "theta")
 class TrackerFmu(FlexrobotSlave):
     """Liapunov-like tracker of paper 2, original or decoupled law (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        from flexrobot.robot.factories import model_for
+
+        c = {"preset": "chen1993", "modes": 5, "family": "interleaved", **dict(constants)}
+        c["model"] = {"signature": str(model_for(c["preset"], c["modes"], c["family"]).signature)}
+        return c
 
     def ports(self):
         return (
@@ -70,42 +84,22 @@ class TrackerFmu(FlexrobotSlave):
             Port("V", "output", size=3, description=[f"V_i = z_i^2/2, {c}" for c in _COMP]),
             Port("zJw", "output", description="denominator z^T J w of Eq. 32 (original law; NaN otherwise)"),
             Port("t_sample", "output", description="time of the sample the outputs were computed at, s"),
-            Port("T", "parameter", start=1e-3, description="sampling period, s"),
-            Port("law", "parameter", type="String", start="decoupled", description="decoupled (Eqs. 39-53) | original (Eqs. 29-33)"),
-            Port("case", "parameter", type="Integer", start=1, description="redundancy: 1 = Eq. 74, 2 = Eq. 75"),
-            Port("beta", "parameter", start=20.0, description="beta of Eq. 29b, 1/s"),
-            Port("eps", "parameter", start=1e-3, description="epsilon of Eq. 30b"),
-            Port("ts", "parameter", start=2.5, description="t_s of Eq. 30b, s"),
-            Port("delta", "parameter", size=3, start=20.0, description="delta_i of Eq. 44-50"),
-            Port("tf", "parameter", start=4.0, description="t_f of Eq. 75, s"),
-            Port("dtheta", "parameter", size=3, start=[math.pi / 6, math.pi / 4, -math.pi / 6],
-                 description=["Delta theta0 of Eq. 75 [rad]", "Delta theta1 [rad]", "Delta theta2 [rad]"]),
-            Port("alpha", "parameter", type="String", start="sigma", description="alpha_i of Eq. 46: sigma | per-component"),
-            Port("phi", "parameter", start=0.0, description="boundary layer sat(z/phi); 0 = sgn (the paper)"),
-            Port("qdd_u", "parameter", type="String", start="zero", description="q_u'' in Eq. 43: zero | previous | fd"),
-            Port("fd_tau_s", "parameter", start=0.005, description="time constant of the fd filter, s"),
-            Port("w", "parameter", type="String", start="JTz", description="w of Eq. 32: JTz | constant"),
-            Port("w_const", "parameter", size=6, start=[1.0, 0, 0, 0, 0, 0], description="constant w of Eq. 32"),
-            Port("singular_tol", "parameter", start=1e-9, description="zJw singularity tolerance (cosine)"),
-            Port("x_min", "parameter", start=-50.0, description="workspace box, m"),
-            Port("x_max", "parameter", start=50.0, description="workspace box, m"),
-            Port("y_min", "parameter", start=-50.0, description="workspace box, m"),
-            Port("y_max", "parameter", start=50.0, description="workspace box, m"),
+            period_port(1e-3),
+            *ports_from_params(TrackerParams),
+            *ports_from_params(TargetParams, only=WORKSPACE),
+            signature_port(self.constants.get("model", {}).get("signature", "")),
         )
 
     def _initialize(self):
-        from flexrobot.robot.model import RobotModel
-        from flexrobot.robot.presets import preset
+        from flexrobot.robot.factories import model_for
 
-        model = RobotModel(preset("chen1993", modes=0))
-        L = model.params
-        self._tp = TrackerParams(
-            law=self.law, beta=self.beta, eps=self.eps, ts=self.ts, delta=tuple(self.delta), case=int(self.case),
-            tf=self.tf, dtheta=tuple(self.dtheta), alpha=self.alpha, phi=self.phi, qdd_u=self.qdd_u,
-            fd_tau_s=self.fd_tau_s, w=self.w, w_const=tuple(self.w_const), singular_tol=self.singular_tol,
-            lengths=(L.hinge_y, L.arm1_length, L.arm2_length, L.ee_length))
-        self._ws = TargetParams(x_min=self.x_min, x_max=self.x_max, y_min=self.y_min, y_max=self.y_max)
-        self._trk = LiapunovTracker(self._tp, rigid_dynamics_from(model), self.T)
+        c = self.constants
+        rigid = model_for(c["preset"], 0, None)   # the rigid model: the shape family plays no part
+        L = rigid.params
+        self._tp = params_from_slave(TrackerParams, self,
+                                     lengths=(L.hinge_y, L.arm1_length, L.arm2_length, L.ee_length))
+        self._ws = params_from_slave(TargetParams, self)
+        self._trk = LiapunovTracker(self._tp, rigid_dynamics_from(rigid), self.period_s)
         self.zJw = float("nan")
         self.t_sample = float("nan")
 

@@ -69,6 +69,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from flexrobot.errors import InvalidParameter
+from flexrobot.params import param
 
 __all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "dare_exact", "dare_newton", "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
 
@@ -83,20 +84,30 @@ WARM_STARTS = ("predict", "previous")
 
 @dataclass(frozen=True)
 class VibrationParams:
-    compensation: str = "modified"
-    model: str = "auto"            # auto: eq56 for naive/none, eq67 for modified
-    riccati: str = "newton"
-    riccati_tol: float = 1e-6       # Newton step size at which to stop (error ~ step², measured 1e-9)
-    riccati_maxit: int = 8
-    warm_start: str = "predict"     # Newton's initial guess: see the module docstring
-    q_weights: tuple = (2.0e4, 1.0e4, 2.0e4, 1.0e4)   # Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
-    r_weight: float = 1.0
-    fd_step: float = 1e-3          # q_e step of the (exact) central differences
+    """Vibration-control parameters (paper 2, Secs. 5-6; weights Eq. 76). Each field's unit and
+    meaning are its metadata (:func:`flexrobot.params.param`); the FMU adapters derive their
+    parameter ports from them."""
+
+    compensation: str = param("modified", None, "modified (Eq. 64) | naive (Eq. 55) | none")
+    #: auto: eq56 for naive/none, eq67 for modified
+    model: str = param("auto", None, "LQR design model: auto | eq56 | eq67 | eq69")
+    riccati: str = param("newton", None, "newton (warm-started) | exact")
+    #: Newton step size at which to stop (error ~ step², measured 1e-9)
+    riccati_tol: float = param(1e-6, "1", "Newton step tolerance (relative)")
+    riccati_maxit: int = param(8, None, "largest number of Newton steps per sample", port=False)
+    #: Newton's initial guess: see the module docstring
+    warm_start: str = param("predict", None, "Newton's guess: predict (P_k-1 + P_k-2 - P_k-3) | previous (P_k-1)")
+    #: Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
+    q_weights: tuple = param((2.0e4, 1.0e4, 2.0e4, 1.0e4), "1", "Eq. 76 blocks xi1, xi2, xi1', xi2'")
+    r_weight: float = param(1.0, "1", "R = r I (Eq. 76)")
+    #: q_e step of the (exact) central differences
+    fd_step: float = param(1e-3, "1", "q_e step of the central differences", port=False)
     #: every N samples also solve the DARE exactly and record the fast solve's error (0: off)
-    audit_every: int = 0
+    audit_every: int = param(0, None, "audit period in samples (0: off)", port=False)
     #: naive compensation at the first sample, where no previous q̈_r exists: "measured" (the
     #: plant's published q̈_r at t_0, i.e. at rest) or "ur" (u_r, as the modified scheme)
-    naive_first: str = "measured"
+    naive_first: str = param("measured", None, "naive compensation at the first sample: measured | ur",
+                             port=False)
 
     def __post_init__(self):
         if self.compensation not in COMPENSATIONS:

@@ -3,7 +3,7 @@ DARE-based LQR (Eqs. 56-62 / 67-69), realized by the piezoelectric moments τ1, 
 
 Thin adapter over :class:`flexrobot.controllers.docking.vibration.VibrationController`. Build-time
 constants: ``preset`` (chen1993), ``modes``, ``family`` (the plant's; the ``model_signature``
-parameter must match the plant's). Sampled with period ``T``; computes at t_k and holds.
+parameter must match the plant's). Sampled with period ``period_s`` (T; the old name ``T`` stays declared, deprecated); computes at t_k and holds.
 
 Ports
 -----
@@ -13,7 +13,7 @@ Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
 (disturbance-rejection part, Fig. 8), ``tau_ee[1..2m]`` (LQR part, Fig. 9), ``Qer[1..2m]``,
 ``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
 0 = exact solve), ``t_sample`` (s).
-Parameters: ``T``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
+Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.VibrationParams`): ``period_s``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
 eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (predict | previous), ``q_weights[1..4]`` (Eq. 76),
 ``r_weight``, ``energy_bound_J`` (divergence test), ``model_signature``.
 Hidden state: the last three samples' Riccati solutions (warm start) and solver statistics.
@@ -26,28 +26,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import IntegrationFailed, SignatureMismatch
-from flexrobot.fmi import FlexrobotSlave, Port
+from flexrobot.errors import IntegrationFailed
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params, signature_port
+from flexrobot.controllers.docking.vibration import VibrationController, VibrationParams
+from flexrobot.robot.factories import model_for
 
-__all__ = ["VibrationFmu"]
+__all__ = ["VibrationFmu", "energy_bound_port"]
 
 
-def _model(c):
-    from flexrobot.robot.model import RobotModel
-    from flexrobot.robot.presets import preset
-
-    return RobotModel(preset(c["preset"], modes=int(c["modes"]), family=c["family"]))
+def energy_bound_port(what: str) -> Port:
+    """The divergence bound shared by the planar and 3-D vibration adapters."""
+    return Port("energy_bound_J", "parameter", start=1e4, unit="J",
+                description=f"divergence bound on the {what}, J (a step above it is discarded)")
 
 
 class VibrationFmu(FlexrobotSlave):
     """Disturbance compensation + sampled LQR through piezo actuators, paper 2 (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
 
     @classmethod
     def resolve_constants(cls, constants):
         c = dict(constants)
-        m = _model(c)
+        m = model_for(c["preset"], c["modes"], c["family"])
         c["model"] = {"n": int(m.n), "nA": int(m.nA), "nB": int(m.nB), "signature": str(m.signature)}
         return c
 
@@ -71,30 +73,16 @@ class VibrationFmu(FlexrobotSlave):
             Port("elastic_energy", "output", description="elastic energy at t_k [J]"),
             Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
             Port("t_sample", "output", description="time of the sample, s"),
-            Port("T", "parameter", start=1e-3, description="sampling period, s"),
-            Port("compensation", "parameter", type="String", start="modified", description="modified (Eq. 64) | naive (Eq. 55) | none"),
-            Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
-            Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
-            Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
-            Port("warm_start", "parameter", type="String", start="predict",
-                 description="Newton's guess: predict (P_k-1 + P_k-2 - P_k-3) | previous (P_k-1)"),
-            Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
-            Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
-            Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the elastic energy, J"),
-            Port("model_signature", "parameter", type="String", start=md["signature"], description="must match the plant's"),
+            period_port(1e-3),
+            *ports_from_params(VibrationParams),
+            energy_bound_port("elastic energy"),
+            signature_port(md["signature"]),
         )
 
     def _initialize(self):
-        from flexrobot.controllers.docking.vibration import VibrationController, VibrationParams
-
         c = self.constants
-        if self.model_signature != c["model"]["signature"]:
-            raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
-        self._m = _model(c)
-        vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
-                             riccati_tol=self.riccati_tol, warm_start=self.warm_start,
-                             q_weights=tuple(self.q_weights), r_weight=self.r_weight)
-        self._vc = VibrationController(self._m, vp, self.T)
+        self._m = model_for(c["preset"], c["modes"], c["family"])
+        self._vc = VibrationController(self._m, params_from_slave(VibrationParams, self), self.period_s)
         self.t_sample = float("nan")
 
     def _do_step(self, t, h):

@@ -67,6 +67,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexrobot.params import param
 from flexrobot.errors import InvalidParameter, TrackerSingular
 from flexrobot.controllers.docking.tracker import QDDU, TrackerParams, case2_profile, sigma_eq30b
 
@@ -86,15 +87,16 @@ class Tracker3DParams:
     ``delta`` has 6 components (x, y, z, yaw, pitch, roll)."""
 
     base: TrackerParams = field(default_factory=TrackerParams)
-    delta: tuple = (20.0,) * 6
-    extra: str = "hold"
-    hold_omega: float = 2.0
-    hold_zeta: float = 1.0
-    pitch_tol: float = 1e-6
-    cond_max: float = 1e10
-    solve: tuple = DEFAULT_SOLVE
-    inplane: tuple = DEFAULT_INPLANE
-    extra_names: tuple = DEFAULT_EXTRA
+    delta: tuple = param((20.0,) * 6, ("m/s2",) * 3 + ("rad/s2",) * 3,
+                         "delta_i of Eqs. 44-50 (x, y, z, yaw, pitch, roll)")
+    extra: str = param("hold", None, "out-of-plane rigid coordinates: hold (PD to the first sample) | zero (Case 1)")
+    hold_omega: float = param(2.0, "rad/s", "hold PD natural frequency, rad/s")
+    hold_zeta: float = param(1.0, "1", "hold PD damping ratio")
+    pitch_tol: float = param(1e-6, "1", "|cos(pitch)| at which the Z-Y-X pose is singular")
+    cond_max: float = param(1e10, "1", "largest accepted condition number of the solved block of J_r", port=False)
+    solve: tuple = param(DEFAULT_SOLVE, None, "velocities solved from J_r u_r = s", port=False)
+    inplane: tuple = param(DEFAULT_INPLANE, None, "velocities of the Eq. 75 profiles", port=False)
+    extra_names: tuple = param(DEFAULT_EXTRA, None, "out-of-plane velocities (extra)", port=False)
 
     def __post_init__(self):
         w = "tracker3d"

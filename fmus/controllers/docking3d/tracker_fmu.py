@@ -4,7 +4,7 @@
 Thin adapter over :class:`flexrobot.controllers.docking3d.tracker.LiapunovTracker3D`. Build-time
 constants: the plant's (``preset``, ``modes``, ``family``, ``theory``, ``torsion``,
 ``hinges``, ``attitude``); ``model_signature`` must equal the plant's. Sampled with period
-``T``: computes at t_k from the plant state published at t_k and the target sample at t_k, and
+``period_s`` (T; the old name ``T`` stays declared, deprecated): computes at t_k from the plant state published at t_k and the target sample at t_k, and
 holds the result over [t_k, t_k + T).
 
 Ports
@@ -16,7 +16,9 @@ Z-Y-X, rates, accelerations).
 Outputs: the plant's rigid inputs (``Fx Fy Fz`` inertial N, ``Mx My Mz`` base axes N m,
 hinge torques ``T<i>_<axis>`` N m), ``ur[1..nr]`` (rigid acceleration command, v-space),
 ``e``, ``ed``, ``z``, ``V`` ``[1..6]`` (V_i = z_i²/2), ``t_sample`` (s).
-Parameters: ``T``, ``case`` (1 | 2), ``beta``, ``eps``, ``ts``, ``delta[1..6]``, ``tf``,
+Parameters (derived from :class:`~flexrobot.controllers.docking3d.tracker.Tracker3DParams`, the
+planar law's fields but ``law``, ``w``, ``w_const``, ``singular_tol``, and the workspace fields of
+:class:`~flexrobot.blocks.target3d.Target3DParams`): ``period_s``, ``case`` (1 | 2), ``beta``, ``eps``, ``ts``, ``delta[1..6]``, ``tf``,
 ``dtheta[1..3]``, ``alpha`` (sigma | per-component), ``phi`` (0: sgn), ``qdd_u`` (zero |
 previous | fd), ``fd_tau_s``, ``extra`` (hold | zero), ``hold_omega`` (rad/s), ``hold_zeta``,
 ``pitch_tol``, workspace box ``x_min`` … ``z_max`` (m), ``model_signature``.
@@ -33,29 +35,29 @@ import math
 
 import numpy as np
 
-from flexrobot.errors import SignatureMismatch
-from flexrobot.fmi import FlexrobotSlave, Port, ports_from_names
-from flexrobot.blocks.target3d import POSE_NAMES
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
+                           ports_from_params, signature_port)
+from flexrobot.blocks.target3d import POSE_NAMES, WORKSPACE3D, Target3DParams
+from flexrobot.controllers.docking3d.tracker import LiapunovTracker3D, Tracker3DParams
+from flexrobot.robot3d.factories import docking3d_models_for
 
 __all__ = ["Tracker3dFmu"]
 
 
-def _models(c):
-    from flexrobot.robot3d.factories import docking3d_models
-
-    keys = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
-    return docking3d_models({k: c[k] for k in keys if k in c})
+#: fields of the planar tracker's parameters that the 3-D law does not have (decoupled law only)
+PLANAR_ONLY = ("law", "w", "w_const", "singular_tol")
 
 
 class Tracker3dFmu(FlexrobotSlave):
     """Decoupled Liapunov tracker of paper 2 for a 6-D pose on the 3-D chain (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
 
     @classmethod
     def resolve_constants(cls, constants):
         c = dict(constants)
-        m, _, r = _models(c)
+        m, _, r = docking3d_models_for(c)
         c["model"] = {"nq": int(m.nq), "nv": int(m.nv), "nr": int(r.nv), "signature": str(m.signature),
                       "coord_names": list(m.coord_names), "velocity_names": list(m.velocity_names),
                       "rigid_inputs": list(m.input_names[:r.nv]),
@@ -86,52 +88,17 @@ class Tracker3dFmu(FlexrobotSlave):
             Port("z", "output", size=6, description=[f"z = ed + beta e, {c}" for c in pose]),
             Port("V", "output", size=6, description=[f"V_i = z_i^2/2, {c}" for c in pose]),
             Port("t_sample", "output", description="time of the sample the outputs were computed at, s"),
-            Port("T", "parameter", start=1e-3, description="sampling period, s"),
-            Port("case", "parameter", type="Integer", start=1, description="redundancy: 1 = Eq. 74, 2 = Eq. 75"),
-            Port("beta", "parameter", start=20.0, description="beta of Eq. 29b, 1/s"),
-            Port("eps", "parameter", start=1e-3, description="epsilon of Eq. 30b"),
-            Port("ts", "parameter", start=2.5, description="t_s of Eq. 30b, s"),
-            Port("delta", "parameter", size=6, start=20.0, description="delta_i of Eqs. 44-50 (x, y, z, yaw, pitch, roll)"),
-            Port("tf", "parameter", start=4.0, description="t_f of Eq. 75, s"),
-            Port("dtheta", "parameter", size=3, start=[math.pi / 6, math.pi / 4, -math.pi / 6],
-                 description=["Delta theta0 of Eq. 75 [rad]", "Delta theta1 [rad]", "Delta theta2 [rad]"]),
-            Port("alpha", "parameter", type="String", start="sigma", description="alpha_i of Eq. 46: sigma | per-component"),
-            Port("phi", "parameter", start=0.0, description="boundary layer sat(z/phi); 0 = sgn (the paper)"),
-            Port("qdd_u", "parameter", type="String", start="zero", description="elastic accelerations in Eq. 43: zero | previous | fd"),
-            Port("fd_tau_s", "parameter", start=0.005, description="time constant of the fd filter, s"),
-            Port("extra", "parameter", type="String", start="hold",
-                 description="out-of-plane rigid coordinates: hold (PD to the first sample) | zero (Case 1)"),
-            Port("hold_omega", "parameter", start=2.0, description="hold PD natural frequency, rad/s"),
-            Port("hold_zeta", "parameter", start=1.0, description="hold PD damping ratio"),
-            Port("pitch_tol", "parameter", start=1e-6, description="|cos(pitch)| at which the Z-Y-X pose is singular"),
-            Port("x_min", "parameter", start=-50.0, description="workspace box, m"),
-            Port("x_max", "parameter", start=50.0, description="workspace box, m"),
-            Port("y_min", "parameter", start=-50.0, description="workspace box, m"),
-            Port("y_max", "parameter", start=50.0, description="workspace box, m"),
-            Port("z_min", "parameter", start=-50.0, description="workspace box, m"),
-            Port("z_max", "parameter", start=50.0, description="workspace box, m"),
-            Port("model_signature", "parameter", type="String", start=md["signature"],
-                 description="must match the plant's"),
+            period_port(1e-3),
+            *ports_from_params(Tracker3DParams, exclude=PLANAR_ONLY),
+            *ports_from_params(Target3DParams, only=WORKSPACE3D),
+            signature_port(md["signature"]),
         )
 
     def _initialize(self):
-        from flexrobot.blocks.target import TargetParams
-        from flexrobot.blocks.target3d import Target3DParams
-        from flexrobot.controllers.docking.tracker import TrackerParams
-        from flexrobot.controllers.docking3d.tracker import LiapunovTracker3D, Tracker3DParams
-
-        c = self.constants
-        if self.model_signature != c["model"]["signature"]:
-            raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
-        m, _, r = _models(c)
-        base = TrackerParams(law="decoupled", beta=self.beta, eps=self.eps, ts=self.ts, delta=tuple(self.delta[:3]),
-                             case=int(self.case), tf=self.tf, dtheta=tuple(self.dtheta), alpha=self.alpha,
-                             phi=self.phi, qdd_u=self.qdd_u, fd_tau_s=self.fd_tau_s)
-        tp = Tracker3DParams(base=base, delta=tuple(float(d) for d in self.delta), extra=self.extra,
-                             hold_omega=self.hold_omega, hold_zeta=self.hold_zeta, pitch_tol=self.pitch_tol)
-        self._ws = Target3DParams(planar=TargetParams(x_min=self.x_min, x_max=self.x_max, y_min=self.y_min,
-                                                      y_max=self.y_max), z_min=self.z_min, z_max=self.z_max)
-        self._trk = LiapunovTracker3D(tp, m, r, self.T)
+        m, _, r = docking3d_models_for(self.constants)
+        tp = params_from_slave(Tracker3DParams, self)
+        self._ws = params_from_slave(Target3DParams, self)
+        self._trk = LiapunovTracker3D(tp, m, r, self.period_s)
         self.t_sample = float("nan")
 
     def _do_step(self, t, h):

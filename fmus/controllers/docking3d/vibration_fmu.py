@@ -22,8 +22,10 @@ Inputs: ``q[1..nq]``, ``v[1..nv]``, ``vdot[1..nv]`` (plant), ``ur[1..nr]`` (trac
 Outputs: ``piezo<j>_y``, ``piezo<j>_z`` (N m, to the plant), ``tau_er[1..2m]``,
 ``tau_ee[1..2m]`` (N m), ``elastic_energy_inplane`` (J, of the projected planar state),
 ``riccati_iterations``, ``t_sample``.
-Parameters: ``T``, ``compensation`` (modified | naive | none), ``model``, ``riccati``,
-``riccati_tol``, ``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none), ``model_signature``
+Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.VibrationParams`, as in
+the planar adapter): ``period_s`` (the old name ``T`` stays declared, deprecated), ``compensation``
+(modified | naive | none), ``model``, ``riccati``, ``riccati_tol``, ``warm_start``,
+``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none), ``model_signature``
 (the 3-D plant's).
 
 Failures: in-plane elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard
@@ -34,25 +36,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import IntegrationFailed, SignatureMismatch
-from flexrobot.fmi import FlexrobotSlave, Port, ports_from_names
+from flexrobot.errors import IntegrationFailed
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
+                           ports_from_params, signature_port)
+from flexrobot.controllers.docking.vibration import VibrationParams
+from flexrobot.controllers.docking.vibration_fmu import energy_bound_port
+from flexrobot.robot.factories import model_for_docking
+from flexrobot.robot3d.factories import docking3d_models_for
 
 __all__ = ["Docking3dVibrationFmu"]
 
 
 def _models(c):
-    from flexrobot.robot.factories import model_for_docking
-    from flexrobot.robot3d.factories import docking3d_models
-
-    keys = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
-    m, _, _ = docking3d_models({k: c[k] for k in keys if k in c})
+    """(the 3-D plant's chain model, the planar design model with the plant's modes and family)."""
+    m, _, _ = docking3d_models_for(c)
     return m, model_for_docking(modes=int(c["modes"]), family=c["family"])
 
 
 class Docking3dVibrationFmu(FlexrobotSlave):
     """Planar vibration control acting on the in-plane part of the 3-D docking robot (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
 
     @classmethod
     def resolve_constants(cls, constants):
@@ -84,34 +89,22 @@ class Docking3dVibrationFmu(FlexrobotSlave):
             Port("elastic_energy_inplane", "output", description="elastic energy of the projected planar state [J]"),
             Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
             Port("t_sample", "output", description="time of the sample, s"),
-            Port("T", "parameter", start=1e-3, description="sampling period, s"),
-            Port("compensation", "parameter", type="String", start="modified", description="modified (Eq. 64) | naive (Eq. 55) | none"),
-            Port("model", "parameter", type="String", start="auto", description="LQR design model: auto | eq56 | eq67 | eq69"),
-            Port("riccati", "parameter", type="String", start="newton", description="newton (warm-started) | exact"),
-            Port("riccati_tol", "parameter", start=1e-6, description="Newton step tolerance (relative)"),
-            Port("q_weights", "parameter", size=4, start=[2e4, 1e4, 2e4, 1e4], description="Eq. 76 blocks xi1, xi2, xi1', xi2'"),
-            Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
-            Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the in-plane elastic energy, J"),
+            period_port(1e-3),
+            *ports_from_params(VibrationParams),
+            energy_bound_port("in-plane elastic energy"),
             Port("out_of_plane", "parameter", type="String", start="lqr",
                  description="out-of-plane bending: lqr (compensation + LQR through piezo_y) | none"),
-            Port("model_signature", "parameter", type="String", start=md["signature"], description="the 3-D plant's"),
+            signature_port(md["signature"], "the 3-D plant's model signature (fixed; must match the plant's)"),
         )
 
     def _initialize(self):
         from flexrobot.controllers.docking3d.vibration import Vibration3D
-        from flexrobot.robot3d.factories import docking3d_models
-        from flexrobot.controllers.docking.vibration import VibrationParams
 
-        c = self.constants
-        if self.model_signature != c["model"]["signature"]:
-            raise SignatureMismatch(f"model_signature {self.model_signature!r} != {c['model']['signature']!r}")
-        m, pm = _models(c)
-        vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
-                             riccati_tol=self.riccati_tol, q_weights=tuple(self.q_weights), r_weight=self.r_weight)
+        m, pm = _models(self.constants)
+        vp = params_from_slave(VibrationParams, self)
         self._pm = pm
-        keys = ("preset", "modes", "family", "theory", "torsion", "hinges", "attitude")
-        _, _, r = docking3d_models({k: c[k] for k in keys if k in c})
-        self._vib = Vibration3D(m, pm, vp, self.T, r.nq, r.nv, self.out_of_plane)
+        _, _, r = docking3d_models_for(self.constants)
+        self._vib = Vibration3D(m, pm, vp, self.period_s, r.nq, r.nv, self.out_of_plane)
         self.t_sample = float("nan")
 
     def _do_step(self, t, h):

@@ -34,22 +34,19 @@ from __future__ import annotations
 import numpy as np
 
 from flexrobot.errors import InvalidParameter, SingularConfiguration
-from flexrobot.fmi import FlexrobotSlave, Port, ports_from_names
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
+                           ports_from_params, signature_port)
+from flexrobot.controllers.maneuver.lqr_design import LqrParams
+from flexrobot.controllers.maneuver.plan import Maneuver
+from flexrobot.robot.factories import model_for
 
 N_RIGID = 6
-
-
-def _model(c):
-    from flexrobot.robot.model import RobotModel
-    from flexrobot.robot.presets import preset
-
-    return RobotModel(preset(c["preset"], modes=int(c["modes"]), family=c["family"]))
 
 
 class _ManeuverBase(FlexrobotSlave):
     """Shared ports and set-up of the maneuver components."""
 
-    PERIOD_PORT = "period_s"
+    PERIOD_PORT = PERIOD_NAME
 
     @classmethod
     def resolve_constants(cls, constants):
@@ -57,49 +54,29 @@ class _ManeuverBase(FlexrobotSlave):
         for key in ("preset", "modes", "family"):
             if key not in c:
                 raise KeyError(f"maneuver FMU needs build constant {key!r}")
-        m = _model(c)
+        m = model_for(c["preset"], c["modes"], c["family"])
         c["model"] = {"n": int(m.n), "input_names": list(m.input_names),
                       "input_descriptions": list(m.input_descriptions),
                       "coord_names": list(m.coord_names), "signature": str(m.signature)}
         return c
 
     def maneuver_ports(self):
-        from flexrobot.controllers.maneuver.plan import Maneuver
-        d = Maneuver()
         return (
-            Port("period_s", "parameter", start=0.01, description="sampling period T [s]"),
-            Port("xe_i", "parameter", start=d.pose_initial[0], description="initial end-effector x [m] (paper 1 §8)"),
-            Port("ye_i", "parameter", start=d.pose_initial[1], description="initial end-effector y [m]"),
-            Port("thetae_i", "parameter", start=d.pose_initial[2], description="initial end-effector angle [rad]"),
-            Port("xe_f", "parameter", start=d.pose_final[0], description="final end-effector x [m]"),
-            Port("ye_f", "parameter", start=d.pose_final[1], description="final end-effector y [m]"),
-            Port("thetae_f", "parameter", start=d.pose_final[2], description="final end-effector angle [rad]"),
-            Port("tf", "parameter", start=d.tf, description="maneuver time t_f [s]"),
-            Port("platform_x", "parameter", start=0.0, description="prescribed platform X [m] (fixed)"),
-            Port("platform_y", "parameter", start=0.0, description="prescribed platform Y [m] (fixed)"),
-            Port("platform_theta", "parameter", start=0.0, description="prescribed platform angle [rad] (fixed)"),
-            Port("elbow", "parameter", type="Integer", start=d.elbow,
-                 description="inverse-kinematics branch: +1 first arm above the hinge-wrist line, -1 below"),
-            Port("max_jm_condition", "parameter", start=d.max_jm_condition,
-                 description="largest condition number of J_M accepted on the path; above it the step fails "
-                             "with the time (near-singular configuration, arms nearly aligned)"),
-            Port("model_signature", "parameter", type="String", start=self.constants["model"]["signature"],
-                 description="robot model signature (fixed; the runner refuses a mismatched plant)"),
+            period_port(0.01),
+            *ports_from_params(Maneuver),
+            signature_port(self.constants["model"]["signature"],
+                           "robot model signature (fixed; the runner refuses a mismatched plant)"),
         )
 
     def _maneuver(self):
-        from flexrobot.controllers.maneuver.plan import Maneuver
         if int(self.elbow) not in (-1, 1):
             raise InvalidParameter("elbow", int(self.elbow), "must be +1 or -1")
-        return Maneuver((self.xe_i, self.ye_i, self.thetae_i), (self.xe_f, self.ye_f, self.thetae_f),
-                        float(self.tf), (self.platform_x, self.platform_y, self.platform_theta), int(self.elbow),
-                        float(self.max_jm_condition))
+        return params_from_slave(Maneuver, self)
 
     def _setup(self):
         from flexrobot.controllers.maneuver.lqr_design import ticks
-        if self.model_signature != self.constants["model"]["signature"]:
-            raise InvalidParameter("model_signature", self.model_signature, "does not match this FMU's robot model")
-        self.model = _model(self.constants)
+        c = self.constants
+        self.model = model_for(c["preset"], c["modes"], c["family"])
         self.man = self._maneuver()
         self.kf = ticks(self.man.tf, float(self.period_s))
 
@@ -207,16 +184,7 @@ class ManeuverLqrFmu(_CommandBase):
         return (
             *self.command_ports(),
             *self.maneuver_ports(),
-            Port("alpha", "parameter", start=0.1, description="prescribed degree of stability per sample (Eq. 54)"),
-            Port("q_weight", "parameter", start=10.0, description="Q = q_weight I (paper 1 §8: 10)"),
-            Port("r_weight", "parameter", start=1.0, description="R = r_weight I (paper 1 §8: 1)"),
-            Port("pn_weight", "parameter", start=10.0, description="P_N = pn_weight I (paper 1 §8: 10)"),
-            Port("horizon", "parameter", type="Integer", start=350,
-                 description="Riccati horizon N in samples (paper 1 §8: 350; used by schedule 'paper')"),
-            Port("schedule", "parameter", type="String", start="infinite",
-                 description="gain schedule: 'infinite' (steady-state gain from t_f on) or 'paper' (horizon N, hold G_{N-1})"),
-            Port("feedforward", "parameter", type="String", start="mass-weighted",
-                 description="feedforward of the persistent disturbance: 'mass-weighted', 'pinv' (Eq. 47, sign corrected) or 'none'"),
+            *ports_from_params(LqrParams),
             Port("f0_tolerance", "parameter", start=1e-6,
                  description="largest accepted difference between the generator's F0 and this design's [N, N m]"),
         )
@@ -225,9 +193,9 @@ class ManeuverLqrFmu(_CommandBase):
         from flexrobot.controllers.maneuver.lqr_design import design
         self._setup()
         self._bind_outputs()
-        self.design = design(self.model, self.man, float(self.period_s), float(self.alpha), float(self.q_weight),
-                             float(self.r_weight), float(self.pn_weight), int(self.horizon), str(self.schedule),
-                             str(self.feedforward))
+        p = params_from_slave(LqrParams, self)
+        self.design = design(self.model, self.man, float(self.period_s), p.alpha, p.q_weight, p.r_weight,
+                             p.pn_weight, p.horizon, p.schedule, p.feedforward)
         # the inputs do not hold connected values yet: publish the command at x = x0 (F1c = 0)
         self._apply(self.start_time, initial=True)
 

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexrobot.errors import InvalidParameter
+from flexrobot.params import param
 from flexrobot.robot.linear import discretize, linearize
 from flexrobot.numerics.lqr import dlqr, dlqr_time_varying
 from flexrobot.controllers.maneuver.plan import Maneuver, nominal_state, zero_order_forces
@@ -76,6 +77,22 @@ def feedforward(model, q0, r, mode: str) -> np.ndarray:
         W = np.linalg.solve(M, np.column_stack([E, r]))
         return np.linalg.lstsq(W[:, :-1], W[:, -1], rcond=None)[0]
     raise InvalidParameter("feedforward", mode, f"choose from {FEEDFORWARD}")
+
+
+@dataclass(frozen=True)
+class LqrParams:
+    """Design parameters of the maneuver LQR (paper 1 §7-8 defaults), the arguments of
+    :func:`design` after the sampling period; each field's unit and meaning are its metadata."""
+
+    alpha: float = param(0.1, "1", "prescribed degree of stability per sample (Eq. 54)")
+    q_weight: float = param(10.0, "1", "Q = q_weight I (paper 1 §8: 10)")
+    r_weight: float = param(1.0, "1", "R = r_weight I (paper 1 §8: 1)")
+    pn_weight: float = param(10.0, "1", "P_N = pn_weight I (paper 1 §8: 10)")
+    horizon: int = param(350, None, "Riccati horizon N in samples (paper 1 §8: 350; used by schedule 'paper')")
+    schedule: str = param("infinite", None, "gain schedule: 'infinite' (steady-state gain from t_f on) or "
+                          "'paper' (horizon N, hold G_{N-1})")
+    feedforward: str = param("mass-weighted", None, "feedforward of the persistent disturbance: 'mass-weighted', "
+                             "'pinv' (Eq. 47, sign corrected) or 'none'")
 
 
 @dataclass(frozen=True)

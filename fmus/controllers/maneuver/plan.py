@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexrobot.errors import InvalidParameter, SingularConfiguration
+from flexrobot.params import param
 from flexrobot.robot.presets import LIM1992_ELBOW, LIM1992_POSE_FINAL, LIM1992_POSE_INITIAL, rigid_ik
 
 #: Default limit on the condition number of J_M along a planned path: a larger one is refused
@@ -52,12 +53,22 @@ class Maneuver:
     pose (X, Y, θ1) held fixed, the elbow branch of the inverse kinematics, and the largest
     condition number of J_M accepted on the path (:data:`MAX_JM_CONDITION`)."""
 
-    pose_initial: tuple = LIM1992_POSE_INITIAL
-    pose_final: tuple = LIM1992_POSE_FINAL
-    tf: float = 2.5
-    platform: tuple = (0.0, 0.0, 0.0)
-    elbow: int = LIM1992_ELBOW
-    max_jm_condition: float = MAX_JM_CONDITION
+    pose_initial: tuple = param(LIM1992_POSE_INITIAL, ("m", "m", "rad"),
+                                ("initial end-effector x [m] (paper 1 §8)", "initial end-effector y [m]",
+                                 "initial end-effector angle [rad]"), names=("xe_i", "ye_i", "thetae_i"))
+    pose_final: tuple = param(LIM1992_POSE_FINAL, ("m", "m", "rad"),
+                              ("final end-effector x [m]", "final end-effector y [m]", "final end-effector angle [rad]"),
+                              names=("xe_f", "ye_f", "thetae_f"))
+    tf: float = param(2.5, "s", "maneuver time t_f [s]")
+    platform: tuple = param((0.0, 0.0, 0.0), ("m", "m", "rad"),
+                            ("prescribed platform X [m] (fixed)", "prescribed platform Y [m] (fixed)",
+                             "prescribed platform angle [rad] (fixed)"),
+                            names=("platform_x", "platform_y", "platform_theta"))
+    elbow: int = param(LIM1992_ELBOW, None, "inverse-kinematics branch: +1 first arm above the hinge-wrist line, "
+                       "-1 below")
+    max_jm_condition: float = param(MAX_JM_CONDITION, "1", "largest condition number of J_M accepted on the path; "
+                                    "above it the step fails with the time (near-singular configuration, arms "
+                                    "nearly aligned)")
 
     def __post_init__(self):
         if not (self.tf > 0 and math.isfinite(self.tf)):

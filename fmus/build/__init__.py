@@ -39,12 +39,14 @@ slave script (module)     ``flexrobot_plant_lim1992_n5_qc_<hash8>.py``
 bundled core package      ``_fr_<hash10>``
 ========================  =================================================
 
-Registering an FMU (one line, in the registry section at the end of this module)::
+Registering an FMU: one row of the table :data:`flexrobot.build.registry.TABLE` (data; read by
+:func:`load_registry` when this module is imported)::
 
-    add_fmu("lqr_lim1992_n5", "flexrobot.controllers.lqr_fmu:LqrFmu", preset="lim1992", modes=5)
+    {"name": "lqr_lim1992_n5", "adapter": "flexrobot.controllers.lqr_fmu:LqrFmu",
+     "constants": {"preset": "lim1992", "modes": 5}}
 
-Keyword arguments other than ``description`` and ``default`` are the build-time constants
-(JSON-compatible values). ``default=False`` keeps an entry out of a plain ``flexrobot build``.
+``constants`` are the build-time constants (JSON-compatible values); ``"default": False`` keeps an
+entry out of a plain ``flexrobot build``. :func:`add_fmu` registers one at run time.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ from typing import Any, Iterable, Mapping
 from flexrobot.errors import BuildFailed, InvalidParameter, UsageError
 
 __all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
-           "default_out_dir", "plan", "register", "main"]
+           "default_out_dir", "plan", "register", "main", "load_registry"]
 
 NAMESPACE = "flexrobot"
 #: modules outside the flexrobot namespace that a bundled FMU may import
@@ -606,50 +608,22 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 
 # ---------------------------------------------------------------------------------------
-# the registry: one line per buildable FMU
-add_plant("lim1992", 5, "quasi-comparison")
-add_plant("chen1993", 5, "interleaved")
-add_fmu("demo_oscillator", "flexrobot.plant.oscillator_fmu:OscillatorFmu", default=False,
-        description="damped mass-spring oscillator (demo and test of the FMU machinery)")
-add_fmu("actuator_lim1992", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=10,
-        description="actuator dynamics, 10 channels (lim1992 inputs Fx1, Fy1, M1..M8)")
-add_fmu("actuator_chen1993", "flexrobot.blocks.actuator_fmu:ActuatorFmu", channels=16,
-        description="actuator dynamics, 16 channels (chen1993 n5 inputs Fx, Fy, M0..M3, tau1[1..5], tau2[1..5])")
-add_fmu("sampler_lim1992", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
-        description="ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])")
-add_fmu("sampler_chen1993", "flexrobot.blocks.sampler_fmu:SamplerFmu", channels=32,
-        description="ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])")
+# the registry: read from its table (flexrobot.build.registry, data only)
+def load_registry(table=None) -> None:
+    """Register every row of :data:`flexrobot.build.registry.TABLE` (see there for the keys)."""
+    from flexrobot.build.registry import TABLE
 
-# paper 1 maneuver components (flexrobot.controllers.maneuver.adapters), for the lim1992 n5 plant
-for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu"),
-                    ("passthrough", "ManeuverPassthroughFmu")):
-    add_fmu(f"maneuver_{_kind}_lim1992_n5_quasi-comparison", f"flexrobot.controllers.maneuver.adapters:{_cls}",
-            preset="lim1992", modes=5, family="quasi-comparison",
-            description=f"paper 1 maneuver {_kind} for plant_lim1992_n5_quasi-comparison")
-# the near-singular mass matrix hard case: lim1992 with a tiny payload (derived preset lim1992tiny)
-add_plant("lim1992tiny", 5, "quasi-comparison", default=False)
-for _kind, _cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu")):
-    add_fmu(f"maneuver_{_kind}_lim1992tiny_n5_quasi-comparison", f"flexrobot.controllers.maneuver.adapters:{_cls}",
-            preset="lim1992tiny", modes=5, family="quasi-comparison", default=False,
-            description=f"paper 1 maneuver {_kind} for plant_lim1992tiny_n5_quasi-comparison")
-add_fmu("target_eq71", "flexrobot.blocks.target_fmu:TargetFmu",
-        description="paper 2 docking target (Eq. 71) with seeded measurement noise and delay")
-add_fmu("tracker_chen1993", "flexrobot.controllers.docking.tracker_fmu:TrackerFmu", preset="chen1993",
-        description="paper 2 Liapunov tracker, original (Eqs. 29-33) and decoupled (Eqs. 39-53)")
-add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.docking.vibration_fmu:VibrationFmu",
-        preset="chen1993", modes=5, family="interleaved",
-        description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")
-add_fmu("plant3d_chen1993_n3", "flexrobot.plant.plant3d_fmu:Plant3dFmu", preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", description="3-D chen1993 chain in quasi-coordinates (paper 3): 3 functions per bending field, Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
+    for row in (TABLE if table is None else table):
+        unknown = set(row) - {"name", "adapter", "constants", "description", "default", "plant"}
+        if unknown:
+            raise InvalidParameter("row", sorted(unknown), "unknown keys in an FMU registry row",
+                                   "flexrobot.build.registry")
+        c = dict(row.get("constants", {}))
+        if row.get("plant"):
+            add_plant(c["preset"], c["modes"], c["family"], default=row.get("default", True))
+        else:
+            add_fmu(row["name"], row["adapter"], description=row.get("description", ""),
+                    default=row.get("default", True), **c)
 
-# docking-3d (paper 2 §8): the chen1993 docking robot as a 3-D chain, its 6-D tracker and target
-_D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-bernoulli", torsion=0, hinges="spatial",
-           attitude="quaternion")
-add_fmu("plant3d_chen1993_n5_interleaved", "flexrobot.plant.plant3d_fmu:Plant3dFmu", **_D3,
-        description="3-D chen1993 chain (paper 3) for docking-3d: 5 interleaved functions per bending plane, "
-                    "Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
-add_fmu("tracker3d_chen1993_n5_interleaved", "flexrobot.controllers.docking3d.tracker_fmu:Tracker3dFmu", **_D3,
-        description="paper 2 decoupled Liapunov tracker for a 6-D pose on plant3d_chen1993_n5_interleaved")
-add_fmu("vibration3d_chen1993_n5_interleaved", "flexrobot.controllers.docking3d.vibration_fmu:Docking3dVibrationFmu",
-        **_D3, description="paper 2 vibration control on plant3d_chen1993_n5_interleaved: planar law in the plane, compensation + LQR out of it")
-add_fmu("target3d_eq71", "flexrobot.blocks.target3d_fmu:Target3dFmu",
-        description="paper 2 docking target (Eq. 71) extended to a 6-D pose (z_t, pitch, roll), measured online")
+
+load_registry()

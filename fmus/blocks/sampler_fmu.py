@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from flexrobot.errors import InvalidParameter
-from flexrobot.fmi import FlexrobotSlave, Port
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, period_port
 from flexrobot.blocks import sampler as law
 
 __all__ = ["SamplerFmu"]
@@ -38,6 +38,8 @@ __all__ = ["SamplerFmu"]
 
 class SamplerFmu(FlexrobotSlave):
     """Zero-order hold at its own period plus an integer number of samples of delay (flexrobot)."""
+
+    DEFAULT_STEP_PORT = PERIOD_NAME   # samples on its own grid, stepped at any base step
 
     @classmethod
     def resolve_constants(cls, constants):
@@ -53,7 +55,7 @@ class SamplerFmu(FlexrobotSlave):
         return (
             Port("u", "input", size=n, description="sampled signal, any unit"),
             Port("y", "output", size=n, description="held, delayed sample (units of u)"),
-            Port("period_s", "parameter", start=0.01, description="sampling period, s"),
+            period_port(0.01),
             Port("delay", "parameter", type="Integer", start=0, description="samples of delay, >= 0"),
         )
 

@@ -83,7 +83,7 @@ from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from flexrobot.numerics.threads import blas_single_thread
 
 __all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "ports_from_params", "params_from_slave",
-           "period_port", "signature_port", "PERIOD_NAME", "STEP_REL_TOL"]
+           "period_port", "signature_port", "PERIOD_NAME", "BASE_UNITS", "STEP_REL_TOL"]
 
 #: the one name of the sampling-period parameter of every discrete FMU (seconds)
 PERIOD_NAME = "period_s"
@@ -253,6 +253,9 @@ class FlexrobotSlave(Fmi2Slave):
     FMU_DESCRIPTION: ClassVar[str | None] = None
     PERIOD_PORT: ClassVar[str | None] = None
     ALLOW_PERIOD_MULTIPLES: ClassVar[bool] = False
+    #: the parameter whose start value is written as ``DefaultExperiment stepSize`` (default:
+    #: :attr:`PERIOD_PORT`), so that a host's default step is the FMU's period
+    DEFAULT_STEP_PORT: ClassVar[str | None] = None
     #: renamed parameters, old name -> new name: the old name stays declared (its own value
     #: reference; getting it reads the new one, setting it sets the new one and logs a
     #: deprecation warning), because a host silently skips a binding it cannot resolve
@@ -399,6 +402,8 @@ class FlexrobotSlave(Fmi2Slave):
                         del child.attrib["start"]
                     else:  # the table's start, written round-trip exact (pythonfmu uses %.16g)
                         child.set("start", starts[sv.get("name")])
+        self._write_units(root, variables)
+        self._write_default_experiment(root, variables)
         structure = root.find("ModelStructure")
         for old in structure.findall("InitialUnknowns"):
             structure.remove(old)
@@ -407,6 +412,44 @@ class FlexrobotSlave(Fmi2Slave):
             for index in output_indices:
                 SubElement(iu, "Unknown", attrib={"index": str(index)})
         return root
+
+    def _write_units(self, root: Element, variables: Element) -> None:
+        """``unit=`` on every Real whose port declares one, and the ``UnitDefinitions``."""
+        units = {}
+        for port in self._ports:
+            if port.type == "Real":
+                units.update(zip(port.element_names(), port.element_units()))
+        for old, new in self.RENAMED.items():
+            units[old] = units.get(new)
+        used = []
+        for sv in variables.findall("ScalarVariable"):
+            real = sv.find("Real")
+            unit = units.get(sv.get("name"))
+            if real is not None and unit:
+                real.set("unit", unit)
+                if unit not in used:
+                    used.append(unit)
+        if not used:
+            return
+        ud = Element("UnitDefinitions")
+        for unit in sorted(used):
+            u = SubElement(ud, "Unit", attrib={"name": unit})
+            base = BASE_UNITS.get(unit)
+            if base is not None:
+                SubElement(u, "BaseUnit", attrib={k: str(v) for k, v in base.items()})
+        children = list(root)
+        after = max(i for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation"))
+        root.insert(after + 1, ud)
+
+    def _write_default_experiment(self, root: Element, variables: Element) -> None:
+        """``DefaultExperiment startTime="0" stepSize=<period>`` for a discrete FMU."""
+        name = self.DEFAULT_STEP_PORT or self.PERIOD_PORT
+        if name is None or root.find("DefaultExperiment") is not None:
+            return
+        step = _xml_value("Real", getattr(self, name))
+        children = list(root)
+        at = next(i for i, c in enumerate(children) if c.tag == "ModelVariables")
+        root.insert(at, Element("DefaultExperiment", attrib={"startTime": "0.0", "stepSize": step}))
 
     # ------------------------------------------------------------------ logging helpers
     def _where(self, t: float | None = None) -> str:
@@ -705,6 +748,17 @@ class FlexrobotSlave(Fmi2Slave):
     def _fmu_state_from_bytes(state: bytes):
         return json.loads(state.decode("utf-8"))
 
+
+#: SI base-unit exponents of the units the FMUs declare (FMI 2.0 ``BaseUnit``)
+BASE_UNITS: dict[str, dict[str, int]] = {
+    "1": {}, "m": {"m": 1}, "rad": {"rad": 1}, "s": {"s": 1}, "1/s": {"s": -1}, "kg": {"kg": 1},
+    "m/s": {"m": 1, "s": -1}, "rad/s": {"rad": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
+    "rad/s2": {"rad": 1, "s": -2}, "N": {"kg": 1, "m": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.s": {"kg": 1, "m": 1, "s": -1}, "N.m.s": {"kg": 1, "m": 2, "s": -1}, "kg.m2": {"kg": 1, "m": 2},
+    "J": {"kg": 1, "m": 2, "s": -2}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "kg.m/s": {"kg": 1, "m": 1, "s": -1}, "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
+    "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1},
+}
 
 _ELEMENT_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[([0-9]+)\]$")
 

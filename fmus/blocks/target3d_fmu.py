@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 
-from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params, rate_units
 from flexrobot.blocks.target import TargetParams, rng_state, set_rng_state
 from flexrobot.blocks.target3d import POSE_NAMES, WORKSPACE3D, Target3DParams, make_rngs, measure3d
 
@@ -41,10 +41,10 @@ class Target3dFmu(FlexrobotSlave):
         comp = [f"{n} [{u}] (inertial; angles Z-Y-X)" for n, u in zip(POSE_NAMES, _UNITS)]
         w = math.pi / 10
         return (
-            Port("yt", "output", size=6, description=[f"measured target pose: {c}" for c in comp]),
-            Port("ydt", "output", size=6, description=[f"measured target rate of {c} per s" for c in comp]),
-            Port("yddt", "output", size=6, description=[f"measured target acceleration of {c} per s^2" for c in comp]),
-            Port("t_sample", "output", description="time of the published sample, s"),
+            Port("yt", "output", size=6, description=[f"measured target pose: {c}" for c in comp], unit=rate_units(_UNITS, 0)),
+            Port("ydt", "output", size=6, description=[f"measured target rate of {c} per s" for c in comp], unit=rate_units(_UNITS, 1)),
+            Port("yddt", "output", size=6, description=[f"measured target acceleration of {c} per s^2" for c in comp], unit=rate_units(_UNITS, 2)),
+            Port("t_sample", "output", description="time of the published sample, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(Target3DParams, exclude=WORKSPACE3D),
         )

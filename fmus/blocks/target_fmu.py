@@ -16,10 +16,12 @@ Hidden state: the PCG64 noise generator's state (part of get/set FMU state).
 
 from __future__ import annotations
 
-from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params, rate_units
 from flexrobot.blocks.target import WORKSPACE, TargetParams, make_rng, measure, rng_state, set_rng_state
 
 __all__ = ["TargetFmu"]
+
+_POSE_UNITS = ("m", "m", "rad")
 
 
 class TargetFmu(FlexrobotSlave):
@@ -31,10 +33,10 @@ class TargetFmu(FlexrobotSlave):
     def ports(self):
         comp = ("x (inertial) [m]", "y (inertial) [m]", "theta (absolute) [rad]")
         return (
-            Port("yt", "output", size=3, description=[f"measured target pose: {c}" for c in comp]),
-            Port("ydt", "output", size=3, description=[f"measured target rate of {c} per s" for c in comp]),
-            Port("yddt", "output", size=3, description=[f"measured target acceleration of {c} per s^2" for c in comp]),
-            Port("t_sample", "output", description="time of the published sample, s"),
+            Port("yt", "output", size=3, description=[f"measured target pose: {c}" for c in comp], unit=rate_units(_POSE_UNITS, 0)),
+            Port("ydt", "output", size=3, description=[f"measured target rate of {c} per s" for c in comp], unit=rate_units(_POSE_UNITS, 1)),
+            Port("yddt", "output", size=3, description=[f"measured target acceleration of {c} per s^2" for c in comp], unit=rate_units(_POSE_UNITS, 2)),
+            Port("t_sample", "output", description="time of the published sample, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(TargetParams, exclude=WORKSPACE),
         )

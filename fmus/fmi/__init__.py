@@ -83,7 +83,7 @@ from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from flexrobot.numerics.threads import blas_single_thread
 
 __all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "ports_from_params", "params_from_slave",
-           "period_port", "signature_port", "PERIOD_NAME", "BASE_UNITS", "STEP_REL_TOL"]
+           "period_port", "signature_port", "rate_units", "PERIOD_NAME", "BASE_UNITS", "STEP_REL_TOL"]
 
 #: the one name of the sampling-period parameter of every discrete FMU (seconds)
 PERIOD_NAME = "period_s"
@@ -929,6 +929,13 @@ def _rebuild(cls, slave, fixed, shadowed):
             else:
                 kwargs[f.name] = type(default)(value) if type(default) in _FMI_TYPE else value
     return cls(**kwargs)
+
+
+def rate_units(units: Sequence[str], order: int) -> tuple[str, ...]:
+    """The units of the ``order``-th time derivative: ``rate_units(("m", "rad"), 2)`` is
+    ``("m/s2", "rad/s2")``."""
+    suffix = ("", "/s", "/s2")[order]
+    return tuple(u + suffix for u in units)
 
 
 def period_port(default: float, what: str = "sampling period") -> Port:

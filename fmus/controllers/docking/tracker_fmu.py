@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 
-from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params,
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, ports_from_params,
                            signature_port)
 from flexrobot.blocks.target import WORKSPACE, TargetParams, check_workspace
 from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
@@ -45,6 +45,8 @@ __all__ = ["TrackerFmu"]
 
 _RIGID = ("x0 [m]", "y0 [m]", "theta0 [rad]", "theta1 [rad]", "theta2 [rad]", "theta3 [rad]")
 _COMP = ("x", "y", "theta")
+_POSE_UNITS = ("m", "m", "rad")
+_RIGID_UNITS = ("m", "m", "rad", "rad", "rad", "rad")
 
 
 class TrackerFmu(FlexrobotSlave):
@@ -63,27 +65,27 @@ class TrackerFmu(FlexrobotSlave):
 
     def ports(self):
         return (
-            Port("qr", "input", size=6, description=[f"rigid coordinate {c}" for c in _RIGID]),
-            Port("qdr", "input", size=6, description=[f"rate of {c} per s" for c in _RIGID]),
-            Port("qu", "input", size=2, description=["tip deflection u12 of arm 1 [m]", "tip deflection u23 of arm 2 [m]"]),
-            Port("qdu", "input", size=2, description=["rate of u12 [m/s]", "rate of u23 [m/s]"]),
-            Port("qddu", "input", size=2, description=["acceleration of u12 [m/s2]", "acceleration of u23 [m/s2]"]),
+            Port("qr", "input", size=6, description=[f"rigid coordinate {c}" for c in _RIGID], unit=_RIGID_UNITS),
+            Port("qdr", "input", size=6, description=[f"rate of {c} per s" for c in _RIGID], unit=rate_units(_RIGID_UNITS, 1)),
+            Port("qu", "input", size=2, description=["tip deflection u12 of arm 1 [m]", "tip deflection u23 of arm 2 [m]"], unit="m"),
+            Port("qdu", "input", size=2, description=["rate of u12 [m/s]", "rate of u23 [m/s]"], unit="m/s"),
+            Port("qddu", "input", size=2, description=["acceleration of u12 [m/s2]", "acceleration of u23 [m/s2]"], unit="m/s2"),
             Port("yt", "input", size=3, description=[f"target {c} [m or rad]" for c in _COMP]),
-            Port("ydt", "input", size=3, description=[f"target rate of {c}" for c in _COMP]),
-            Port("yddt", "input", size=3, description=[f"target acceleration of {c}" for c in _COMP]),
-            Port("Fx", "output", description="base thrust along inertial x [N] (paper 2, Eq. 18)"),
-            Port("Fy", "output", description="base thrust along inertial y [N]"),
-            Port("M0", "output", description="external torque on the base [N m]"),
-            Port("M1", "output", description="joint torque base-arm 1 [N m]"),
-            Port("M2", "output", description="joint torque arm 1-arm 2 [N m]"),
-            Port("M3", "output", description="joint torque arm 2-end-effector [N m]"),
-            Port("ur", "output", size=6, description=[f"u_r: commanded acceleration of {c} per s^2" for c in _RIGID]),
-            Port("e", "output", size=3, description=[f"tracking error e = y_t - y_e, {c}" for c in _COMP]),
-            Port("ed", "output", size=3, description=[f"tracking error rate, {c}" for c in _COMP]),
-            Port("z", "output", size=3, description=[f"z = ed + beta e, {c}" for c in _COMP]),
+            Port("ydt", "input", size=3, description=[f"target rate of {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
+            Port("yddt", "input", size=3, description=[f"target acceleration of {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 2)),
+            Port("Fx", "output", description="base thrust along inertial x [N] (paper 2, Eq. 18)", unit="N"),
+            Port("Fy", "output", description="base thrust along inertial y [N]", unit="N"),
+            Port("M0", "output", description="external torque on the base [N m]", unit="N.m"),
+            Port("M1", "output", description="joint torque base-arm 1 [N m]", unit="N.m"),
+            Port("M2", "output", description="joint torque arm 1-arm 2 [N m]", unit="N.m"),
+            Port("M3", "output", description="joint torque arm 2-end-effector [N m]", unit="N.m"),
+            Port("ur", "output", size=6, description=[f"u_r: commanded acceleration of {c} per s^2" for c in _RIGID], unit=rate_units(_RIGID_UNITS, 2)),
+            Port("e", "output", size=3, description=[f"tracking error e = y_t - y_e, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 0)),
+            Port("ed", "output", size=3, description=[f"tracking error rate, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
+            Port("z", "output", size=3, description=[f"z = ed + beta e, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
             Port("V", "output", size=3, description=[f"V_i = z_i^2/2, {c}" for c in _COMP]),
             Port("zJw", "output", description="denominator z^T J w of Eq. 32 (original law; NaN otherwise)"),
-            Port("t_sample", "output", description="time of the sample the outputs were computed at, s"),
+            Port("t_sample", "output", description="time of the sample the outputs were computed at, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(TrackerParams),
             *ports_from_params(TargetParams, only=WORKSPACE),

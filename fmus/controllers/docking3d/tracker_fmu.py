@@ -35,13 +35,15 @@ import math
 
 import numpy as np
 
-from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, ports_from_names,
                            ports_from_params, signature_port)
 from flexrobot.blocks.target3d import POSE_NAMES, WORKSPACE3D, Target3DParams
 from flexrobot.controllers.docking3d.tracker import LiapunovTracker3D, Tracker3DParams
 from flexrobot.robot3d.factories import docking3d_models_for
 
 __all__ = ["Tracker3dFmu"]
+
+_POSE_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 
 
 #: fields of the planar tracker's parameters that the 3-D law does not have (decoupled law only)
@@ -78,16 +80,16 @@ class Tracker3dFmu(FlexrobotSlave):
             Port("v", "input", size=nv, description=[f"plant quasi-velocity {n}" for n in md["velocity_names"]]),
             Port("vdot", "input", size=nv, description=[f"plant rate of {n}" for n in md["velocity_names"]]),
             Port("yt", "input", size=6, description=[f"target {c} [m or rad]" for c in pose]),
-            Port("ydt", "input", size=6, description=[f"target rate of {c}" for c in pose]),
-            Port("yddt", "input", size=6, description=[f"target acceleration of {c}" for c in pose]),
+            Port("ydt", "input", size=6, description=[f"target rate of {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
+            Port("yddt", "input", size=6, description=[f"target acceleration of {c}" for c in pose], unit=rate_units(_POSE_UNITS, 2)),
             *outs,
             Port("ur", "output", size=nr, description=[f"u_r: commanded rate of {n} per s" for n in
                                                         md["velocity_names"][:nr]]),
-            Port("e", "output", size=6, description=[f"tracking error e = y_t - y_e, {c}" for c in pose]),
-            Port("ed", "output", size=6, description=[f"tracking error rate, {c}" for c in pose]),
-            Port("z", "output", size=6, description=[f"z = ed + beta e, {c}" for c in pose]),
+            Port("e", "output", size=6, description=[f"tracking error e = y_t - y_e, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 0)),
+            Port("ed", "output", size=6, description=[f"tracking error rate, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
+            Port("z", "output", size=6, description=[f"z = ed + beta e, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
             Port("V", "output", size=6, description=[f"V_i = z_i^2/2, {c}" for c in pose]),
-            Port("t_sample", "output", description="time of the sample the outputs were computed at, s"),
+            Port("t_sample", "output", description="time of the sample the outputs were computed at, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(Tracker3DParams, exclude=PLANAR_ONLY),
             *ports_from_params(Target3DParams, only=WORKSPACE3D),

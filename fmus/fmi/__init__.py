@@ -797,19 +797,25 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
 _FMI_TYPE = {float: "Real", int: "Integer", bool: "Boolean", str: "String"}
 
 
-def _leaf_fields(cls, shadowed: frozenset = frozenset()):
-    """(field, nested path) of a parameter dataclass's leaves, in declaration order: a field
-    whose default is itself a dataclass is flattened in place, and a name declared at an outer
-    level shadows the inner field of that name (the inner one keeps its default)."""
+def _leaf_fields(cls, shadowed: Mapping[str, Any] | None = None):
+    """The leaf fields of a parameter dataclass, in declaration order: a field whose default is
+    itself a dataclass is flattened in place, and a name declared at an outer level shadows the
+    inner field of that name and takes its place (the inner one keeps its default)."""
+    shadowed = dict(shadowed or {})
     fields = dataclasses.fields(cls)
     nested = {f.name: _field_default(f) for f in fields if dataclasses.is_dataclass(_field_default(f))}
-    outer = frozenset(f.name for f in fields if f.name not in nested)
+    outer = {f.name: f for f in fields if f.name not in nested}
+    placed: set[str] = set()
     for f in fields:
         if f.name in nested:
-            for leaf, path in _leaf_fields(type(nested[f.name]), shadowed | outer):
-                yield leaf, (f.name, *path)
-        elif f.name not in shadowed:
-            yield f, ()
+            for leaf in _leaf_fields(type(nested[f.name]), {**shadowed, **outer}):
+                if outer.get(leaf.name) is leaf:
+                    placed.add(leaf.name)
+                yield leaf
+        elif f.name in shadowed:
+            yield shadowed[f.name]   # the outer field, in this (inner) place
+        elif f.name not in placed:
+            yield f
 
 
 def _field_default(f):
@@ -863,7 +869,7 @@ def ports_from_params(params_cls, *, only: Sequence[str] | None = None, exclude:
     """
     start, description = dict(start or {}), dict(description or {})
     ports: list[Port] = []
-    for f, _ in _leaf_fields(params_cls):
+    for f in _leaf_fields(params_cls):
         if not f.metadata.get("port", True) or f.name in exclude or (only is not None and f.name not in only):
             continue
         default = start.get(f.name, _field_default(f))

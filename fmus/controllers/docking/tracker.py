@@ -81,11 +81,11 @@ class TrackerParams:
     parameter ports from them."""
 
     law: str = param("decoupled", None, "decoupled (Eqs. 39-53) | original (Eqs. 29-33)")
+    case: int = param(1, None, "redundancy: 1 = Eq. 74, 2 = Eq. 75")
     beta: float = param(20.0, "1/s", "beta of Eq. 29b, 1/s")
     eps: float = param(1e-3, "1", "epsilon of Eq. 30b (in the units of V = z^2/2)")
     ts: float = param(2.5, "s", "t_s of Eq. 30b, s")
     delta: tuple = param((20.0, 20.0, 20.0), ("m/s2", "m/s2", "rad/s2"), "delta_i of Eqs. 44-50")
-    case: int = param(1, None, "redundancy: 1 = Eq. 74, 2 = Eq. 75")
     tf: float = param(4.0, "s", "t_f of Eq. 75, s")
     dtheta: tuple = param((math.pi / 6, math.pi / 4, -math.pi / 6), "rad",
                           ("Delta theta0 of Eq. 75 [rad]", "Delta theta1 [rad]", "Delta theta2 [rad]"))

@@ -347,6 +347,11 @@ def _data_files(spec: FmuSpec, modules) -> tuple[dict[str, Path], list[str]]:
     if os.environ.get(kernel.ENV_KERNEL, "").strip() == "numpy":
         return {}, [f"FMU {spec.name!r}: {kernel.ENV_KERNEL}=numpy: the compiled kernel is not bundled "
                     f"(the FMU runs the numpy reference model)"]
+    if not kernel.library_path().exists() and os.environ.get(kernel.ENV_REQUIRE, "").strip() not in ("1", "true"):
+        # no compiled kernel was ever built here (no C compiler at install): the FMU runs the
+        # numpy model, as the in-process model does; a present but stale library stays an error
+        return {}, [f"FMU {spec.name!r}: the compiled kernel is not built on this machine "
+                    f"({kernel.library_path().name} missing): the FMU runs the numpy model"]
     try:
         files = kernel.bundle_files()
     except kernel.KernelUnavailable as exc:

@@ -30,7 +30,15 @@ __all__ = ["build_parser", "dispatch", "RUNNER_REGISTRARS", "ArgumentError", "Pa
 
 
 class ArgumentError(FlexrobotError, ValueError):
-    """An argparse usage error (exit 2); ``usage`` is the parser's usage line."""
+    """An argparse usage error (exit 2); ``usage`` is the parser's usage line.
+
+    Parameters
+    ----------
+    message : str
+        The error message argparse produced (the exception's text).
+    usage : str
+        The parser's usage line(s), printed on stderr before the message ("" for none).
+    """
 
     def __init__(self, message: str, usage: str = ""):
         self.usage = usage
@@ -47,6 +55,17 @@ def plain(text: str) -> str:
     --------
     >>> plain("``flexrobot sweep``: see :func:`~flexrobot.runner.sweep.sweep` and :mod:`flexrobot.cli`")
     'flexrobot sweep: see sweep and flexrobot.cli'
+
+    Parameters
+    ----------
+    text : str
+        Text with reST inline markup (a docstring used as a help description).
+
+    Returns
+    -------
+    str
+        ``text`` with double back-quotes removed and each ``:role:`target``` replaced by its
+        target (only the last dotted part for ``~target``).
     """
     def role(m):
         name = m.group(1)
@@ -56,7 +75,19 @@ def plain(text: str) -> str:
 
 
 class PlainHelpFormatter(argparse.HelpFormatter):
-    """Help as plain text: reST markup of docstrings used as descriptions is removed (:func:`plain`)."""
+    """Help as plain text: reST markup of docstrings used as descriptions is removed (:func:`plain`).
+
+    Parameters
+    ----------
+    prog : str
+        The program name shown in the usage line.
+    indent_increment : int
+        Spaces per nesting level of the help (argparse's default 2).
+    max_help_position : int
+        Largest column at which the help text of an argument starts (default 24).
+    width : int, optional
+        Line width, in characters (None: the terminal's width minus 2).
+    """
 
     def format_help(self) -> str:
         return plain(super().format_help())
@@ -65,7 +96,14 @@ class PlainHelpFormatter(argparse.HelpFormatter):
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose usage errors raise :class:`ArgumentError` instead of exiting,
     so that :func:`dispatch` reports them by the outcome contract, and whose help is plain text
-    (:class:`PlainHelpFormatter`). Sub-parsers inherit both."""
+    (:class:`PlainHelpFormatter`). Sub-parsers inherit both.
+
+    Parameters
+    ----------
+    *args, **kwargs
+        As for :class:`argparse.ArgumentParser`; ``formatter_class`` defaults to
+        :class:`PlainHelpFormatter`.
+    """
 
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("formatter_class", PlainHelpFormatter)
@@ -103,7 +141,19 @@ class LazyCommand:
 
 
 def command_of(argv: Sequence[str] | None) -> str | None:
-    """The sub-command named in ``argv`` (its first non-option word), or None."""
+    """The sub-command named in ``argv`` (its first non-option word), or None.
+
+    Parameters
+    ----------
+    argv : sequence of str or None
+        The command-line arguments without the program name (None: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    str or None
+        The first word not starting with ``-``; None if there is none or a ``--`` comes first.
+        An option's value is not told apart from a command (``--out x run`` gives ``x``).
+    """
     for a in (sys.argv[1:] if argv is None else argv):
         if a == "--":
             return None

@@ -114,6 +114,12 @@ class Terminated(BaseException):
 
     A ``BaseException`` (like ``KeyboardInterrupt``), so ``except Exception`` blocks do not
     swallow it and ``finally`` blocks (FMU freeing, temporary folders) still run.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number that arrived (default ``signal.SIGTERM``, 15); kept as the
+        ``signum`` attribute and named in the message ``terminated by signal N``.
     """
 
     def __init__(self, signum: int = signal.SIGTERM):
@@ -122,7 +128,17 @@ class Terminated(BaseException):
 
 
 class OutputLocked(FlexrobotError, RuntimeError):
-    """Another process holds the output folder (found before the run: exit 2)."""
+    """Another process holds the output folder (found before the run: exit 2).
+
+    Parameters
+    ----------
+    folder : path-like
+        The locked output folder (kept as ``folder``, a str).
+    pid : int, optional
+        Process id of the holder, when ``/proc/locks`` names it (None: "another process").
+    command : str
+        The holder's command line, if known, shown after its pid ("" when unknown).
+    """
 
     def __init__(self, folder: str | os.PathLike, pid: int | None = None, command: str = ""):
         self.folder, self.pid, self.command = str(folder), pid, command
@@ -173,6 +189,20 @@ def failure_fields(exc: BaseException) -> dict:
 
     ``component`` and ``t_fail_s`` come from the exception's ``component`` and ``t``
     attributes (:class:`~flexrobot.errors.StepFailed`, ``IntegrationFailed``...), else null.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception a command raised; ``KeyboardInterrupt`` gives the message
+        ``interrupted (SIGINT)``, :class:`Terminated` ``terminated (signal N)``, anything else
+        ``str(exc)`` (or the class name when that is empty).
+
+    Returns
+    -------
+    dict
+        ``{"error": str, "component": str or None, "t_fail_s": float or None}`` (``t_fail_s``
+        in s, None unless the exception's ``t`` is a finite number), updated with the fields
+        :func:`annotate` attached (which may override these three).
     """
     if isinstance(exc, KeyboardInterrupt):
         msg = "interrupted (SIGINT)"
@@ -188,7 +218,21 @@ def failure_fields(exc: BaseException) -> dict:
 
 
 def annotate(exc: BaseException, **fields) -> BaseException:
-    """Attach fields (e.g. ``files=``, ``t_fail_s=``) to an exception's status object; returns it."""
+    """Attach fields (e.g. ``files=``, ``t_fail_s=``) to an exception's status object; returns it.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception to annotate; the fields are merged into those attached before (later
+        values win) and appear in :func:`failure_fields` and the ``--json`` status object.
+    **fields
+        Status-object fields, JSON-convertible by :func:`jsonable`.
+
+    Returns
+    -------
+    BaseException
+        ``exc`` itself, so that ``raise annotate(exc, files=...)`` works.
+    """
     d = dict(getattr(exc, "_outcome", {}))
     d.update(fields)
     try:
@@ -199,7 +243,23 @@ def annotate(exc: BaseException, **fields) -> BaseException:
 
 
 def status_object(status: str, exc: BaseException | None = None, **fields) -> dict:
-    """The ``--json`` object: ``{"status": status, **failure fields of exc, **fields}``."""
+    """The ``--json`` object: ``{"status": status, **failure fields of exc, **fields}``.
+
+    Parameters
+    ----------
+    status : str
+        ``"ok"``, ``"failed"``, ``"interrupted"`` or ``"usage-error"`` (:data:`OK`,
+        :data:`FAILED`, :data:`INTERRUPTED`, :data:`USAGE_ERROR`).
+    exc : BaseException, optional
+        The failure, whose :func:`failure_fields` are added (None: none added).
+    **fields
+        Further fields; they override the failure fields of the same name.
+
+    Returns
+    -------
+    dict
+        The status object (not yet made JSON-safe: see :func:`dumps`).
+    """
     obj: dict = {"status": status}
     if exc is not None:
         obj.update(failure_fields(exc))
@@ -208,7 +268,20 @@ def status_object(status: str, exc: BaseException | None = None, **fields) -> di
 
 
 def jsonable(v):
-    """Convert numpy scalars/arrays and non-finite floats for JSON (NaN and +-inf -> None)."""
+    """Convert numpy scalars/arrays and non-finite floats for JSON (NaN and +-inf -> None).
+
+    Parameters
+    ----------
+    v : object
+        A value: None, bool, str, int, float, numpy scalar or array, dict, list, tuple or
+        path-like; containers are converted recursively (dict keys become str, arrays and
+        tuples become lists, paths become str). Other objects are returned unchanged.
+
+    Returns
+    -------
+    object
+        The value with only JSON types inside (unless ``v`` held other objects).
+    """
     try:
         import numpy as np
     except ImportError:  # pragma: no cover
@@ -232,7 +305,20 @@ def jsonable(v):
 
 
 def dumps(obj, indent: int | None = 2) -> str:
-    """``json.dumps`` of :func:`jsonable` ``(obj)``, refusing NaN (strict JSON)."""
+    """``json.dumps`` of :func:`jsonable` ``(obj)``, refusing NaN (strict JSON).
+
+    Parameters
+    ----------
+    obj : object
+        What to write (see :func:`jsonable` for the conversions).
+    indent : int or None
+        Indentation of ``json.dumps`` (default 2; None: one line).
+
+    Returns
+    -------
+    str
+        The JSON text, non-finite floats written as ``null``.
+    """
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
 
 
@@ -310,26 +396,77 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, encoding: str | No
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` atomically (see :func:`atomic_write`); return the path."""
+    """Write ``text`` atomically (see :func:`atomic_write`); return the path.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its folder is created.
+    text : str
+        The content, written as UTF-8.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     with atomic_write(path) as fh:
         fh.write(text)
     return Path(path)
 
 
 def write_json(path: str | os.PathLike, obj) -> Path:
-    """Write ``obj`` as indented strict JSON (NaN -> null) atomically; return the path."""
+    """Write ``obj`` as indented strict JSON (NaN -> null) atomically; return the path.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its folder is created.
+    obj : object
+        The content (see :func:`jsonable`), written by :func:`dumps` with a final newline.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
     return write_text(path, dumps(obj) + "\n")
 
 
 # --------------------------------------------------------------------------- partial results
 def partial_path(csv_path: str | os.PathLike) -> Path:
-    """``<scene>.csv`` -> ``<scene>.csv.partial``."""
+    """``<scene>.csv`` -> ``<scene>.csv.partial``.
+
+    Parameters
+    ----------
+    csv_path : path-like
+        The name the complete result would have (any suffix; ``.partial`` is appended).
+
+    Returns
+    -------
+    pathlib.Path
+        The same folder and name with ``.partial`` appended.
+    """
     p = Path(csv_path)
     return p.with_name(p.name + ".partial")
 
 
 def partial_header(t_fail_s: float | None, cause: str, status: str = FAILED) -> str:
     """The first line of a partial CSV (no newline).
+
+    Parameters
+    ----------
+    t_fail_s : float or None
+        Simulated time of the failure, s, written with ``%g`` (None: written as ``?``).
+    cause : str
+        The cause; its whitespace (newlines included) is collapsed to single spaces.
+    status : {"failed", "interrupted"}
+        ``"interrupted"`` writes "interrupted"; any other value writes "failed".
+
+    Returns
+    -------
+    str
+        ``# partial: <failed|interrupted> at t = <t> s: <cause>``.
 
     Examples
     --------
@@ -345,7 +482,25 @@ def partial_header(t_fail_s: float | None, cause: str, status: str = FAILED) -> 
 
 
 def read_partial_header(path: str | os.PathLike) -> dict | None:
-    """Parse the first line of a partial CSV: ``{"status", "t_fail_s", "cause"}``, or None."""
+    """Parse the first line of a partial CSV: ``{"status", "t_fail_s", "cause"}``, or None.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.csv.partial`` file (read as UTF-8; only its first line).
+
+    Returns
+    -------
+    dict or None
+        ``{"status": "failed" | "interrupted", "t_fail_s": float (s) or None, "cause": str}``
+        (the inverse of :func:`partial_header`), or None when the first line is not such a
+        header.
+
+    Raises
+    ------
+    OSError
+        The file cannot be opened.
+    """
     import re
 
     with open(path, encoding="utf-8") as fh:
@@ -374,6 +529,7 @@ def write_partial_csv(csv_path: str | os.PathLike, time, series, t_fail_s: float
     cause : str
         One-line cause.
     status : {"failed", "interrupted"}
+        Which word the header line uses (:func:`partial_header`).
 
     Returns
     -------

@@ -186,11 +186,28 @@ def select(model, kernel: str | None = None) -> "PlanarKernel | None":
     """The compiled kernel for ``model`` (a :class:`~flexrobot.robot.model.RobotModel`), or
     None for its numpy reference; see the module docstring for the rules.
 
+    Parameters
+    ----------
+    model : flexrobot.robot.model.RobotModel
+        The planar model whose precomputed constants the kernel is built from.
+    kernel : {"compiled", "numpy"}, optional
+        An explicit choice: ``"numpy"`` returns None without a warning, ``"compiled"`` makes
+        an unusable kernel an error. None (default): ``FLEXROBOT_KERNEL`` decides (unset or
+        ``auto``: the compiled kernel when it loads, else a :class:`KernelFallbackWarning`).
+
+    Returns
+    -------
+    PlanarKernel or None
+        The compiled kernel, or None: use the numpy reference.
+
     Raises
     ------
     KernelUnavailable
         The compiled kernel is required but missing, stale or refuses the model, or
         ``FLEXROBOT_KERNEL=numpy`` is set together with ``FLEXROBOT_REQUIRE_KERNEL=1``.
+    InvalidParameter
+        ``kernel`` or ``FLEXROBOT_KERNEL`` is not one of ``compiled``, ``numpy`` (or ``auto``
+        for the variable).
     """
     choice, require, from_env = _requested(kernel)
     if choice == "numpy":
@@ -225,6 +242,20 @@ class PlanarKernel:
     Built from the model's precomputed constants (virtual-point factors, the constant part
     of C, the masks, Φ(L), the γ map Γ, K, E), so geometry and modal data have one source.
     Methods mirror the model's and return new arrays.
+
+    Parameters
+    ----------
+    model : flexrobot.robot.model.RobotModel
+        The model; its constants are copied into the C object, its input count and the
+        numpy drawing points and momentum (``outputs(diagnostics=True)``) are used later.
+    lib : ctypes.PyDLL
+        The loaded library (:func:`load`).
+
+    Raises
+    ------
+    KernelUnavailable
+        The model has more coordinates than the library supports (:func:`max_coordinates`),
+        or ``fr_planar_new`` refuses its sizes.
     """
 
     def __init__(self, model, lib):

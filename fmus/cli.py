@@ -30,54 +30,180 @@ def _load_build():
 
 
 def _bench_plant(argv):
+    """Cost of the planar plant model and its FMU (``flexrobot bench plant``).
+
+    The module :mod:`flexrobot.studies.plant_bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench plant``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.plant_bench.main``.
+    """
     from flexrobot.studies.plant_bench import main as run
 
     return run(argv)
 
 
 def _bench_plant3d(argv):
+    """Cost of the 3-D chain model (``flexrobot bench plant3d``).
+
+    The module :mod:`flexrobot.studies.plant3d_bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench plant3d``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.plant3d_bench.main``.
+    """
     from flexrobot.studies.plant3d_bench import main as run
 
     return run(argv)
 
 
 def _bench_runner(argv):
+    """Master overhead per FMU step against other masters (``flexrobot bench runner``).
+
+    The module :mod:`flexrobot.runner.bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench runner``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.runner.bench.main``.
+    """
     from flexrobot.runner.bench import main as run
 
     return run(argv)
 
 
 def _bench_docking(argv):
+    """Wall time against error of the ``docking-case2`` scene (``flexrobot bench docking``).
+
+    The module :mod:`flexrobot.studies.docking.bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench docking``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.docking.bench.main``.
+    """
     from flexrobot.studies.docking.bench import main as run
 
     return run(argv)
 
 
 def _bench_maneuver(argv):
+    """Wall time beside error of the ``maneuver`` scene (``flexrobot bench maneuver``).
+
+    The module :mod:`flexrobot.studies.maneuver.bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench maneuver``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.maneuver.bench.main``.
+    """
     from flexrobot.studies.maneuver.bench import main as run
 
     return run(argv)
 
 
 def _bench_all(argv):
+    """Work-precision table of the four paper scenes (``flexrobot bench all``).
+
+    The module :mod:`flexrobot.studies.bench_all` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench all``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.bench_all.main``.
+    """
     from flexrobot.studies.bench_all import main as run
 
     return run(argv)
 
 
 def _report_docking(argv):
+    """Paper 2 reproduced side by side (``flexrobot report docking``).
+
+    The module :mod:`flexrobot.studies.docking.report` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot report docking``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.docking.report.main``.
+    """
     from flexrobot.studies.docking.report import main as run
 
     return run(argv)
 
 
 def _report_maneuver(argv):
+    """Paper 1 §8 reproduced side by side (``flexrobot report maneuver``).
+
+    The module :mod:`flexrobot.studies.maneuver.report` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot report maneuver``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.maneuver.report.main``.
+    """
     from flexrobot.studies.maneuver.report import main as run
 
     return run(argv)
 
 
 def _report_all(argv):
+    """The results pages and the README's numbers (``flexrobot report all``).
+
+    The module :mod:`flexrobot.studies.docs` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot report all``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.studies.docs.main``.
+    """
     from flexrobot.studies.docs import main as run
 
     return run(argv)

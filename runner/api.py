@@ -67,7 +67,25 @@ from flexrobot.runner.structure import Resolver, SystemStructure, load_structure
 
 @contextlib.contextmanager
 def open_scene(scene: str | os.PathLike | SceneRef) -> Iterator[SceneRef]:
-    """Resolve a scene reference; an ``.ssp`` is extracted to a temporary folder for the block."""
+    """Resolve a scene reference; an ``.ssp`` is extracted to a temporary folder for the block.
+
+    Parameters
+    ----------
+    scene : str, path-like or SceneRef
+        A scene name (from the scene folder), a folder holding ``SystemStructure.ssd``, an
+        ``.ssd`` file or an ``.ssp`` archive (see :func:`flexrobot.runner.scenes.resolve_scene`);
+        a :class:`~flexrobot.runner.scenes.SceneRef` is passed through unchanged.
+
+    Yields
+    ------
+    SceneRef
+        The resolved scene; an archive's extracted files are removed when the block ends.
+
+    Raises
+    ------
+    InvalidSystemStructure
+        Nothing of that name exists, or the folder or archive holds no ``SystemStructure.ssd``.
+    """
     if isinstance(scene, SceneRef):
         yield scene
         return
@@ -79,7 +97,41 @@ def load_scene(ref: SceneRef, *, params: Mapping[str, object] | None = None,
                parameter_set: str | None = None, replace: Mapping[str, str | os.PathLike] | None = None,
                stop: float | None = None, step: float | None = None,
                order: Sequence[str] | None = None, resolver: Resolver | None = None) -> SystemStructure:
-    """Load and validate a resolved scene (see :func:`flexrobot.runner.structure.load_structure`)."""
+    """Load and validate a resolved scene (see :func:`flexrobot.runner.structure.load_structure`).
+
+    No FMU is instantiated; the result can be run with :func:`run_structure`.
+
+    Parameters
+    ----------
+    ref : SceneRef
+        The scene, from :func:`open_scene` (its files must exist while this runs).
+    params : Mapping[str, object], optional
+        ``{"comp.var": value}`` overrides, as ``--set``; a str is passed as is, a float as its
+        ``repr`` (so no digits are lost), anything else as ``str(value)``.
+    parameter_set : str, optional
+        Named parameter set (overrides the one implied by the scene name).
+    replace : Mapping[str, path-like], optional
+        ``{"comp": "path/to.fmu"}``: run another FMU for a component, as ``--replace``.
+    stop, step : float, optional
+        Stop time and base (communication) step, s, instead of the scene's DefaultExperiment.
+    order : sequence of str, optional
+        Gauss--Seidel order of the component names (overrides the scene's ``flexrobot:StepOrder``).
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None`` finding a component's FMU (default:
+        :func:`flexrobot.runner.structure.default_resolver`).
+
+    Returns
+    -------
+    SystemStructure
+        The validated scene: components with resolved parameters, connections, times.
+
+    Raises
+    ------
+    InvalidSystemStructure
+        Listing every problem found (unknown variables, invalid values, missing FMUs...).
+    SignatureMismatch
+        Connected components carry different ``model_signature`` values.
+    """
     overrides = {k: (v if isinstance(v, str) else repr(v) if isinstance(v, float) else str(v))
                  for k, v in (params or {}).items()}
     return load_structure(ref, parameter_set=parameter_set, overrides=overrides, replace=replace,
@@ -324,6 +376,21 @@ def validate_path(path: str | os.PathLike, resolver: Resolver | None = None) -> 
 
     A scene is fully loaded (schema + all structural checks); its problems are returned
     rather than raised.
+
+    Parameters
+    ----------
+    path : str or path-like
+        An ``.fmu`` file, or a scene reference as for :func:`open_scene` (name, folder,
+        ``.ssd`` or ``.ssp``).
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None`` finding a scene component's FMU (default:
+        :func:`flexrobot.runner.structure.default_resolver`); unused for an ``.fmu``.
+
+    Returns
+    -------
+    list of str
+        One message per problem (fmpy's validation and the project's own checks for an FMU;
+        the structural problems, or the one error, for a scene); empty when valid.
     """
     p = Path(path)
     if p.suffix == ".fmu" and p.is_file():
@@ -350,10 +417,29 @@ def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
     """Write a self-contained ``.ssp``: the SSD as ``SystemStructure.ssd``, the scene's
     ``.ssv``/``.ssm`` files, and every component's FMU at its ``source`` path.
 
+    The scene is loaded and validated first; the archive is written atomically.
+
+    Parameters
+    ----------
+    scene : str or path-like
+        The scene reference, as for :func:`open_scene`; every ``.ssv``, ``.ssm`` and ``.ssb``
+        file under the scene's folder is packed too.
+    out : str or path-like
+        The ``.ssp`` file to write (its folder is created).
+    resolver : callable, optional
+        ``resolver(source, root) -> Path | None`` finding each component's FMU (default:
+        :func:`flexrobot.runner.structure.default_resolver`).
+
     Returns
     -------
     pathlib.Path
         The archive.
+
+    Raises
+    ------
+    InvalidSystemStructure
+        The scene is invalid, or a component's ``source`` is not a relative path inside
+        the archive (absolute, a URI, or starting with ``../``).
     """
     from flexrobot.runner.archive import write_archive
 

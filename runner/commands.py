@@ -39,6 +39,33 @@ def _kv(items, flag: str, sep: str = "=") -> dict[str, str]:
 
 
 def cmd_run(ns) -> int:
+    """``flexrobot run SCENE``: load, validate and run a scene; write its CSV, JSON and plots.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``run`` arguments: ``scene`` (name, folder, ``.ssd`` or ``.ssp``);
+        ``stop``, ``step`` (s, or None for the scene's); ``algorithm`` (``gauss-seidel`` or
+        ``jacobi``); ``order`` (comma-separated component names, or None); ``set`` and
+        ``replace`` (lists of ``comp.var=value`` and ``comp=path/to.fmu``, or None);
+        ``parameter_set``; ``out`` (folder, default ``results/<scene>``); ``plot`` (pattern,
+        ``"@default"`` or None); ``record`` (comma-separated patterns, or None); ``json``
+        and ``quiet`` (bool).
+
+    Returns
+    -------
+    int
+        0 after a complete run (the summary is printed: one line and the scene's metrics,
+        or the JSON summary with ``--json``).
+
+    Raises
+    ------
+    UsageError
+        A ``--set`` or ``--replace`` item without ``=`` or without a name before it.
+    FlexrobotError
+        An invalid scene (:class:`~flexrobot.errors.InvalidSystemStructure`) or a failed run;
+        the dispatcher turns it into exit status 2 or 1.
+    """
     from flexrobot.runner.api import load_scene, open_scene, run_structure
 
     sets = _kv(ns.set, "--set")
@@ -128,6 +155,18 @@ def format_metrics(metrics, indent: str = "  ") -> list[str]:
 
 
 def cmd_scenes(ns) -> int:
+    """``flexrobot scenes``: print the runnable scenes, one ``name  description`` line each.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``scenes`` arguments (none are read).
+
+    Returns
+    -------
+    int
+        0, also when no scene is found (then a message on stderr names the scene folder).
+    """
     from flexrobot.runner.scenes import list_scenes, ssp_dir
 
     scenes = list_scenes()
@@ -142,6 +181,19 @@ def cmd_scenes(ns) -> int:
 
 
 def cmd_validate(ns) -> int:
+    """``flexrobot validate PATH``: validate an FMU or a scene and print the problems found.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``validate`` arguments: ``path`` (an ``.fmu`` file or a scene reference,
+        see :func:`flexrobot.runner.api.validate_path`).
+
+    Returns
+    -------
+    int
+        0 (``PATH: OK``) or 1 when problems were found (each printed on its own line).
+    """
     from flexrobot.runner.api import validate_path
 
     p = Path(ns.path)
@@ -156,6 +208,24 @@ def cmd_validate(ns) -> int:
 
 
 def cmd_pack(ns) -> int:
+    """``flexrobot pack SCENE -o scene.ssp``: write a self-contained ``.ssp`` archive of a scene.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``pack`` arguments: ``scene`` (the scene reference) and ``output`` (the
+        archive to write); see :func:`flexrobot.runner.api.pack_scene`.
+
+    Returns
+    -------
+    int
+        0 after ``wrote PATH`` is printed.
+
+    Raises
+    ------
+    InvalidSystemStructure
+        The scene is invalid or a component's FMU cannot be placed inside the archive.
+    """
     from flexrobot.runner.api import pack_scene
 
     out = pack_scene(ns.scene, ns.output)

@@ -83,7 +83,16 @@ class GridError(InvalidSystemStructure):
 # --------------------------------------------------------------------------- grid
 @dataclasses.dataclass(frozen=True)
 class Grid:
-    """Swept keys and their values (strings, as given), in command-line order."""
+    """Swept keys and their values (strings, as given), in command-line order.
+
+    Parameters
+    ----------
+    keys : tuple of str
+        The swept keys (``comp.var``, ``@step``, ``@stop``, ``@algorithm``, ``comp.@period``
+        or ``study.KEY``; see the module docstring).
+    values : tuple of tuple of str
+        The values of each key, in the same order as ``keys``, unparsed.
+    """
 
     keys: tuple[str, ...]
     values: tuple[tuple[str, ...], ...]
@@ -141,7 +150,28 @@ def _check_key(key: str, flag: str, problems: list[str]) -> bool:
 
 
 def parse_grid(items: Sequence[str], source: str = "sweep") -> Grid:
-    """Parse ``--grid`` items ``key=v1,v2,...`` (a key given twice is an error)."""
+    """Parse ``--grid`` items ``key=v1,v2,...`` (a key given twice is an error).
+
+    Parameters
+    ----------
+    items : sequence of str
+        The ``--grid`` items, ``KEY=v1,v2,...``; values are stripped, empty ones dropped.
+    source : str
+        What the error names as the source of the problems (default ``"sweep"``).
+
+    Returns
+    -------
+    Grid
+        The keys and values in the order given.
+
+    Raises
+    ------
+    GridError
+        Listing every problem: an empty grid, an item without ``=``, an unknown ``@`` setting,
+        a key given twice, an empty or repeated value, a value that is not a finite number
+        (``@algorithm`` and ``study.*`` keys excepted), a non-positive ``@step``, ``@stop`` or
+        ``comp.@period``.
+    """
     problems: list[str] = []
     keys, values = [], []
     if not items:
@@ -191,14 +221,41 @@ def parse_fixed(items: Sequence[str] | None, grid: Grid, source: str = "sweep") 
 
 
 def points(grid: Grid) -> list[dict[str, str]]:
-    """The Cartesian product in grid order (last key fastest)."""
+    """The Cartesian product in grid order (last key fastest).
+
+    Parameters
+    ----------
+    grid : Grid
+        The swept keys and values.
+
+    Returns
+    -------
+    list of dict
+        One ``{key: value}`` (strings) per point; ``grid.size`` of them.
+    """
     return [dict(zip(grid.keys, combo)) for combo in itertools.product(*grid.values)]
 
 
 # --------------------------------------------------------------------------- one point
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-    """Everything one run needs (picklable: it travels to worker processes)."""
+    """Everything one run needs (picklable: it travels to worker processes).
+
+    Parameters
+    ----------
+    scene : str
+        The scene reference (name, folder or ``.ssd``).
+    point : Mapping[str, str]
+        This point's ``{grid key: value}``.
+    fixed : Mapping[str, str]
+        The ``--set`` settings shared by every point (the point overrides them).
+    metrics : tuple of str
+        The metrics to keep (empty: all the scene's metrics hook returns).
+    expand : callable, optional
+        A study's ``expand(settings) -> settings``, a module-level function (it is pickled).
+    extensions : object, optional
+        The application's extensions, installed in the worker process before the point runs.
+    """
 
     scene: str
     point: Mapping[str, str]
@@ -289,7 +346,20 @@ def _flatten(metrics: Mapping, prefix: str = "") -> dict[str, object]:
 
 
 def run_point(spec: RunSpec) -> dict:
-    """Run one point; never raises: returns the journal record."""
+    """Run one point; never raises: returns the journal record.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The point and its scene, settings and metrics.
+
+    Returns
+    -------
+    dict
+        ``{"point", "status": "ok" | "failed", "error": str, "wall_s": float (s), "metrics":
+        dict}``; a failure (any ``Exception``, including metrics the hook did not produce)
+        gives status ``failed`` and the error as ``TypeName: message`` on one line.
+    """
     from flexrobot.runner.api import run_structure
     from flexrobot.runner.extensions import current, install
 
@@ -329,7 +399,21 @@ def context_id(scene: str, fixed: Mapping[str, str], study: str | None, metrics:
 
 
 def read_journal(path: Path, context: str) -> dict[str, dict]:
-    """Records of ``context`` in a journal (a torn last line is ignored)."""
+    """Records of ``context`` in a journal (a torn last line is ignored).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The journal, ``sweep.jsonl`` (missing: no records).
+    context : str
+        The context id (scene, fixed settings, study and metrics hashed); records of other
+        contexts are skipped.
+
+    Returns
+    -------
+    dict
+        ``{point key: record}``; the last record of a point wins.
+    """
     done: dict[str, dict] = {}
     if not path.is_file():
         return done
@@ -365,7 +449,25 @@ def _fmt(v) -> str:
 
 
 def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence[str] = ()) -> Path:
-    """The table, rows in grid order (records of points not in the grid are left out)."""
+    """The table, rows in grid order (records of points not in the grid are left out).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The CSV to write (atomically).
+    grid : Grid
+        The sweep's grid: its keys are the first columns and its points the row order.
+    records : sequence of dict
+        Journal records (:func:`run_point`); grid points without a record get no row.
+    metrics : sequence of str
+        The metric columns (empty: every metric name found in the records, sorted).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``. Columns: the grid keys, ``status``, ``error``, ``t_fail_s`` (s),
+        ``wall_s`` (s), the metrics; floats written with ``repr``, None as empty.
+    """
     by_key = {_key(r["point"]): r for r in records}
     names = list(metrics) if metrics else sorted({k for r in records for k in r.get("metrics", {})})
     buf = io.StringIO()
@@ -475,7 +577,53 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
           out: str | os.PathLike | None = None, retry_failed: bool = False, quiet: bool = True,
           expand: str | None = None, study: str | None = None, plot: bool = True,
           on_record: Callable[[dict], None] | None = None) -> SweepResult:
-    """Run (the missing points of) a sweep; see the module docstring."""
+    """Run (the missing points of) a sweep; see the module docstring.
+
+    Every point is validated before any runs; the output folder is locked for the sweep
+    (:class:`~flexrobot.runner.outcome.FolderLock`).
+
+    Parameters
+    ----------
+    scene : str
+        The scene reference (name, folder or ``.ssd``).
+    grid : Grid
+        The swept keys and values (:func:`parse_grid`).
+    fixed : Mapping[str, str], optional
+        Settings shared by every point (``--set``; the same keys as the grid's).
+    metrics : sequence of str
+        Metrics of the scene's hook to keep (empty: all).
+    workers : int, optional
+        Local processes (default: the CPU count; 1 runs in this process), or the size of a
+        ``local`` Dask cluster.
+    scheduler : str, optional
+        A Dask distributed scheduler address, or ``"local"`` (None: local processes).
+    out : path-like, optional
+        Output folder (default ``results/sweeps/<study or scene>/``).
+    retry_failed : bool
+        Re-run points that failed in the journal (default: keep them).
+    quiet : bool
+        No progress bar on stderr (default True).
+    expand : callable, optional
+        A study's ``expand(settings) -> settings`` (see :class:`RunSpec`).
+    study : str, optional
+        The study's name: part of the journal context and of the default ``out``.
+    plot : bool
+        Write the PNG figures (default True).
+    on_record : callable, optional
+        Called with each new journal record as its point finishes.
+
+    Returns
+    -------
+    SweepResult
+        Counts (total, ran, skipped, failed), the CSV, PNGs and all records.
+
+    Raises
+    ------
+    GridError
+        A point is invalid (every problem listed); nothing has run.
+    OutputLocked
+        Another process holds the output folder.
+    """
     fixed = dict(fixed or {})
     metrics = tuple(metrics)
     validate(scene, grid, fixed, expand)
@@ -659,6 +807,27 @@ def _time_settings(ns) -> list[str]:
 
 
 def cmd_sweep(ns) -> int:
+    """``flexrobot sweep``: run a scene (or a shipped study) over a grid; print the summary.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``sweep`` arguments (see the module docstring): ``scene``, ``grid``,
+        ``set``, ``stop`` and ``step`` (s), ``metric``, ``workers``, ``scheduler``, ``out``,
+        ``study``, ``retry_failed``, ``json``, ``quiet``. With ``study`` its grid is used,
+        a ``--grid`` of the same key replacing the study's.
+
+    Returns
+    -------
+    int
+        0 when every point of the table succeeded, 1 when any failed (this run's or kept
+        from the journal).
+
+    Raises
+    ------
+    GridError
+        No scene and no study, or bad grid or settings.
+    """
     ns.set = [*_time_settings(ns), *(ns.set or [])]
     study = None
     if ns.study:
@@ -714,7 +883,13 @@ def _positive_int(s: str) -> int:
 
 
 def register(subparsers) -> None:
-    """Add ``sweep`` to the CLI."""
+    """Add ``sweep`` to the CLI.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
+    """
     from flexrobot.runner.extensions import current
 
     p = subparsers.add_parser("sweep", help="run a scene over a Cartesian parameter grid (CSV + PNG)",

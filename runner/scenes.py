@@ -133,7 +133,19 @@ def scenes_in(folder: Path) -> list[SceneRef]:
 
 
 def list_scenes(root: Path | None = None) -> list[SceneRef]:
-    """List every runnable scene under ``root`` (default :func:`ssp_dir`)."""
+    """List every runnable scene under ``root`` (default :func:`ssp_dir`).
+
+    Parameters
+    ----------
+    root : pathlib.Path, optional
+        The folder whose sub-folders are scene folders (default :func:`ssp_dir`).
+
+    Returns
+    -------
+    list of SceneRef
+        The scenes of each sub-folder (:func:`scenes_in`), folders in name order; empty when
+        ``root`` is not a folder.
+    """
     root = ssp_dir() if root is None else Path(root)
     if not root.is_dir():
         return []

@@ -170,7 +170,33 @@ class MetricsHook:
 
 @dataclass(frozen=True)
 class SystemStructure:
-    """A validated scene: frozen plain data, no FMU loaded."""
+    """A validated scene: frozen plain data, no FMU loaded.
+
+    Attributes
+    ----------
+    name : str
+        The scene's name (as ``flexrobot scenes`` lists it).
+    description : str
+        The SSD system's description.
+    ssd : pathlib.Path
+        The system structure file.
+    root : pathlib.Path
+        The scene folder (FMU sources and ``.ssv`` files are relative to it).
+    components : tuple of Component
+        The components in SSD order, with resolved FMUs and parameters.
+    connections : tuple of Connection
+        The validated connections.
+    start_time, stop_time : float
+        Start and stop time of the run, s.
+    base_step : float
+        The base (communication) step, s; a component steps every ``decimation`` base steps.
+    order : tuple of str
+        The Gauss--Seidel stepping order of the component names.
+    metrics : MetricsHook, optional
+        The scene's post-processing hook (``flexrobot:Metrics``), or None.
+    parameter_set : str, optional
+        The named parameter set applied, or None.
+    """
 
     name: str
     description: str

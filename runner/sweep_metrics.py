@@ -13,6 +13,19 @@ __all__ = ["summary"]
 
 
 def summary(result) -> dict:
+    """Final value, peak magnitude and RMS of every recorded series of a run.
+
+    Parameters
+    ----------
+    result : flexrobot.runner.results.Result
+        The finished run; only its ``series`` (``{"comp.var": values}``) is read.
+
+    Returns
+    -------
+    dict
+        ``{"<name>:final": float, "<name>:max_abs": float, "<name>:rms": float}`` for each
+        series, names sorted, in the series' own units; empty series are skipped.
+    """
     out = {}
     for name, values in sorted(result.series.items()):
         v = np.asarray(values, dtype=float)

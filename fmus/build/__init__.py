@@ -126,6 +126,36 @@ def add_fmu(name: str, adapter: str, *, description: str = "", default: bool = T
 
     Re-registering a name with identical content is a no-op; with different content it is an
     error (names must stay stable for scenes).
+
+    Parameters
+    ----------
+    name : str
+        The FMU name (file ``<name>.fmu``): lower-case words of ``[a-z0-9]`` joined by ``_``
+        or ``-``.
+    adapter : str
+        ``"flexrobot.<module>:<Class>"``, the adapter class (a
+        :class:`flexrobot.fmi.FlexrobotSlave` subclass).
+    description : str
+        The FMU's description.
+    default : bool
+        Built by a plain ``flexrobot build`` (re-registering with True promotes an entry
+        registered with False).
+    **constants
+        Build-time constants (JSON-compatible), completed by the adapter's
+        ``resolve_constants`` when the FMU is built.
+
+    Returns
+    -------
+    FmuSpec
+        The registered spec.
+
+    Raises
+    ------
+    InvalidParameter
+        A bad name or adapter, or the name is registered already with another adapter or
+        other constants.
+    TypeError
+        A constant is not JSON-compatible.
     """
     if not _NAME_RE.match(name):
         raise InvalidParameter("name", name, "FMU names are lower case words of [a-z0-9] joined by _ or -",
@@ -146,12 +176,45 @@ def add_fmu(name: str, adapter: str, *, description: str = "", default: bool = T
 
 
 def plant_name(preset: str, modes: int, family: str) -> str:
-    """The plant variant's FMU name: ``plant_<preset>_n<modes>_<family>``."""
+    """The plant variant's FMU name: ``plant_<preset>_n<modes>_<family>``.
+
+    Parameters
+    ----------
+    preset : str
+        The robot preset (``lim1992``, ``chen1993``).
+    modes : int
+        Shape functions per arm.
+    family : str
+        Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
+
+    Returns
+    -------
+    str
+        E.g. ``plant_lim1992_n5_quasi-comparison``.
+    """
     return f"plant_{preset}_n{int(modes)}_{family}"
 
 
 def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> FmuSpec:
-    """Register the plant FMU variant (preset, modes per arm, shape family)."""
+    """Register the plant FMU variant (preset, modes per arm, shape family).
+
+    Parameters
+    ----------
+    preset : str
+        The robot preset (``lim1992``, ``chen1993``).
+    modes : int
+        Shape functions per arm.
+    family : str
+        Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
+    default : bool
+        Built by a plain ``flexrobot build``.
+
+    Returns
+    -------
+    FmuSpec
+        The spec of :func:`plant_name` ``(preset, modes, family)``, adapter
+        ``flexrobot.plant.plant_fmu:PlantFmu`` (see :func:`add_fmu`).
+    """
     return add_fmu(plant_name(preset, modes, family), "flexrobot.plant.plant_fmu:PlantFmu",
                    description=f"flexible space robot plant: preset {preset}, {modes} modes per arm, "
                                f"{family} shape functions",
@@ -364,7 +427,27 @@ def _sources(spec: FmuSpec) -> tuple[dict[str, Path], list[str]]:
 
 
 def plan(name: str, *, resolve: bool = True) -> BuildPlan:
-    """What building ``name`` would produce (names, hash, sources). KeyError if unknown."""
+    """What building ``name`` would produce (names, hash, sources). KeyError if unknown.
+
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    resolve : bool
+        Complete the constants with the adapter's ``resolve_constants`` (default True; it
+        may be costly, e.g. the plant's port table). The hash covers the constants as
+        completed or not.
+
+    Returns
+    -------
+    BuildPlan
+        The spec, hash, bundled package, script and class names, constants and sources.
+
+    Raises
+    ------
+    KeyError
+        Unknown name.
+    """
     spec = REGISTRY[name]
     sources, warnings = _sources(spec)
     constants = dict(spec.constants)
@@ -483,6 +566,21 @@ def _lock(folder: Path):
 def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True) -> Path:
     """Build the registered FMU ``name`` into ``out_dir`` now; return the FMU path.
 
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    out_dir : path-like, optional
+        The output folder, created if missing (default :func:`default_out_dir`); it is
+        locked while the FMU is built.
+    validate : bool
+        Run ``fmpy.validation.validate_fmu`` on the result (default True).
+
+    Returns
+    -------
+    pathlib.Path
+        ``<out_dir>/<name>.fmu``, written atomically.
+
     Raises
     ------
     KeyError
@@ -535,7 +633,24 @@ def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
 def ensure_built(name: str, out_dir: Path | None = None) -> Path:
     """Path of the FMU ``name``, (re)built first if missing or older than its sources.
 
-    Raises ``KeyError`` for an unknown name, :class:`BuildFailed` if the build fails.
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    out_dir : pathlib.Path, optional
+        The output folder (default :func:`default_out_dir`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``<out_dir>/<name>.fmu``.
+
+    Raises
+    ------
+    KeyError
+        Unknown name.
+    BuildFailed
+        The build failed.
     """
     if name not in REGISTRY:
         raise KeyError(f"unknown FMU {name!r}; registered: {sorted(REGISTRY)}")
@@ -553,7 +668,13 @@ PLANT_DEFAULTS = {"lim1992": (5, "quasi-comparison"), "chen1993": (5, "interleav
 
 
 def register(subparsers) -> None:
-    """Add ``flexrobot build`` to the CLI."""
+    """Add ``flexrobot build`` to the CLI.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
+    """
     p = subparsers.add_parser(
         "build", help="build FMUs into build/fmus/",
         description="Build every registered FMU (default), the named ones, or one plant variant "
@@ -570,6 +691,27 @@ def register(subparsers) -> None:
 
 
 def _cli(ns) -> int:
+    """``flexrobot build [NAME ...]``: build FMUs and print their paths, or list the registry.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``build`` arguments: ``names``, ``out``, ``preset``, ``modes``,
+        ``family``, ``list``, ``if_stale`` (see :func:`register`).
+
+    Returns
+    -------
+    int
+        0 (every named FMU built).
+
+    Raises
+    ------
+    UsageError
+        ``--modes``/``--family`` without ``--preset``, a preset without defaults and no
+        modes or family, or an unknown FMU name.
+    BuildFailed
+        A build failed.
+    """
     if ns.list:
         for name, spec in sorted(REGISTRY.items()):
             print(f"{name:45s} {'default' if spec.default else 'extra  '} {spec.adapter}  {dict(spec.constants)}")
@@ -599,6 +741,18 @@ def _cli(ns) -> int:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
+    """Run ``flexrobot build`` with the arguments ``argv`` (a stand-alone parser of its own).
+
+    Parameters
+    ----------
+    argv : iterable of str, optional
+        The ``build`` arguments (without the word ``build``); None: none.
+
+    Returns
+    -------
+    int
+        The exit status of the command (0).
+    """
     parser = argparse.ArgumentParser(prog="flexrobot")
     register(parser.add_subparsers(dest="command", required=True))
     ns = parser.parse_args(["build", *(argv or [])])

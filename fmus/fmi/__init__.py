@@ -644,6 +644,30 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
 
     ``names`` keep their order: ``["Fx", "M0", "tau1[1]", "tau1[2]"]`` gives scalar ports
     ``Fx``, ``M0`` and a vector port ``tau1`` of size 2. ``descriptions`` has one entry per name.
+
+    Parameters
+    ----------
+    names : sequence of str
+        FMI variable names; ``base[k]`` elements of one vector must be consecutive and start
+        at ``[1]``.
+    causality : {"input", "output", "parameter", "local"}
+        The causality of every port.
+    descriptions : sequence of str, optional
+        One description (meaning, frame, unit) per name (default: empty).
+    type : {"Real", "Integer", "Boolean", "String"}
+        The type of every port (default ``"Real"``).
+    start : scalar, optional
+        The start value of every port (element); None: the type's default.
+
+    Returns
+    -------
+    list of Port
+        Scalar and vector ports in the order of ``names``.
+
+    Raises
+    ------
+    InvalidParameter
+        ``descriptions`` not one per name, or vector elements not consecutive from ``[1]``.
     """
     descriptions = list(descriptions) if descriptions is not None else [""] * len(names)
     if len(descriptions) != len(names):
@@ -674,6 +698,22 @@ def instantiate(adapter: type[FlexrobotSlave], constants: Mapping[str, Any] | No
     """Instantiate an adapter directly (no FMU), with constants resolved as the build does.
 
     Used by tests: ``s = instantiate(PlantFmu, {"preset": "lim1992", "modes": 5, ...})``.
+
+    Parameters
+    ----------
+    adapter : type
+        A :class:`FlexrobotSlave` subclass.
+    constants : Mapping, optional
+        Build-time constants, completed by ``adapter.resolve_constants`` (default: none).
+    instance_name : str
+        The FMU instance name (default ``"test"``).
+    **kwargs
+        Further keyword arguments of the pythonfmu slave constructor.
+
+    Returns
+    -------
+    FlexrobotSlave
+        An instance of a subclass of ``adapter`` carrying the resolved ``CONSTANTS``.
     """
     resolved = adapter.resolve_constants(dict(constants or {}))
     sub = type(adapter.__name__ + "Direct", (adapter,), {"CONSTANTS": resolved})

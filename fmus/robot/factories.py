@@ -9,7 +9,28 @@ __all__ = ["model_for", "model_for_docking"]
 
 def model_for(preset_name: str, modes: int, family: str, kernel: str | None = None):
     """The core model of a plant variant (imports the physics lazily); ``kernel``: compiled,
-    numpy or None (the compiled kernel when it loads, :mod:`flexrobot.kernel`)."""
+    numpy or None (the compiled kernel when it loads, :mod:`flexrobot.kernel`).
+
+    Parameters
+    ----------
+    preset_name : str
+        The robot preset (``lim1992``, ``chen1993`` or a derived preset).
+    modes : int
+        Shape functions per arm (both arms).
+    family : str
+        Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``...).
+    kernel : {"compiled", "numpy"}, optional
+        The dynamics kernel (:func:`flexrobot.kernel.select`).
+
+    Returns
+    -------
+    flexrobot.robot.model.RobotModel
+
+    Raises
+    ------
+    InvalidParameter
+        An unknown preset or family, or an invalid kernel choice.
+    """
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
 
@@ -17,6 +38,27 @@ def model_for(preset_name: str, modes: int, family: str, kernel: str | None = No
 
 
 def model_for_docking(modes: int = 5, family: str = "interleaved", **overrides):
+    """The planar model of the docking robot (preset ``chen1993``, paper 2).
+
+    Parameters
+    ----------
+    modes : int
+        Shape functions per arm (default 5).
+    family : str
+        Shape-function family (default ``"interleaved"``).
+    **overrides
+        :class:`~flexrobot.robot.params.RobotParams` fields to override (SI units).
+
+    Returns
+    -------
+    flexrobot.robot.model.RobotModel
+        With the default kernel choice (:func:`flexrobot.kernel.select`).
+
+    Raises
+    ------
+    InvalidParameter
+        An override that is not a ``RobotParams`` field, or an invalid value.
+    """
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
 

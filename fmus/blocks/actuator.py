@@ -100,7 +100,38 @@ class ActuatorSpec:
 def make_spec(n: int, order: int = 1, tau: float = 0.0, wn: float = 0.0, zeta: float = 1.0,
               u_max=math.inf, rate_max=math.inf, where: str = "actuator") -> ActuatorSpec:
     """Validate and freeze actuator parameters. ``u_max``/``rate_max``: scalar or per channel;
-    ``0`` or ``inf`` means no limit."""
+    ``0`` or ``inf`` means no limit.
+
+    Parameters
+    ----------
+    n : int
+        Number of channels.
+    order : {0, 1, 2}
+        0 pass-through, 1 first-order lag, 2 second order (see the module docstring).
+    tau : float
+        Lag time constant, s (order 1; 0: pass-through). Finite, >= 0.
+    wn : float
+        Natural frequency, rad/s (order 2: must be > 0). Finite, >= 0.
+    zeta : float
+        Damping ratio (order 2), dimensionless. Finite, >= 0.
+    u_max : float or array_like (n,)
+        Command amplitude limit per channel, units of the command (0 or inf: none).
+    rate_max : float or array_like (n,)
+        Output rate limit per channel, units of the command per s (0 or inf: none).
+    where : str
+        The component named in errors (default ``"actuator"``).
+
+    Returns
+    -------
+    ActuatorSpec
+        The frozen parameters, limits as arrays of ``n`` with ``inf`` for no limit.
+
+    Raises
+    ------
+    InvalidParameter
+        An order not in {0, 1, 2}; ``tau``, ``wn`` or ``zeta`` negative or not finite;
+        order 2 with ``wn <= 0``; a limit that is NaN or negative.
+    """
     if int(order) not in ORDERS:
         raise InvalidParameter("order", order, f"expected one of {ORDERS}", where)
     order = int(order)
@@ -121,7 +152,18 @@ def make_spec(n: int, order: int = 1, tau: float = 0.0, wn: float = 0.0, zeta: f
 
 def max_comm_step(spec: ActuatorSpec) -> float:
     """Largest communication step at which the plant still sees the dynamics, s:
-    ``tau / 10`` (lag), ``1 / (10 wn)`` (second order), ``inf`` (pass-through)."""
+    ``tau / 10`` (lag), ``1 / (10 wn)`` (second order), ``inf`` (pass-through).
+
+    Parameters
+    ----------
+    spec : ActuatorSpec
+        The actuator parameters (:func:`make_spec`).
+
+    Returns
+    -------
+    float
+        The step limit, s.
+    """
     if spec.passthrough:
         return math.inf
     if spec.order == 1:
@@ -210,13 +252,48 @@ def step(spec: ActuatorSpec, y, yd, u, h: float):
 
 # ------------------------------------------------------------------ analytic references
 def lag_step_response(t, tau: float, y0: float = 0.0, s: float = 1.0):
-    """``y(t)`` of the lag for a step to ``s`` from ``y0`` (no limits)."""
+    """``y(t)`` of the lag for a step to ``s`` from ``y0`` (no limits).
+
+    ``y(t) = s + (y0 - s) exp(-t / tau)``.
+
+    Parameters
+    ----------
+    t : array_like
+        Times since the step, s.
+    tau : float
+        Lag time constant, s (> 0).
+    y0 : float
+        Output at ``t = 0``, units of the command.
+    s : float
+        The commanded value the output approaches, units of the command.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``y(t)``, shaped as ``t``.
+    """
     t = np.asarray(t, dtype=float)
     return s + (y0 - s) * np.exp(-t / tau)
 
 
 def second_order_step_response(t, wn: float, zeta: float):
-    """Unit-step response of ``y'' + 2 zeta wn y' + wn^2 y = wn^2`` from rest (0 < zeta < 1)."""
+    """Unit-step response of ``y'' + 2 zeta wn y' + wn^2 y = wn^2`` from rest (0 < zeta < 1).
+
+    Parameters
+    ----------
+    t : array_like
+        Times since the step, s.
+    wn : float
+        Natural frequency, rad/s.
+    zeta : float
+        Damping ratio, underdamped: 0 < zeta < 1 (zeta >= 1 raises ``ValueError`` or
+        ``ZeroDivisionError``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``y(t)`` for a unit step, shaped as ``t``.
+    """
     t = np.asarray(t, dtype=float)
     wd = wn * math.sqrt(1.0 - zeta * zeta)
     return 1.0 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta * zeta) * np.sin(wd * t))

@@ -42,6 +42,11 @@ _WTH = 3.0 * math.pi / 20.0
 def eq71(t: float):
     """Target pose y_t, rate and acceleration at time t (paper 2, Eq. 71).
 
+    Parameters
+    ----------
+    t : float
+        Time, s.
+
     Returns
     -------
     y, yd, ydd : ndarray (3,)
@@ -56,7 +61,26 @@ def eq71(t: float):
 
 @dataclass(frozen=True)
 class TargetParams:
-    """Measurement parameters (all defaults: the exact Eq. 71 signal)."""
+    """Measurement parameters (all defaults: the exact Eq. 71 signal).
+
+    Parameters
+    ----------
+    delay_s : float
+        Transport delay of the measured signal, s.
+    noise_std : float
+        Standard deviation of the noise on the pose, m (x, y) and rad (theta).
+    noise_std_rate : float
+        Standard deviation of the noise on the rates, m/s and rad/s.
+    noise_std_acc : float
+        Standard deviation of the noise on the accelerations, m/s^2 and rad/s^2.
+    seed : int
+        Seed of the PCG64 noise generator (:func:`make_rng`).
+    x_min, x_max, y_min, y_max : float
+        The workspace box (inertial frame), m (:func:`check_workspace`).
+    offset_x, offset_y : float
+        Offset added to the measured trajectory position, m (tests: move the target out of
+        the workspace).
+    """
 
     delay_s: float = 0.0
     noise_std: float = 0.0          # on the pose [m, rad]
@@ -73,17 +97,49 @@ class TargetParams:
 
 
 def make_rng(seed: int) -> np.random.Generator:
+    """The noise generator: numpy's ``PCG64`` seeded with ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        The seed (converted with ``int``).
+
+    Returns
+    -------
+    numpy.random.Generator
+    """
     return np.random.Generator(np.random.PCG64(int(seed)))
 
 
 def rng_state(rng: np.random.Generator) -> dict:
-    """JSON-compatible generator state (PCG64 integers are Python ints)."""
+    """JSON-compatible generator state (PCG64 integers are Python ints).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        A ``PCG64`` generator (:func:`make_rng`).
+
+    Returns
+    -------
+    dict
+        ``{"state": {"state": int, "inc": int}, "has_uint32": int, "uinteger": int}``, the
+        input of :func:`set_rng_state`.
+    """
     st = rng.bit_generator.state
     return {"state": {"state": int(st["state"]["state"]), "inc": int(st["state"]["inc"])},
             "has_uint32": int(st["has_uint32"]), "uinteger": int(st["uinteger"])}
 
 
 def set_rng_state(rng: np.random.Generator, state: dict) -> None:
+    """Restore a generator's state saved by :func:`rng_state` (in place).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        A ``PCG64`` generator.
+    state : dict
+        The state, as :func:`rng_state` returned it.
+    """
     rng.bit_generator.state = {"bit_generator": "PCG64", "state": dict(state["state"]),
                                "has_uint32": state["has_uint32"], "uinteger": state["uinteger"]}
 
@@ -93,6 +149,22 @@ def measure(t: float, p: TargetParams, rng: np.random.Generator | None = None):
 
     Draws 9 normal variates from ``rng`` per call when any noise level is non-zero (so the
     sequence depends only on the seed and the number of samples).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    p : TargetParams
+        Delay, noise levels and offset.
+    rng : numpy.random.Generator, optional
+        The noise generator (None: no noise, whatever the levels).
+
+    Returns
+    -------
+    y, yd, ydd : ndarray (3,)
+        Measured pose (x, y [m], theta [rad]), rates and accelerations: Eq. 71 at
+        ``max(0, t - delay_s)`` plus the offset and noise; before ``t = delay_s`` the rates
+        and accelerations are zero.
     """
     td = max(0.0, t - p.delay_s)
     y, yd, ydd = eq71(td)
@@ -109,7 +181,24 @@ def measure(t: float, p: TargetParams, rng: np.random.Generator | None = None):
 
 
 def check_workspace(t: float, y, p: TargetParams, where: str = "target") -> None:
-    """Raise :class:`TargetOutsideWorkspace` if the target position is outside the box."""
+    """Raise :class:`TargetOutsideWorkspace` if the target position is outside the box.
+
+    Parameters
+    ----------
+    t : float
+        Time, s (carried by the error).
+    y : array_like
+        Target pose; ``y[0]``, ``y[1]`` are the position x, y, m.
+    p : TargetParams
+        The workspace box.
+    where : str
+        The component named in the error (default ``"target"``).
+
+    Raises
+    ------
+    TargetOutsideWorkspace
+        The position is outside ``[x_min, x_max] x [y_min, y_max]``.
+    """
     x, yy = float(y[0]), float(y[1])
     if not (p.x_min <= x <= p.x_max and p.y_min <= yy <= p.y_max):
         raise TargetOutsideWorkspace(

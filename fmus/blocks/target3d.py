@@ -51,7 +51,36 @@ _W = math.pi / 10.0
 @dataclass(frozen=True)
 class Target3DParams:
     """Planar measurement parameters (:class:`.target.TargetParams`) plus the out-of-plane
-    motion and its workspace bound. Defaults: the planar target, z_t = 0."""
+    motion and its workspace bound. Defaults: the planar target, z_t = 0.
+
+    Parameters
+    ----------
+    planar : TargetParams
+        The in-plane measurement (delay, noise levels, seed, x/y box, offsets); its delay
+        and noise levels apply to the out-of-plane components too.
+    z_amp : float
+        Amplitude of z_t, m.
+    z_omega : float
+        Angular frequency of z_t, rad/s (default π/10).
+    pitch_amp : float
+        Amplitude of the pitch θ_t, rad (|pitch_amp| < π/2).
+    pitch_omega : float
+        Angular frequency of θ_t, rad/s (default π/10).
+    roll_amp : float
+        Amplitude of the roll φ_t, rad.
+    roll_omega : float
+        Angular frequency of φ_t, rad/s (default π/10).
+    offset_z : float
+        Offset added to the measured z_t, m.
+    z_min, z_max : float
+        The workspace bound on z, m.
+
+    Raises
+    ------
+    InvalidParameter
+        A value that is not a finite number, or ``|pitch_amp| >= π/2`` (the Z-Y-X attitude is
+        singular there).
+    """
 
     planar: TargetParams = field(default_factory=TargetParams)
     z_amp: float = 0.0            # m
@@ -76,7 +105,21 @@ class Target3DParams:
 
 
 def out_of_plane(t: float, p: Target3DParams):
-    """(z, θ, φ), their rates and accelerations at time t (each (3,))."""
+    """(z, θ, φ), their rates and accelerations at time t (each (3,)).
+
+    Parameters
+    ----------
+    t : float
+        Time, s (no delay applied here).
+    p : Target3DParams
+        Amplitudes and angular frequencies.
+
+    Returns
+    -------
+    y, yd, ydd : ndarray (3,)
+        ``amp sin(omega t)`` of (z [m], pitch [rad], roll [rad]) and its first and second
+        time derivatives (no offset, no noise).
+    """
     amp = np.array([p.z_amp, p.pitch_amp, p.roll_amp])
     om = np.array([p.z_omega, p.pitch_omega, p.roll_omega])
     s, c = np.sin(om * t), np.cos(om * t)
@@ -84,13 +127,41 @@ def out_of_plane(t: float, p: Target3DParams):
 
 
 def make_rngs(seed: int):
-    """(in-plane generator, out-of-plane generator)."""
+    """(in-plane generator, out-of-plane generator).
+
+    Parameters
+    ----------
+    seed : int
+        The planar target's seed; the out-of-plane generator is seeded with
+        ``seed + OOP_SEED_OFFSET``.
+
+    Returns
+    -------
+    (numpy.random.Generator, numpy.random.Generator)
+        Two ``PCG64`` generators (:func:`.target.make_rng`).
+    """
     return make_rng(seed), make_rng(int(seed) + OOP_SEED_OFFSET)
 
 
 def measure3d(t: float, p: Target3DParams, rngs=None):
     """Measured 6-D target pose, rate and acceleration at time t, each (6,) in the order
-    :data:`POSE_NAMES`. ``rngs`` = :func:`make_rngs` (or None: no noise)."""
+    :data:`POSE_NAMES`. ``rngs`` = :func:`make_rngs` (or None: no noise).
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    p : Target3DParams
+        The target and its measurement.
+    rngs : (numpy.random.Generator, numpy.random.Generator), optional
+        The in-plane and out-of-plane noise generators (:func:`make_rngs`).
+
+    Returns
+    -------
+    y, yd, ydd : ndarray (6,)
+        Measured pose (x, y, z [m], yaw, pitch, roll [rad]), rates and accelerations;
+        the in-plane part is :func:`.target.measure`'s.
+    """
     rng_in, rng_oop = rngs if rngs is not None else (None, None)
     y3, yd3, ydd3 = measure(t, p.planar, rng_in)
     g = p.planar
@@ -110,7 +181,24 @@ def measure3d(t: float, p: Target3DParams, rngs=None):
 
 
 def check_workspace3d(t: float, y, p: Target3DParams, where: str = "target") -> None:
-    """The planar box (x, y) and [z_min, z_max]; raises :class:`TargetOutsideWorkspace`."""
+    """The planar box (x, y) and [z_min, z_max]; raises :class:`TargetOutsideWorkspace`.
+
+    Parameters
+    ----------
+    t : float
+        Time, s (carried by the error).
+    y : array_like
+        Target pose; ``y[0]``, ``y[1]``, ``y[2]`` are the position x, y, z, m.
+    p : Target3DParams
+        The workspace bounds.
+    where : str
+        The component named in the error (default ``"target"``).
+
+    Raises
+    ------
+    TargetOutsideWorkspace
+        The position is outside the box.
+    """
     check_workspace(t, y, p.planar, where)
     z = float(y[2])
     if not p.z_min <= z <= p.z_max:

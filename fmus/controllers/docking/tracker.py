@@ -75,7 +75,50 @@ WS = ("JTz", "constant")
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """Tracker parameters; defaults are paper 2, Eq. 73 (Case 1)."""
+    """Tracker parameters; defaults are paper 2, Eq. 73 (Case 1).
+
+    Parameters
+    ----------
+    law : {"decoupled", "original"}
+        The decoupled law (Eqs. 39-53) or the original coupled one (Eqs. 29-33).
+    beta : float
+        β of z = ė + βe, 1/s (> 0).
+    eps : float
+        ε of Eq. 30b, the target neighbourhood of V (> 0).
+    ts : float
+        t_s of Eq. 30b, the time to reach it, s (> 0).
+    delta : tuple of 3 float
+        δ_i of Eq. 51 (x, y, θ), the bound of the sgn term (units of ÿ: m/s², m/s², rad/s²).
+    case : {1, 2}
+        Case 1 (Eq. 74: u_r3 = u_r4 = u_r5 = 0) or Case 2 (Eq. 75: bang-bang profiles).
+    tf : float
+        t_f of Eq. 75, s (> 0).
+    dtheta : tuple of 3 float
+        Δθ of Eq. 75, the changes of θ0, θ1, θ2 over t_f, rad.
+    alpha : {"sigma", "per-component"}
+        How α_i of Eq. 46 is chosen (see the module docstring).
+    phi : float
+        Boundary-layer width φ of sat(z_i/φ) (0: the paper's sgn), units of z (>= 0).
+    qdd_u : {"zero", "previous", "fd"}
+        The q̈_u term of Eq. 43 (see the module docstring).
+    fd_tau_s : float
+        Time constant of the filtered finite difference (``qdd_u="fd"``), s.
+    w : {"JTz", "constant"}
+        The free vector of the original law: w = J_rᵀz or ``w_const``.
+    w_const : tuple of 6 float
+        The constant w (``w="constant"``).
+    singular_tol : float
+        Cosine between z and Jw below which the original law is singular (Eq. 32).
+    lengths : tuple of 4 float
+        (L0, L1, L2, L3), m: the hinge offset along the base y axis, the two arm lengths and
+        the end-effector length.
+
+    Raises
+    ------
+    InvalidParameter
+        An unknown choice (law, alpha, qdd_u, w, case); beta, eps, ts or tf not finite and
+        > 0; phi negative or not finite.
+    """
 
     law: str = "decoupled"
     beta: float = 20.0
@@ -117,7 +160,24 @@ class TrackerParams:
 # kinematics (Eqs. 34-38)
 # ------------------------------------------------------------------------------------------
 def pose_eq34(qr, qu, lengths):
-    """End-effector pose (x_e, y_e, θ_e) of Eq. 34 from q_r and q_u = (u12, u23)."""
+    """End-effector pose (x_e, y_e, θ_e) of Eq. 34 from q_r and q_u = (u12, u23).
+
+    Parameters
+    ----------
+    qr : array_like (6,)
+        Rigid coordinates q_r = [x0, y0, θ0, θ1, θ2, θ3] (m, m, rad, rad, rad, rad).
+    qu : array_like (2,)
+        q_u = (u12, u23), the elastic tip displacements of arms 1 and 2 along their body
+        y axes, m (paper 2, Eq. 11).
+    lengths : (float, float, float, float)
+        (L0, L1, L2, L3), m: the hinge offset along the base y axis, the two arm lengths and
+        the end-effector length (:attr:`TrackerParams.lengths`).
+
+    Returns
+    -------
+    numpy.ndarray (3,)
+        (x_e [m], y_e [m], θ_e [rad]) in the inertial frame.
+    """
     L0, L1, L2, L3 = lengths
     x0, y0, t0, t1, t2, t3 = qr
     u12, u23 = qu
@@ -129,7 +189,24 @@ def pose_eq34(qr, qu, lengths):
 
 
 def jacobians_eq36(qr, qu, lengths):
-    """J_r (3x6) and J_u (3x2) of Eqs. 35-36."""
+    """J_r (3x6) and J_u (3x2) of Eqs. 35-36.
+
+    Parameters
+    ----------
+    qr : array_like (6,)
+        Rigid coordinates q_r = [x0, y0, θ0, θ1, θ2, θ3] (m, m, rad, rad, rad, rad).
+    qu : array_like (2,)
+        q_u = (u12, u23), the elastic tip displacements of arms 1 and 2 along their body
+        y axes, m (paper 2, Eq. 11).
+    lengths : (float, float, float, float)
+        (L0, L1, L2, L3), m: the hinge offset along the base y axis, the two arm lengths and
+        the end-effector length (:attr:`TrackerParams.lengths`).
+
+    Returns
+    -------
+    Jr, Ju : numpy.ndarray (3, 6), (3, 2)
+        ∂y_e/∂q_r and ∂y_e/∂q_u at (q_r, q_u).
+    """
     L0, L1, L2, L3 = lengths
     th = np.asarray(qr[2:6], float)
     s, c = np.sin(th), np.cos(th)
@@ -146,7 +223,28 @@ def jacobians_eq36(qr, qu, lengths):
 
 
 def jdot_qdot(qr, qdr, qu, qdu, lengths):
-    """J̄̇ q̄̇ of Eq. 38: the end-effector acceleration at q̄̈ = 0 (3-vector)."""
+    """J̄̇ q̄̇ of Eq. 38: the end-effector acceleration at q̄̈ = 0 (3-vector).
+
+    Parameters
+    ----------
+    qr : array_like (6,)
+        Rigid coordinates q_r = [x0, y0, θ0, θ1, θ2, θ3] (m, m, rad, rad, rad, rad).
+    qu : array_like (2,)
+        q_u = (u12, u23), the elastic tip displacements of arms 1 and 2 along their body
+        y axes, m (paper 2, Eq. 11).
+    qdr : array_like (6,)
+        q̇_r (m/s, m/s, rad/s, ...).
+    qdu : array_like (2,)
+        q̇_u, the deflection rates, m/s.
+    lengths : (float, float, float, float)
+        (L0, L1, L2, L3), m: the hinge offset along the base y axis, the two arm lengths and
+        the end-effector length (:attr:`TrackerParams.lengths`).
+
+    Returns
+    -------
+    numpy.ndarray (3,)
+        (ẍ_e [m/s²], ÿ_e [m/s²], 0 [rad/s²]).
+    """
     L0, L1, L2, L3 = lengths
     th = np.asarray(qr[2:6], float)
     w = np.asarray(qdr[2:6], float)
@@ -161,7 +259,22 @@ def jdot_qdot(qr, qdr, qu, qdu, lengths):
 
 
 def case2_profile(t: float, tf: float, dtheta):
-    """(u_r3, u_r4, u_r5) of Eq. 75: bang-bang accelerations of θ0, θ1, θ2 [rad/s²]."""
+    """(u_r3, u_r4, u_r5) of Eq. 75: bang-bang accelerations of θ0, θ1, θ2 [rad/s²].
+
+    Parameters
+    ----------
+    t : float
+        Time, s.
+    tf : float
+        Duration of the maneuver t_f, s.
+    dtheta : array_like (3,)
+        Δθ, the changes of θ0, θ1, θ2 over t_f, rad.
+
+    Returns
+    -------
+    numpy.ndarray (3,)
+        +4Δθ/t_f² for 0 < t <= t_f/2, -4Δθ/t_f² for t_f/2 < t <= t_f, else 0; rad/s².
+    """
     a = 4.0 * np.asarray(dtheta, float) / tf ** 2
     if t <= 0.0 or t > tf:
         return np.zeros(3)
@@ -169,12 +282,40 @@ def case2_profile(t: float, tf: float, dtheta):
 
 
 def sigma_eq30b(V0: float, eps: float, ts: float) -> float:
-    """σ = ln(V0/ε)/t_s (Eq. 30b); 0 if V0 <= ε (already inside the ε-neighbourhood)."""
+    """σ = ln(V0/ε)/t_s (Eq. 30b); 0 if V0 <= ε (already inside the ε-neighbourhood).
+
+    Parameters
+    ----------
+    V0 : float
+        V at the first sample.
+    eps : float
+        ε, the neighbourhood of V to reach (same units as V0).
+    ts : float
+        t_s, the time to reach it, s.
+
+    Returns
+    -------
+    float
+        σ, 1/s.
+    """
     return math.log(V0 / eps) / ts if V0 > eps else 0.0
 
 
 def rigid_forces_to_actuators(Qr):
-    """[Fx, Fy, M0, M1, M2, M3] from Q_r = [Fx, Fy, M0-M1, M1-M2, M2-M3, M3]."""
+    """[Fx, Fy, M0, M1, M2, M3] from Q_r = [Fx, Fy, M0-M1, M1-M2, M2-M3, M3].
+
+    The actuator map of paper 2, Eq. 18 / A.7, inverted.
+
+    Parameters
+    ----------
+    Qr : array_like (6,)
+        The rigid generalized forces (N, N, N m, N m, N m, N m).
+
+    Returns
+    -------
+    numpy.ndarray (6,)
+        The base forces Fx, Fy (N) and the torques M0..M3 (N m).
+    """
     M3 = Qr[5]
     M2 = Qr[4] + M3
     M1 = Qr[3] + M2

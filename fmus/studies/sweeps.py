@@ -19,6 +19,28 @@ __all__ = ["Study", "STUDIES", "get", "names", "base_step_for"]
 
 @dataclasses.dataclass(frozen=True)
 class Study:
+    """A shipped sweep study: a scene, its grid, fixed settings and metrics.
+
+    Parameters
+    ----------
+    name : str
+        The name given to ``flexrobot sweep --study``.
+    scene : str
+        The scene the study sweeps.
+    grid : tuple of str
+        ``--grid`` items, ``KEY=v1,v2,...`` (see :mod:`flexrobot.runner.sweep`); a user's
+        ``--grid`` of the same key replaces one.
+    fixed : Mapping[str, str]
+        Settings shared by every point (as ``--set``).
+    metrics : tuple of str
+        Metrics of the scene's hook kept in the table (empty: all).
+    expand : callable, optional
+        ``expand(settings) -> settings``, deriving scene settings from the point (for
+        ``study.*`` keys); a module-level function, since it is pickled.
+    description : str
+        One line for the study list.
+    """
+
     name: str
     scene: str
     grid: tuple[str, ...]
@@ -29,7 +51,22 @@ class Study:
 
 
 def base_step_for(T: float, tau: float, ratio: int = 10) -> float:
-    """Largest base step that divides T and is <= tau / ratio (T itself for tau = 0)."""
+    """Largest base step that divides T and is <= tau / ratio (T itself for tau = 0).
+
+    Parameters
+    ----------
+    T : float
+        The controller's sample period, s.
+    tau : float
+        The actuator time constant, s (<= 0: no actuator lag).
+    ratio : int
+        Base steps per tau at least (default 10, as :func:`flexrobot.blocks.actuator.max_comm_step`).
+
+    Returns
+    -------
+    float
+        ``T / n`` with the smallest whole ``n >= 1`` giving ``T / n <= tau / ratio``, s.
+    """
     if tau <= 0:
         return T
     n = math.ceil(T / (tau / ratio) - 1e-9)
@@ -45,12 +82,34 @@ def add(study: Study) -> Study:
 
 
 def get(name: str) -> Study:
+    """The shipped study called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A study name (:func:`names`).
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    FlexrobotError
+        No such study (the message lists the shipped ones).
+    """
     if name not in STUDIES:
         raise FlexrobotError(f"unknown study {name!r}; shipped: {names()}")
     return STUDIES[name]
 
 
 def names() -> list[str]:
+    """The names of the shipped studies, sorted.
+
+    Returns
+    -------
+    list of str
+    """
     return sorted(STUDIES)
 
 

@@ -83,6 +83,40 @@ WARM_STARTS = ("predict", "previous")
 
 @dataclass(frozen=True)
 class VibrationParams:
+    """Vibration-controller parameters; defaults are paper 2's modified scheme (Eqs. 64-68, 76).
+
+    Parameters
+    ----------
+    compensation : {"modified", "naive", "none"}
+        The disturbance compensation Q_er: Eq. 64, Eq. 55, or none.
+    model : {"auto", "eq56", "eq67", "eq69"}
+        The LQR design model (``auto``: eq67 with the modified compensation, else eq56).
+    riccati : {"exact", "newton"}
+        The DARE solver at every sample (see the module docstring).
+    riccati_tol : float
+        Relative Newton step at which the Newton-Kleinman iteration stops.
+    riccati_maxit : int
+        Most Newton steps before the exact solve is used instead.
+    warm_start : {"predict", "previous"}
+        Newton's initial guess (see the module docstring).
+    q_weights : tuple of 4 float
+        The Eq. 76 diagonal blocks of Q for ξ1, ξ2, ξ̇1, ξ̇2.
+    r_weight : float
+        R = r_weight I (Eq. 76).
+    fd_step : float
+        The q_e step of the central differences of :func:`partition`.
+    audit_every : int
+        Every N samples also solve the DARE exactly and record the fast solve's error (0: off).
+    naive_first : {"measured", "ur"}
+        The naive compensation's q̈_r at the first sample: the plant's published one (at
+        rest) or u_r, as the modified scheme.
+
+    Raises
+    ------
+    InvalidParameter
+        An unknown compensation, model, riccati or warm_start.
+    """
+
     compensation: str = "modified"
     model: str = "auto"            # auto: eq56 for naive/none, eq67 for modified
     riccati: str = "newton"
@@ -117,7 +151,21 @@ class VibrationParams:
 
 
 def q_r_eq76(nA: int, nB: int, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0):
-    """Q and R of Eq. 76 for x = [ξ1 (nA), ξ2 (nB), ξ̇1, ξ̇2]."""
+    """Q and R of Eq. 76 for x = [ξ1 (nA), ξ2 (nB), ξ̇1, ξ̇2].
+
+    Parameters
+    ----------
+    nA, nB : int
+        Elastic coordinates of arm 1 and arm 2.
+    weights : tuple of 4 float
+        The diagonal weights of the ξ1, ξ2, ξ̇1, ξ̇2 blocks (Eq. 76: 2e4, 1e4, 2e4, 1e4).
+    r : float
+        R = r I.
+
+    Returns
+    -------
+    Q, R : numpy.ndarray (2(nA+nB), 2(nA+nB)), (nA+nB, nA+nB)
+    """
     q = np.concatenate([np.full(nA, weights[0]), np.full(nB, weights[1]),
                         np.full(nA, weights[2]), np.full(nB, weights[3])])
     return np.diag(q), r * np.eye(nA + nB)
@@ -135,6 +183,24 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     quadratic in q_e. The 1 + 2 n_e configurations go through one batched assembly
     (:meth:`RobotModel._virtual_batch`); ``fd_step`` is the q_e step (it only sets the
     round-off).
+
+    Parameters
+    ----------
+    model : flexrobot.robot.model.RobotModel
+        The planar model (6 rigid coordinates, then the elastic ones).
+    qr : array_like (6,)
+        Rigid coordinates q_r (m, m, rad, rad, rad, rad).
+    qdr : array_like (6,)
+        Their rates q̇_r (m/s, rad/s).
+    acc_r : array_like (6,)
+        The rigid accelerations q̈_r used in d_r and K (Eq. 55: measured; Eq. 64: u_r).
+    fd_step : float
+        The q_e step of the central differences.
+
+    Returns
+    -------
+    dict
+        Mr, Mre, Me, hr0, he0, dr, Ce, Cre, Ke, Kre as numpy arrays.
     """
     n = model.n
     ne = n - 6
@@ -167,7 +233,20 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
 
 
 def lqr_model(part: dict, which: str):
-    """(M, C, K) of the elastic design model: Eq. 56, Eq. 67-68 or Eq. 69."""
+    """(M, C, K) of the elastic design model: Eq. 56, Eq. 67-68 or Eq. 69.
+
+    Parameters
+    ----------
+    part : dict
+        The partitioned matrices (:func:`partition`).
+    which : {"eq56", "eq67", "eq69"}
+        ``eq56``: (M_e, C_e, K_e); ``eq69``: (M_e*, C_e, K_e); anything else: Eq. 68's
+        (M_e*, C_e*, K_e*).
+
+    Returns
+    -------
+    M, C, K : numpy.ndarray (n_e, n_e)
+    """
     if which == "eq56":
         return part["Me"], part["Ce"], part["Ke"]
     X = np.linalg.solve(part["Mr"], np.hstack([part["Mre"], part["Cre"], part["Kre"]]))
@@ -181,7 +260,20 @@ def lqr_model(part: dict, which: str):
 
 
 def discretize_zoh(M, C, K, T: float):
-    """Â, B̂ of Eq. 58 (corrected) for ẋ = A x + B u, Eq. 59, by the augmented exponential."""
+    """Â, B̂ of Eq. 58 (corrected) for ẋ = A x + B u, Eq. 59, by the augmented exponential.
+
+    Parameters
+    ----------
+    M, C, K : array_like (n_e, n_e)
+        The elastic design model (:func:`lqr_model`); M invertible.
+    T : float
+        Sample period (zero-order hold), s.
+
+    Returns
+    -------
+    Ahat, Bhat : numpy.ndarray (2 n_e, 2 n_e), (2 n_e, n_e)
+        e^{AT} and ∫₀ᵀ e^{As} ds B for x = [ξ, ξ̇].
+    """
     ne = M.shape[0]
     Minv = np.linalg.inv(M)
     Z = np.zeros((3 * ne, 3 * ne))
@@ -194,6 +286,20 @@ def discretize_zoh(M, C, K, T: float):
 
 
 def dare_exact(A, B, Q, R):
+    """P of the DARE (Eq. 62) by ``scipy.linalg.solve_discrete_are``.
+
+    Parameters
+    ----------
+    A, B : array_like
+        The discrete model Â, B̂ (:func:`discretize_zoh`).
+    Q, R : array_like
+        The weights (:func:`q_r_eq76`).
+
+    Returns
+    -------
+    numpy.ndarray
+        The stabilizing solution P.
+    """
     return sla.solve_discrete_are(A, B, Q, R)
 
 
@@ -210,6 +316,22 @@ def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
 
     Raises ``np.linalg.LinAlgError`` if the sum has not converged in ``maxit`` doublings
     (2^maxit terms) or has overflowed, which is what happens when ρ(Ac) ≥ 1.
+
+    Parameters
+    ----------
+    Ac : array_like (n, n)
+        The closed-loop matrix, spectral radius < 1.
+    W : numpy.ndarray (n, n)
+        The constant term (not modified).
+    tol : float
+        Stop when the Frobenius norm of the added term is <= tol times that of X.
+    maxit : int
+        Most doublings.
+
+    Returns
+    -------
+    numpy.ndarray (n, n)
+        X.
     """
     X = W.copy()
     Ak = Ac
@@ -232,6 +354,25 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
 
     Returns (P, iterations, relative residual); raises ``np.linalg.LinAlgError`` if the warm
     start is not stabilizing or the iteration does not reach ``tol``.
+
+    Parameters
+    ----------
+    A, B : array_like
+        The discrete model Â, B̂.
+    Q, R : array_like
+        The weights.
+    P0 : numpy.ndarray
+        The warm start (its gain must stabilize (A, B)).
+    tol : float
+        Relative Frobenius norm of the Newton step at which to stop.
+    maxit : int
+        Most Newton steps; after them a relative residual <= 1e-10 is still accepted.
+
+    Returns
+    -------
+    (numpy.ndarray, int, float)
+        P, the number of steps, and the relative residual (NaN when stopped by ``tol``,
+        where it is not computed).
     """
     P = P0
     for it in range(1, maxit + 1):
@@ -253,7 +394,20 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
 
 
 def elastic_energy(model, q, qd) -> float:
-    """Elastic energy ½ q_eᵀ K q_e + ½ q̇_eᵀ M_ee(q) q̇_e [J] (the divergence test's measure)."""
+    """Elastic energy ½ q_eᵀ K q_e + ½ q̇_eᵀ M_ee(q) q̇_e [J] (the divergence test's measure).
+
+    Parameters
+    ----------
+    model : flexrobot.robot.model.RobotModel
+        The planar model.
+    q, qd : array_like (n,)
+        Generalized coordinates and rates (the first 6 rigid, the rest q_e).
+
+    Returns
+    -------
+    float
+        The energy, J.
+    """
     q = np.asarray(q, float)
     qd = np.asarray(qd, float)
     qe, qde = q[6:], qd[6:]
@@ -262,7 +416,17 @@ def elastic_energy(model, q, qd) -> float:
 
 
 class VibrationController:
-    """Sampled disturbance compensation + LQR; holds the warm-start P (its only state)."""
+    """Sampled disturbance compensation + LQR; holds the warm-start P (its only state).
+
+    Parameters
+    ----------
+    model : flexrobot.robot.model.RobotModel
+        The planar model of the controlled robot (modes, G_i, Φ_i'(L_i)).
+    params : VibrationParams
+        Compensation, design model, Riccati solver and weights.
+    T : float
+        Sample period, s.
+    """
 
     def __init__(self, model, params: VibrationParams, T: float):
         self.model = model

@@ -47,6 +47,29 @@ COMPONENTS = ("x", "y", "theta")
 
 @dataclass
 class SimResult:
+    """The recorded run of :func:`simulate`.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The recorded sample times, s (every ``record_every``-th sample).
+    series : dict of str to numpy.ndarray
+        Per recorded sample: ``e``, ``ed``, ``z``, ``V`` (tracking error, its rate, z and
+        V_i, per x, y, θ), ``F`` (all plant inputs), ``ur``, ``tau_er``, ``tau_ee``, ``qu``
+        (tip deflections, m), ``Ee`` (elastic energy, J), ``ye``, ``yt`` (end-effector and
+        target pose), ``q`` (rigid coordinates); ``body_x``, ``body_y`` every 0.25 s; and ``t``.
+    failure : str, optional
+        ``"TypeName: message"`` of the failure that stopped the run, or None.
+    failure_time : float, optional
+        Time of that failure, s.
+    wall_s : float
+        Wall-clock time of the run, s.
+    riccati_stats : dict
+        The vibration controller's solver statistics (empty without it).
+    params : dict
+        ``case``, ``tracker``, ``compensation``, ``T`` (s) and ``stop`` (s) of the run.
+    """
+
     t: np.ndarray
     series: dict
     failure: str | None = None
@@ -67,6 +90,41 @@ def simulate(case: int = 2, tracker: str = "decoupled", compensation: str = "mod
 
     ``rigid=True`` uses a robot without elastic coordinates (modes = 0) and no vibration
     control. ``vibration=False`` disables the vibration controller (τ = 0).
+
+    Parameters
+    ----------
+    case : {1, 2}
+        Paper 2's Case 1 (Eq. 74) or Case 2 (Eq. 75).
+    tracker : {"decoupled", "original"}
+        The tracking law (:class:`~flexrobot.controllers.docking.tracker.TrackerParams`).
+    compensation : {"modified", "naive", "none"}
+        The vibration controller's disturbance compensation.
+    T : float
+        Sample period, s.
+    stop : float
+        Stop time, s.
+    tracker_params, vibration_params, target_params : optional
+        Further parameters (defaults: paper 2's); ``law``, ``case``, the lengths and
+        ``compensation`` are set from the arguments above and the model.
+    model : flexrobot.robot.model.RobotModel, optional
+        The plant (default :func:`~flexrobot.robot.factories.model_for_docking`; with
+        ``rigid``, its modes = 0 variant).
+    plant_method : str
+        The plant integrator (:class:`flexrobot.numerics.integrator.Stepper`).
+    plant_max_step, plant_rtol, plant_atol : float
+        Its largest internal step (s) and tolerances.
+    rigid : bool
+        Rigid robot, no vibration control.
+    vibration : bool
+        Run the vibration controller.
+    stop_on_divergence : bool
+        Stop when the elastic energy exceeds ``E_DIV_J``.
+    record_every : int
+        Record every n-th sample.
+
+    Returns
+    -------
+    SimResult
     """
     from flexrobot.numerics.integrator import Stepper
     from flexrobot.numerics.threads import blas_single_thread
@@ -167,6 +225,25 @@ def chattering(u, thr: float | None = None, window: int = 10, min_reversals: int
     """Chattering intervals of one sampled channel (see the module docstring).
 
     Returns dict(intervals, samples, longest, peak, threshold, spans=[(k0, k1), ...]).
+
+    Parameters
+    ----------
+    u : array_like
+        The channel's samples u_k.
+    thr : float, optional
+        Increment threshold of a reversal, units of u (None: ``rel_thr`` times the peak |u|).
+    window : int
+        Window length, samples.
+    min_reversals : int
+        Reversals a window must contain.
+    rel_thr : float
+        The default threshold as a fraction of the peak |u|.
+
+    Returns
+    -------
+    dict
+        ``intervals``, ``samples`` (total), ``longest`` (samples), ``peak`` (max |u|),
+        ``threshold`` and ``spans`` (inclusive sample index pairs).
     """
     u = np.asarray(u, float)
     peak = float(np.max(np.abs(u))) if u.size else 0.0
@@ -225,7 +302,21 @@ def force_chattering(res: SimResult, channels=(0, 1), **kw):
 
 
 def settling_times(res: SimResult, eps: float = 1e-3) -> dict:
-    """Per component: the time after which V_i = ½ z_i² stays <= ε, with |e_i|, |ė_i| then."""
+    """Per component: the time after which V_i = ½ z_i² stays <= ε, with |e_i|, |ė_i| then.
+
+    Parameters
+    ----------
+    res : SimResult
+        A run of :func:`simulate`.
+    eps : float
+        ε, the bound on V_i.
+
+    Returns
+    -------
+    dict
+        ``{"x" | "y" | "theta": {"t": s, "e": |e_i|, "ed": |ė_i|}}``, all None for a
+        component whose V_i exceeds ε at the last recorded sample.
+    """
     V = res.series["V"]
     t = res.t
     out = {}
@@ -244,7 +335,19 @@ def settling_times(res: SimResult, eps: float = 1e-3) -> dict:
 
 
 def divergence_time(res: SimResult):
-    """Time of divergence by the test above (None if the run stayed bounded to its end)."""
+    """Time of divergence by the test above (None if the run stayed bounded to its end).
+
+    Parameters
+    ----------
+    res : SimResult
+        A run of :func:`simulate`.
+
+    Returns
+    -------
+    float or None
+        The failure time, s, when the run stopped on a non-finite state, the divergence
+        bound, an integration failure or a singular configuration; else None.
+    """
     if res.failure is not None and ("non-finite" in res.failure or "divergence" in res.failure
                                     or "IntegrationFailed" in res.failure or "Singular" in res.failure):
         return res.failure_time

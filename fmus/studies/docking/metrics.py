@@ -18,6 +18,26 @@ __all__ = ["scene_metrics", "as_simresult"]
 
 
 def as_simresult(result, T: float = 1e-3) -> SimResult:
+    """A docking scene's run as a :class:`~flexrobot.studies.docking.loop.SimResult`.
+
+    Keeps the rows at which the tracker sampled (finite ``tracker.t_sample``), so the loop's
+    metrics apply to the scene.
+
+    Parameters
+    ----------
+    result : flexrobot.runner.results.Result
+        A run of a docking scene, recording ``tracker.t_sample``, ``tracker.V[1..3]``,
+        ``tracker.e[1..3]``, ``tracker.ed[1..3]`` and the tracker's forces and torques
+        (``plant.u12``, ``plant.u23`` optional).
+    T : float
+        The tracker's sample period, s (stored in ``params["T"]``).
+
+    Returns
+    -------
+    SimResult
+        Series ``V``, ``e``, ``ed``, ``F`` (Fx, Fy, M0..M3) and, when recorded, ``qu`` (the
+        plant's tip deflections one row before each sample).
+    """
     s = result.series
     ts = np.asarray(s["tracker.t_sample"], float)
     ok = np.isfinite(ts)
@@ -35,6 +55,21 @@ def as_simresult(result, T: float = 1e-3) -> SimResult:
 
 
 def scene_metrics(result) -> dict:
+    """The docking scenes' metrics hook (``flexrobot:Metrics``): settling, chattering, peaks.
+
+    Parameters
+    ----------
+    result : flexrobot.runner.results.Result
+        A run of a docking scene (see :func:`as_simresult`).
+
+    Returns
+    -------
+    dict
+        ``settle_time_s`` (per x, y, theta, s or None), ``settle_detail``
+        (:func:`~flexrobot.studies.docking.loop.settling_times`), ``chattering`` (of the base
+        thrusts) and, when recorded, ``peak_tip_deflection_m`` (m) and
+        ``peak_elastic_energy_J`` (J).
+    """
     r = as_simresult(result)
     st = settling_times(r)
     ch = force_chattering(r)

@@ -98,7 +98,17 @@ REF_RTOL, REF_ATOL = 1e-12, 1e-14
 @dataclass(frozen=True)
 class Config:
     """One plant integrator configuration. ``rtol`` is None for RK4; atol = rtol·1e-2 (the
-    convention of ``flexrobot bench maneuver``), 1e-14 for the reference."""
+    convention of ``flexrobot bench maneuver``), 1e-14 for the reference.
+
+    Parameters
+    ----------
+    method : str
+        The plant's integrator (``RK4``, ``DOP853``, ``DOP853-fixed``, ...).
+    rtol : float, optional
+        Its relative tolerance (None for RK4).
+    max_step : float
+        Its internal step limit, s (0: none; for RK4 the fixed sub-step, 0: T).
+    """
 
     method: str
     rtol: float | None = None
@@ -392,7 +402,26 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
 
 def run(scenes=tuple(SCENES), stop: float | None = None, quick: bool = False, repeats: int = 1,
         quiet: bool = True) -> list[dict]:
-    """All rows, scene by scene, in a fixed order."""
+    """All rows, scene by scene, in a fixed order.
+
+    Parameters
+    ----------
+    scenes : sequence of str
+        The scenes (default all four of :data:`SCENES`).
+    stop : float, optional
+        Stop time of every scene, s (None: each scene's own, or its quick stop).
+    quick : bool
+        Short stops and fewer configurations.
+    repeats : int
+        Timed runs per configuration (the wall time is their median).
+    quiet : bool
+        No progress on stderr.
+
+    Returns
+    -------
+    list of dict
+        One row per scene and configuration (:func:`bench_scene`).
+    """
     rows = []
     for name in scenes:
         rows.extend(bench_scene(name, stop=stop, quick=quick, repeats=repeats, quiet=quiet))
@@ -432,6 +461,19 @@ LEGEND = ("error: ee_max = max |(xe, ye) - ref| [m]; e_onset = max |e - e_ref| o
 
 
 def format_table(rows: list[dict], header: str | None = None) -> str:
+    """The work-precision table as text: header, one line per row, per-scene notes, legend.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run`.
+    header : str, optional
+        A first line (the command, time, load average).
+
+    Returns
+    -------
+    str
+    """
     lines = [header] if header else []
     lines += [_HEAD] + [format_row(r) for r in rows]
     onsets = {r["scene"]: r["switching_onset_s"] for r in rows if r["error_kind"] in ("e_onset", "e_whole")}
@@ -538,6 +580,18 @@ def _parse(argv):
 
 
 def main(argv=None) -> int:
+    """``flexrobot bench all``: run the benchmark, write ``table.txt``, ``rows.json`` and PNGs.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command's arguments (see the module docstring).
+
+    Returns
+    -------
+    int
+        0, or 2 for bad arguments.
+    """
     try:
         ns, scenes, stop, repeats = _parse(argv)
     except BenchInputError as exc:

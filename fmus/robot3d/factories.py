@@ -11,7 +11,21 @@ DEFAULTS = dict(theory="euler-bernoulli", torsion=0, hinges="spatial", attitude=
 
 
 def model3d_for(constants):
-    """The core 3-D model and its default initial state for a set of build constants."""
+    """The core 3-D model and its default initial state for a set of build constants.
+
+    Parameters
+    ----------
+    constants : Mapping
+        Build constants of a 3-D plant FMU: ``preset``, ``modes`` and optionally ``theory``,
+        ``torsion``, ``hinges``, ``attitude`` and ``family`` (defaults :data:`DEFAULTS`; a
+        Timoshenko chain without a family gets ``legendre``).
+
+    Returns
+    -------
+    (ChainModel, numpy.ndarray)
+        The chain model and its initial state: the planar preset's initial configuration
+        at rest.
+    """
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
     from flexrobot.robot3d.model import ChainModel
@@ -67,7 +81,18 @@ PLANT3D_CONSTANTS = dict(preset="chen1993", modes=5, family="interleaved", theor
 
 
 def docking3d_models(constants=None):
-    """(plant ChainModel, its Eq. 72 initial state x0, rigid ChainModel of the tracker)."""
+    """(plant ChainModel, its Eq. 72 initial state x0, rigid ChainModel of the tracker).
+
+    Parameters
+    ----------
+    constants : Mapping, optional
+        The plant's build constants (default :data:`PLANT3D_CONSTANTS`); the rigid model
+        uses the same with ``modes = 0``.
+
+    Returns
+    -------
+    (ChainModel, numpy.ndarray, ChainModel)
+    """
     from flexrobot.robot3d.factories import model3d_for
 
     c = dict(PLANT3D_CONSTANTS if constants is None else constants)

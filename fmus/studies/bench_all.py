@@ -585,7 +585,7 @@ def main(argv=None) -> int:
     Parameters
     ----------
     argv : list of str, optional
-        The command's arguments (see the module docstring).
+        The command's arguments (see the module docstring; None: none).
 
     Returns
     -------

@@ -53,7 +53,21 @@ def modes_report(preset_name: str, at: str = "initial", T: float | None = None,
 
 
 def run_modes(ns) -> int:
-    """Run ``flexrobot modes`` (see :func:`register`)."""
+    """Run ``flexrobot modes`` (see :func:`register`).
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``modes`` arguments: ``preset``, ``at`` (configuration), ``T`` (sample
+        period for the discrete poles, s, or None), ``modes`` (per arm, or None),
+        ``family`` (or None) and ``json``.
+
+    Returns
+    -------
+    int
+        0 after the natural frequencies (rad/s and Hz), and the discrete open-loop poles when
+        ``T`` is given, are printed (or the JSON object with ``--json``).
+    """
     import numpy as np
 
     r = modes_report(ns.preset, ns.at, ns.T, ns.modes, ns.family)

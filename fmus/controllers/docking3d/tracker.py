@@ -83,7 +83,41 @@ DEFAULT_EXTRA = ("wx", "wy", "theta2_y_dot", "theta3_y_dot")
 class Tracker3DParams:
     """Parameters of the 3-D decoupled tracker. ``base`` carries the planar law's parameters
     (validated by :class:`.tracker.TrackerParams`; only the decoupled law exists in 3-D);
-    ``delta`` has 6 components (x, y, z, yaw, pitch, roll)."""
+    ``delta`` has 6 components (x, y, z, yaw, pitch, roll).
+
+    Parameters
+    ----------
+    base : TrackerParams
+        The planar law's parameters (β, ε, t_s, case, t_f, Δθ, α, φ, q̈_u...); ``law`` must be
+        ``"decoupled"``. Its ``delta`` and ``lengths`` are not used.
+    delta : tuple of 6 float
+        δ_i of Eq. 51 per pose component (m/s² for x, y, z; rad/s² for the angles), >= 0.
+    extra : {"hold", "zero"}
+        The out-of-plane rigid accelerations: a critically damped PD hold of the first-sample
+        values, or zero.
+    hold_omega : float
+        ω_n of the hold, rad/s.
+    hold_zeta : float
+        ζ of the hold.
+    pitch_tol : float
+        The law is singular when |cos θ_e| <= pitch_tol.
+    cond_max : float
+        Largest condition number of the solved 6 x 6 block of J_r.
+    solve : tuple of 6 str
+        The rigid velocities solved for (default :data:`DEFAULT_SOLVE`).
+    inplane : tuple of 3 str
+        The velocities prescribed by Case 1/2, those of θ0, θ1, θ2 (default
+        :data:`DEFAULT_INPLANE`).
+    extra_names : tuple of str
+        The velocities prescribed by ``extra`` (default :data:`DEFAULT_EXTRA`).
+
+    Raises
+    ------
+    InvalidParameter
+        A base law other than decoupled, ``delta`` not 6 finite values >= 0, an unknown
+        ``extra``, a negative or non-finite ``hold_omega``, ``hold_zeta``, ``pitch_tol`` or
+        ``cond_max``, or ``solve``/``inplane`` of the wrong length.
+    """
 
     base: TrackerParams = field(default_factory=TrackerParams)
     delta: tuple = (20.0,) * 6
@@ -118,18 +152,53 @@ class Tracker3DParams:
 # kinematics
 # ------------------------------------------------------------------------------------------
 def wrap(a):
-    """Angle(s) wrapped to (−π, π]."""
+    """Angle(s) wrapped to (−π, π].
+
+    Parameters
+    ----------
+    a : float or array_like
+        Angle(s), rad.
+
+    Returns
+    -------
+    numpy.ndarray or numpy.float64
+        The same angles in (−π, π], rad.
+    """
     return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
 def euler_zyx_E(psi: float, theta: float) -> np.ndarray:
-    """E(ψ, θ) of ω = E [ψ̇, θ̇, φ̇] (inertial ω, Z-Y-X angles)."""
+    """E(ψ, θ) of ω = E [ψ̇, θ̇, φ̇] (inertial ω, Z-Y-X angles).
+
+    Parameters
+    ----------
+    psi, theta : float
+        Yaw ψ and pitch θ, rad.
+
+    Returns
+    -------
+    numpy.ndarray (3, 3)
+        E = [e_z, R_z(ψ) e_y, R_z(ψ) R_y(θ) e_x]; det E = −cos θ.
+    """
     sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
     return np.array(((0.0, -sp, cp * ct), (0.0, cp, sp * ct), (1.0, 0.0, -st)))
 
 
 def euler_zyx_rates(psi: float, theta: float, omega) -> np.ndarray:
-    """[ψ̇, θ̇, φ̇] = E⁻¹ ω, written out (exactly zero θ̇, φ̇ for ω along z)."""
+    """[ψ̇, θ̇, φ̇] = E⁻¹ ω, written out (exactly zero θ̇, φ̇ for ω along z).
+
+    Parameters
+    ----------
+    psi, theta : float
+        Yaw ψ and pitch θ, rad (cos θ ≠ 0).
+    omega : array_like (3,)
+        Inertial angular velocity, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray (3,)
+        The Z-Y-X angle rates, rad/s.
+    """
     sp, cp, st, ct = math.sin(psi), math.cos(psi), math.sin(theta), math.cos(theta)
     wx, wy, wz = omega
     phid = (cp * wx + sp * wy) / ct
@@ -144,7 +213,20 @@ def _Einv(psi, theta):
 def ee_kinematics(model, q, v):
     """End-effector point position p (3), rotation R (3 x 3), Jacobian J (6 x nv: linear then
     angular velocity, inertial) and velocity-product accelerations a (6: point, angular) at
-    v̇ = 0, for a :class:`~flexrobot.robot3d.model.ChainModel` whose last body is rigid."""
+    v̇ = 0, for a :class:`~flexrobot.robot3d.model.ChainModel` whose last body is rigid.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The chain.
+    q, v : array_like
+        Its coordinates and quasi-velocities.
+
+    Returns
+    -------
+    p, R, J, a : numpy.ndarray
+        (3,) m, (3, 3), (6, nv), (6,) m/s² and rad/s², all in the inertial frame.
+    """
     frames = model.frames(q, v)
     fr = frames[-1]
     R = fr["R"]
@@ -156,7 +238,20 @@ def ee_kinematics(model, q, v):
 
 
 def pose6(p, R):
-    """[x, y, z, ψ, θ, φ] (Z-Y-X) of a point and a rotation matrix."""
+    """[x, y, z, ψ, θ, φ] (Z-Y-X) of a point and a rotation matrix.
+
+    Parameters
+    ----------
+    p : array_like (3,)
+        The point, m.
+    R : array_like (3, 3)
+        The rotation matrix R = R_z(ψ) R_y(θ) R_x(φ).
+
+    Returns
+    -------
+    numpy.ndarray (6,)
+        Position (m) and yaw, pitch (in [−π/2, π/2]), roll (rad).
+    """
     psi = math.atan2(R[1, 0], R[0, 0])
     theta = math.asin(max(-1.0, min(1.0, -R[2, 0])))
     phi = math.atan2(R[2, 1], R[2, 2])
@@ -165,7 +260,18 @@ def pose6(p, R):
 
 def rigid_model_dynamics(rigid_model):
     """``(q_r, v_r) -> (M_r, h_r)`` of a rigid :class:`ChainModel` (the chain with no elastic
-    functions): paper 2's M_r = M_rr and C_r q̇_r = h_r at q_e = 0, v_e = 0 (Eq. 23)."""
+    functions): paper 2's M_r = M_rr and C_r q̇_r = h_r at q_e = 0, v_e = 0 (Eq. 23).
+
+    Parameters
+    ----------
+    rigid_model : flexrobot.robot3d.model.ChainModel
+        The chain without elastic functions.
+
+    Returns
+    -------
+    callable
+        ``fn(q_r, v_r) -> (M_r, h_r)``, ``rigid_model.mass_and_h``.
+    """
 
     def fn(qr, vr):
         return rigid_model.mass_and_h(qr, vr)
@@ -376,7 +482,22 @@ def rigidify(model, nqr: int, nvr: int, q, v):
     rotation about the same axis (ψ_z(ℓ), ψ_y(ℓ), ψ_x(ℓ)), and the same for the rates. This is
     paper 2's choice (absolute angles kept, tip displacements dropped) and makes the law equal
     the planar one; out of the plane, with 2-rotation hinges, it is exact to first order in the
-    tip slopes (the order of the model's E = I − ψ̃). Quasi-velocity hinges are left as they are."""
+    tip slopes (the order of the model's E = I − ψ̃). Quasi-velocity hinges are left as they are.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible chain.
+    nqr, nvr : int
+        Number of rigid coordinates and of rigid velocities (they come first in q and v).
+    q, v : array_like
+        The chain's coordinates and quasi-velocities.
+
+    Returns
+    -------
+    qr, vr : numpy.ndarray (nqr,), (nvr,)
+        The rigid coordinates and velocities with the tip rotations added.
+    """
     qr = np.array(q[:nqr], float)
     vr = np.array(v[:nvr], float)
     for k, hg in enumerate(model.chain.hinges):

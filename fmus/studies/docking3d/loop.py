@@ -48,6 +48,26 @@ COMPONENTS6 = ("x", "y", "z", "yaw", "pitch", "roll")
 # ------------------------------------------------------------------------------------------
 @dataclass
 class SimResult3D:
+    """The recorded run of :func:`simulate3d`.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        The sample times, s.
+    series : dict of str to numpy.ndarray
+        Per sample: ``e``, ``ed``, ``z``, ``V`` (6 pose components each), ``u`` (all plant
+        inputs), ``ur``, ``tip`` (tip deflections per arm, m), ``ye``, ``yt`` (end-effector
+        and target pose) and ``t``.
+    failure : str, optional
+        ``"TypeName: message"`` of the failure that stopped the run, or None.
+    failure_time : float, optional
+        Time of that failure, s.
+    wall_s : float
+        Wall-clock time of the run, s.
+    params : dict
+        ``case``, ``T`` (s), ``stop`` (s) and ``rigid`` of the run.
+    """
+
     t: np.ndarray
     series: dict
     failure: str | None = None
@@ -66,7 +86,42 @@ def simulate3d(case: int = 2, T: float = 1e-3, stop: float = 5.0, *, tracker_par
 
     ``rigid=True`` uses the rigid chain as the plant (no vibration control). The plant
     integrator defaults are docking-case2's (DOP853-fixed, sub-steps of at most 1 ms).
-    ``out_of_plane``: "lqr" (default) or "none" (out-of-plane bending uncontrolled)."""
+    ``out_of_plane``: "lqr" (default) or "none" (out-of-plane bending uncontrolled).
+
+    Parameters
+    ----------
+    case : {1, 2}
+        Paper 2's Case 1 (Eq. 74) or Case 2 (Eq. 75), set in the tracker's base parameters.
+    T : float
+        Sample period, s.
+    stop : float
+        Stop time, s.
+    tracker_params : Tracker3DParams, optional
+        The 3-D tracker's parameters (default: its defaults).
+    target_params : Target3DParams, optional
+        The target (default: the planar target, z_t = 0).
+    vibration_params : VibrationParams, optional
+        The in-plane vibration controller's parameters (default: paper 2's modified scheme).
+    rigid : bool
+        The rigid chain as the plant, no vibration control.
+    vibration : bool
+        Run the vibration controller.
+    plant_method : str
+        The plant integrator (:class:`flexrobot.numerics.integrator.Stepper`).
+    plant_max_step, plant_rtol, plant_atol : float
+        Its largest internal step (s) and tolerances.
+    models : tuple, optional
+        ``(plant ChainModel, x0, rigid ChainModel)`` (default
+        :func:`~flexrobot.robot3d.factories.docking3d_models`).
+    x0 : array_like, optional
+        Initial state (default: the models' own).
+    out_of_plane : {"lqr", "none"}
+        Control of the out-of-plane bending.
+
+    Returns
+    -------
+    SimResult3D
+    """
     from dataclasses import replace
 
     from flexrobot.numerics.integrator import Stepper
@@ -142,7 +197,22 @@ def simulate3d(case: int = 2, T: float = 1e-3, stop: float = 5.0, *, tracker_par
 
 def settling_times6(t, V, eps: float = 1e-3) -> dict:
     """Per component of :data:`COMPONENTS6`: the time after which V_i stays <= ε to the end
-    (None if it is above ε at the last sample)."""
+    (None if it is above ε at the last sample).
+
+    Parameters
+    ----------
+    t : array_like (k,)
+        Sample times, s.
+    V : array_like (k, 6)
+        V_i = ½ z_i² per pose component.
+    eps : float
+        ε, the bound on V_i.
+
+    Returns
+    -------
+    dict
+        ``{component: t (s) or None}``.
+    """
     t = np.asarray(t, float)
     V = np.asarray(V, float)
     out = {}

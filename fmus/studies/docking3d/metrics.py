@@ -16,7 +16,21 @@ __all__ = ["scene_metrics", "series6"]
 
 def series6(result):
     """(t, dict of arrays e, ed, z, V (k x 6), F (k x 2: Fx, Fy), tip_uy, tip_uz (k x 2)) from a
-    runner Result of the docking-3d scene, all at the tracker's sample times t_k."""
+    runner Result of the docking-3d scene, all at the tracker's sample times t_k.
+
+    Parameters
+    ----------
+    result : flexrobot.runner.results.Result
+        A run of the docking-3d scene, recording ``tracker.t_sample``, ``tracker.e[1..6]``,
+        ``ed``, ``z``, ``V``, ``tracker.Fx``, ``tracker.Fy`` (``plant.tip_uy[1..2]``,
+        ``plant.tip_uz[1..2]`` optional: taken one row before each sample, the plant's state
+        at t_k).
+
+    Returns
+    -------
+    (numpy.ndarray, dict)
+        The sample times (s) and the series.
+    """
     s = result.series
     ts = np.asarray(s["tracker.t_sample"], float)
     ok = np.isfinite(ts)
@@ -34,6 +48,21 @@ def series6(result):
 
 
 def scene_metrics(result, eps: float = 1e-3) -> dict:
+    """The docking-3d scene's metrics hook: settling times, chattering, peak tip deflections.
+
+    Parameters
+    ----------
+    result : flexrobot.runner.results.Result
+        A run of the docking-3d scene (see :func:`series6`).
+    eps : float
+        ε of the settling test on V_i.
+
+    Returns
+    -------
+    dict
+        ``settle_time_s`` (per pose component, s or None), ``all_settled``, ``chattering``
+        (of Fx, Fy) and, when recorded, ``peak_tip_uy_m``, ``peak_tip_uz_m`` (m).
+    """
     t, s = series6(result)
     st = settling_times6(t, s["V"], eps)
     ch = force_chattering(SimResult(t, {"F": s["F"]}, params={"T": float(t[1] - t[0]) if len(t) > 1 else 1e-3}))

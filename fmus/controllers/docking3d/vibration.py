@@ -10,6 +10,19 @@ __all__ = ["_inplane_parts", "planar_projection", "state_from_planar", "planar_c
 
 
 def _inplane_parts(model):
+    """The in-plane pieces of the chain: the arms' tip slopes and their v indices.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray, numpy.ndarray, numpy.ndarray, list of int)
+        Φ_A'(ℓ) and Φ_B'(ℓ) of the u_y functions (tip slopes), the v indices of the u_y
+        coordinates of arm A and arm B, and the v index of each hinge's first (z) rotation.
+    """
     fa, fb = model.flex[1], model.flex[2]
     sA = fa.by.eval(fa.body.length, 1)
     sB = fb.by.eval(fb.body.length, 1)
@@ -23,7 +36,23 @@ def planar_projection(model, q, v, vdot=None):
     """In-plane part of a 3-D state in planar coordinates: (q_p, q̇_p, q̈_p or None), each of
     length 6 + n_A + n_B. Base yaw from the base rotation; absolute arm angles θ1 = θ0 + θ2_z,
     θ2 = θ1 + θ3_z + Φ_A'(ℓ)ξ1, θ3 = θ2 + θ4_z + Φ_B'(ℓ)ξ2 (planar_state's inverse); base
-    velocity and acceleration inertial, R(V), R(V̇ + ω × V)."""
+    velocity and acceleration inertial, R(V), R(V̇ + ω × V).
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    q, v : array_like
+        The chain's coordinates and quasi-velocities.
+    vdot : array_like, optional
+        The quasi-velocity derivatives (None: no q̈_p).
+
+    Returns
+    -------
+    qp, qdp, qddp : numpy.ndarray (6 + n_A + n_B,) or None
+        Planar coordinates [x0, y0, θ0, θ1, θ2, θ3, ξ1, ξ2] (m, rad, elastic amplitudes),
+        their rates and accelerations.
+    """
     q = np.asarray(q, float)
     v = np.asarray(v, float)
     sA, sB, ia, ib, hz = _inplane_parts(model)
@@ -59,7 +88,25 @@ def state_from_planar(model, q, qd) -> np.ndarray:
     """3-D state x = [q, v] of the docking chain for a planar state (q, q̇) of the planar model
     (:func:`planar_projection`'s inverse; the out-of-plane coordinates zero). Works for any
     hinge set whose first rotation per hinge is about z (``planar_state`` of
-    :mod:`flexrobot.robot3d.presets` needs one rotation per hinge)."""
+    :mod:`flexrobot.robot3d.presets` needs one rotation per hinge).
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    q, qd : array_like (6 + n_A + n_B,)
+        The planar state: [x0, y0, θ0, θ1, θ2, θ3, ξ1, ξ2] and its rates.
+
+    Returns
+    -------
+    numpy.ndarray (nq + nv,)
+        The 3-D state.
+
+    Raises
+    ------
+    ValueError
+        A base with Euler angles whose first rotation is not about z.
+    """
     from flexrobot.robot3d.rotations import matrix_to_quat, rot
 
     q = np.asarray(q, float)
@@ -98,7 +145,22 @@ def state_from_planar(model, q, qd) -> np.ndarray:
 
 def planar_command(model, q, v, ur):
     """The planar u_r (ẍ0, ÿ0 inertial, θ̈0..θ̈3 absolute) of the 3-D tracker's rigid command
-    ``ur`` (v-space, elastic accelerations zero)."""
+    ``ur`` (v-space, elastic accelerations zero).
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    q, v : array_like
+        The chain's coordinates and quasi-velocities.
+    ur : array_like
+        The rigid command in v-space (base V̇, ω̇, hinge accelerations).
+
+    Returns
+    -------
+    numpy.ndarray (6,)
+        (ẍ0, ÿ0 [m/s²], θ̈0, θ̈1, θ̈2, θ̈3 [rad/s²]).
+    """
     q = np.asarray(q, float)
     v = np.asarray(v, float)
     ur = np.asarray(ur, float)
@@ -117,7 +179,25 @@ class InPlaneVibration:
 
     ``step`` returns the 3-D plant's piezo inputs (order of ``model.input_names`` from the
     first piezo: ``piezo1_y, piezo1_z, ...``): the planar τ on the ``_z`` moments, zero on
-    ``_y``, plus the planar controller's outputs."""
+    ``_y``, plus the planar controller's outputs.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    planar_model : flexrobot.robot.model.RobotModel
+        The planar model the controller is designed on (as many modes as the chain has piezo
+        pairs).
+    params : VibrationParams
+        The planar controller's parameters.
+    T : float
+        Sample period, s.
+
+    Raises
+    ------
+    ValueError
+        The chain's piezo pairs and the planar model's elastic coordinates differ in number.
+    """
 
     def __init__(self, model, planar_model, params, T: float):
         from flexrobot.controllers.docking.vibration import VibrationController
@@ -157,6 +237,19 @@ class OutOfPlaneVibration:
     arm 2, the same on the rates, R = I) — our choice; the seed gives none out of the plane.
     The velocity-dependent C_e, K_e corrections of Appendix B are left out (no finite
     differences: one model evaluation per sample). In planar motion every term is exactly zero.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    nqr, nvr : int
+        Number of rigid coordinates and rigid velocities (they come first).
+    T : float
+        Sample period, s.
+    weights : tuple of 4 float
+        The Eq. 76 weights of the u_z amplitudes of arm 1, arm 2 and their rates.
+    r : float
+        R = r I.
     """
 
     def __init__(self, model, nqr: int, nvr: int, T: float, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0):
@@ -230,7 +323,28 @@ class OutOfPlaneVibration:
 class Vibration3D:
     """The scene's vibration control: :class:`InPlaneVibration` (the planar controller, exact in
     the plane) plus, with ``out_of_plane="lqr"`` (default), :class:`OutOfPlaneVibration` on the
-    piezo moments about y; ``out_of_plane="none"`` leaves them zero."""
+    piezo moments about y; ``out_of_plane="none"`` leaves them zero.
+
+    Parameters
+    ----------
+    model : flexrobot.robot3d.model.ChainModel
+        The flexible 3-D docking chain (two flexible arms, bodies 1 and 2).
+    planar_model : flexrobot.robot.model.RobotModel
+        The planar model of the in-plane controller.
+    params : VibrationParams
+        The in-plane controller's parameters.
+    T : float
+        Sample period, s.
+    nqr, nvr : int
+        Number of rigid coordinates and rigid velocities of the chain.
+    out_of_plane : {"lqr", "none"}
+        The out-of-plane control.
+
+    Raises
+    ------
+    InvalidParameter
+        ``out_of_plane`` is neither.
+    """
 
     def __init__(self, model, planar_model, params, T: float, nqr: int, nvr: int, out_of_plane: str = "lqr"):
         if out_of_plane not in ("lqr", "none"):

@@ -128,6 +128,36 @@ def add_fmu(name: str, adapter: str, *, description: str = "", default: bool = T
 
     Re-registering a name with identical content is a no-op; with different content it is an
     error (names must stay stable for scenes).
+
+    Parameters
+    ----------
+    name : str
+        The FMU name (file ``<name>.fmu``): lower-case words of ``[a-z0-9]`` joined by ``_``
+        or ``-``.
+    adapter : str
+        ``"flexrobot.<module>:<Class>"``, the adapter class (a
+        :class:`flexrobot.fmi.FlexrobotSlave` subclass).
+    description : str
+        The FMU's description.
+    default : bool
+        Built by a plain ``flexrobot build`` (re-registering with True promotes an entry
+        registered with False).
+    **constants
+        Build-time constants (JSON-compatible), completed by the adapter's
+        ``resolve_constants`` when the FMU is built.
+
+    Returns
+    -------
+    FmuSpec
+        The registered spec.
+
+    Raises
+    ------
+    InvalidParameter
+        A bad name or adapter, or the name is registered already with another adapter or
+        other constants.
+    TypeError
+        A constant is not JSON-compatible.
     """
     if not _NAME_RE.match(name):
         raise InvalidParameter("name", name, "FMU names are lower case words of [a-z0-9] joined by _ or -",
@@ -148,12 +178,45 @@ def add_fmu(name: str, adapter: str, *, description: str = "", default: bool = T
 
 
 def plant_name(preset: str, modes: int, family: str) -> str:
-    """The plant variant's FMU name: ``plant_<preset>_n<modes>_<family>``."""
+    """The plant variant's FMU name: ``plant_<preset>_n<modes>_<family>``.
+
+    Parameters
+    ----------
+    preset : str
+        The robot preset (``lim1992``, ``chen1993``).
+    modes : int
+        Shape functions per arm.
+    family : str
+        Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
+
+    Returns
+    -------
+    str
+        E.g. ``plant_lim1992_n5_quasi-comparison``.
+    """
     return f"plant_{preset}_n{int(modes)}_{family}"
 
 
 def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> FmuSpec:
-    """Register the plant FMU variant (preset, modes per arm, shape family)."""
+    """Register the plant FMU variant (preset, modes per arm, shape family).
+
+    Parameters
+    ----------
+    preset : str
+        The robot preset (``lim1992``, ``chen1993``).
+    modes : int
+        Shape functions per arm.
+    family : str
+        Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
+    default : bool
+        Built by a plain ``flexrobot build``.
+
+    Returns
+    -------
+    FmuSpec
+        The spec of :func:`plant_name` ``(preset, modes, family)``, adapter
+        ``flexrobot.plant.plant_fmu:PlantFmu`` (see :func:`add_fmu`).
+    """
     return add_fmu(plant_name(preset, modes, family), "flexrobot.plant.plant_fmu:PlantFmu",
                    description=f"flexible space robot plant: preset {preset}, {modes} modes per arm, "
                                f"{family} shape functions",
@@ -371,7 +434,27 @@ def _sources(spec: FmuSpec) -> tuple[dict[str, Path], list[str]]:
 
 
 def plan(name: str, *, resolve: bool = True) -> BuildPlan:
-    """What building ``name`` would produce (names, hash, sources). KeyError if unknown."""
+    """What building ``name`` would produce (names, hash, sources). KeyError if unknown.
+
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    resolve : bool
+        Complete the constants with the adapter's ``resolve_constants`` (default True; it
+        may be costly, e.g. the plant's port table). The hash covers the constants as
+        completed or not.
+
+    Returns
+    -------
+    BuildPlan
+        The spec, hash, bundled package, script and class names, constants and sources.
+
+    Raises
+    ------
+    KeyError
+        Unknown name.
+    """
     spec = REGISTRY[name]
     sources, warnings = _sources(spec)
     constants = dict(spec.constants)
@@ -433,12 +516,23 @@ def _write_stage(p: BuildPlan, stage: Path) -> Path:
 
 
 def default_out_dir() -> Path:
-    """``build/fmus`` at the repository root (found from this file), else under the cwd."""
-    root = Path(__file__).resolve().parents[1]
+    """Where FMUs are built when no folder is given.
+
+    In a source checkout (the repository root holds flexrobot's ``pyproject.toml``):
+    ``build/fmus`` at that root. In an installed package: the user's cache folder,
+    ``$XDG_CACHE_HOME/flexrobot/fmus`` (default ``~/.cache/flexrobot/fmus``), never the
+    current directory.
+
+    Returns
+    -------
+    Path
+    """
+    root = Path(__file__).resolve().parents[2]
     pyproject = root / "pyproject.toml"
     if pyproject.is_file() and 'name = "flexrobot"' in pyproject.read_text(encoding="utf-8"):
         return root / "build" / "fmus"
-    return Path.cwd() / "build" / "fmus"
+    cache = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
+    return Path(cache) / "flexrobot" / "fmus"
 
 
 _FOLDER_LOCKS: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) -> [fd, depth]
@@ -489,6 +583,21 @@ def _lock(folder: Path):
 
 def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True) -> Path:
     """Build the registered FMU ``name`` into ``out_dir`` now; return the FMU path.
+
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    out_dir : path-like, optional
+        The output folder, created if missing (default :func:`default_out_dir`); it is
+        locked while the FMU is built.
+    validate : bool
+        Run ``fmpy.validation.validate_fmu`` on the result (default True).
+
+    Returns
+    -------
+    pathlib.Path
+        ``<out_dir>/<name>.fmu``, written atomically.
 
     Raises
     ------
@@ -542,7 +651,24 @@ def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
 def ensure_built(name: str, out_dir: Path | None = None) -> Path:
     """Path of the FMU ``name``, (re)built first if missing or older than its sources.
 
-    Raises ``KeyError`` for an unknown name, :class:`BuildFailed` if the build fails.
+    Parameters
+    ----------
+    name : str
+        A registered FMU name.
+    out_dir : pathlib.Path, optional
+        The output folder (default :func:`default_out_dir`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``<out_dir>/<name>.fmu``.
+
+    Raises
+    ------
+    KeyError
+        Unknown name.
+    BuildFailed
+        The build failed.
     """
     if name not in REGISTRY:
         raise KeyError(f"unknown FMU {name!r}; registered: {sorted(REGISTRY)}")
@@ -560,7 +686,13 @@ PLANT_DEFAULTS = {"lim1992": (5, "quasi-comparison"), "chen1993": (5, "interleav
 
 
 def register(subparsers) -> None:
-    """Add ``flexrobot build`` to the CLI."""
+    """Add ``flexrobot build`` to the CLI.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
+    """
     p = subparsers.add_parser(
         "build", help="build FMUs into build/fmus/",
         description="Build every registered FMU (default), the named ones, or one plant variant "
@@ -577,6 +709,27 @@ def register(subparsers) -> None:
 
 
 def _cli(ns) -> int:
+    """``flexrobot build [NAME ...]``: build FMUs and print their paths, or list the registry.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``build`` arguments: ``names``, ``out``, ``preset``, ``modes``,
+        ``family``, ``list``, ``if_stale`` (see :func:`register`).
+
+    Returns
+    -------
+    int
+        0 (every named FMU built).
+
+    Raises
+    ------
+    UsageError
+        ``--modes``/``--family`` without ``--preset``, a preset without defaults and no
+        modes or family, or an unknown FMU name.
+    BuildFailed
+        A build failed.
+    """
     if ns.list:
         for name, spec in sorted(REGISTRY.items()):
             print(f"{name:45s} {'default' if spec.default else 'extra  '} {spec.adapter}  {dict(spec.constants)}")
@@ -606,6 +759,18 @@ def _cli(ns) -> int:
 
 
 def main(argv: Iterable[str] | None = None) -> int:
+    """Run ``flexrobot build`` with the arguments ``argv`` (a stand-alone parser of its own).
+
+    Parameters
+    ----------
+    argv : iterable of str, optional
+        The ``build`` arguments (without the word ``build``); None: none.
+
+    Returns
+    -------
+    int
+        The exit status of the command (0).
+    """
     parser = argparse.ArgumentParser(prog="flexrobot")
     register(parser.add_subparsers(dest="command", required=True))
     ns = parser.parse_args(["build", *(argv or [])])

@@ -780,7 +780,19 @@ def main(argv: Iterable[str] | None = None) -> int:
 # ---------------------------------------------------------------------------------------
 # the registry: read from its table (flexrobot.build.registry, data only)
 def load_registry(table=None) -> None:
-    """Register every row of :data:`flexrobot.build.registry.TABLE` (see there for the keys)."""
+    """Register every row of :data:`flexrobot.build.registry.TABLE` (see there for the keys).
+
+    Parameters
+    ----------
+    table : sequence of dict, optional
+        Rows to register instead of the shipped table (keys ``name``, ``adapter``,
+        ``constants``, ``description``, ``default``, ``plant``).
+
+    Raises
+    ------
+    InvalidParameter
+        A row has an unknown key.
+    """
     from flexrobot.build.registry import TABLE
 
     for row in (TABLE if table is None else table):

@@ -923,6 +923,20 @@ def params_from_slave(params_cls, slave: "FlexrobotSlave", **fixed):
     to the field's Python type; a tuple field from its vector port or its named scalars); the
     dataclass default. Nested dataclasses are rebuilt recursively (a nested ``fixed`` value
     may be a dict of its own fields); shadowed inner fields keep their defaults.
+
+    Parameters
+    ----------
+    params_cls : type
+        The law's frozen parameter dataclass.
+    slave : FlexrobotSlave
+        The adapter whose parameter values are read.
+    **fixed
+        Field values that override the adapter's.
+
+    Returns
+    -------
+    params_cls
+        The parameters the adapter's values describe.
     """
     return _rebuild(params_cls, slave, fixed, frozenset())
 
@@ -963,19 +977,55 @@ def _rebuild(cls, slave, fixed, shadowed):
 
 def rate_units(units: Sequence[str], order: int) -> tuple[str, ...]:
     """The units of the ``order``-th time derivative: ``rate_units(("m", "rad"), 2)`` is
-    ``("m/s2", "rad/s2")``."""
+    ``("m/s2", "rad/s2")``.
+
+    Parameters
+    ----------
+    units : sequence of str
+        The units of the quantities themselves (FMI unit names).
+    order : {0, 1, 2}
+        The order of the time derivative.
+
+    Returns
+    -------
+    tuple of str
+    """
     suffix = ("", "/s", "/s2")[order]
     return tuple(u + suffix for u in units)
 
 
 def period_port(default: float, what: str = "sampling period") -> Port:
-    """The sampling-period parameter of a discrete FMU, under its one name :data:`PERIOD_NAME`."""
+    """The sampling-period parameter of a discrete FMU, under its one name :data:`PERIOD_NAME`.
+
+    Parameters
+    ----------
+    default : float
+        Start value, s.
+    what : str
+        What the period is of, for the description.
+
+    Returns
+    -------
+    Port
+    """
     return Port(PERIOD_NAME, "parameter", start=default, unit="s", description=f"{what} T, s")
 
 
 def signature_port(signature: str, description: str = "model signature of the plant this FMU is built for "
                    "(fixed; must match the plant's, the runner refuses a mismatched plant)") -> Port:
-    """The ``model_signature`` String parameter (checked by :meth:`FlexrobotSlave.check_signature`)."""
+    """The ``model_signature`` String parameter (checked by :meth:`FlexrobotSlave.check_signature`).
+
+    Parameters
+    ----------
+    signature : str
+        Start value: the signature of the model this FMU is built for.
+    description : str
+        The port's description.
+
+    Returns
+    -------
+    Port
+    """
     return Port("model_signature", "parameter", type="String", start=signature, description=description)
 
 

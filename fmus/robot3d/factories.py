@@ -107,5 +107,16 @@ CHAIN_KEYS = ("preset", "modes", "family", "theory", "torsion", "hinges", "attit
 
 def docking3d_models_for(constants):
     """:func:`docking3d_models` of an FMU's build constants (the chain keys :data:`CHAIN_KEYS`
-    only; the others, e.g. the embedded port data, are ignored)."""
+    only; the others, e.g. the embedded port data, are ignored).
+
+    Parameters
+    ----------
+    constants : Mapping
+        The FMU's build constants.
+
+    Returns
+    -------
+    tuple
+        (plant ChainModel, its Eq. 72 initial state, rigid ChainModel of the tracker).
+    """
     return docking3d_models({k: constants[k] for k in CHAIN_KEYS if k in constants})

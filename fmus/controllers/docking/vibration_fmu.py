@@ -35,7 +35,18 @@ __all__ = ["VibrationFmu", "energy_bound_port"]
 
 
 def energy_bound_port(what: str) -> Port:
-    """The divergence bound shared by the planar and 3-D vibration adapters."""
+    """The divergence bound shared by the planar and 3-D vibration adapters.
+
+    Parameters
+    ----------
+    what : str
+        The energy the bound applies to, for the description.
+
+    Returns
+    -------
+    Port
+        ``energy_bound_J``, J, start 1e4.
+    """
     return Port("energy_bound_J", "parameter", start=1e4, unit="J",
                 description=f"divergence bound on the {what}, J (a step above it is discarded)")
 

@@ -391,11 +391,16 @@ def validate_path(path: str | os.PathLike, resolver: Resolver | None = None) -> 
 
 # --------------------------------------------------------------------------- pack
 def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
-               resolver: Resolver | None = None) -> Path:
+               resolver: Resolver | None = None, parameter_set: str | None = None) -> Path:
     """Write a self-contained ``.ssp``: the SSD as ``SystemStructure.ssd``, the scene's
     ``.ssv``/``.ssm`` files, and every component's FMU at its ``source`` path.
 
     The scene is loaded and validated first; the archive is written atomically.
+
+    A parameter set (named, or implied by the scene name as in ``maneuver-alpha1``) is bound
+    into the packed SSD itself, in each component's first ParameterBinding with
+    component-relative names (:func:`flexrobot.runner.archive.bind_parameter_set`), so that
+    every host that reads the archive (libcosim included) runs the same scene.
 
     Parameters
     ----------
@@ -407,6 +412,8 @@ def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
     resolver : callable, optional
         ``resolver(source, root) -> Path | None`` finding each component's FMU (default:
         :func:`flexrobot.runner.structure.default_resolver`).
+    parameter_set : str, optional
+        Named parameter set to bind (overrides the one implied by the scene name).
 
     Returns
     -------
@@ -416,14 +423,20 @@ def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
     Raises
     ------
     InvalidSystemStructure
-        The scene is invalid, or a component's ``source`` is not a relative path inside
-        the archive (absolute, a URI, or starting with ``../``).
+        The scene is invalid, a component's ``source`` is not a relative path inside the
+        archive (absolute, a URI, or starting with ``../``), or the parameter set is unknown
+        (the message names it) or names something the scene lacks.
     """
-    from flexrobot.runner.archive import write_archive
+    from flexrobot.runner.archive import bind_parameter_set, write_archive
+    from flexrobot.runner.structure import _find_parameter_set
 
     with open_scene(scene) as ref:
-        structure = load_structure(ref, resolver=resolver)
-        members: dict[str, bytes | Path] = {"SystemStructure.ssd": Path(ref.ssd).read_bytes()}
+        structure = load_structure(ref, resolver=resolver, parameter_set=parameter_set)
+        ssd = Path(ref.ssd).read_bytes()
+        if structure.parameter_set:
+            ssv = _find_parameter_set(ref, structure.parameter_set)
+            ssd = bind_parameter_set(ssd, ssv.read_bytes(), ref.root)
+        members: dict[str, bytes | Path] = {"SystemStructure.ssd": ssd}
         root = Path(ref.root)
         for ext in ("*.ssv", "*.ssm", "*.ssb"):
             for f in sorted(root.rglob(ext)):
@@ -439,4 +452,11 @@ def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
         if problems:
             raise InvalidSystemStructure(str(ref.ssd), problems)
         parse_ssd(ref)
-        return write_archive(out, members)
+    path = write_archive(out, members)
+    try:
+        with open_scene(path) as packed:
+            parse_ssd(packed)              # the bound SSD is schema-valid too
+    except InvalidSystemStructure:
+        path.unlink()
+        raise
+    return path

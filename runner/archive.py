@@ -115,3 +115,100 @@ def write_archive(out: str | os.PathLike, members: dict[str, bytes | Path]) -> P
             else:
                 zf.write(content, name)
     return out
+
+
+_SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+_SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+
+def bind_parameter_set(ssd: bytes, ssv: bytes, root: str | os.PathLike = ".") -> bytes:
+    """Merge a named parameter set into the components' own ParameterBindings.
+
+    libcosim reads component-level bindings only, and of them the first set; a name it
+    cannot apply is skipped with only a warning. So each value ``<instance>.<variable>`` of
+    the set goes into the *first* ``ssd:ParameterBinding`` of component ``<instance>``, as
+    the component-relative name ``<variable>`` (minus that binding's ``prefix``), replacing a
+    value of the same name. A component without bindings gets one inline binding; a first
+    binding that references an external ``.ssv`` (``source=``) is inlined with that file's
+    values first. The parameter elements (their type and unit) are copied as written.
+
+    Parameters
+    ----------
+    ssd : bytes
+        The ``SystemStructure.ssd`` text.
+    ssv : bytes
+        The parameter set (an ``ssv:ParameterSet`` document, names ``<instance>.<variable>``).
+    root : path-like
+        Folder that a binding's ``source`` is relative to.
+
+    Returns
+    -------
+    bytes
+        The SSD with the values bound (UTF-8, with an XML declaration).
+
+    Raises
+    ------
+    InvalidSystemStructure
+        A value names no component of the SSD, has no ``.`` in its name, or does not start
+        with the ``prefix`` of the binding it must go into.
+    """
+    from lxml import etree
+
+    tree = etree.fromstring(ssd)
+    pset = etree.fromstring(ssv)
+    comps = {c.get("name"): c for c in tree.iter(f"{{{_SSD}}}Component")}
+    problems: list[str] = []
+    by_comp: dict[str, list] = {}
+    for p in pset.iter(f"{{{_SSV}}}Parameter"):
+        comp, dot, var = (p.get("name") or "").partition(".")
+        if not dot or not var:
+            problems.append(f"parameter set {pset.get('name')!r}: {p.get('name')!r} is not <instance>.<variable>")
+        elif comp not in comps:
+            problems.append(f"parameter set {pset.get('name')!r}: no component {comp!r} (for {p.get('name')})")
+        else:
+            by_comp.setdefault(comp, []).append((var, p))
+    for comp, items in by_comp.items():
+        el = comps[comp]
+        bindings = el.find(f"{{{_SSD}}}ParameterBindings")
+        if bindings is None:
+            bindings = etree.Element(f"{{{_SSD}}}ParameterBindings")
+            after = [el.find(f"{{{_SSD}}}{n}") for n in ("Connectors", "ElementGeometry")]
+            after = [a for a in after if a is not None]
+            if after:
+                after[-1].addnext(bindings)
+            else:
+                el.insert(0, bindings)
+        first = bindings.find(f"{{{_SSD}}}ParameterBinding")
+        if first is None:
+            first = etree.SubElement(bindings, f"{{{_SSD}}}ParameterBinding")
+        values = first.find(f"{{{_SSD}}}ParameterValues")
+        if values is None:
+            values = etree.Element(f"{{{_SSD}}}ParameterValues")
+            first.insert(0, values)
+            src = first.attrib.pop("source", None)
+            if src:
+                inner = etree.parse(str(Path(root) / src)).getroot()
+            else:
+                inner = etree.Element(f"{{{_SSV}}}ParameterSet", version="1.0", name=f"{comp}-parameters")
+            values.append(inner)
+        inner = values.find(f"{{{_SSV}}}ParameterSet")
+        params = inner.find(f"{{{_SSV}}}Parameters")
+        if params is None:
+            params = etree.SubElement(inner, f"{{{_SSV}}}Parameters")
+        prefix = first.get("prefix") or ""
+        for var, p in items:
+            if not var.startswith(prefix):
+                problems.append(f"parameter set {pset.get('name')!r}: {comp}.{var} does not start with the "
+                                f"prefix {prefix!r} of {comp}'s first ParameterBinding")
+                continue
+            name = var[len(prefix):]
+            for old in params.findall(f"{{{_SSV}}}Parameter"):
+                if old.get("name") == name:
+                    params.remove(old)
+            new = etree.fromstring(etree.tostring(p))
+            new.set("name", name)
+            new.tail = None
+            params.append(new)
+    if problems:
+        raise InvalidSystemStructure("parameter set", problems)
+    return etree.tostring(tree, xml_declaration=True, encoding="UTF-8")

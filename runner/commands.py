@@ -228,7 +228,7 @@ def cmd_pack(ns) -> int:
     """
     from flexrobot.runner.api import pack_scene
 
-    out = pack_scene(ns.scene, ns.output)
+    out = pack_scene(ns.scene, ns.output, parameter_set=ns.parameter_set)
     print(f"wrote {out}")
     return 0
 
@@ -278,4 +278,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("pack", help="write a self-contained .ssp archive of a scene")
     p.add_argument("scene", metavar="SCENE")
     p.add_argument("-o", "--output", required=True, metavar="scene.ssp", help="the archive to write")
+    p.add_argument("--parameter-set", metavar="NAME",
+                   help="bind this parameter set into the components' ParameterBindings "
+                        "(default: the one the scene name implies, e.g. maneuver-alpha1)")
     p.set_defaults(func=cmd_pack)

@@ -49,6 +49,10 @@ Failure policy (what a host sees)
   logged with status fmi2Discard; the master may roll back with get/set FMU state.
 - Every message states the instance, the time and the cause, e.g.
   ``"plant: t = 1.23 s: input 'Fx1' = nan is not finite"``.
+- *Nothing plausible after a failure*: after any refused step the state stays at ``t``, but
+  every Real output reads NaN until ``fmi2SetFMUstate`` restores a state, and with it that
+  state's outputs (a host that ignores the status, as Ecos does, shows NaN, never frozen
+  values). Inputs and parameters read as set.
 
 Ports table
 -----------
@@ -274,6 +278,9 @@ class FlexrobotSlave(Fmi2Slave):
         self._blas_thread = None
         self._initialized = False
         self._failure: str | None = None
+        # True from a refused step until fmi2SetFMUstate: every Real output then reads NaN
+        self._discarded = False
+        self._real_output_vrs: set[int] = set()
         self._ports: list[Port] = list(self.ports())
         self._port_by_name: dict[str, Port] = {}
         self._getters: dict[str, dict[int, Any]] = {t: {} for t in _TYPES}
@@ -326,6 +333,8 @@ class FlexrobotSlave(Fmi2Slave):
             self._getters[port.type][var.value_reference] = getter
             self._setters[port.type][var.value_reference] = setter
             self._vr_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
+            if port.causality == "output" and port.type == "Real":
+                self._real_output_vrs.add(var.value_reference)
 
     def _register_renamed(self, old: str, new: str) -> None:
         """Declare the old name of a renamed scalar parameter (see :attr:`RENAMED`)."""
@@ -570,7 +579,18 @@ class FlexrobotSlave(Fmi2Slave):
         return None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """Check, then call :meth:`_do_step`. Never raises (see the module docstring)."""
+        """Check, then call :meth:`_do_step`. Never raises (see the module docstring).
+
+        A refused step (False, fmi2Discard) leaves the state at ``t`` and makes every Real
+        output read NaN until ``fmi2SetFMUstate`` restores a state (and with it that state's
+        outputs), so that a host ignoring the status never shows frozen, plausible values.
+        """
+        ok = self._checked_step(current_time, step_size)
+        if not ok:
+            self._discarded = True
+        return ok
+
+    def _checked_step(self, current_time: float, step_size: float) -> bool:
         t, h = float(current_time), float(step_size)
         try:
             if self._failure is not None:
@@ -626,6 +646,13 @@ class FlexrobotSlave(Fmi2Slave):
         return plan
 
     def _get(self, kind: str, vrs, default):
+        out = self._read(kind, vrs, default)
+        if self._discarded and kind == "Real":
+            nan_vrs = self._real_output_vrs
+            out = [math.nan if vr in nan_vrs else v for vr, v in zip(vrs, out)]
+        return out
+
+    def _read(self, kind: str, vrs, default):
         conv = _PY[kind]
         if kind != "String":
             try:  # fast path: whole slices of the numpy vectors
@@ -708,6 +735,7 @@ class FlexrobotSlave(Fmi2Slave):
             return {
                 "ports": {p.name: _jsonable(getattr(self, p.name)) for p in self._ports},
                 "base": {"initialized": self._initialized, "failure": self._failure,
+                         "discarded": self._discarded,
                          "time": self.time, "start_time": self.start_time,
                          "tick": self.tick, "step_ticks": self.step_ticks},
                 "extra": _jsonable(self._get_extra_state()) if self._initialized else None,
@@ -733,6 +761,7 @@ class FlexrobotSlave(Fmi2Slave):
                 self._initialize()
             self._initialized = bool(base["initialized"])
             self._failure = base["failure"]
+            self._discarded = bool(base.get("discarded", False))
             self.time, self.start_time = base["time"], base["start_time"]
             self.tick, self.step_ticks = base["tick"], base["step_ticks"]
             if self._initialized:

@@ -63,21 +63,60 @@ def test_bad_integrator_setting_latches(lim_constants):
     assert s.failure and "'rtol'" in s.failure
 
 
-def test_failed_step_leaves_state_and_outputs_at_t(lim_constants):
+def real_vrs(s, causality):
+    return [v.value_reference for v in s.vars.values()
+            if v.causality.name == causality and type(v).__name__ == "Real"]
+
+
+def step_until_discard(s):
+    """RK4 at h = 0.1 s diverges: step until the plant refuses; return the state saved before
+    the refused step and the outputs read then."""
+    outs = real_vrs(s, "output")
+    for k in range(200):
+        saved, before = s._get_fmu_state(), s.get_real(outs)
+        state = (s.stepper.t, s.stepper.x.copy())
+        if not s.do_step(k * 0.1, 0.1):
+            assert s.stepper.t == state[0] and np.array_equal(s.stepper.x, state[1])  # state at t
+            return k, saved, before
+    raise AssertionError("RK4 at 0.1 s should diverge")
+
+
+def diverging_plant(lim_constants):
     s = make(lim_constants)
     s.set_string([vr(s, "method")], ["RK4"])
     s.q0[6:] = 1e-2
     s.exit_initialization_mode()
-    t, ok = 0.0, True
-    for k in range(200):
-        before = (s.stepper.t, s.stepper.x.copy(), s.xe)
-        ok = s.do_step(k * 0.1, 0.1)
-        if not ok:
-            break
-    assert not ok, "RK4 at 0.1 s should diverge"
-    assert s.stepper.t == before[0] and np.array_equal(s.stepper.x, before[1]) and s.xe == before[2]
+    return s
+
+
+def test_failed_step_leaves_state_at_t_and_every_real_output_nan(lim_constants):
+    s = diverging_plant(lim_constants)
+    outs, params = real_vrs(s, "output"), real_vrs(s, "parameter")
+    k, saved, before = step_until_discard(s)
+    assert s.stepper.t == pytest.approx(k * 0.1)                       # still at t
+    assert len(outs) > 30 and np.all(np.isfinite(before))            # plausible values before
+    after = s.get_real(outs)
+    assert np.all(np.isnan(after)), "every Real output reads NaN after a refused step"
+    assert np.all(np.isnan(s.get_real(outs[3:7] + outs[:2])))         # any subset, any order
+    assert np.all(np.isfinite(s.get_real(params)))                    # parameters read as set
     msg = [m.msg for m in s.log_queue if m.status == Fmi2Status.discard][-1]
     assert "plant: t = " in msg and "discarded" in msg
+
+
+def test_set_fmu_state_restores_the_states_outputs(lim_constants):
+    s = diverging_plant(lim_constants)
+    outs = real_vrs(s, "output")
+    k, saved, before = step_until_discard(s)
+    assert np.all(np.isnan(s.get_real(outs)))
+    s._set_fmu_state(saved)
+    assert s.get_real(outs) == before                                 # that state's outputs, bit for bit
+    first = s._get_fmu_state()
+    s._set_fmu_state(s._fmu_state_from_bytes(s._fmu_state_to_bytes(first)))
+    assert s.get_real(outs) == before                                 # also through serialization
+    assert not s.do_step(k * 0.1, 0.1)                                # the same step fails again ...
+    assert np.all(np.isnan(s.get_real(outs)))
+    s._set_fmu_state(saved)
+    assert s.get_real(outs) == before
 
 
 def test_drawing_points_and_momentum_are_of_the_current_state(lim_constants):

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import fnmatch
 import io
+import logging
 import math
 import os
 import zipfile
@@ -715,13 +716,34 @@ def _resolve_fmus(scene: ParsedScene, replace: Mapping, resolver: Resolver,
 
 
 def _check_connectors(scene: ParsedScene, fmus: Mapping[str, FmuInfo],
-                      problems: list[str]) -> dict[str, dict[str, str]]:
+                      problems: list[str], replaced: Sequence[str] = ()) -> dict[str, dict[str, str]]:
     """Each connector names a variable of its FMU with the declared causality and type;
-    return ``{component: {connector: kind}}``."""
+    return ``{component: {connector: kind}}``. On a ``replaced`` component, unwired output
+    connectors (recorded only) that the replacement lacks are dropped with one warning line."""
     declared: dict[str, dict[str, str]] = {}
+    summaries: list[str] = []
+    ends = {(pc.end, pc.end_connector) for pc in scene.connections}
+    starts = {(pc.start, pc.start_connector) for pc in scene.connections}
     for c in scene.components:
         declared[c.name] = {}
+        info = fmus.get(c.name)
+        have = info.variables if info is not None else None
+        for kind, used in (("input", ends), ("output", starts)):
+            wired = [con.name for con in c.connectors if con.kind == kind and (c.name, con.name) in used]
+            lacking = [n for n in wired if have is not None and n not in have]
+            if lacking:
+                summaries.append(f"{info.path.name} lacks {len(lacking)} of the {len(wired)} {kind}s the "
+                                 f"scene wires, e.g. {lacking[0]} (component {c.name!r})")
+        unwired = [con.name for con in c.connectors if have is not None and c.name in replaced
+                   and con.kind == "output" and (c.name, con.name) not in starts and con.name not in have]
+        if unwired:
+            logging.getLogger("flexrobot.runner").warning(
+                "component %r: %d unwired output connector(s) that the replacement %s lacks are not "
+                "recorded: %s", c.name, len(unwired), info.path.name,
+                ", ".join(unwired[:4]) + (", ..." if len(unwired) > 4 else ""))
         for con in c.connectors:
+            if con.name in unwired:
+                continue
             declared[c.name][con.name] = con.kind
             info = fmus.get(c.name)
             if info is None:
@@ -737,6 +759,7 @@ def _check_connectors(scene: ParsedScene, fmus: Mapping[str, FmuInfo],
             if con.type is not None and not _same_type(con.type, var.type):
                 problems.append(f"component {c.name!r}: connector {con.name!r} is declared {con.type} "
                                 f"but the variable is {var.type} (type mismatch)")
+    problems[:0] = summaries                 # one line per wrong FMU first, then the details
     return declared
 
 
@@ -891,7 +914,7 @@ def validate_scene(scene: ParsedScene, *, replace: Mapping[str, str | os.PathLik
     _check_elements(scene, replace, problems)
     stop_time, base_step = _check_experiment(scene, stop, step, problems)
     fmus = _resolve_fmus(scene, replace, resolver, problems)
-    declared = _check_connectors(scene, fmus, problems)
+    declared = _check_connectors(scene, fmus, problems, replaced=tuple(replace))
     connections = _check_connections(scene, fmus, declared, problems)
     decimation, publish = _check_rates(scene, base_step, problems)
     final_order = _check_order(scene, order, problems)
@@ -958,7 +981,8 @@ def _override_values(overrides: Mapping[str, str], problems: list[str]) -> list[
 
 def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
                        parameter_set: str | None = None,
-                       overrides: Mapping[str, str] | None = None) -> ResolvedParameters:
+                       overrides: Mapping[str, str] | None = None,
+                       replaced: Sequence[str] = ()) -> ResolvedParameters:
     """Phase 3: apply the parameter values in rising precedence, typed and checked.
 
     Precedence (rising): the SSD's system bindings, each component's bindings (in SSD order),
@@ -977,6 +1001,10 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
         Named parameter set.
     overrides : Mapping[str, str], optional
         ``{"comp.var": "value"}`` from ``--set``.
+    replaced : sequence of str, optional
+        Components whose FMU ``--replace`` swapped: a value that the scene (its SSD or the
+        parameter set, not ``--set``) gives such a component for a variable the replacement
+        lacks is dropped with one warning line (logger ``flexrobot.runner``), not a problem.
 
     Returns
     -------
@@ -1002,6 +1030,11 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
         if info is None:
             continue
         v = info.variables.get(var)
+        if v is None and comp in replaced and origin != "--set":
+            logging.getLogger("flexrobot.runner").warning(
+                "%s: %s.%s = %r dropped: the replacement %s has no variable %r",
+                origin, comp, var, raw, info.path.name, var)
+            continue
         if v is None:
             near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
             problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
@@ -1103,7 +1136,8 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
     parameter_set = parameter_set if parameter_set is not None else ref.parameter_set
     scene = parse_scene(ref)
     checked = validate_scene(scene, replace=replace, resolver=resolver, stop=stop, step=step, order=order)
-    params = resolve_parameters(scene, checked.fmus, parameter_set=parameter_set, overrides=overrides)
+    params = resolve_parameters(scene, checked.fmus, parameter_set=parameter_set, overrides=overrides,
+                                replaced=tuple(replace or ()))
     src = str(ref.ssd)
     problems = list(checked.problems) + list(params.problems)
     if problems:

@@ -50,6 +50,15 @@ def test_third_party_scripts_import_only_numpy_pythonfmu_and_the_stdlib():
                     assert top in {"numpy", "pythonfmu"} or top in sys.stdlib_module_names, (f.name, name)
 
 
+def ssd_bindings(comp: str) -> list[str]:
+    """The variables the maneuver SSD binds on ``comp`` (e.g. period_s)."""
+    from flexrobot.runner.scenes import resolve_scene
+    from flexrobot.runner.structure import parse_scene
+
+    (c,) = [c for c in parse_scene(resolve_scene("maneuver")).components if c.name == comp]
+    return [b.variable for b in c.bindings]
+
+
 def monolithic_pd(t_end: float):
     """The PD law of pd_controller.py closed around the robot model directly: the generator's
     nominal state and zero-order forces at t_k, the command held over [t_k, t_k+1] and the
@@ -84,7 +93,8 @@ def monolithic_pd(t_end: float):
 def test_pd_swap_equals_the_monolithic_pd_loop(pd_fmu, caplog, capsys):
     with caplog.at_level(logging.WARNING, logger="flexrobot.runner"):
         r = run_scene("maneuver", replace={"controller": pd_fmu}, stop=STOP)
-    assert not [rec for rec in caplog.records if "dropped" in rec.getMessage()]  # maneuver binds nothing
+    dropped = [rec.getMessage() for rec in caplog.records if "dropped" in rec.getMessage()]
+    assert len(dropped) == len(ssd_bindings("controller"))
     ts, X, err = monolithic_pd(STOP)
     from flexrobot.studies.maneuver.metrics import planned
 
@@ -115,7 +125,10 @@ def test_scene_bindings_the_replacement_lacks_are_dropped_with_one_warning_each(
     with caplog.at_level(logging.WARNING, logger="flexrobot.runner"):
         r = run_scene("maneuver-alpha1", replace={"controller": pd_fmu}, stop=0.05)
     dropped = [rec.getMessage() for rec in caplog.records if "dropped" in rec.getMessage()]
-    assert len(dropped) == 1 and "controller.alpha" in dropped[0] and "\n" not in dropped[0]
+    names = ssd_bindings("controller") + ["alpha"]                  # the SSD's, then the set's
+    assert len(dropped) == len(names) and all("\n" not in d for d in dropped)
+    for name, line in zip(names, dropped):
+        assert f"controller.{name} = " in line and "ThirdPartyPdController.fmu has no variable" in line
     assert r.steps == 5
     # --set is the user's own word: a name the replacement lacks stays an error
     assert main(["run", "maneuver", "--replace", f"controller={pd_fmu}", "--set", "controller.alpha=1",

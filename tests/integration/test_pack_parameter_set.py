@@ -34,10 +34,11 @@ def first_binding(ssp, comp: str) -> dict[str, str]:
 
 
 def test_pack_binds_the_parameter_set_into_the_controllers_first_binding(packed, tmp_path):
-    assert first_binding(packed, "controller") == {"alpha": "1.0"}
     plain = tmp_path / "maneuver.ssp"
     assert main(["pack", "maneuver", "-o", str(plain)]) == 0
-    assert first_binding(plain, "controller") == {}          # the base scene binds nothing
+    base = first_binding(plain, "controller")                # what the scene's SSD binds itself
+    assert "alpha" not in base
+    assert first_binding(packed, "controller") == {**base, "alpha": "1.0"}   # merged, not replaced
     with zipfile.ZipFile(plain) as a, zipfile.ZipFile(packed) as b:
         assert a.read("SystemStructure.ssd") != b.read("SystemStructure.ssd")
 

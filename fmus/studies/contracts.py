@@ -18,7 +18,6 @@ output of its row (it may ignore inputs its law does not use).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,7 +40,7 @@ class PortRow:
     peer : str
         The component(s) at the other end of the connections.
     unit : str
-        The declared unit, or ``""``.
+        The declared unit (the distinct units of its elements, in order), or ``""``.
     description : str
         The port's description (of its first and last elements for per-element descriptions).
     """
@@ -89,12 +88,13 @@ class Contract:
 def _adapter_ports(fmu_stem: str):
     """(adapter class, its port list) of a registered FMU, or None if not ours."""
     from flexrobot.build import REGISTRY
+    from flexrobot.build import _adapter_class  # the registry's own 'module:Class' resolution
     from flexrobot.fmi import instantiate
 
     spec = REGISTRY.get(fmu_stem)
     if spec is None:
         return None
-    cls = getattr(importlib.import_module(spec.module), spec.class_attr)
+    cls = _adapter_class(spec)
     slave = instantiate(cls, dict(spec.constants), instance_name="contract")
     return cls, slave
 
@@ -113,7 +113,8 @@ def _rows(ports, wired: dict[str, str], causality: str) -> tuple[PortRow, ...]:
         else:  # one description per element: the first and the last
             desc = " … ".join(dict.fromkeys([p.description[0], p.description[-1]])) if p.description else ""
         peers = ", ".join(dict.fromkeys(wired[n] for n in hit))
-        rows.append(PortRow(p.name, len(hit), p.size or 1, peers, str(getattr(p, "unit", None) or ""),
+        units = [u for u in p.element_units() if u] if hasattr(p, "element_units") else []
+        rows.append(PortRow(p.name, len(hit), p.size or 1, peers, ", ".join(dict.fromkeys(units)),
                             " ".join(str(desc).split())))
     return tuple(rows)
 

@@ -70,10 +70,19 @@ plant lags two samples behind Gauss--Seidel. Initialization is the same for both
 FMUs are in initialization mode the connections are propagated ``n_components`` times (as
 libcosim does), and the outputs after ``fmi2ExitInitializationMode`` are transferred before
 the first step.
+
+Stopping between macro steps
+----------------------------
+:data:`STOP` is checked once per macro step, before it starts: when a stop was requested
+(:meth:`StopRequest.request`, by the ``run`` command's SIGINT/SIGTERM handler), the loop raises
+the requested exception (``KeyboardInterrupt`` or
+:class:`~flexrobot.runner.outcome.Terminated`) with rows ``0..k`` complete, so no exception is
+ever raised inside a component's own code.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 from dataclasses import dataclass
@@ -152,6 +161,42 @@ class Transfer:
     period: int
     kind: str
     identity: bool
+
+
+class StopRequest:
+    """A request to stop :func:`simulate` before its next macro step (set by a signal handler).
+
+    Attributes
+    ----------
+    exc : BaseException or None
+        What the loop raises at the next macro step (None: run on).
+    forced : bool
+        A second signal arrived and was raised at once (wherever the main thread was): a
+        component failure caused by it (an exception raised inside its Python code) is then
+        reported as this interrupt, not as the component's failure.
+    """
+
+    def __init__(self):
+        self.exc: BaseException | None = None
+        self.forced = False
+
+    def request(self, exc: BaseException) -> None:
+        """Ask the running simulation to raise ``exc`` before its next macro step.
+
+        Parameters
+        ----------
+        exc : BaseException
+            ``KeyboardInterrupt()`` for SIGINT, ``Terminated(signum)`` for SIGTERM.
+        """
+        self.exc = exc
+
+    def clear(self) -> None:
+        """Forget any request (at the start and the end of a run)."""
+        self.exc, self.forced = None, False
+
+
+#: the process's stop request, checked once per macro step by :func:`simulate`
+STOP = StopRequest()
 
 
 def _move(transfers: Sequence[Transfer]) -> None:
@@ -414,6 +459,8 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     has_strings = bool(string_conns)
 
     def fail(inst, what, code, t):
+        if STOP.forced and STOP.exc is not None:  # the forced interrupt broke the component's call
+            raise STOP.exc
         raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
 
     deferred = [entry for entry in plan if not entry.publish_now]  # publish when their step ends
@@ -443,6 +490,8 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
 
     def run(k0: int, k1: int):
         for k in range(k0, k1):
+            if STOP.exc is not None:  # a stop was requested: rows 0..k are complete
+                raise STOP.exc
             t = t0 + k * h
             for entry in plan:
                 d = entry.decimation
@@ -477,17 +526,32 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
         return RawSeries(time, names, columns, rows - 1)
 
     k = 0
-    while k < n:
-        k1 = min(n, k + chunk)
-        try:
+    try:
+        while k < n:
+            k1 = min(n, k + chunk)
             run(k, k1)
-        except StepFailed as exc:
+            k = k1
+            if progress is not None:
+                progress(k)
+    except BaseException as exc:  # a failed step or an interrupt: attach the completed rows
+        if isinstance(exc, StepFailed) and getattr(exc, "t", None) is not None:
             # rows 0 .. j are complete, j = the macro step that failed (its start is row j)
-            j = int(round((exc.t - t0) / h)) if getattr(exc, "t", None) is not None else k
+            j = int(round((exc.t - t0) / h))
+        else:  # an interrupt raised before macro step j: rows 0 .. j are complete
+            j = _failed_tick(exc, run.__code__, k)
+        with contextlib.suppress(AttributeError):  # an exception without a __dict__
             exc.partial = series(max(1, min(j, n) + 1))
-            raise
-        k = k1
-        if progress is not None:
-            progress(k)
-
+            if getattr(exc, "t", None) is None:
+                exc.t = t0 + j * h
+        raise
     return series(n + 1)
+
+
+def _failed_tick(exc: BaseException, run_code, default: int) -> int:
+    """The tick ``k`` of the macro step that raised (rows ``0..k`` are complete)."""
+    tb = exc.__traceback__
+    while tb is not None:
+        if tb.tb_frame.f_code is run_code:
+            return int(tb.tb_frame.f_locals.get("k", default))
+        tb = tb.tb_next
+    return default

@@ -21,9 +21,14 @@ before the run; ``validate`` exits 1 when it found problems.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
+from typing import Iterator
 
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure, UsageError  # noqa: F401 (re-exported)
 
@@ -36,6 +41,53 @@ def _kv(items, flag: str, sep: str = "=") -> dict[str, str]:
             raise UsageError(f"{flag} {item!r}: expected {'comp.var=value' if flag == '--set' else 'comp=path/to.fmu'}")
         out[key.strip()] = value.strip()
     return out
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM stop the simulation between macro steps.
+
+    The first signal only records a stop request
+    (:data:`flexrobot.runner.algorithm.STOP`), so that no exception is ever raised inside a
+    component's own Python code (pythonfmu would turn it into ``fmi2Fatal``); the macro-step
+    loop raises ``KeyboardInterrupt`` (exit 130) or
+    :class:`~flexrobot.runner.outcome.Terminated` (exit 143) before its next step, and the run
+    leaves ``<scene>.csv.partial`` and a summary with ``"status": "interrupted"``. A second
+    signal raises at once, wherever the main thread is. A first signal after the last macro
+    step lets the run finish (its results are complete). A signal the process ignores (a
+    background job's SIGINT) stays ignored; outside the main thread the block runs unchanged.
+    The previous handlers are restored on exit.
+    """
+    from flexrobot.runner.algorithm import STOP
+    from flexrobot.runner.outcome import Terminated
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        exc = KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+        if STOP.exc is None:
+            STOP.request(exc)
+            name = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
+            # os.write, not print: the handler may run while the progress bar writes to stderr
+            os.write(2, f"\n{name}: stopping before the next macro step ({name} again aborts at once)\n"
+                        .encode())
+            return
+        STOP.forced = True
+        raise exc
+
+    STOP.clear()
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) is not signal.SIG_IGN:  # an ignored signal stays ignored
+                old[sig] = signal.signal(sig, handler)
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        STOP.clear()
 
 
 def cmd_run(ns) -> int:
@@ -76,8 +128,9 @@ def cmd_run(ns) -> int:
         structure = load_scene(ref, params=sets, parameter_set=ns.parameter_set, replace=replace,
                                stop=ns.stop, step=ns.step, order=order)
         out = Path(ns.out) if ns.out else Path("results") / structure.name
-        result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
-                               plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
+        with deferred_interrupts():
+            result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
+                                   plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
     if ns.json:
         from flexrobot.runner.outcome import dumps
 

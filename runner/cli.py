@@ -18,8 +18,10 @@ object, or on an error the status object ``{"status": ..., "error": ..., "compon
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
+import traceback
 from typing import Callable, Mapping, Sequence
 
 from flexrobot.errors import FlexrobotError
@@ -227,6 +229,9 @@ def build_parser(prog: str, description: str, version: str, registrars: Sequence
     """
     p = Parser(prog=prog, description=description)
     p.add_argument("--version", action="version", version=f"{prog} {version}")
+    p.add_argument("--debug", action="store_true",
+                   help="on an error, also print the Python traceback (accepted anywhere on the line; "
+                        "or FLEXROBOT_DEBUG=1)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for register in registrars:
         if isinstance(register, LazyCommand):
@@ -252,6 +257,37 @@ def _wants_json(argv: Sequence[str]) -> bool:
     return "--json" in args
 
 
+class _Uncaught(Exception):
+    """An exception of a type the commands do not raise themselves (an FMU's or a metrics
+    hook's own), reported as ``Type: message`` on one line (the traceback with ``--debug``)."""
+
+    def __init__(self, exc: BaseException):
+        first = (str(exc).strip().splitlines() or [""])[0]
+        super().__init__(f"{type(exc).__name__}: {first}" if first else type(exc).__name__)
+        for attr in ("component", "t", "_outcome"):
+            if hasattr(exc, attr):
+                setattr(self, attr, getattr(exc, attr))
+
+
+def _one_line(msg: str) -> str:
+    """A failure message on one line: an embedded Python traceback is cut to its last line."""
+    lines = msg.splitlines()
+    for i, ln in enumerate(lines):
+        if ln.strip().startswith("Traceback (most recent call last)"):
+            tail = [x for x in lines[i + 1:] if x.strip() and not x.startswith((" ", "\t"))]
+            lines = lines[:i] + tail[-1:]
+            break
+    return " ".join(" ".join(lines).split())
+
+
+def _take_debug(argv: list[str]) -> tuple[list[str], bool]:
+    """Remove ``--debug`` (anywhere before ``--``); also on with ``FLEXROBOT_DEBUG=1``."""
+    end = argv.index("--") if "--" in argv else len(argv)
+    debug = "--debug" in argv[:end]
+    kept = [a for a in argv[:end] if a != "--debug"] + argv[end:]
+    return kept, debug or os.environ.get("FLEXROBOT_DEBUG", "") not in ("", "0")
+
+
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
              around: Callable | None = None) -> int:
     """Parse ``argv``, run the chosen command and apply the outcome contract.
@@ -271,9 +307,12 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
         The exit status (:mod:`flexrobot.runner.outcome`): the command's own, 1 for a run
         failure, 2 for a usage or input error, 130 for SIGINT, 143 for SIGTERM. An error is
         printed on stderr as ``PROG: error: MESSAGE``; with ``--json`` the status object is
-        printed on stdout as well.
+        printed on stdout as well. Any other exception (an FMU's or a metrics hook's own type)
+        is caught here too and printed as one line ``Type: message`` (exit 1); ``--debug``
+        anywhere on the command line (or ``FLEXROBOT_DEBUG=1``) prints the traceback as well.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    argv, debug = _take_debug(argv)
     as_json = _wants_json(argv)
     prog = parser.prog
 
@@ -281,6 +320,8 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
         if usage:
             sys.stderr.write(usage)
         first, *more = str(outcome.failure_fields(exc)["error"]).split("\n")
+        if isinstance(exc, (*outcome.RUN_FAILURES, _Uncaught)) and more:
+            first, more = _one_line("\n".join([first, *more])), []  # an FMU's log: one line
         print(f"{prog}: {first}" if status == outcome.INTERRUPTED else f"{prog}: error: {first}",
               file=sys.stderr)
         for line in more:
@@ -318,4 +359,11 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
                 return code
         except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
             code, status = outcome.classify(exc)
+            if debug:
+                traceback.print_exc()
             return report(code, status, exc)
+        except Exception as exc:  # noqa: BLE001 - the CLI boundary: one line, not a traceback
+            if debug:
+                traceback.print_exc()
+            code, status = outcome.classify(exc)
+            return report(code, status, _Uncaught(exc))

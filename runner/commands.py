@@ -90,6 +90,106 @@ def deferred_interrupts() -> Iterator[None]:
         STOP.clear()
 
 
+def probe_output_folder(folder: str | os.PathLike, names: tuple[str, ...] = ()) -> Path:
+    """Check, before any simulation, that result files can be written into ``folder``.
+
+    The folder is created if missing, then a small temporary file is created (with the
+    longest of ``names`` as its prefix, so a name too long for the file system is caught too),
+    written, flushed and removed.
+
+    Parameters
+    ----------
+    folder : path-like
+        The output folder (``--out``).
+    names : tuple of str
+        File names the run will write there (``<scene>.csv.partial``, ...).
+
+    Returns
+    -------
+    pathlib.Path
+        The folder.
+
+    Raises
+    ------
+    OutputUnusable
+        An existing file in the way, a folder that cannot be created or written (permissions,
+        a read-only file system, a full disk) or a name too long; the message names the
+        folder (or file) and the system's reason. Exit 2 (input error before the run).
+    """
+    import errno
+    import tempfile
+
+    from flexrobot.runner.outcome import OutputUnusable
+
+    folder = Path(folder)
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise OutputUnusable(f"output folder {folder}: cannot be used (it is an existing file, "
+                                 f"not a folder)")
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a name too long, no permission, a file in the path
+        raise OutputUnusable(f"output folder {folder}: cannot be created ({exc.strerror or exc})") from None
+    longest = max(names, key=len, default="")
+    prefix = f".{longest}." if longest else ".flexrobot-probe."
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=folder)
+    except OSError as exc:
+        what = f"a file named {longest!r}" if exc.errno == errno.ENAMETOOLONG and longest else "files"
+        raise OutputUnusable(f"output folder {folder}: cannot write {what} there "
+                             f"({exc.strerror or exc})") from None
+    try:
+        os.write(fd, b"probe\n")
+        os.fsync(fd)
+    except OSError as exc:
+        raise OutputUnusable(f"output folder {folder}: cannot write there ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    return folder
+
+
+#: default of ``flexrobot run --max-steps``: a bound on the macro steps of one run
+MAX_STEPS = 10_000_000
+
+
+def check_run_length(structure, max_steps: int | None = MAX_STEPS) -> int:
+    """Refuse, before the run, a run with more macro steps than ``max_steps``.
+
+    The master records one row per macro step in memory, so ``--stop 1e12`` or ``--step
+    1e-300`` would try to allocate the whole result buffer up front.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+        The validated scene (its ``n_steps``, stop time and base step, s).
+    max_steps : int or None
+        The bound (``--max-steps``; None or 0: no bound).
+
+    Returns
+    -------
+    int
+        The number of macro steps.
+
+    Raises
+    ------
+    UsageError
+        More steps than ``max_steps``; the message gives the stop time, the base step, the
+        step count and the memory the recorded rows would need (exit 2).
+    """
+    n = structure.n_steps
+    if max_steps and n > max_steps:
+        from flexrobot.runner.results import select
+
+        cols = 1 + len(select(structure, None))
+        need = (n + 1) * cols * 8
+        raise UsageError(f"run length: stop {structure.stop_time:g} s - start {structure.start_time:g} s "
+                         f"at base step {structure.base_step:g} s is {n:.4g} macro steps, more than "
+                         f"--max-steps {max_steps} (the recorded rows alone would need about "
+                         f"{need / 2**30:.3g} GiB); shorten --stop, enlarge --step or raise --max-steps")
+    return n
+
+
 def cmd_run(ns) -> int:
     """``flexrobot run SCENE``: load, validate and run a scene; write its CSV, JSON and plots.
 
@@ -127,7 +227,9 @@ def cmd_run(ns) -> int:
     with open_scene(ns.scene) as ref:
         structure = load_scene(ref, params=sets, parameter_set=ns.parameter_set, replace=replace,
                                stop=ns.stop, step=ns.step, order=order)
+        check_run_length(structure, ns.max_steps)
         out = Path(ns.out) if ns.out else Path("results") / structure.name
+        probe_output_folder(out, (f"{structure.name}.csv.partial", f"{structure.name}.json"))
         with deferred_interrupts():
             result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
                                    plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
@@ -319,6 +421,9 @@ def register(subparsers) -> None:
                    help="variables in the CSV (comma-separated fnmatch patterns); the columns the scene's "
                         "metrics need are added and listed as such")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no message")
+    p.add_argument("--max-steps", type=int, default=MAX_STEPS, metavar="N",
+                   help="refuse a run of more than N macro steps before it starts (0: no bound; "
+                        "default %(default)s)")
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser("scenes", help="list the runnable scenes")

@@ -525,6 +525,23 @@ def _binding_values(element, scope: str | None) -> tuple[ParameterValue, ...]:
     return tuple(out)
 
 
+def _step_attribute(raw: str | None, field: str, problems: list[str]) -> float | None:
+    """A step-size attribute (``baseStepSize``, ``StepSizeHint value``) as a positive finite
+    float (s); a problem naming ``field`` and the value otherwise (and None)."""
+    if raw is None:
+        problems.append(f"{field} is missing (a step size in s)")
+        return None
+    try:
+        v = float(raw)
+    except ValueError:
+        problems.append(f"{field}={raw!r} is not a number (a step size in s)")
+        return None
+    if not (math.isfinite(v) and v > 0):
+        problems.append(f"{field}={raw!r} must be a positive finite step size (s)")
+        return None
+    return v
+
+
 def parse_scene(ref: SceneRef) -> ParsedScene:
     """Phase 1: read a scene's SSD (schema-validated by fmpy) into :class:`ParsedScene`.
 
@@ -540,7 +557,8 @@ def parse_scene(ref: SceneRef) -> ParsedScene:
     Raises
     ------
     InvalidSystemStructure
-        Malformed XML, schema violation or a missing referenced ``.ssv`` (from :func:`parse_ssd`).
+        Malformed XML, schema violation or a missing referenced ``.ssv`` (from :func:`parse_ssd`);
+        a ``baseStepSize`` or ``StepSizeHint value`` that is not a positive finite number.
     """
     from fmpy.ssp.ssd import Component as SsdComponent
 
@@ -550,6 +568,7 @@ def parse_scene(ref: SceneRef) -> ParsedScene:
     comp_els = {c.get("name"): c for c in sys_el.findall("ssd:Elements/ssd:Component", NS)}
 
     unsupported, components = [], []
+    bad_steps: list[str] = []  # step attributes that are not positive finite numbers
     for el in system.elements:
         if not isinstance(el, SsdComponent):
             unsupported.append(el.name)
@@ -563,7 +582,8 @@ def parse_scene(ref: SceneRef) -> ParsedScene:
         hint = None
         for a in _annotation_children(cel, OSP_ANNOTATION):
             if _local(a) == "StepSizeHint":
-                hint = float(a.get("value"))
+                hint = _step_attribute(a.get("value"), f"component {el.name!r}: osp:StepSizeHint value",
+                                       bad_steps)
         factor, publish = None, []
         for a in _annotation_children(cel, FLEXROBOT_ANNOTATION):
             if _local(a) == "Decimation":
@@ -588,7 +608,10 @@ def parse_scene(ref: SceneRef) -> ParsedScene:
         if _local(a) == "Algorithm":
             for alg in a:
                 if isinstance(alg.tag, str) and _local(alg) == "FixedStepAlgorithm":
-                    base = float(alg.get("baseStepSize"))
+                    base = _step_attribute(alg.get("baseStepSize"),
+                                           "osp:FixedStepAlgorithm baseStepSize", bad_steps)
+    if bad_steps:
+        raise InvalidSystemStructure(str(ref.ssd), bad_steps)
 
     step_order: tuple[str, ...] = ()
     for a in _annotation_children(sys_el, FLEXROBOT_ANNOTATION):
@@ -680,7 +703,10 @@ def _check_experiment(scene: ParsedScene, stop: float | None, step: float | None
         stop_time = None
     if base_step and stop_time is not None:
         n = (stop_time - start_time) / base_step
-        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+        if not math.isfinite(n):
+            problems.append(f"stop time {stop_time} - start {start_time} over the base step {base_step} "
+                            f"is not a finite number of steps")
+        elif abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
             problems.append(f"stop time {stop_time} - start {start_time} is not a whole number of "
                             f"base steps {base_step}")
     return stop_time, base_step

@@ -11,6 +11,36 @@ PRESET_NAMES = ("lim1992", "chen1993")
 FAMILY_NAMES = ("clamped-free", "quasi-comparison", "interleaved", "eq13-literal")
 
 
+def sampling_period(text: str) -> float:
+    """Parse ``--T``: a positive finite sampling period.
+
+    Parameters
+    ----------
+    text : str
+        The argument as typed (s).
+
+    Returns
+    -------
+    float
+        The period, s.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        Not a number, NaN, infinite, zero or negative (a usage error, exit 2).
+    """
+    import argparse
+    import math
+
+    try:
+        T = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (a sampling period in s)") from None
+    if not (math.isfinite(T) and T > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite sampling period (s)")
+    return T
+
+
 def register(sub) -> None:
     """Add ``flexrobot modes`` to the CLI (imports no physics until the command runs)."""
     p = sub.add_parser("modes", help="free-floating elastic natural frequencies (rad/s) of the linearized robot",
@@ -19,7 +49,7 @@ def register(sub) -> None:
     p.add_argument("--preset", required=True, choices=PRESET_NAMES, help="robot parameters (paper 1: lim1992, "
                    "paper 2: chen1993)")
     p.add_argument("--at", default="initial", help="configuration: initial|final (lim1992), initial (chen1993)")
-    p.add_argument("--T", type=float, default=None, metavar="S",
+    p.add_argument("--T", type=sampling_period, default=None, metavar="S",
                    help="sampling period [s]: also print the poles exp(sT)")
     p.add_argument("--modes", type=int, default=None, help="shape functions per arm (preset default: 5)")
     p.add_argument("--family", default=None, choices=FAMILY_NAMES, help="shape-function family (preset default)")

@@ -204,3 +204,167 @@ def test_a_signal_before_the_simulation_leaves_nothing(scene, tmp_path):
     assert "Traceback" not in stderr
     assert not out.exists() or list(out.iterdir()) == []
     assert list(tmpdir.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- 2. checks before the run
+def _error_block(err: str) -> str:
+    """The ``flexrobot: error:`` line and the problem lines under it, as one string."""
+    lines = err.splitlines()
+    starts = [i for i, ln in enumerate(lines) if ln.startswith("flexrobot: error:")]
+    assert len(starts) == 1, err
+    block = [lines[starts[0]]]
+    block += [ln for ln in lines[starts[0] + 1:] if ln.startswith("  - ")]
+    return "\n".join(block)
+
+
+def assert_refused(code, err, expected_code, *needles, out_dir: Path | None = None):
+    """Exit code, one error (one line, or one problem line per problem), the needles in it, no
+    traceback, nothing that looks like a complete result."""
+    assert code == expected_code, err
+    assert "Traceback" not in err, err
+    block = _error_block(err)
+    for n in needles:
+        assert n in block, (n, block)
+    if out_dir is not None and out_dir.exists():
+        assert not [p for p in out_dir.rglob("*.csv")], list(out_dir.iterdir())
+
+
+def test_an_output_folder_that_is_a_file_is_refused_before_the_run(scene, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = cli(capsys, "run", basic(scene), "--out", blocker)
+    assert_refused(code, err, 2, "output folder", str(blocker), "existing file")
+    assert blocker.read_text() == "x"
+
+
+def test_an_output_folder_name_too_long_is_refused_before_the_run(scene, tmp_path, capsys):
+    out = tmp_path / ("x" * 300)
+    code, _, err = cli(capsys, "run", basic(scene), "--out", out)
+    assert_refused(code, err, 2, "output folder", "x" * 300, "too long")
+
+
+def test_a_scene_name_too_long_for_its_result_files_is_refused_before_the_run(scene, tmp_path, capsys):
+    name = "s" * 240  # a folder name that fits; ".<name>.csv.partial.XXXXXXXX.tmp" does not
+    code, _, err = cli(capsys, "run", basic(scene, name=name), "--out", tmp_path / "out")
+    assert_refused(code, err, 2, "output folder", "cannot write a file named", "too long")
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_an_unwritable_output_folder_is_refused_before_the_run(scene, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "ro"
+    out.mkdir()
+    out.chmod(0o555)
+    if os.geteuid() == 0:  # root writes anyway: make the probe's file creation fail as EACCES would
+        import errno
+        import tempfile
+
+        def refuse(*a, **k):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+        monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    started = []
+    from flexrobot.runner import algorithm
+    monkeypatch.setattr(algorithm, "simulate", lambda *a, **k: started.append(1))
+    try:
+        code, _, err = cli(capsys, "run", basic(scene), "--out", out)
+    finally:
+        out.chmod(0o755)
+    assert_refused(code, err, 2, "output folder", str(out), "Permission denied")
+    assert started == [] and list(out.iterdir()) == []
+
+
+def _edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, (old, text)
+    path.write_text(text.replace(old, new))
+
+
+BAD_STEPS = ["abc", "0", "-0.1", "nan", "NaN", "inf", "-INF", ""]
+
+
+@pytest.mark.parametrize("bad", BAD_STEPS)
+def test_a_bad_base_step_size_is_refused_in_validation(scene, tmp_path, capsys, bad):
+    folder = basic(scene)
+    _edit(folder / "SystemStructure.ssd", 'baseStepSize="0.1"', f'baseStepSize="{bad}"')
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "out")
+    assert_refused(code, err, 2, "SystemStructure.ssd", "baseStepSize", repr(bad), out_dir=tmp_path / "out")
+    code, out, _ = cli(capsys, "validate", folder)
+    assert code == 1 and "baseStepSize" in out and repr(bad) in out
+
+
+@pytest.mark.parametrize("bad", BAD_STEPS)
+def test_a_bad_step_size_hint_is_refused_in_validation(scene, tmp_path, capsys, bad):
+    folder = scene("hint", base_step=0.1, stop=1.0,
+                   components=[Comp("src", "resources/source.fmu", outputs={"y": R}, step_size_hint=0.2),
+                               Comp("gain", "resources/gain.fmu", inputs={"u": R}, outputs={"y": R})],
+                   connections=[("src", "y", "gain", "u")])
+    _edit(folder / "SystemStructure.ssd", 'StepSizeHint value="0.2"', f'StepSizeHint value="{bad}"')
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "out")
+    assert_refused(code, err, 2, "SystemStructure.ssd", "component 'src'", "StepSizeHint", repr(bad),
+                   out_dir=tmp_path / "out")
+
+
+@pytest.mark.parametrize("args, needle", [(["--stop", "1e12"], "1e+13 macro steps"),
+                                          (["--step", "1e-300"], "macro steps"),
+                                          (["--stop", "1e12", "--step", "1e-300"], "not a finite number of steps")])
+def test_absurd_run_lengths_are_refused_before_the_run(scene, tmp_path, capsys, args, needle):
+    folder = basic(scene)
+    if args == ["--step", "1e-300"]:
+        args = ["--step", "1e-300", "--stop", "1e-290"]  # a whole number of steps: 1e10 of them
+        needle = "1e+10 macro steps"
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "out", *args)
+    assert_refused(code, err, 2, needle, out_dir=tmp_path / "out")
+    if "finite" not in needle:
+        assert "--max-steps 10000000" in err and "GiB" in err
+
+
+def test_max_steps_overrides_the_bound(scene, tmp_path, capsys):
+    folder = basic(scene)
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "a", "--max-steps", "5")
+    assert_refused(code, err, 2, "10 macro steps", "--max-steps 5")
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "b", "--max-steps", "10")
+    assert code == 0, err
+
+
+def test_an_fmus_own_exception_is_one_line_exit_1(tmp_path, mock_fmus, capsys):
+    from pythonfmu.builder import FmuBuilder
+    from flexrobot.runner.sspwriter import write_scene
+
+    fmu = FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_raising.py", dest=tmp_path)
+    folder = write_scene(tmp_path / "raising", "raising", base_step=0.1, stop=1.0,
+                         fmus={"resources/source.fmu": mock_fmus["source"], "resources/raising.fmu": fmu},
+                         components=[Comp("src", "resources/source.fmu", outputs={"y": R}),
+                                     Comp("bad", "resources/raising.fmu", inputs={"u": R}, outputs={"y": R})],
+                         connections=[("src", "y", "bad", "u")])
+    folder = Path(folder).parent if Path(folder).is_file() else Path(folder)
+    out = tmp_path / "out"
+
+    def run(*extra):  # in a subprocess: after pythonfmu's fmi2Fatal, a later garbage collection
+        # in the same interpreter can segfault (seen in pytest), so keep it out of this process
+        p = subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), *extra],
+                           capture_output=True, text=True, timeout=120)
+        return p.returncode, p.stdout, p.stderr
+
+    code, _, err = run()
+    assert_refused(code, err, 1, "component 'bad'", "t = 0.5 s", "ValueError", "math domain error", out_dir=out)
+    assert len([ln for ln in err.splitlines() if "ValueError" in ln]) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["raising.csv.partial", "raising.json"]
+    code, _, err = run("--debug")
+    assert code == 1 and "Traceback" in err
+
+
+def test_a_metrics_hook_raising_an_uncaught_type_is_one_line(scene, tmp_path, capsys, monkeypatch):
+    (tmp_path / "reliab_hook_mod.py").write_text("def boom(result):\n    raise RuntimeError('hook exploded')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    folder = basic(scene, name="hooked", metrics={"module": "reliab_hook_mod", "function": "boom"})
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", folder, "--out", out)
+    assert_refused(code, err, 1, "RuntimeError", "hook exploded", out_dir=out)
+    code, _, err = cli(capsys, "run", folder, "--out", out, "--debug")
+    assert code == 1 and "Traceback" in err and "hook exploded" in err
+
+
+@pytest.mark.parametrize("T", ["nan", "-0.01", "0", "inf", "abc"])
+def test_modes_refuses_a_bad_sampling_period(capsys, T):
+    code, out, err = cli(capsys, "modes", "--preset", "lim1992", f"--T={T}")
+    assert_refused(code, err, 2, "--T", repr(T))
+    assert out == ""

@@ -1,8 +1,12 @@
 """Safe handling of ``.ssp`` archives (zip files).
 
 :func:`safe_extract` refuses entries that would escape the target directory (``../``),
-absolute paths (``/x``, ``C:\\x``) and symbolic links, and refuses an empty archive, before
-writing anything. :func:`write_archive` writes an archive atomically.
+absolute paths (``/x``, ``C:\\x``) and symbolic links, refuses an empty archive, and refuses a
+*zip bomb* -- more than :data:`MAX_BYTES` uncompressed in all, or an entry of more than
+:data:`RATIO_FLOOR` bytes compressed more than :data:`MAX_RATIO` times -- before writing
+anything. The limits are overridden by the environment variables ``FLEXROBOT_SSP_MAX_BYTES``
+and ``FLEXROBOT_SSP_MAX_RATIO`` (``0``: no limit) or by :func:`check_archive`'s arguments.
+:func:`write_archive` writes an archive atomically.
 """
 
 from __future__ import annotations
@@ -11,9 +15,76 @@ import os
 import stat
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath, PureWindowsPath
 
 from flexrobot.errors import InvalidSystemStructure, UnsafeArchive
+
+
+#: default cap on the uncompressed size of an archive (bytes): 1 GiB
+MAX_BYTES = 1 << 30
+#: default cap on an entry's compression ratio (uncompressed / compressed)
+MAX_RATIO = 200
+#: entries up to this uncompressed size (bytes) are not held to :data:`MAX_RATIO`
+RATIO_FLOOR = 1 << 20
+
+
+def archive_limits(max_bytes: int | None = None, max_ratio: float | None = None) -> tuple[int, float]:
+    """The zip-bomb limits: the arguments, else the environment, else the defaults.
+
+    Parameters
+    ----------
+    max_bytes : int, optional
+        Cap on the total uncompressed size (bytes); else ``FLEXROBOT_SSP_MAX_BYTES``, else
+        :data:`MAX_BYTES`. 0: no cap.
+    max_ratio : float, optional
+        Cap on an entry's compression ratio; else ``FLEXROBOT_SSP_MAX_RATIO``, else
+        :data:`MAX_RATIO`. 0: no cap.
+
+    Returns
+    -------
+    (int, float)
+        ``(max_bytes, max_ratio)``.
+
+    Raises
+    ------
+    UsageError
+        An environment value that is not a non-negative number.
+    """
+    from flexrobot.errors import UsageError
+
+    def pick(arg, env, default, kind):
+        if arg is not None:
+            return kind(arg)
+        raw = os.environ.get(env)
+        if raw is None or raw.strip() == "":
+            return default
+        try:
+            v = kind(float(raw))
+        except ValueError:
+            v = -1
+        if v < 0:
+            raise UsageError(f"{env}={raw!r}: expected a non-negative number (0: no limit)")
+        return v
+
+    return (pick(max_bytes, "FLEXROBOT_SSP_MAX_BYTES", MAX_BYTES, int),
+            pick(max_ratio, "FLEXROBOT_SSP_MAX_RATIO", MAX_RATIO, float))
+
+
+def _bomb_problems(infos: list[zipfile.ZipInfo], max_bytes: int, max_ratio: float) -> list[str]:
+    problems = []
+    total = sum(i.file_size for i in infos)
+    if max_bytes and total > max_bytes:
+        problems.append(f"{total} bytes uncompressed, more than the limit of {max_bytes} "
+                        f"(FLEXROBOT_SSP_MAX_BYTES)")
+    if max_ratio:
+        for i in infos:
+            ratio = i.file_size / max(i.compress_size, 1)
+            if i.file_size > RATIO_FLOOR and ratio > max_ratio:
+                problems.append(f"entry {i.filename!r} expands {ratio:.0f} times ({i.compress_size} -> "
+                                f"{i.file_size} bytes), more than the limit of {max_ratio:g} "
+                                f"(FLEXROBOT_SSP_MAX_RATIO)")
+    return problems
 
 
 def _entry_problem(info: zipfile.ZipInfo) -> str | None:
@@ -29,13 +100,16 @@ def _entry_problem(info: zipfile.ZipInfo) -> str | None:
     return None
 
 
-def check_archive(path: str | os.PathLike) -> list[zipfile.ZipInfo]:
+def check_archive(path: str | os.PathLike, *, max_bytes: int | None = None,
+                  max_ratio: float | None = None) -> list[zipfile.ZipInfo]:
     """Check an archive's entries without extracting it.
 
     Parameters
     ----------
     path : path-like
         The ``.ssp`` (zip) file.
+    max_bytes, max_ratio : optional
+        Zip-bomb limits (see :func:`archive_limits`).
 
     Returns
     -------
@@ -47,7 +121,8 @@ def check_archive(path: str | os.PathLike) -> list[zipfile.ZipInfo]:
     InvalidSystemStructure
         The file is not a zip archive or it is empty.
     UnsafeArchive
-        An entry is absolute, escapes the target directory or is a link (all are listed).
+        An entry is absolute, escapes the target directory or is a link, or the archive
+        exceeds the zip-bomb limits (all are listed).
     """
     path = Path(path)
     try:
@@ -58,6 +133,7 @@ def check_archive(path: str | os.PathLike) -> list[zipfile.ZipInfo]:
     if not [i for i in infos if not i.is_dir()]:
         raise InvalidSystemStructure(str(path), "the archive is empty (no SystemStructure.ssd)")
     problems = [p for p in map(_entry_problem, infos) if p]
+    problems += _bomb_problems(infos, *archive_limits(max_bytes, max_ratio))
     if problems:
         raise UnsafeArchive(f"{path}: unsafe archive, refusing to extract: " + "; ".join(problems))
     return infos
@@ -85,7 +161,10 @@ def safe_extract(path: str | os.PathLike, target: str | os.PathLike) -> Path:
             dest = (target / info.filename).resolve()
             if target != dest and target not in dest.parents:  # belt and braces
                 raise UnsafeArchive(f"{path}: entry {info.filename!r} escapes the target directory")
-            zf.extract(info, target)
+            try:  # zipfile stops at the declared size, and a lying entry fails its CRC check
+                zf.extract(info, target)
+            except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
+                raise InvalidSystemStructure(str(path), f"entry {info.filename!r} is corrupt: {exc}") from None
     return target
 
 

@@ -96,9 +96,14 @@ def _describe(path: Path, xpath: str) -> str:
     return " ".join(desc.split())
 
 
+def _regular(paths) -> list[Path]:
+    """The regular files among ``paths``: a FIFO named ``x.ssd`` would block its reader forever."""
+    return [p for p in paths if p.is_file()]
+
+
 def _bound_sources(folder: Path) -> set[str]:
     used: set[str] = set()
-    for ssd in folder.glob("*.ssd"):
+    for ssd in _regular(folder.glob("*.ssd")):
         try:
             root = etree.parse(str(ssd)).getroot()
         except (etree.XMLSyntaxError, OSError):
@@ -117,14 +122,14 @@ def scenes_in(folder: Path) -> list[SceneRef]:
     if base.is_file():
         out.append(SceneRef(folder.name, base, folder, None, _describe(base, "ssd:System")))
     stems = set()
-    for ssd in sorted(folder.glob("*.ssd")):
+    for ssd in sorted(_regular(folder.glob("*.ssd"))):
         if ssd.name == SSD_NAME:
             continue
         stems.add(ssd.stem)
         out.append(SceneRef(f"{folder.name}-{ssd.stem}", ssd, folder, None, _describe(ssd, "ssd:System")))
     if base.is_file():
         bound = _bound_sources(folder)
-        for ssv in sorted(folder.glob("*.ssv")):
+        for ssv in sorted(_regular(folder.glob("*.ssv"))):
             if ssv.stem in stems or os.path.normpath(ssv.name) in bound:
                 continue
             desc = _describe(ssv, ".") or f"{folder.name} with parameter set {ssv.stem}"

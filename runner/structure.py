@@ -304,6 +304,12 @@ def _parse_value(raw, vtype: str):
 _FMU_CACHE: dict[tuple[str, float], FmuInfo | str] = {}
 
 
+def _duplicates(names: Sequence[str]) -> list[str]:
+    """The names that occur more than once, sorted."""
+    seen: set[str] = set()
+    return sorted({n for n in names if n in seen or seen.add(n)})
+
+
 def read_fmu(path: Path) -> FmuInfo | str:
     """Read an FMU's model description; return FmuInfo or a problem string (cached)."""
     from fmpy import read_model_description
@@ -324,6 +330,9 @@ def read_fmu(path: Path) -> FmuInfo | str:
             info = f"FMU {path.name} is FMI {md.fmiVersion}, not FMI 2.0"
         elif md.coSimulation is None:
             info = f"FMU {path.name} does not support co-simulation"
+        elif dup := _duplicates([v.name for v in md.modelVariables]):
+            info = (f"FMU {path.name}: modelDescription.xml declares the variable name(s) {dup} more "
+                    f"than once (the runner would read the wrong variables)")
         else:
             variables = {v.name: VariableInfo(v.name, int(v.valueReference), v.type, v.causality,
                                               v.variability, None if v.start is None else str(v.start))
@@ -342,6 +351,9 @@ def _zip_scene(ref: SceneRef) -> io.BytesIO:
         root = Path(ref.root)
         for ext in ("*.ssv", "*.ssm", "*.ssb"):
             for f in root.rglob(ext):
+                if not f.is_file():  # a FIFO would block the read forever; a device, a socket...
+                    raise InvalidSystemStructure(str(f), "not a regular file (a FIFO, device, socket or "
+                                                         "folder); refusing to read it")
                 zf.write(f, f.relative_to(root).as_posix())
     buf.seek(0)
     return buf
@@ -368,8 +380,9 @@ def parse_ssd(ref: SceneRef):
         raise InvalidSystemStructure(src, f"malformed XML: {exc}") from None
     except OSError as exc:
         raise InvalidSystemStructure(src, f"cannot read: {exc}") from None
+    scene_zip = _zip_scene(ref)  # raises for a non-regular .ssv/.ssm/.ssb (a FIFO would hang)
     try:
-        ssd = read_ssd(_zip_scene(ref), validate=True)
+        ssd = read_ssd(scene_zip, validate=True)
     except etree.XMLSyntaxError as exc:
         raise InvalidSystemStructure(src, f"malformed XML in a referenced file: {exc}") from None
     except KeyError as exc:
@@ -386,6 +399,8 @@ def _find_parameter_set(ref: SceneRef, name: str) -> Path | None:
     if direct.is_file():
         return direct
     for f in sorted(root.glob("*.ssv")):
+        if not f.is_file():  # never open a FIFO
+            continue
         try:
             if etree.parse(str(f)).getroot().get("name") == name:
                 return f
@@ -712,12 +727,32 @@ def _check_experiment(scene: ParsedScene, stop: float | None, step: float | None
     return stop_time, base_step
 
 
+def _escapes(source: str) -> bool:
+    """``source`` is absolute, a URI, or climbs out of its folder (``../x.fmu``)."""
+    from pathlib import PurePosixPath, PureWindowsPath
+
+    s = source.replace("\\", "/")
+    if "://" in s or s.startswith("/") or PureWindowsPath(source).drive:
+        return True
+    depth = 0
+    for part in PurePosixPath(s).parts:
+        depth += -1 if part == ".." else (0 if part == "." else 1)
+        if depth < 0:
+            return True
+    return False
+
+
 def _resolve_fmus(scene: ParsedScene, replace: Mapping, resolver: Resolver,
                   problems: list[str]) -> dict[str, FmuInfo]:
     """Find and read every component's FMU (``--replace`` first, then ``resolver``)."""
     root = Path(scene.ref.root)
     fmus: dict[str, FmuInfo] = {}
     for c in scene.components:
+        if scene.ref.archive is not None and c.name not in replace and _escapes(c.source):
+            problems.append(f"component {c.name!r}: source {c.source!r} points outside the archive "
+                            f"{scene.ref.archive.name} (an .ssp must carry its FMUs, e.g. "
+                            f"resources/<name>.fmu)")
+            continue
         if c.name in replace:
             path = Path(replace[c.name])
             if not path.is_file():
@@ -1047,6 +1082,14 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
     if parameter_set:
         given.extend(_parameter_set_values(scene.ref, parameter_set, problems))
     given.extend(_override_values(dict(overrides or {}), problems))
+    first: dict[tuple[str, str, str], object] = {}  # one value per name in one parameter set
+    for pv in given:
+        key = (pv.origin, pv.component, pv.variable)
+        if key in first:
+            problems.append(f"{pv.origin}: {pv.component}.{pv.variable} is given twice "
+                            f"({first[key]!r} and {pv.value!r}); give each parameter once")
+            continue
+        first[key] = pv.value
     for pv in given:
         comp, var, raw, origin = pv.component, pv.variable, pv.value, pv.origin
         if comp not in values:

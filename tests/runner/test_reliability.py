@@ -368,3 +368,123 @@ def test_modes_refuses_a_bad_sampling_period(capsys, T):
     code, out, err = cli(capsys, "modes", "--preset", "lim1992", f"--T={T}")
     assert_refused(code, err, 2, "--T", repr(T))
     assert out == ""
+
+
+# --------------------------------------------------------------------------- 3. refuse what is wrong
+def _pack(folder: Path, ssp: Path, extra: dict | None = None, bomb: int = 0) -> Path:
+    """Zip a scene folder into an .ssp (optionally with extra members and a zero-filled entry)."""
+    import zipfile
+
+    with zipfile.ZipFile(ssp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for f in sorted(folder.rglob("*")):
+            if f.is_file():
+                zf.write(f, f.relative_to(folder).as_posix())
+        for name, data in (extra or {}).items():
+            zf.writestr(name, data)
+        if bomb:
+            with zf.open("resources/zeros.bin", "w") as fh:
+                chunk = bytes(1 << 20)
+                for _ in range(bomb >> 20):
+                    fh.write(chunk)
+    return ssp
+
+
+def test_duplicate_variable_names_in_a_model_description_are_refused(scene, tmp_path, capsys):
+    import re
+    import zipfile
+
+    folder = basic(scene)
+    fmu = folder / "resources" / "gain.fmu"
+    with zipfile.ZipFile(fmu) as zf:
+        members = {i.filename: zf.read(i) for i in zf.infolist()}
+    md = members["modelDescription.xml"].decode()
+    y = re.search(r'<ScalarVariable name="y".*?</ScalarVariable>', md, re.S).group(0)
+    k_vr = re.search(r'<ScalarVariable name="k" valueReference="(\d+)"', md).group(1)
+    members["modelDescription.xml"] = md.replace(y, y + "\n" + re.sub(r'valueReference="\d+"',
+                                                                       f'valueReference="{k_vr}"', y)).encode()
+    with zipfile.ZipFile(fmu, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", folder, "--out", out)
+    assert_refused(code, err, 2, "component 'gain'", "gain.fmu", "['y'] more than once", out_dir=out)
+    code, stdout, _ = cli(capsys, "validate", fmu)
+    assert code == 1 and "['y'] more than once" in stdout
+
+
+@pytest.mark.parametrize("source", ["../gain.fmu", "/tmp/gain.fmu", "resources/../../gain.fmu"])
+def test_an_archive_pointing_outside_itself_is_refused(scene, tmp_path, capsys, mock_fmus, source):
+    import shutil
+
+    folder = basic(scene)
+    ssd = folder / "SystemStructure.ssd"
+    _edit(ssd, 'source="resources/gain.fmu"', f'source="{source}"')
+    (folder / "resources" / "gain.fmu").unlink()
+    shutil.copy(mock_fmus["gain"], tmp_path / "gain.fmu")  # it would be found next to the archive
+    if source.startswith("/"):
+        shutil.copy(mock_fmus["gain"], source)
+    ssp = _pack(folder, tmp_path / "escape.ssp")
+    out = tmp_path / "out"
+    try:
+        code, _, err = cli(capsys, "run", ssp, "--out", out)
+    finally:
+        if source.startswith("/"):
+            os.unlink(source)
+    assert_refused(code, err, 2, "component 'gain'", repr(source), "points outside the archive", out_dir=out)
+
+
+def test_a_zip_bomb_is_refused_and_the_override_lets_it_through(scene, tmp_path, capsys, monkeypatch):
+    folder = basic(scene)
+    ssp = _pack(folder, tmp_path / "bomb.ssp", bomb=64 << 20)  # 64 MiB of zeros in ~64 KB
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", ssp, "--out", out)
+    assert_refused(code, err, 2, "bomb.ssp", "'resources/zeros.bin'", "expands", "FLEXROBOT_SSP_MAX_RATIO",
+                   out_dir=out)
+    monkeypatch.setenv("FLEXROBOT_SSP_MAX_BYTES", "1000000")
+    code, _, err = cli(capsys, "run", ssp, "--out", out)
+    assert_refused(code, err, 2, "more than the limit of 1000000", "FLEXROBOT_SSP_MAX_BYTES")
+    monkeypatch.setenv("FLEXROBOT_SSP_MAX_BYTES", "0")
+    monkeypatch.setenv("FLEXROBOT_SSP_MAX_RATIO", "0")
+    code, _, err = cli(capsys, "run", ssp, "--out", out)
+    assert code == 0, err
+    monkeypatch.setenv("FLEXROBOT_SSP_MAX_RATIO", "lots")
+    code, _, err = cli(capsys, "run", ssp, "--out", out)
+    assert_refused(code, err, 2, "FLEXROBOT_SSP_MAX_RATIO='lots'")
+
+
+def test_a_parameter_given_twice_in_one_ssv_is_refused(scene, tmp_path, capsys):
+    from flexrobot.runner.sspwriter import ssv_xml
+
+    folder = basic(scene)
+    text = ssv_xml("twice", {"gain.k": 5.0})
+    line = next(ln for ln in text.splitlines() if "gain.k" in ln)
+    (folder / "twice.ssv").write_text(text.replace(line, line + "\n" + line.replace('"5', '"6')))
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", folder, "--parameter-set", "twice", "--out", out)
+    assert_refused(code, err, 2, "parameter set 'twice'", "gain.k is given twice", "5", "6", out_dir=out)
+
+
+def _no_hang(code: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:  # pragma: no cover - the bug this guards against
+        raise AssertionError("the loader hung on a FIFO") from None
+
+
+def test_a_fifo_named_ssv_in_a_scene_folder_is_refused_without_hanging(scene, tmp_path):
+    folder = basic(scene)
+    os.mkfifo(folder / "evil.ssv")
+    out = tmp_path / "out"
+    p = _no_hang(f"import sys; from flexrobot.cli import main; sys.exit(main(['run', {str(folder)!r}, "
+                 f"'--out', {str(out)!r}, '--quiet']))")
+    assert_refused(p.returncode, p.stderr, 2, "evil.ssv", "not a regular file", out_dir=out)
+
+
+def test_a_fifo_named_ssd_or_ssv_is_skipped_by_the_scene_list(scene, tmp_path):
+    folder = basic(scene)
+    os.mkfifo(folder / "variant.ssd")
+    os.mkfifo(folder / "pset.ssv")
+    p = _no_hang("from flexrobot.runner.scenes import scenes_in; "
+                 f"print([s.name for s in scenes_in({str(folder)!r})])")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "['basic']"

@@ -25,9 +25,10 @@ of base steps): a :class:`~flexrobot.errors.InvalidSystemStructure` lists every 
 
 Outputs (in ``--out``, default ``results/sweeps/<scene>/``)
 ----------------------------------------------------------
-- ``sweep.jsonl`` -- the journal: one JSON record per finished point (appended and flushed as
-  each point finishes). Re-running the same command skips the points already in the journal
-  (failed points too, unless ``--retry-failed``). A record belongs to a *context* (scene, fixed
+- ``sweep.jsonl`` -- the journal: one JSON record per finished point (appended as one write and
+  fsynced as each point finishes; a torn last record is cut off before appending). Re-running
+  the same command skips the points already in the journal (failed points too, unless
+  ``--retry-failed``). A record belongs to a *context* (scene, fixed
   ``--set`` values, study): points of another context are never reused.
 - ``sweep.csv`` -- one row per point in grid order: the grid values, ``status`` (``ok`` /
   ``failed``), ``error`` (message), ``t_fail_s`` (simulated time at which a failed run
@@ -69,7 +70,7 @@ from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.extensions import current
 
 __all__ = ["Grid", "parse_grid", "points", "RunSpec", "run_point", "sweep", "register", "cmd_sweep",
-           "write_csv", "read_journal"]
+           "write_csv", "read_journal", "repair_journal_tail", "append_journal_record"]
 
 PSEUDO = ("@step", "@stop", "@algorithm")
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -399,32 +400,93 @@ def context_id(scene: str, fixed: Mapping[str, str], study: str | None, metrics:
 
 
 def read_journal(path: Path, context: str) -> dict[str, dict]:
-    """Records of ``context`` in a journal (a torn last line is ignored).
+    """Records of ``context`` in a journal.
+
+    Tolerant of a torn tail (a record cut short by a kill or a full disk) and of any line that
+    is not a complete record (not JSON, not an object, no ``point``/``status``, bytes that are
+    not UTF-8): such lines are skipped, so their points run again.
 
     Parameters
     ----------
     path : pathlib.Path
-        The journal, ``sweep.jsonl`` (missing: no records).
+        The journal (``sweep.jsonl``); a missing file has no records.
     context : str
-        The context id (scene, fixed settings, study and metrics hashed); records of other
-        contexts are skipped.
+        The :func:`context_id` whose records are returned.
 
     Returns
     -------
     dict
-        ``{point key: record}``; the last record of a point wins.
+        ``{point key: record}``, the last record of each point.
     """
     done: dict[str, dict] = {}
     if not path.is_file():
         return done
-    for line in path.read_text(encoding="utf-8").splitlines():
+    for line in path.read_bytes().split(b"\n"):
         try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
+            rec = json.loads(line.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            continue
+        if not isinstance(rec, dict) or not isinstance(rec.get("point"), dict) or "status" not in rec:
             continue
         if rec.get("context") == context:
             done[_key(rec["point"])] = rec
     return done
+
+
+def repair_journal_tail(path: Path) -> int:
+    """Cut a torn last record (bytes after the last newline) off a journal before appending.
+
+    Without this, the next record is appended to the torn line and both are lost.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The journal; a missing or empty file is left alone.
+
+    Returns
+    -------
+    int
+        The number of bytes removed (0: the journal ended with a complete line).
+    """
+    if not path.is_file():
+        return 0
+    with open(path, "rb+") as fh:
+        size = fh.seek(0, os.SEEK_END)
+        keep, pos = 0, size
+        while pos > 0:
+            n = min(1 << 16, pos)
+            pos -= n
+            fh.seek(pos)
+            i = fh.read(n).rfind(b"\n")
+            if i >= 0:
+                keep = pos + i + 1
+                break
+        if keep < size:
+            fh.truncate(keep)
+            fh.flush()
+            os.fsync(fh.fileno())
+        return size - keep
+
+
+def append_journal_record(fd: int, rec: Mapping) -> None:
+    """Append one record to a journal as a single ``write`` on an ``O_APPEND`` descriptor, then fsync.
+
+    The line is encoded first and written whole (a short write is completed), so a record is
+    either entirely in the journal or, after a kill mid-write, a torn tail that
+    :func:`read_journal` skips and :func:`repair_journal_tail` removes.
+
+    Parameters
+    ----------
+    fd : int
+        A descriptor opened with ``os.O_WRONLY | os.O_APPEND``.
+    rec : Mapping
+        The JSON-able record (NaN written as ``NaN``, as before).
+    """
+    line = (json.dumps(rec, allow_nan=True) + "\n").encode("utf-8")
+    view = memoryview(line)
+    while view:
+        view = view[os.write(fd, view):]
+    os.fsync(fd)
 
 
 _T_FAIL = re.compile(r"failed at t = ([-+0-9.eE]+) s")
@@ -657,11 +719,12 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
     failed = 0
     try:
         engine = _engine_dask(todo, scheduler, workers) if scheduler else _engine_local(todo, workers)
-        with open(journal, "a", encoding="utf-8") as jf:
+        repair_journal_tail(journal)
+        jfd = os.open(journal, os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
+        try:
             for rec in engine:
                 rec["context"] = ctx
-                jf.write(json.dumps(rec, allow_nan=True) + "\n")
-                jf.flush()
+                append_journal_record(jfd, rec)
                 records.append(rec)
                 failed += rec["status"] != "ok"
                 if on_record is not None:
@@ -670,6 +733,8 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
                     bar.update(1)
                     if rec["status"] != "ok":
                         bar.write(f"point {rec['point']} failed: {rec['error'][:200]}")
+        finally:
+            os.close(jfd)
     finally:
         if bar is not None:
             bar.close()

@@ -488,3 +488,63 @@ def test_a_fifo_named_ssd_or_ssv_is_skipped_by_the_scene_list(scene, tmp_path):
                  f"print([s.name for s in scenes_in({str(folder)!r})])")
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "['basic']"
+
+
+# --------------------------------------------------------------------------- 4. the sweep journal
+@pytest.fixture
+def sweep_scene(scene):
+    return basic(scene, name="sw")
+
+
+def _journal_lines(path: Path) -> list[dict]:
+    text = path.read_text(encoding="utf-8")
+    assert text.endswith("\n")
+    return [json.loads(ln) for ln in text.splitlines()]  # every line a complete record
+
+
+def test_a_torn_journal_tail_is_recomputed_and_loses_no_record(sweep_scene, tmp_path):
+    from flexrobot.runner import sweep as sw
+
+    out = tmp_path / "o"
+    grid = sw.parse_grid(["gain.k=1,2,3"])
+    first = sw.sweep(str(sweep_scene), grid, out=out, workers=1, plot=False, quiet=True)
+    assert first.ran == 3
+    journal = out / sw.JOURNAL
+    lines = journal.read_bytes().splitlines(keepends=True)
+    # a kill in the middle of writing the third record: its line is cut short, no newline
+    journal.write_bytes(b"".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    again = sw.sweep(str(sweep_scene), grid, out=out, workers=1, plot=False, quiet=True)
+    assert (again.ran, again.skipped) == (1, 2)  # the torn point runs again, the others are kept
+    recs = _journal_lines(journal)  # the new record did not land on the torn line
+    assert len(recs) == 3 and sorted(r["point"]["gain.k"] for r in recs) == ["1", "2", "3"]
+    final = {r["point"]["gain.k"]: r for r in recs}
+    assert final["3"]["status"] == "ok"
+    assert sw.sweep(str(sweep_scene), grid, out=out, workers=1, plot=False, quiet=True).ran == 0
+
+
+@pytest.mark.parametrize("tail", [b'{"point": {"gain.k": "9"', b"\xff\xfe garbage", b"123", b'{"status": "ok"}',
+                                  b'[1, 2]'])
+def test_the_journal_reader_skips_what_is_not_a_complete_record(tmp_path, tail):
+    from flexrobot.runner import sweep as sw
+
+    good = {"point": {"gain.k": "1"}, "status": "ok", "context": "c"}
+    j = tmp_path / "sweep.jsonl"
+    j.write_bytes((json.dumps(good) + "\n").encode() + tail)
+    assert list(sw.read_journal(j, "c")) == [sw._key(good["point"])]
+    assert sw.repair_journal_tail(j) == len(tail)
+    assert j.read_bytes() == (json.dumps(good) + "\n").encode()
+    assert sw.repair_journal_tail(j) == 0
+
+
+def test_a_journal_record_is_one_write(tmp_path, monkeypatch):
+    from flexrobot.runner import sweep as sw
+
+    writes = []
+    real = os.write
+    monkeypatch.setattr(os, "write", lambda fd, b: writes.append(bytes(b)) or real(fd, b))
+    fd = os.open(tmp_path / "j", os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    try:
+        sw.append_journal_record(fd, {"point": {"a": "1"}, "status": "ok", "x": float("nan")})
+    finally:
+        os.close(fd)
+    assert len(writes) == 1 and writes[0].endswith(b"\n") and b"NaN" in writes[0]

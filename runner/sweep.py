@@ -911,9 +911,17 @@ def cmd_sweep(ns) -> int:
         fixed = parse_fixed(ns.set, grid)
         metrics = list(ns.metric or [])
         expand = None
-    res = sweep(scene, grid, fixed=fixed, metrics=metrics, workers=ns.workers, scheduler=ns.scheduler,
-                out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
-                study=ns.study)
+    import contextlib
+
+    from flexrobot.runner.commands import deferred_interrupts
+
+    # in-process points (--workers 1, no scheduler): a signal stops the running point between
+    # macro steps (exit 130/143); that point is not journalled, so a resume recomputes it
+    in_process = ns.workers == 1 and not ns.scheduler
+    with (deferred_interrupts() if in_process else contextlib.nullcontext()):
+        res = sweep(scene, grid, fixed=fixed, metrics=metrics, workers=ns.workers, scheduler=ns.scheduler,
+                    out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
+                    study=ns.study)
     if ns.json:
         from flexrobot.runner.outcome import dumps
 

@@ -548,3 +548,29 @@ def test_a_journal_record_is_one_write(tmp_path, monkeypatch):
     finally:
         os.close(fd)
     assert len(writes) == 1 and writes[0].endswith(b"\n") and b"NaN" in writes[0]
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_stops_an_in_process_sweep_and_a_resume_recomputes_the_point(mock_fmus, slow_fmu, tmp_path,
+                                                                                sig, code):
+    """sweep --workers 1: the interrupted point is never journalled (before: recorded as failed,
+    the sweep went on, a resume kept it failed); the resume runs it."""
+    folder = slow_scene(tmp_path, mock_fmus, slow_fmu, delay=0.002, stop=20.0)
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    tmpdir.mkdir()
+    argv = [sys.executable, "-m", "flexrobot", "sweep", str(folder), "--grid", "slow.delay=0.002,0.0005",
+            "--workers", "1", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(argv, env=_env(tmpdir), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_stepping(proc, tmpdir)
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    assert "Traceback" not in stderr
+    journal = out / "sweep.jsonl"
+    assert not journal.exists() or journal.read_text() == ""  # the interrupted point is not a result
+    assert list(tmpdir.iterdir()) == []
+    done = subprocess.run(argv, env=_env(tmpdir), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    recs = _journal_lines(journal)
+    assert sorted((r["point"]["slow.delay"], r["status"]) for r in recs) == [("0.0005", "ok"), ("0.002", "ok")]

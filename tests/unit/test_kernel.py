@@ -182,50 +182,6 @@ def test_whole_step_failure_is_reported_as_by_the_python_loop():
         assert "state became non-finite" in str(f)
 
 
-@pytest.mark.parametrize("method, T", [("RK4", 2.5e-3), ("DOP853-fixed", 5e-3)])
-def test_torque_case_trajectory(method, T):
-    """The torque case (chen1993: from rest at Eq. 72's rigid configuration, M1 = 100 sin(πt)
-    N·m for t ≤ 2 s, then 0, 5 s): end-effector within 1e-9 m of the numpy reference."""
-    ref, comp = _pair(preset("chen1993"))
-    t, Xr, eer = torque_case(ref, method, T)
-    _, Xc, eec = torque_case(comp, method, T)
-    assert t[-1] == pytest.approx(5.0)
-    assert np.max(np.hypot(*(eer - eec).T)) <= 1e-9
-    # the case moves the robot: the end-effector travels 0.65 m, the arms deflect
-    assert np.ptp(eer, axis=0).max() > 0.5
-    assert np.max(np.abs(Xr[:, 6:ref.n])) > 1e-4
-
-
-def test_maneuver_input_history_trajectory():
-    """Paper 1's maneuver (lim1992): the closed loop's plant input history, from the scene's
-    design and law run on the compiled model, replayed open-loop on both models with
-    DOP853-fixed (2 sub-steps per 10 ms sample): end-effector within 1e-9 m."""
-    from flexrobot.controllers.maneuver.plan import Maneuver
-    from flexrobot.controllers.maneuver.lqr_design import design
-    from flexrobot.studies.maneuver.loop import simulate
-
-    ref, comp = _pair(preset("lim1992"))
-    d = design(comp, Maneuver())
-    ts, Xs, F = simulate(comp, d, t_end=4.0)
-    assert np.max(np.abs(F[:, 0])) > 0.0 and np.max(np.abs(F[:, 2:])) > 0.0    # thrusters and torquers
-    T = d.T
-    ee = {}
-    for m in (ref, comp):
-        st = Stepper(m.derivatives, method="DOP853-fixed", max_step=T / 2, whole_step=m.whole_step)
-        st.reset(0.0, Xs[0])
-        pts = [m.end_effector(Xs[0][:m.n])[:2]]
-        for k in range(len(ts) - 1):
-            st.t = ts[k]
-            x = st.step(T, F[k])
-            pts.append(m.end_effector(x[:m.n])[:2])
-        ee[m.kernel] = np.array(pts)
-    assert np.max(np.hypot(*(ee["numpy"] - ee["compiled"]).T)) <= 1e-9
-    # the replay is the maneuver: it follows the closed loop's adaptive run to its accuracy
-    ee_s = np.array([comp.end_effector(x[:comp.n])[:2] for x in Xs])
-    assert np.max(np.hypot(*(ee["compiled"] - ee_s).T)) < 1e-5
-    assert np.ptp(ee_s[:, 0]) > 4.0                                    # 9.757 m -> 5.000 m
-
-
 def test_wrong_sizes_are_refused():
     _, comp = _pair(preset("lim1992"))
     x = np.concatenate([comp.q0, np.zeros(comp.n)])

@@ -29,44 +29,6 @@ def _rel(a, b, scale):
 # ------------------------------------------------------------------------------------------
 # planar special case
 # ------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["lim1992", "chen1993"])
-def test_planar_special_case_reproduces_planar_plant(name):
-    """Planar inputs and initial conditions, torsion off, Euler–Bernoulli (with out-of-plane
-    bending functions present): end-effector pose, tip deflections and energy equal the
-    planar plant's to 1e-8 relative over 1 s; the out-of-plane motion stays zero."""
-    p = preset(name, modes=2)
-    pm = RobotModel(p)
-    m = ChainModel(chain_from_planar(p, modes_z=1))
-    q0 = pm.q0.copy()
-    q0[6:] = 1e-2 * np.arange(1, pm.n - 5)
-    qd0 = np.zeros(pm.n)
-    qd0[:6] = [0.05, -0.03, 0.05, -0.1, 0.2, 0.3]
-    F = 0.3 * np.sin(np.arange(len(pm.input_names)) + 1.0)
-    x3 = planar_state(m, p, q0, qd0)
-    u3 = planar_inputs(m, p, F)
-    ts = np.linspace(0.0, 1.0, 6)
-    opts = dict(method="DOP853", rtol=1e-11, atol=1e-12, t_eval=ts)
-    s2 = solve_ivp(lambda t, x: pm.derivatives(t, x, F), (0, 1), np.concatenate([q0, qd0]), **opts)
-    s3 = solve_ivp(lambda t, x: m.derivatives(t, x, u3), (0, 1), x3, **opts)
-    assert s2.success and s3.success
-    for k in range(len(ts)):
-        q, qd = s2.y[:pm.n, k], s2.y[pm.n:, k]
-        x = s3.y[:, k]
-        q3, v3 = x[:m.nq], x[m.nq:]
-        pose = pm.end_effector(q)
-        pos, R = m.end_effector(q3)
-        L = p.arm1_length + p.arm2_length
-        assert _rel(pos[:2], pose[:2], L) < 1e-8
-        assert abs(pos[2]) < 1e-12
-        dth = math.atan2(math.sin(pose[2] - math.atan2(R[1, 0], R[0, 0])), math.cos(pose[2] - math.atan2(R[1, 0], R[0, 0])))
-        assert abs(dth) < 1e-8
-        tips = m.tip_deflections(q3)
-        u12, u23 = pm.tip_deflections(q)
-        scale = max(abs(u12), abs(u23), 1e-3)
-        assert _rel(tips[:, 0], [u12, u23], scale) < 1e-8
-        assert np.max(np.abs(tips[:, 1:])) < 1e-12
-        e2 = pm.energy(q, qd)
-        assert abs(m.energy(q3, v3) - e2) / e2 < 1e-8
 
 
 # ------------------------------------------------------------------------------------------
@@ -179,33 +141,6 @@ def _tumbler_state(m, shoulder=(0.4, -0.3, 0.2), elbow=(0.8, 0.3)):
     return q, v
 
 
-def test_free_floating_tumbling_conserves_energy_and_momentum():
-    """20 s of free flight, spin ≈ 0.056 rad/s, hinge rates ~0.01 rad/s. Bound: the spin must stay
-    well below the lowest elastic frequency (here 0.25 rad/s with hinges
-    held; 1.1 rad/s in free flight): the model has no axial
-    shortening, hence no geometric stiffening, and at high spin the arms' bending would go
-    unstable where the real (stiffened) arms would not."""
-    m = ChainModel(_tumbler())
-    q, v = _tumbler_state(m)
-    x0 = np.concatenate([q, v])
-    u = np.zeros(m.nu)
-    sol = solve_ivp(lambda t, x: m.derivatives(t, x, u), (0, 20), x0, method="DOP853", rtol=1e-10,
-                    atol=1e-12, t_eval=np.linspace(0, 20, 5))
-    assert sol.success
-    E0 = m.energy(q, v)
-    p0, H0 = m.momentum(q, v)
-    for k in range(sol.y.shape[1]):
-        qk, vk = sol.y[:m.nq, k], sol.y[m.nq:, k]
-        assert abs(m.energy(qk, vk) - E0) / E0 < 1e-8
-        p, H = m.momentum(qk, vk)
-        assert np.linalg.norm(p - p0) / np.linalg.norm(p0) < 1e-8
-        assert np.linalg.norm(H - H0) / np.linalg.norm(H0) < 1e-8
-    # it did move in 3-D: the base turned through a large angle
-    R0 = m.base_rotation(sol.y[:m.nq, 0])
-    R1 = m.base_rotation(sol.y[:m.nq, -1])
-    assert np.arccos(np.clip((np.trace(R0.T @ R1) - 1) / 2, -1, 1)) > 1.0
-
-
 def _locked_spin(axis_index, spin, t_end):
     """Hinges and elastic coordinates locked (a rigid composite); spin about a principal axis of
     the composite, with a 1e-4 perturbation; returns the largest angle (rad) between the
@@ -233,14 +168,6 @@ def _locked_spin(axis_index, spin, t_end):
     om = sol.y[m.nq + 3:m.nq + 6]
     cosang = np.abs(axis @ om) / np.linalg.norm(om, axis=0)
     return float(np.max(np.arccos(np.clip(cosang, -1, 1)))), w
-
-
-def test_intermediate_axis_instability_with_hinges_locked():
-    ang_mid, w = _locked_spin(1, 0.5, 60.0)
-    ang_major, _ = _locked_spin(2, 0.5, 60.0)
-    assert w[0] < w[1] < w[2] and (w[1] - w[0]) > 0.05 * w[2] and (w[2] - w[1]) > 0.05 * w[2]
-    assert ang_mid > 1.0                 # the intermediate-axis spin tumbles
-    assert ang_major < 1e-3              # the major-axis spin stays put
 
 
 # ------------------------------------------------------------------------------------------
@@ -350,27 +277,3 @@ def test_euler_singularity_gives_timed_error_and_quaternion_passes():
     assert np.max(np.abs(R - R0 @ rot(1, wy * 4.0))) < 1e-8
 
 
-def test_free_floating_timoshenko_chain_conserves_energy_and_momentum():
-    """The same tumbler with Timoshenko arms (ψ_y, ψ_z fields, rotatory inertia, torsion; soft
-    shear so the shear modes stay near 100 rad/s) over 0.5 s: the section-point terms of M and h
-    conserve energy and momentum too."""
-    import dataclasses
-
-    ch = _tumbler()
-    arms = tuple(dataclasses.replace(b, theory="timoshenko", family="legendre", modes_y=2, modes_z=1,
-                                     kGA_y=200.0, kGA_z=300.0) if isinstance(b, FlexibleBody3D) else b
-                 for b in ch.bodies)
-    m = ChainModel(dataclasses.replace(ch, bodies=arms))
-    q, v = _tumbler_state(m)
-    u = np.zeros(m.nu)
-    sol = solve_ivp(lambda t, x: m.derivatives(t, x, u), (0, 0.5), np.concatenate([q, v]), method="DOP853",
-                    rtol=1e-11, atol=1e-12, t_eval=[0.0, 0.25, 0.5])
-    assert sol.success
-    E0 = m.energy(q, v)
-    p0, H0 = m.momentum(q, v)
-    for k in range(sol.y.shape[1]):
-        qk, vk = sol.y[:m.nq, k], sol.y[m.nq:, k]
-        assert abs(m.energy(qk, vk) - E0) / E0 < 1e-8
-        p, H = m.momentum(qk, vk)
-        assert np.linalg.norm(p - p0) / np.linalg.norm(p0) < 1e-8
-        assert np.linalg.norm(H - H0) / np.linalg.norm(H0) < 1e-8

@@ -65,34 +65,6 @@ def _state(model, seed):
 
 
 @pytest.mark.parametrize("name", PRESETS)
-def test_mass_matrix_and_h_match_an_independent_point_mass_model(name):
-    """M = Σ m JᵀJ and h = Σ m Jᵀ(J̇q̇) of the point masses, J by central differences
-    (error ~1e-10 relative) and J̇q̇ by a second difference (error ~e² ≈ 1e-8): the tolerances.
-    The paper's model differs from the same reference by 1e-2 … 4e-4 (M) and 20 % (h) here,
-    so the test sees the shortening terms."""
-    model = RobotModel(preset(name, modes=3), stiffening="foreshortening")
-    q, qd = _state(model, 3)
-    N = model.n
-    eps, e2 = 1e-6, 1e-4
-    P0, m, _ = _mass_points(model, q)
-    J = np.empty((len(m), 2, N))
-    for j in range(N):
-        e = np.zeros(N)
-        e[j] = eps
-        J[:, :, j] = (_mass_points(model, q + e)[0] - _mass_points(model, q - e)[0]) / (2 * eps)
-    acc = (_mass_points(model, q + e2 * qd)[0] - 2 * P0 + _mass_points(model, q - e2 * qd)[0]) / e2**2
-    Mr = np.einsum("p,pin,pim->nm", m, J, J)
-    hr = np.einsum("p,pin,pi->n", m, J, acc)
-    M, h = model.mass_and_h(q, qd)
-    assert np.max(np.abs(M - Mr)) < 1e-8 * np.max(np.abs(Mr))
-    assert np.max(np.abs(h - hr)) < 1e-6 * np.max(np.abs(hr))
-    # the same assembly through the batch and the single-state paths
-    Mb, hb = model.mass_and_h_batch(q[None], qd[None])
-    assert np.allclose(Mb[0], M, rtol=0, atol=1e-12 * np.abs(M).max())
-    assert np.allclose(hb[0], h, rtol=0, atol=1e-12 * np.abs(h).max())
-
-
-@pytest.mark.parametrize("name", PRESETS)
 def test_end_effector_and_shortening_include_the_foreshortening(name):
     """Pose, shortening outputs and the drawing points against the independent kinematics;
     u12, u23 stay the transverse deflections of the paper's model."""

@@ -134,26 +134,6 @@ def test_6d_kinematics_against_finite_differences(models):
     assert np.max(np.abs(c[[2, 4, 5]])) > 0.01         # with out-of-plane velocity products
 
 
-def test_rigid_chain_out_of_plane_target_decays_as_designed():
-    """Closed loop on the rigid 3-D chain (exact model: d = 0), target Eq. 71 + z_t = 2 sin(πt/10)
-    m, pitch 0.2 sin(πt/10) rad, roll 0.3 sin(πt/10) rad: V_i(t) <= V_i(0) e^{-σt} (σ of
-    Eq. 30b) until V_i is within ε, and V_i <= ε from then on (up to 0.75 s, all six settled)."""
-    tp = Target3DParams(z_amp=2.0, pitch_amp=0.2, roll_amp=0.3)
-    res = simulate3d(case=2, stop=0.75, rigid=True, target_params=tp)
-    assert res.failure is None, res.failure
-    t, V = res.t, res.series["V"]
-    eps = 1e-3
-    V0 = V[0]
-    sigma = math.log(V0.sum() / eps) / 2.5
-    assert V0[2] > 0.1 and V0[4] > 1e-3 and V0[5] > 1e-3     # out-of-plane errors to remove
-    bound = V0 * np.exp(-sigma * t)[:, None]
-    inside = np.maximum.accumulate(V <= eps, axis=0)          # once inside ε ...
-    assert np.all((V <= 1.0001 * bound) | inside)
-    assert np.all(V[inside] <= eps)                           # ... it stays inside
-    st = settling_times6(t, V, eps)
-    assert all(st[k] is not None and st[k] < 0.7 for k in st), st
-
-
 def test_pitch_singularity_is_a_timed_error(models):
     m, x0, r = models
     x = x0.copy()

@@ -1,0 +1,71 @@
+"""3-D docking pieces without FMI: the 6-D tracker (paper 2 Eqs. 39-53 in 3-D), the 3-D target,
+the planar projection used by the vibration control.
+
+- On planar data the 3-D tracker equals the planar tracker (to round-off) and commands
+  exactly nothing out of the plane.
+- The 6-D kinematics (ẏ = J̄v, ÿ = J̄v̇ + c) agree with finite differences along a general
+  3-D motion of the flexible chain.
+- On the rigid 3-D chain, with a target moving out of the plane, every V_i decays at least as
+  fast as the Liapunov design promises, V_i(t) <= V_i(0) e^{-σt}, until it is inside ε, and
+  stays there.
+
+
+Long-horizon physics checks split from tests/unit/test_tracker3d.py (no FMU; seconds of CPU each): test_rigid_chain_out_of_plane_target_decays_as_designed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexrobot.robot.factories import model_for_docking
+from flexrobot.studies.docking3d.loop import settling_times6, simulate3d
+from flexrobot.controllers.docking3d.vibration import planar_command, planar_projection, state_from_planar
+from flexrobot.robot3d.factories import docking3d_models
+from flexrobot.blocks.target import TargetParams, eq71, make_rng, measure
+from flexrobot.blocks.target3d import Target3DParams, make_rngs, measure3d
+from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
+from flexrobot.controllers.docking3d.tracker import (LiapunovTracker3D, Tracker3DParams, ee_kinematics, euler_zyx_E, euler_zyx_rates, pose6, wrap)
+from flexrobot.errors import InvalidParameter, TargetOutsideWorkspace, TrackerSingular
+from flexrobot.robot3d.rotations import euler_matrix
+
+IN = [0, 1, 5, 6, 8, 10]            # 3-D rigid inputs that are the planar Fx, Fy, M0, M1, M2, M3
+OUT = [2, 3, 4, 7, 9, 11, 12]       # Fz, Mx, My, shoulder/elbow y, wrist y, x
+
+
+@pytest.fixture(scope="module")
+def models():
+    return docking3d_models()
+
+
+@pytest.fixture(scope="module")
+def planar():
+    return model_for_docking(), model_for_docking(modes=0)
+
+
+def _tp(case):
+    return TrackerParams(case=case, lengths=(2.5, 10.0, 10.0, 2.0))
+
+
+def test_rigid_chain_out_of_plane_target_decays_as_designed():
+    """Closed loop on the rigid 3-D chain (exact model: d = 0), target Eq. 71 + z_t = 2 sin(πt/10)
+    m, pitch 0.2 sin(πt/10) rad, roll 0.3 sin(πt/10) rad: V_i(t) <= V_i(0) e^{-σt} (σ of
+    Eq. 30b) until V_i is within ε, and V_i <= ε from then on (up to 0.75 s, all six settled)."""
+    tp = Target3DParams(z_amp=2.0, pitch_amp=0.2, roll_amp=0.3)
+    res = simulate3d(case=2, stop=0.75, rigid=True, target_params=tp)
+    assert res.failure is None, res.failure
+    t, V = res.t, res.series["V"]
+    eps = 1e-3
+    V0 = V[0]
+    sigma = math.log(V0.sum() / eps) / 2.5
+    assert V0[2] > 0.1 and V0[4] > 1e-3 and V0[5] > 1e-3     # out-of-plane errors to remove
+    bound = V0 * np.exp(-sigma * t)[:, None]
+    inside = np.maximum.accumulate(V <= eps, axis=0)          # once inside ε ...
+    assert np.all((V <= 1.0001 * bound) | inside)
+    assert np.all(V[inside] <= eps)                           # ... it stays inside
+    st = settling_times6(t, V, eps)
+    assert all(st[k] is not None and st[k] < 0.7 for k in st), st
+
+

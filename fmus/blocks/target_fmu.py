@@ -1,9 +1,10 @@
 """Target FMU: the docking target of paper 2 (Eq. 71) as measured online.
 
-Thin adapter over :mod:`flexrobot.blocks.target`. Sampled with period ``T``: in
-``do_step(t_k, T)`` it publishes the measurement *at t_k* and holds it over the step (a
-sample-and-hold source, so that in the Gauss-Seidel order target -> tracker -> vibration ->
-plant the tracker sees y_t(t_k) together with the plant state at t_k).
+Thin adapter over :mod:`flexrobot.blocks.target`. Sampled with period ``T``, a pure time
+source: it publishes the measurement *at t_0* after initialization and *at t_k + T* after
+``do_step(t_k, T)`` (the FMI output semantics of a value that depends on time only), so that in
+every master the tracker reads y_t(t_k) together with the plant state at t_k (in a zero-delay
+Gauss-Seidel order the target steps after the tracker: tracker -> vibration -> plant -> target).
 
 Ports
 -----
@@ -60,8 +61,7 @@ class TargetFmu(FlexrobotSlave):
         self.t_sample = float(t)
 
     def _do_step(self, t, h):
-        if t != self.start_time:   # the sample at the start was published at initialization
-            self._publish(t)
+        self._publish((self.tick + self.step_ticks) * float(self.T))
         return True
 
     def _get_extra_state(self):

@@ -1,8 +1,10 @@
 """FMU adapters of paper 1's maneuver: generator, discrete LQR and pass-through.
 
-All three are **discrete-time** components with period ``period_s`` (T): in
-``do_step(t_k, T)`` they read their inputs at t_k and publish, for [t_k, t_k + T), outputs
-computed from those inputs and from t_k (k = round(t/T)). Build-time constants ``preset``,
+All three are **discrete-time** components with period ``period_s`` (T). The LQR and the
+pass-through read their inputs in ``do_step(t_k, T)`` and publish, for [t_k, t_k + T), outputs
+computed from those inputs and from t_k (k = round(t/T)). The generator is a pure time source:
+it publishes the nominal *at* t_0 after initialization and *at* t_k + T after
+``do_step(t_k, T)``, the FMI output semantics of a value that depends on time only. Build-time constants ``preset``,
 ``modes``, ``family`` fix the robot model; each FMU carries the robot's ``model_signature`` so
 the runner refuses to wire it to a different plant.
 
@@ -139,7 +141,11 @@ class ManeuverGeneratorFmu(_ManeuverBase):
         self.xe_ref, self.ye_ref, self.thetae_ref = (float(v) for v in X)
 
     def _do_step(self, t, h):
-        self._publish(self.tick * float(self.period_s))
+        # a pure time source: after do_step(t_k, h) it publishes its value *for t_k + h*, so
+        # that every master (Jacobi or Gauss-Seidel) hands the LQR the nominal of the same
+        # instant as the plant state it reads (the generator steps after the LQR in a
+        # zero-delay Gauss-Seidel order)
+        self._publish((self.tick + self.step_ticks) * float(self.period_s))
         return True
 
 

@@ -2,7 +2,7 @@
 parameter sets) in the runner's SSP dialect. Run ``python -m flexrobot.studies.docking.scenes``
 to regenerate them; the files are checked in.
 
-Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72):
+Wiring (Gauss-Seidel order tracker -> vibration -> plant -> target; the target publishes for t + T, T = 1 ms, 5 s, Eq. 72):
 
     target.yt/ydt/yddt           -> tracker.yt/ydt/yddt
     plant.q[1..6], qd[1..6]      -> tracker.qr, tracker.qdr
@@ -89,7 +89,7 @@ def write(root: str | Path | None = None) -> list[Path]:
         folder = root / f"docking-case{case}"
         folder.mkdir(parents=True, exist_ok=True)
         xml = ssd_xml(f"docking-case{case}", components=components(case), connections=connections(),
-                      base_step=0.001, stop=5.0, order=["target", "tracker", "vibration", "plant"],
+                      base_step=0.001, stop=5.0, order=["tracker", "vibration", "plant", "target"],
                       metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
                                "record": "tracker.*,vibration.*,plant.u12,plant.u23,plant.q*"},
                       description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "

@@ -240,9 +240,11 @@ def run_fmpy(ssp, record: Sequence[str] | None = None, pass_bindings: bool = Tru
     rows = len(res)
     cols = {nm: np.asarray(res[nm], float) for nm in res.dtype.names if nm != "time"}
     want = [nm for nm in _wanted(info, record) if nm in cols]
-    if rows != n:
-        error = f"simulate_ssp made {rows} steps for {n} (it accumulates t += h)"
-        rows = min(rows, n)
+    if rows < n:
+        error = f"simulate_ssp made {rows} steps for {n}"
+    elif rows > n:  # it accumulates t += h: 401 steps for 4.0 / 0.01; the extra row is dropped
+        skipped.append(f"row {rows} (t = {info.start + rows * info.step:.6g} s) past the stop time")
+        rows = n
     return MasterRun("fmpy", info.name, _grid(info, rows), {nm: cols[nm][:rows] for nm in want}, n, rows,
                      error, info.parameters, skipped)
 

@@ -223,6 +223,13 @@ class ManeuverLqrFmu(_CommandBase):
                  description="gain schedule: 'infinite' (steady-state gain from t_f on) or 'paper' (horizon N, hold G_{N-1})"),
             Port("feedforward", "parameter", type="String", start="mass-weighted",
                  description="feedforward of the persistent disturbance: 'mass-weighted', 'pinv' (Eq. 47, sign corrected) or 'none'"),
+            Port("delay_compensation", "parameter", type="String", start="predict",
+                 description="'predict': the command acts one sample after the state it reads (FMI "
+                             "masters, Jacobi), so predict x_{k+1} = Phi_k x_k + Gam_k u_k first; 'none': "
+                             "the command acts at once (zero-delay Gauss-Seidel order)"),
+            Port("disturbance_gain", "parameter", start=0.2,
+                 description="'predict' only: per-sample gain of the estimate of the persistent "
+                             "disturbance left by F1o, from the prediction's miss (0 = none)"),
             Port("f0_tolerance", "parameter", start=1e-6,
                  description="largest accepted difference between the generator's F0 and this design's [N, N m]"),
         )
@@ -234,38 +241,86 @@ class ManeuverLqrFmu(_CommandBase):
         self.design = design(self.model, self.man, float(self.period_s), float(self.alpha), float(self.q_weight),
                              float(self.r_weight), float(self.pn_weight), int(self.horizon), str(self.schedule),
                              str(self.feedforward))
+        if str(self.delay_compensation) not in ("none", "predict"):
+            raise InvalidParameter("delay_compensation", self.delay_compensation, "choose 'none' or 'predict'")
         # the inputs do not hold connected values yet: publish the command at x = x0 (F1c = 0)
         self._apply(self.start_time, initial=True)
 
     def _apply(self, t, initial=False):
-        """F = F0 + F1o + G_k (x − x0) with F0 and the nominal x0 as *received* from the
-        generator (under Jacobi ordering they arrive one sample late, consistently with the
-        plant state: the controller then acts on delayed data, which is the effect studied),
-        and the gain G_k and feedforward F1o of this sample."""
+        """Publish the command F = F0 + F1o + G (x − x0) (see :meth:`_command`)."""
         d = self.design
         N = self.constants["model"]["n"]
         k = int(round(t / d.T))
         kn = min(k, d.k_f)
-        if initial:
-            F0, x0 = d.F0[kn], d.x0[kn]
+        predict = str(self.delay_compensation) == "predict"
+        unconnected = (not initial and k == 0 and not np.any(self.F0) and not np.any(self.q)
+                       and not np.any(self.qd))
+        if not initial and not unconnected:
+            self._check_f0(t, k)
+        if initial or unconnected:
+            # initialization, or a master that sets every input to 0 before the first step
+            # (fmpy.ssp): the command at x = x0 (F1c = 0) for the interval it will act on
+            j = min(k + 1, d.k_f) if (predict and not initial) else kn
+            F0, F1o = d.F0[j], d.F1o[j]
+            F1c = np.zeros_like(F0)
+        elif predict:
+            # one-step prediction (a full-sample computation delay): the command published now
+            # acts over [t_{k+1}, t_{k+2}); predict x_{k+1} from x_k and the command u_k the plant
+            # applies over [t_k, t_{k+1}] (the last one published), on the first-order model
+            # (Eqs. 49-53) about the design's nominal, whose residual E0 F1o cancels
+            j = min(k + 1, d.k_f)
+            x = np.concatenate([self.q, self.qd])
+            dx = d.Phi[kn] @ (x - d.x0[kn]) + d.Gam[kn] @ (self._last_command - d.F0[kn] - d.F1o[kn])
+            if self._predicted is not None:
+                # the last prediction's miss estimates the part of the persistent disturbance
+                # that E0 F1o leaves uncancelled (low-passed: gain ``disturbance_gain`` per sample)
+                self._w = self._w + float(self.disturbance_gain) * ((x - d.x0[kn]) - self._predicted)
+            dx = dx + self._w
+            self._predicted = dx
+            G = d.G[min(k + 1, len(d.G) - 1)]
+            F0, F1o = d.F0[j], d.F1o[j]
+            F1c = G @ dx
         else:
+            # F0 and the nominal x0 as *received* from the generator (for t_k, see its docs)
             F0 = np.asarray(self.F0, float)
-            # the generator's F0 must be this design's F0 at t_k or (one-sample delay) t_{k-1}
-            gaps = [np.max(np.abs(F0 - d.F0[min(j, d.k_f)])) for j in (k, max(k - 1, 0))]
-            tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(d.F0[kn]))))
-            if min(gaps) > tol:
-                raise InvalidParameter("F0", float(min(gaps)), f"the generator's zero-order forces differ from "
-                                       f"this LQR's design by {min(gaps):.3g} at t = {t:.6g} s: give both the same "
-                                       f"maneuver parameters")
             x0 = np.zeros(2 * N)
             x0[:N_RIGID] = self.q_nom
             x0[N:N + N_RIGID] = self.qd_nom
-        x = x0 if initial else np.concatenate([self.q, self.qd])
-        G = d.G[min(k, len(d.G) - 1)]
-        F1c = G @ (x - x0)
-        F1o = d.F1o[kn]
-        self._write(F0 + F1o + F1c, F1o, F1c)
+            x = np.concatenate([self.q, self.qd])
+            G = d.G[min(k, len(d.G) - 1)]
+            F1c = G @ (x - x0)
+            F1o = d.F1o[kn]
+        if initial or unconnected:
+            self._predicted = None
+            self._w = np.zeros(2 * N)
+        F = F0 + F1o + F1c
+        self._last_command = F
+        self._write(F, F1o, F1c)
+
+    def _check_f0(self, t, k):
+        """The generator publishes F0 for t_k (a pure time source, published after its step at
+        t_{k-1}, or at initialization for k = 0): it must equal this design's F0 at t_k."""
+        d = self.design
+        F0 = np.asarray(self.F0, float)
+        ref = d.F0[min(k, d.k_f)]
+        gap = float(np.max(np.abs(F0 - ref)))
+        tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(ref))))
+        if gap > tol:
+            ahead = float(np.max(np.abs(F0 - d.F0[min(k + 1, d.k_f)])))
+            hint = (" (it matches t_{k+1}: the generator stepped before this LQR in a Gauss-Seidel "
+                    "order; step it after the plant)" if ahead <= tol and k < d.k_f else
+                    ": give both the same maneuver parameters")
+            raise InvalidParameter("F0", gap, f"the generator's zero-order forces differ from this LQR's "
+                                   f"design at t_k = {t:.6g} s by {gap:.3g}{hint}")
 
     def _do_step(self, t, h):
         self._apply(self.tick * float(self.period_s))
         return True
+
+    def _get_extra_state(self):
+        return {"last_command": np.array(self._last_command),
+                "predicted": None if self._predicted is None else np.array(self._predicted)}
+
+    def _set_extra_state(self, state):
+        self._last_command = np.array(state["last_command"])
+        self._predicted = None if state["predicted"] is None else np.array(state["predicted"])

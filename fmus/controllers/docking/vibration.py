@@ -97,8 +97,18 @@ class VibrationParams:
     #: naive compensation at the first sample, where no previous q̈_r exists: "measured" (the
     #: plant's published q̈_r at t_0, i.e. at rest) or "ur" (u_r, as the modified scheme)
     naive_first: str = "measured"
+    #: "predict": the command published at t_k acts over [t_{k+1}, t_{k+2}) (a Jacobi master:
+    #: every connection carries one sample), so the LQR acts on the predicted elastic state
+    #: x̂_{k+1} = Â x_k + B̂ Q_ee,k (Eq. 58, with Q_ee,k the force last published, the
+    #: compensation assumed exact) plus a low-passed estimate of the prediction's miss (gain
+    #: ``disturbance_gain`` per sample); "none": it acts at once (zero-delay Gauss-Seidel order)
+    delay_compensation: str = "none"
+    disturbance_gain: float = 0.2
 
     def __post_init__(self):
+        if self.delay_compensation not in ("none", "predict"):
+            raise InvalidParameter("delay_compensation", self.delay_compensation, "expected 'none' or 'predict'",
+                                   "vibration")
         if self.compensation not in COMPENSATIONS:
             raise InvalidParameter("compensation", self.compensation, f"expected one of {COMPENSATIONS}",
                                    "vibration")
@@ -279,16 +289,25 @@ class VibrationController:
                       "predictions_rejected": 0,
                       "audits": 0, "audit_max_rel_err_P": 0.0, "audit_max_rel_err_gain": 0.0}
         self._k = 0
+        ne = model.n - 6
+        self._Qee_prev = np.zeros(ne)          # the LQR force last published (predict)
+        self._xhat = None                      # the last prediction of the elastic state
+        self._w = np.zeros(2 * ne)             # low-passed prediction miss
 
     def get_state(self):
         return {"P": None if self.P is None else self.P.tolist(), "older": [X.tolist() for X in self._older],
-                "stats": dict(self.stats), "k": self._k}
+                "stats": dict(self.stats), "k": self._k, "Qee_prev": self._Qee_prev.tolist(),
+                "xhat": None if self._xhat is None else self._xhat.tolist(), "w": self._w.tolist()}
 
     def set_state(self, d):
         self.P = None if d["P"] is None else np.array(d["P"], float)
         self._older = [np.array(X, float) for X in d.get("older", [])]
         self.stats = dict(d["stats"])
         self._k = int(d.get("k", 0))
+        if "Qee_prev" in d:
+            self._Qee_prev = np.array(d["Qee_prev"], float)
+            self._xhat = None if d["xhat"] is None else np.array(d["xhat"], float)
+            self._w = np.array(d["w"], float)
 
     def _guesses(self):
         if self.p.warm_start == "predict":
@@ -347,7 +366,13 @@ class VibrationController:
                                                float(np.linalg.norm(Lg - Le) / np.linalg.norm(Le)))
         self._k += 1
         x = np.concatenate([q[6:], qd[6:]])
+        if p.delay_compensation == "predict":
+            if self._xhat is not None:
+                self._w = self._w + p.disturbance_gain * (x - self._xhat)
+            x = Ad @ x + Bd @ self._Qee_prev + self._w
+            self._xhat = x
         Qee = -Lg @ x
+        self._Qee_prev = Qee
         nA = m.nA
         hinge = np.concatenate([self.dphiA * M2, self.dphiB * M3])
         comp = Qer + hinge

@@ -8,7 +8,14 @@ parameter must match the plant's). Sampled with period ``T``; computes at t_k an
 Ports
 -----
 Inputs: ``q[1..N]``, ``qd[1..N]``, ``qdd[1..N]`` (plant outputs at t_k; qdd is used by the
-naive compensation only), ``ur[1..6]`` (tracker), ``M2``, ``M3`` (tracker's hinge torques, N m).
+naive compensation only), ``ur[1..6]`` (tracker), ``M2``, ``M3`` (tracker's hinge torques, N m),
+``Fx``, ``Fy``, ``M0``, ``M1`` (the tracker's other commands).
+
+The cascade tracker -> vibration -> plant (paper 2, Eqs. 55/64): τ must cancel the disturbance
+of the tracker's command *of the same sample*. So the tracker's commands reach the plant
+through this FMU: outputs ``u_Fx``, ``u_Fy``, ``u_M0`` ... ``u_M3`` relay the inputs of the
+sample whose τ is published beside them. In a zero-delay Gauss-Seidel order (tracker ->
+vibration -> plant) nothing changes; in a Jacobi master both paths carry the same delay.
 Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
 (disturbance-rejection part, Fig. 8), ``tau_ee[1..2m]`` (LQR part, Fig. 9), ``Qer[1..2m]``,
 ``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
@@ -30,6 +37,9 @@ from flexrobot.errors import IntegrationFailed, SignatureMismatch
 from flexrobot.fmi import FlexrobotSlave, Port
 
 __all__ = ["VibrationFmu"]
+
+#: the tracker's commands the vibration FMU relays to the plant with the tau that cancels them
+RELAYED = ("Fx", "Fy", "M0", "M1", "M2", "M3")
 
 
 def _model(c):
@@ -62,6 +72,13 @@ class VibrationFmu(FlexrobotSlave):
             Port("ur", "input", size=6, description="tracker's u_r (Eq. 64)"),
             Port("M2", "input", description="hinge torque M2 from the tracker [N m]"),
             Port("M3", "input", description="hinge torque M3 from the tracker [N m]"),
+            Port("Fx", "input", description="tracker's base thrust Fx [N] (relayed to u_Fx)"),
+            Port("Fy", "input", description="tracker's base thrust Fy [N] (relayed to u_Fy)"),
+            Port("M0", "input", description="tracker's base torque M0 [N m] (relayed to u_M0)"),
+            Port("M1", "input", description="tracker's shoulder torque M1 [N m] (relayed to u_M1)"),
+            *(Port(f"u_{k}", "output", description=f"the tracker's {k} of the sample this tau cancels, "
+                                                    f"relayed to the plant [{'N' if k[0] == 'F' else 'N m'}]")
+              for k in RELAYED),
             Port("tau1", "output", size=nA, description="piezo moment on arm 1 [N m]"),
             Port("tau2", "output", size=nB, description="piezo moment on arm 2 [N m]"),
             Port("tau_er", "output", size=ne, description="disturbance-rejection part of tau [N m]"),
@@ -82,6 +99,11 @@ class VibrationFmu(FlexrobotSlave):
             Port("r_weight", "parameter", start=1.0, description="R = r I (Eq. 76)"),
             Port("energy_bound_J", "parameter", start=1e4, description="divergence bound on the elastic energy, J"),
             Port("model_signature", "parameter", type="String", start=md["signature"], description="must match the plant's"),
+            Port("delay_compensation", "parameter", type="String", start="predict",
+                 description="predict: tau acts one sample after the state it reads (FMI masters, Jacobi), "
+                             "so the LQR acts on the predicted elastic state; none: zero-delay Gauss-Seidel"),
+            Port("disturbance_gain", "parameter", start=0.2,
+                 description="predict only: per-sample gain of the estimate of the prediction's miss"),
         )
 
     def _initialize(self):
@@ -93,9 +115,16 @@ class VibrationFmu(FlexrobotSlave):
         self._m = _model(c)
         vp = VibrationParams(compensation=self.compensation, model=self.model, riccati=self.riccati,
                              riccati_tol=self.riccati_tol, warm_start=self.warm_start,
-                             q_weights=tuple(self.q_weights), r_weight=self.r_weight)
+                             q_weights=tuple(self.q_weights), r_weight=self.r_weight,
+                             delay_compensation=self.delay_compensation,
+                             disturbance_gain=float(self.disturbance_gain))
         self._vc = VibrationController(self._m, vp, self.T)
         self.t_sample = float("nan")
+        self._relay()
+
+    def _relay(self):
+        for k in RELAYED:
+            setattr(self, f"u_{k}", float(getattr(self, k)))
 
     def _do_step(self, t, h):
         from flexrobot.controllers.docking.vibration import elastic_energy
@@ -114,6 +143,7 @@ class VibrationFmu(FlexrobotSlave):
         self.Qer[:], self.Qee[:] = out["Qer"], out["Qee"]
         self.riccati_iterations = int(self._vc.stats["newton_iterations"] - before["newton_iterations"])
         self.t_sample = float(t)
+        self._relay()
         return True
 
     def _get_extra_state(self):

@@ -7,8 +7,8 @@ Wiring (Gauss-Seidel order tracker -> vibration -> plant -> target; the target p
     target.yt/ydt/yddt           -> tracker.yt/ydt/yddt
     plant.q[1..6], qd[1..6]      -> tracker.qr, tracker.qdr
     plant.u12, u23 (+_dot, _ddot) -> tracker.qu, qdu, qddu
-    tracker.Fx, Fy, M0..M3       -> plant
-    tracker.ur, M2, M3           -> vibration
+    tracker.Fx, Fy, M0..M3       -> vibration -> vibration.u_Fx ... u_M3 -> plant
+    tracker.ur                   -> vibration
     plant.q, qd, qdd             -> vibration
     vibration.tau1, tau2         -> plant
 
@@ -41,15 +41,18 @@ def components(case: int):
     trk_in = {**{f"qr[{i}]": real for i in range(1, 7)}, **{f"qdr[{i}]": real for i in range(1, 7)},
               **{f"{p}[{i}]": real for p in ("qu", "qdu", "qddu") for i in (1, 2)},
               **{f"{p}[{i}]": real for p in ("yt", "ydt", "yddt") for i in range(1, 4)}}
-    trk_out = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **{f"ur[{i}]": real for i in range(1, 7)}}
+    # declared, unconnected: what the metrics need (fmpy.ssp records declared connectors only)
+    trk_out = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **{f"ur[{i}]": real for i in range(1, 7)},
+               **{f"{p}[{i}]": real for p in ("e", "ed", "V") for i in range(1, 4)}, "t_sample": real}
     trk = Comp("tracker", "resources/tracker_chen1993.fmu", inputs=trk_in, outputs=trk_out,
                params={"T": 0.001, "case": int(case)})
     vib_in = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
-              **{f"ur[{i}]": real for i in range(1, 7)}, "M2": real, "M3": real}
-    vib_out = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
+              **{f"ur[{i}]": real for i in range(1, 7)}, **{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}}
+    tau = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
+    vib_out = {**{f"u_{k}": real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **tau}
     vib = Comp("vibration", f"resources/vibration_chen1993_n5_interleaved.fmu", inputs=vib_in, outputs=vib_out,
                params={"T": 0.001})
-    pl_in = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **vib_out}
+    pl_in = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **tau}
     pl_out = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
               **{k: real for k in ("u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")}}
     plant = Comp("plant", f"resources/{PLANT}.fmu", inputs=pl_in, outputs=pl_out, params=dict(PLANT_PARAMS))
@@ -65,9 +68,11 @@ def connections():
     for k, tip in ((1, "u12"), (2, "u23")):
         c += [("plant", tip, "tracker", f"qu[{k}]"), ("plant", f"{tip}_dot", "tracker", f"qdu[{k}]"),
               ("plant", f"{tip}_ddot", "tracker", f"qddu[{k}]")]
-    c += [("tracker", k, "plant", k) for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")]
+    # the tracker's commands reach the plant through the vibration FMU, beside the tau that
+    # cancels them (both paths carry the same delay in every master)
+    c += [("tracker", k, "vibration", k) for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")]
+    c += [("vibration", f"u_{k}", "plant", k) for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")]
     c += [("tracker", f"ur[{i}]", "vibration", f"ur[{i}]") for i in range(1, 7)]
-    c += [("tracker", "M2", "vibration", "M2"), ("tracker", "M3", "vibration", "M3")]
     for p in ("q", "qd", "qdd"):
         c += [("plant", f"{p}[{i}]", "vibration", f"{p}[{i}]") for i in range(1, N + 1)]
     c += [("vibration", f"tau{a}[{j}]", "plant", f"tau{a}[{j}]") for a in (1, 2) for j in range(1, M + 1)]

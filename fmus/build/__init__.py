@@ -639,6 +639,10 @@ add_fmu("tracker_chen1993", "flexrobot.controllers.docking.tracker_fmu:TrackerFm
 add_fmu("vibration_chen1993_n5_interleaved", "flexrobot.controllers.docking.vibration_fmu:VibrationFmu",
         preset="chen1993", modes=5, family="interleaved",
         description="paper 2 vibration control: compensation (Eq. 55/64) + per-sample DARE LQR")
+add_fmu("docking_controller_chen1993_n5_interleaved",
+        "flexrobot.controllers.docking.controller_fmu:DockingControllerFmu",
+        preset="chen1993", modes=5, family="interleaved",
+        description="paper 2 docking laws in one FMU: Liapunov tracker then vibration control, same sample")
 add_fmu("plant3d_chen1993_n3", "flexrobot.plant.plant3d_fmu:Plant3dFmu", preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", description="3-D chen1993 chain in quasi-coordinates (paper 3): 3 functions per bending field, Euler-Bernoulli, torsion off, spatial hinges zy/zy/zyx, quaternion base")
 
 # docking-3d (paper 2 §8): the chen1993 docking robot as a 3-D chain, its 6-D tracker and target

@@ -52,8 +52,8 @@ __all__ = ["MasterRun", "MASTERS", "scene_info", "run_master", "run_libcosim", "
 MASTERS = ("libcosim", "ecos", "fmpy", "flexrobot-gs", "flexrobot-jacobi")
 
 #: variables the docking metrics need (declared as SSD connectors so that fmpy records them)
-DOCKING_NEEDS = ("tracker.t_sample", *(f"tracker.{v}[{i}]" for v in ("e", "ed", "V") for i in (1, 2, 3)),
-                 "tracker.Fx", "tracker.Fy", "plant.u12", "plant.u23")
+DOCKING_NEEDS = ("controller.t_sample", *(f"controller.{v}[{i}]" for v in ("e", "ed", "V") for i in (1, 2, 3)),
+                 "controller.Fx", "controller.Fy", "plant.u12", "plant.u23")
 MANEUVER_NEEDS = ("plant.xe", "plant.ye", "plant.u12", "plant.u23")
 
 
@@ -323,12 +323,14 @@ def metrics(run: MasterRun) -> dict:
         m = maneuver(_View(run, run.time, s))
         out.update({k: m[k] for k in ("ee_error_maneuver_m", "ee_error_final_m", "ee_error_max_m",
                                       "tip_deflection_peak_m")})
-    elif "tracker.t_sample" in s:
+    elif "controller.t_sample" in s or "tracker.t_sample" in s:
         from flexrobot.controllers.docking import COMPONENTS, SimResult, settling_times
+        from flexrobot.controllers.docking_metrics import tracker_name
 
-        ts = np.asarray(s["tracker.t_sample"], float)
+        tr = tracker_name(s)
+        ts = np.asarray(s[f"{tr}.t_sample"], float)
         ok = np.isfinite(ts)
-        ser = {v: np.stack([np.asarray(s[f"tracker.{v}[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1)
+        ser = {v: np.stack([np.asarray(s[f"{tr}.{v}[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1)
                for v in ("V", "e", "ed")}
         st = settling_times(SimResult(ts[ok], ser))
         out["settle_time_s"] = {k: st[k]["t"] for k in COMPONENTS}

@@ -17,15 +17,22 @@ from flexrobot.studies.docking.loop import COMPONENTS, SimResult, force_chatteri
 __all__ = ["scene_metrics", "as_simresult"]
 
 
+def tracker_name(series) -> str:
+    """The component holding the tracker's outputs: ``controller`` (both laws in one FMU, the
+    shipped scenes) or ``tracker`` (the two-FMU cascade)."""
+    return "controller" if "controller.t_sample" in series else "tracker"
+
+
 def as_simresult(result, T: float = 1e-3) -> SimResult:
     s = result.series
-    ts = np.asarray(s["tracker.t_sample"], float)
+    tr = tracker_name(s)
+    ts = np.asarray(s[f"{tr}.t_sample"], float)
     ok = np.isfinite(ts)
     series = {
-        "V": np.stack([np.asarray(s[f"tracker.V[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
-        "e": np.stack([np.asarray(s[f"tracker.e[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
-        "ed": np.stack([np.asarray(s[f"tracker.ed[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
-        "F": np.stack([np.asarray(s[f"tracker.{k}"], float)[ok] for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")], axis=1),
+        "V": np.stack([np.asarray(s[f"{tr}.V[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
+        "e": np.stack([np.asarray(s[f"{tr}.e[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
+        "ed": np.stack([np.asarray(s[f"{tr}.ed[{i}]"], float)[ok] for i in (1, 2, 3)], axis=1),
+        "F": np.stack([np.asarray(s[f"{tr}.{k}"], float)[ok] for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")], axis=1),
     }
     if "plant.u12" in s:
         rows = np.nonzero(ok)[0] - 1               # the plant's row at each tracker sample time
@@ -43,8 +50,9 @@ def scene_metrics(result) -> dict:
            "chattering": {k: v for k, v in ch.items() if k != "per_channel"}}
     if "qu" in r.series:
         out["peak_tip_deflection_m"] = float(np.max(np.abs(r.series["qu"])))
-    if "vibration.elastic_energy" in result.series:
-        out["peak_elastic_energy_J"] = float(np.nanmax(np.asarray(result.series["vibration.elastic_energy"], float)))
+    vib = "controller" if "controller.elastic_energy" in result.series else "vibration"
+    if f"{vib}.elastic_energy" in result.series:
+        out["peak_elastic_energy_J"] = float(np.nanmax(np.asarray(result.series[f"{vib}.elastic_energy"], float)))
     return out
 
 

@@ -1,0 +1,60 @@
+"""Paper 2's two docking laws in one FMU: the Liapunov tracker and the vibration control.
+
+The cascade tracker -> vibration -> plant needs the vibration law to cancel the tracker's
+command *of the same sample* (paper 2, Eqs. 55/64: through ``u_r``, ``M2``, ``M3``). As two
+FMUs this holds only in a zero-delay Gauss-Seidel order; a Jacobi master (libcosim, Ecos,
+fmpy.ssp, ``flexrobot run --algorithm jacobi``) hands the vibration law the tracker's command
+of the previous sample. In one FMU both laws run in one ``do_step(t_k, T)``, in that order, on
+the same inputs at t_k: :meth:`TrackerFmu._do_step` then :meth:`VibrationFmu._do_step`, with
+the tracker's fresh ``ur``, ``M2``, ``M3``. Both commands then carry the same delay in every
+master; the vibration LQR's ``delay_compensation = predict`` (default) predicts the elastic
+state over it.
+
+Ports: the tracker's (:mod:`flexrobot.controllers.docking.tracker_fmu`) and the vibration FMU's
+(:mod:`flexrobot.controllers.docking.vibration_fmu`) under their own names, without the vibration FMU's
+``ur``, ``M2``, ``M3``, ``Fx`` ... ``M1`` inputs and ``u_*`` relays (internal here); one ``T``
+and one ``t_sample``. Discrete-time, period ``T``: reads its inputs at t_k, publishes for
+[t_k, t_k + T).
+"""
+
+from __future__ import annotations
+
+from flexrobot.fmi import FlexrobotSlave
+from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
+from flexrobot.controllers.docking.vibration_fmu import RELAYED, VibrationFmu
+
+__all__ = ["DockingControllerFmu"]
+
+_INTERNAL = {"ur", "M2", "M3", "Fx", "Fy", "M0", "M1", "T", "t_sample", *(f"u_{k}" for k in RELAYED)}
+
+
+class DockingControllerFmu(FlexrobotSlave):
+    """Liapunov tracker + disturbance compensation and LQR through piezo actuators, paper 2 (flexrobot)."""
+
+    PERIOD_PORT = "T"
+
+    @classmethod
+    def resolve_constants(cls, constants):
+        return VibrationFmu.resolve_constants(constants)
+
+    def ports(self):
+        vib = tuple(p for p in VibrationFmu.ports(self) if p.name not in _INTERNAL)
+        return (*TrackerFmu.ports(self), *vib)
+
+    def _relay(self):
+        pass  # no relay: the plant reads the tracker's outputs of this FMU directly
+
+    def _initialize(self):
+        TrackerFmu._initialize(self)
+        VibrationFmu._initialize(self)
+
+    def _do_step(self, t, h):
+        TrackerFmu._do_step(self, t, h)      # Fx ... M3, ur of this sample
+        return VibrationFmu._do_step(self, t, h)  # tau cancelling them (reads self.ur, M2, M3)
+
+    def _get_extra_state(self):
+        return {**TrackerFmu._get_extra_state(self), **VibrationFmu._get_extra_state(self)}
+
+    def _set_extra_state(self, state):
+        TrackerFmu._set_extra_state(self, state)
+        VibrationFmu._set_extra_state(self, state)

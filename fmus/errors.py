@@ -56,6 +56,14 @@ class InvalidSystemStructure(FlexrobotError, ValueError):
         super().__init__(f"{source}: {len(self.problems)} problem(s):\n{body}")
 
 
+class AlgebraicLoop(InvalidSystemStructure):
+    """Direct-feedthrough connections form a cycle; ``components`` names the loop's members."""
+
+    def __init__(self, source: str, problem: str, components):
+        self.components = list(components)
+        super().__init__(source, problem)
+
+
 class SignatureMismatch(FlexrobotError, ValueError):
     """Two connected components carry different ``model_signature`` values."""
 

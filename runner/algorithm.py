@@ -303,8 +303,10 @@ def _wire(structure: SystemStructure, record: Sequence[tuple[str, str]]) -> Wiri
     return Wiring(outs, buses, views, out_ports, in_ports, index, transfers, string_conns)
 
 
-def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring) -> list[StepEntry]:
-    """The components in stepping order, with their bound FMI calls and outgoing transfers."""
+def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring,
+               at_once: Callable[[Transfer], bool] = lambda tr: True) -> list[StepEntry]:
+    """The components in stepping order, with their bound FMI calls and the outgoing transfers
+    that Gauss--Seidel makes right after the component steps (``at_once``)."""
     h = structure.base_step
     by_source: dict[str, list[Transfer]] = {c.name: [] for c in structure.components}
     for tr in wiring.transfers:
@@ -319,7 +321,8 @@ def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring) -> lis
             if ip.n or op.n:
                 ports.append(PortCalls(inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
         plan.append(StepEntry(inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
-                              tuple(by_source[name]), d == 1 or inst.component.publish == "start"))
+                              tuple(tr for tr in by_source[name] if at_once(tr)),
+                              d == 1 or inst.component.publish == "start"))
     return plan
 
 
@@ -402,11 +405,19 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     for k in rec_kinds:
         rec[k][0] = views[k]
 
-    plan = _step_plan(structure, ex, wiring)
     gauss_seidel = algorithm == "gauss-seidel"
+    explicit = structure.order_origin is not None
+
+    def at_once(tr: Transfer) -> bool:
+        """Gauss--Seidel moves this connection right after its source steps: always under an
+        explicit order (the zero-delay override), else only a direct feedthrough."""
+        return gauss_seidel and (explicit or structure.feedthrough(tr.connection))
+
+    plan = _step_plan(structure, ex, wiring, at_once)
     groups: dict[int, list[Transfer]] = {}
-    for tr in wiring.transfers:
-        groups.setdefault(tr.period, []).append(tr)
+    for tr in wiring.transfers:  # moved after every component has stepped (Jacobi, FMI semantics)
+        if not at_once(tr):
+            groups.setdefault(tr.period, []).append(tr)
     jacobi_groups = sorted(groups.items())
     real_view = views["Real"] if "Real" in rec else None
     rec_real = rec.get("Real")
@@ -455,7 +466,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             for entry in deferred:
                 if kk % entry.decimation == 0:
                     publish(entry, t)
-            if not gauss_seidel:
+            if jacobi_groups:
                 for d, trs in jacobi_groups:
                     if d == 1 or kk % d == 0:
                         _move(trs)

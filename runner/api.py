@@ -132,6 +132,28 @@ def _rows_so_far(exc: BaseException, chosen: Sequence[tuple[str, str]]):
     return time, names, columns
 
 
+def zero_delay(structure: SystemStructure, algorithm: str) -> SystemStructure:
+    """Under the zero-delay override (Gauss--Seidel in an explicit order: the scene's
+    ``flexrobot:StepOrder`` or ``--order``), every transfer happens at once, so a controller's
+    command acts in the sample it was computed for: set ``delay_compensation = "none"`` on
+    every component that has that parameter and was not given a value. Master-specific: no
+    other master knows the order. Otherwise the structure is returned unchanged."""
+    import dataclasses
+    from types import MappingProxyType
+
+    if algorithm != "gauss-seidel" or structure.order_origin is None:
+        return structure
+    comps = []
+    for c in structure.components:
+        v = c.fmu.variables.get("delay_compensation")
+        if v is not None and v.causality == "parameter" and "delay_compensation" not in c.parameters:
+            c = dataclasses.replace(
+                c, parameters=MappingProxyType({**c.parameters, "delay_compensation": "none"}),
+                origins=MappingProxyType({**c.origins, "delay_compensation": f"zero-delay {structure.order_origin}"}))
+        comps.append(c)
+    return dataclasses.replace(structure, components=tuple(comps))
+
+
 def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel",
                   record: Sequence[str] | None = None, out_dir: str | os.PathLike | None = None,
                   plot_pattern: str | None = None, quiet: bool = True,
@@ -179,6 +201,7 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
     plot_pattern = plot_patterns(structure, plot_pattern)
     if plot_pattern:
         check_patterns(structure, plot_pattern, "--plot")  # before the run: exit 2
+    structure = zero_delay(structure, algorithm)
     chosen = select(structure, list(record) if record is not None else None)
     if record is not None:
         check_patterns(structure, ",".join(record), "--record")

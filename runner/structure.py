@@ -55,7 +55,7 @@ from typing import Callable, Mapping, Sequence
 
 from lxml import etree
 
-from flexrobot.errors import InvalidSystemStructure, SignatureMismatch
+from flexrobot.errors import AlgebraicLoop, InvalidSystemStructure, SignatureMismatch
 from flexrobot.runner.scenes import SceneRef
 
 NS = {
@@ -88,6 +88,9 @@ class VariableInfo:
     causality: str
     variability: str
     start: str | None = None
+    #: outputs: the inputs it depends on at the same communication point (ModelStructure
+    #: ``dependencies``); None when the FMU does not say, which FMI 2.0 reads as "all inputs"
+    dependencies: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -184,6 +187,16 @@ class SystemStructure:
     order: tuple[str, ...]
     metrics: MetricsHook | None = None
     parameter_set: str | None = None
+    #: where ``order`` came from: "--order", "flexrobot:StepOrder" (the zero-delay override:
+    #: every transfer at once, master-specific) or None (derived from the FMUs' dependencies:
+    #: only direct feedthrough is transferred within a macro step)
+    order_origin: str | None = None
+
+    def feedthrough(self, con: "Connection") -> bool:
+        """True if ``con``'s source output depends on the source's inputs at the same
+        communication point (no ``dependencies`` attribute counts as feedthrough)."""
+        v = self.component(con.start).fmu.variables[con.start_var]
+        return v.dependencies is None or len(v.dependencies) > 0
 
     @property
     def n_steps(self) -> int:
@@ -199,6 +212,52 @@ class SystemStructure:
 
 
 # --------------------------------------------------------------------------- resolvers
+def derived_order(names: Sequence[str], connections, fmus, src: str = "") -> tuple[str, ...]:
+    """The Gauss--Seidel order implied by the FMUs' ``ModelStructure`` dependencies.
+
+    An edge a -> b for every connection from an output of ``a`` that *declares* dependencies on
+    inputs at the same communication point. A topological order of those edges, ties in SSD
+    order. An output without a ``dependencies`` attribute (FMI 2.0: "depends on every input")
+    adds no edge: its component keeps its SSD place and the connection is still transferred at
+    once (:meth:`SystemStructure.feedthrough`), as before dependencies were read. Connections
+    from outputs with ``dependencies=""`` are consumed in the next macro step.
+
+    Raises
+    ------
+    AlgebraicLoop
+        The feedthrough edges form a cycle; the message names its components.
+    """
+    succ: dict[str, list[str]] = {n: [] for n in names}
+    indeg = {n: 0 for n in names}
+    for con in connections:
+        v = fmus[con.start].variables.get(con.start_var)
+        if v is None or not v.dependencies:   # None (undeclared) or () (computed in fmi2DoStep)
+            continue
+        if con.end not in succ[con.start]:
+            succ[con.start].append(con.end)
+            indeg[con.end] += 1
+    order, ready = [], [n for n in names if indeg[n] == 0]
+    while ready:
+        n = ready.pop(0)
+        order.append(n)
+        for m in succ[n]:
+            indeg[m] -= 1
+            if indeg[m] == 0:
+                ready.append(m)
+                ready.sort(key=list(names).index)
+    if len(order) < len(names):
+        left = [n for n in names if n not in order]
+        # one cycle among the rest: walk successors inside ``left`` until a repeat
+        cur, path = left[0], []
+        while cur not in path:
+            path.append(cur)
+            cur = next(m for m in succ[cur] if m in left)
+        loop = path[path.index(cur):] + [cur]
+        raise AlgebraicLoop(src, f"algebraic loop through direct feedthrough: {' -> '.join(loop)} "
+                                 f"(declare the outputs' dependencies, or give a step order)", loop[:-1])
+    return tuple(order)
+
+
 def local_resolver(source: str, root: Path) -> Path | None:
     """Find ``source`` relative to the scene folder (archives carry their FMUs)."""
     p = (Path(root) / source)
@@ -298,8 +357,11 @@ def read_fmu(path: Path) -> FmuInfo | str:
         elif md.coSimulation is None:
             info = f"FMU {path.name} does not support co-simulation"
         else:
+            deps = {u.variable.name: (None if u.dependencies is None else tuple(d.name for d in u.dependencies))
+                    for u in md.outputs}
             variables = {v.name: VariableInfo(v.name, int(v.valueReference), v.type, v.causality,
-                                              v.variability, None if v.start is None else str(v.start))
+                                              v.variability, None if v.start is None else str(v.start),
+                                              deps.get(v.name))
                          for v in md.modelVariables}
             info = FmuInfo(path, md.guid, md.coSimulation.modelIdentifier,
                            MappingProxyType(variables), md.description or "")
@@ -1089,6 +1151,13 @@ def load_structure(ref: SceneRef, *, parameter_set: str | None = None,
                   MappingProxyType(dict(params.values[c.name])), MappingProxyType(dict(params.origins[c.name])),
                   checked.publish[c.name])
         for c in scene.components)
+    # an explicit order (--order, or the scene's flexrobot:StepOrder) is the zero-delay override;
+    # without one the order is derived from the FMUs' ModelStructure dependencies
+    explicit = [o for o in order if o] if order is not None else list(scene.step_order)
+    order_origin = ("--order" if order is not None else "flexrobot:StepOrder") if explicit else None
+    final_order = checked.order if explicit else derived_order([c.name for c in scene.components],
+                                                               checked.connections, checked.fmus, src)
     return SystemStructure(ref.name, scene.description, Path(ref.ssd), Path(ref.root), components,
                            checked.connections, checked.start_time, float(checked.stop_time),
-                           float(checked.base_step), checked.order, checked.metrics, parameter_set)
+                           float(checked.base_step), final_order, checked.metrics, parameter_set,
+                           order_origin)

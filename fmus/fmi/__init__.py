@@ -331,6 +331,15 @@ class FlexrobotSlave(Fmi2Slave):
                     else:  # the table's start, written round-trip exact (pythonfmu uses %.16g)
                         child.set("start", starts[sv.get("name")])
         structure = root.find("ModelStructure")
+        # every output is computed in fmi2DoStep (or at initialization) and so does not depend
+        # on the inputs at the same communication point: dependencies="" (no attribute would
+        # mean "depends on every input", FMI 2.0 §3.3.1); a real feedthrough is declared in
+        # FEEDTHROUGH (output -> input names)
+        index_of = {sv.get("name"): i for i, sv in enumerate(variables.findall("ScalarVariable"), start=1)}
+        feed = self.feedthrough()
+        for u in structure.findall("Outputs/Unknown"):
+            name = variables.findall("ScalarVariable")[int(u.get("index")) - 1].get("name")
+            u.set("dependencies", " ".join(str(index_of[i]) for i in feed.get(name, ())))
         for old in structure.findall("InitialUnknowns"):
             structure.remove(old)
         if output_indices:
@@ -338,6 +347,15 @@ class FlexrobotSlave(Fmi2Slave):
             for index in output_indices:
                 SubElement(iu, "Unknown", attrib={"index": str(index)})
         return root
+
+    def feedthrough(self) -> Mapping[str, Sequence[str]]:
+        """Outputs that depend on inputs at the same communication point: ``{output: inputs}``.
+
+        Empty for every flexrobot FMU: discrete laws and sources publish what they computed in
+        ``fmi2DoStep``, plants their state at the step's end. Written to
+        ``ModelStructure/Outputs`` by :meth:`to_xml`.
+        """
+        return {}
 
     # ------------------------------------------------------------------ logging helpers
     def _where(self, t: float | None = None) -> str:

@@ -5,7 +5,8 @@ to regenerate them; the files are checked in.
 Portable wiring, T = 1 ms, 5 s, Eq. 72: the tracker and the vibration control are one FMU
 (``controller``, :mod:`flexrobot.controllers.docking.controller_fmu`), so the vibration law
 cancels the tracker's command of the same sample in every master; the target publishes for
-t + T. The declared zero-delay Gauss-Seidel order is controller -> plant -> target.
+t + T. The scenes declare no step order (portable: every master gives the same result); the
+zero-delay Gauss-Seidel override of the paper is ``--order controller,plant,target``.
 
     target.yt/ydt/yddt            -> controller.yt/ydt/yddt
     plant.q[1..6], qd[1..6]       -> controller.qr, controller.qdr
@@ -95,7 +96,7 @@ def write(root: str | Path | None = None) -> list[Path]:
         folder = root / f"docking-case{case}"
         folder.mkdir(parents=True, exist_ok=True)
         xml = ssd_xml(f"docking-case{case}", components=components(case), connections=connections(),
-                      base_step=0.001, stop=5.0, order=["controller", "plant", "target"],
+                      base_step=0.001, stop=5.0, order=None,
                       metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
                                "record": "controller.*,plant.u12,plant.u23,plant.q*"},
                       description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "

@@ -52,9 +52,16 @@ def match_poles(z, table):
     return rows, float(D[i, j].max())
 
 
+#: the zero-delay override (see flexrobot.runner.api.zero_delay)
+ZERO_DELAY_ORDER = ("controller", "plant", "generator")
+
+
 def _run(name, **kw):
     from flexrobot.errors import FlexrobotError
     from flexrobot.runner import run_scene
+    # the paper's zero-delay idealization: Gauss-Seidel in this order (controller commands act
+    # in the sample they were computed for; delay_compensation = none), master-specific
+    kw.setdefault("order", ZERO_DELAY_ORDER)
     try:
         return run_scene(name, **kw), None
     except FlexrobotError as exc:

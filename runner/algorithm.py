@@ -26,18 +26,36 @@ the default, ``publish="end"``, is libcosim's behaviour, and other tools ignore 
 
 Time semantics of a step (every FMU of this project follows it)
 ----------------------------------------------------------------
-- A **discrete-time** component (controller, maneuver generator, target, sampler) reads its
-  inputs at ``t_k`` in ``do_step(t_k, h)``; it publishes the output it holds over
-  ``[t_k, t_k + h)``, computed from those inputs and from ``t_k``.
+- A **discrete-time law** (LQR, tracker, vibration control) reads its inputs at ``t_k`` in
+  ``do_step(t_k, h)``; it publishes the output it holds over ``[t_k, t_k + h)``, computed from
+  those inputs and from ``t_k``. With ``delay_compensation = "predict"`` (the default of the
+  maneuver LQR and the docking vibration law) it assumes that output acts over
+  ``[t_{k+1}, t_{k+2})``, as in every Jacobi master, and predicts the state one sample ahead.
+- A **pure time source** (maneuver generator, planar target) publishes its value *for*
+  ``t_k + h`` after ``do_step(t_k, h)`` (and for ``t_0`` after initialization).
 - A **continuous-time** component (plant, actuator lag) integrates over ``[t_k, t_k + h]``
   with its inputs held, and publishes its state at ``t_k + h``.
+- Every output is computed in ``fmi2DoStep``: ``ModelStructure`` declares
+  ``dependencies=""``, so under FMI semantics it is consumed in the *next* macro step.
 - Components compute ``k = round(t / T)`` rather than comparing floats.
 
 The CSV row of tick ``k`` holds the values published after the macro step that ends at
 ``t_k`` (row 0: after initialization).
 
-Gauss--Seidel (default, ``--algorithm gauss-seidel``)
------------------------------------------------------
+Which transfers happen within a macro step
+------------------------------------------
+- **No order given** (the portable scenes; the default): the order is derived from the FMUs'
+  ``ModelStructure`` (:func:`flexrobot.runner.structure.derived_order`); only connections
+  from direct-feedthrough outputs are transferred at once, every other one after all
+  components have stepped. With every output at ``dependencies=""`` this *is* Jacobi, bit
+  for bit, and the result is that of libcosim, Ecos and fmpy.ssp. An output without a
+  ``dependencies`` attribute counts as feedthrough (transferred at once, SSD order).
+- **An explicit order** (``flexrobot:StepOrder`` or ``--order``): the zero-delay override
+  described below, master-specific: every transfer happens at once, and
+  :func:`flexrobot.runner.api.zero_delay` sets ``delay_compensation = "none"``.
+
+Gauss--Seidel in an explicit order (the zero-delay override)
+------------------------------------------------------------
 Components step one after another in the declared order (the scene's
 ``flexrobot:StepOrder components="a,b,c"`` annotation or ``--order a,b,c``; components not
 named follow in SSD order). Right after a component steps, its outputs are transferred to

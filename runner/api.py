@@ -367,6 +367,27 @@ def validate_path(path: str | os.PathLike, resolver: Resolver | None = None) -> 
     return []
 
 
+def master_specific(structure: SystemStructure) -> list[str]:
+    """Notes on what only flexrobot's master honours in a scene (empty for a portable scene):
+    today the zero-delay override of a declared ``flexrobot:StepOrder``."""
+    if structure.order_origin == "flexrobot:StepOrder":
+        return [f"declares flexrobot:StepOrder {','.join(structure.order)}: the zero-delay override, "
+                f"master-specific (other masters, and flexrobot run --algorithm jacobi, transfer every "
+                f"output in the next macro step)"]
+    return []
+
+
+def scene_notes(path: str | os.PathLike, resolver: Resolver | None = None) -> list[str]:
+    """:func:`master_specific` notes of a scene (nothing for an FMU or a scene that fails to load)."""
+    if Path(path).suffix == ".fmu":
+        return []
+    try:
+        with open_scene(path) as ref:
+            return master_specific(load_structure(ref, resolver=resolver))
+    except FlexrobotError:
+        return []
+
+
 # --------------------------------------------------------------------------- pack
 def pack_scene(scene: str | os.PathLike, out: str | os.PathLike, *,
                resolver: Resolver | None = None) -> Path:

@@ -152,14 +152,21 @@ def cmd_validate(ns) -> int:
             print(f"  - {pr}")
         return 1
     print(f"{ns.path}: OK")
+    from flexrobot.runner.api import scene_notes
+    for note in scene_notes(ns.path):
+        print(f"  note: {note}")
     return 0
 
 
 def cmd_pack(ns) -> int:
     from flexrobot.runner.api import pack_scene
 
+    from flexrobot.runner.api import scene_notes
+
     out = pack_scene(ns.scene, ns.output)
     print(f"wrote {out}")
+    for note in scene_notes(ns.scene):
+        print(f"  note: {note}")
     return 0
 
 

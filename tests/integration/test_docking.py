@@ -16,12 +16,14 @@ from flexrobot.robot.presets import preset
 from flexrobot.runner import run_scene
 
 pytestmark = pytest.mark.integration
+#: the paper's zero-delay idealization (master-specific; see flexrobot.runner.api.zero_delay)
+ZERO_DELAY = ("controller", "plant", "target")
 
 
 def test_scene_equals_the_monolithic_loop():
-    """docking-case2 (FMUs, Gauss-Seidel target -> tracker -> vibration -> plant) reproduces
-    the in-process loop of flexrobot.studies.docking.loop to round-off."""
-    r = run_scene("docking-case2", stop=0.1)
+    """docking-case2 (FMUs) under the zero-delay override (Gauss-Seidel controller -> plant ->
+    target) reproduces the in-process loop of flexrobot.studies.docking.loop to round-off."""
+    r = run_scene("docking-case2", stop=0.1, order=ZERO_DELAY)
     s = as_simresult(r)
     m = D.simulate(case=2, stop=0.1)
     k = len(s.t)
@@ -36,7 +38,7 @@ def test_scene_equals_the_monolithic_loop():
 
 def test_naive_parameter_set_diverges_with_a_timed_error():
     with pytest.raises(StepFailed) as info:
-        run_scene("docking-case2", stop=0.05, parameter_set="naive")
+        run_scene("docking-case2", stop=0.05, parameter_set="naive", order=ZERO_DELAY)
     assert info.value.t <= 0.003
     # the vibration control's guard, the plant's energy guard or a non-finite state
     assert any(w in str(info.value) for w in ("diverged", "non-finite", "exceeds the divergence bound"))
@@ -45,8 +47,8 @@ def test_naive_parameter_set_diverges_with_a_timed_error():
 def test_target_outside_workspace_is_a_timed_error():
     """x_t = 10 sin(πt/10) leaves the box x <= 0.5 m at t = 0.1594 s."""
     with pytest.raises(StepFailed) as info:
-        run_scene("docking-case1", stop=0.3, params={"tracker.x_max": 0.5})
-    assert info.value.component == "tracker"
+        run_scene("docking-case1", stop=0.3, params={"controller.x_max": 0.5})
+    assert info.value.component == "controller"
     assert math.isclose(info.value.t, 0.16, abs_tol=1e-9)
     assert "fmi2Discard" in str(info.value)                  # pythonfmu 0.7 cannot return fmi2Error
     assert "t = 0.16 s" in str(info.value) and "outside the workspace" in str(info.value)
@@ -61,11 +63,11 @@ def test_original_law_singularity_is_a_timed_error():
     qu = np.array(flex.tip_deflections(flex.q0))         # Eq. 72: the plant starts deflected
     z = LiapunovTracker(TrackerParams(), rigid_dynamics_from(flex), 1e-3).errors(
         flex.q0[:6], np.zeros(6), qu, np.zeros(2), y, yd)[4]
-    params = {"tracker.law": "original", "tracker.w": "constant",
-              **{f"tracker.w_const[{i + 1}]": float(v) for i, v in enumerate((z[1], -z[0], 0.0, 0.0, 0.0, 0.0))}}
+    params = {"controller.law": "original", "controller.w": "constant",
+              **{f"controller.w_const[{i + 1}]": float(v) for i, v in enumerate((z[1], -z[0], 0.0, 0.0, 0.0, 0.0))}}
     with pytest.raises(StepFailed) as info:
         run_scene("docking-case1", stop=0.01, params=params)
-    assert info.value.component == "tracker" and info.value.t == 0.0
+    assert info.value.component == "controller" and info.value.t == 0.0
     assert "zᵀJw" in str(info.value) and "t = 0 s" in str(info.value)
     msg = _adapter_failure({"law": "original", "w": "constant", "w_const": np.array([z[1], -z[0], 0, 0, 0, 0])},
                            0.0, qr=flex.q0[:6], qu=qu, yt=y, ydt=yd)

@@ -14,7 +14,10 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture(scope="module")
 def runs():
-    return {name: run_scene(name) for name in ("maneuver", "maneuver-uncontrolled")}
+    # maneuver under the paper's zero-delay override (Gauss-Seidel controller -> plant ->
+    # generator, delay_compensation = none); maneuver-uncontrolled declares it
+    return {"maneuver": run_scene("maneuver", order=("controller", "plant", "generator")),
+            "maneuver-uncontrolled": run_scene("maneuver-uncontrolled")}
 
 
 def test_lqr_final_error_at_least_ten_times_below_uncontrolled(runs):
@@ -70,11 +73,12 @@ def test_bad_maneuver_input_is_a_clear_timed_error(capsys):
     assert "unreachable at t = " in capsys.readouterr().err
 
 
-def test_jacobi_one_sample_delay_destabilizes_the_lqr():
-    """Under Jacobi ordering every connection carries one sample of delay: the controller sees
-    x(t_{k-1}) and the plant gets its command a sample late. The α = 0.1 LQR, designed without
-    delay, then diverges; the plant reports it with the time (not a generator/LQR mismatch)."""
+def test_jacobi_one_sample_delay_destabilizes_the_lqr_without_prediction():
+    """Under Jacobi ordering every connection carries one sample of delay: the plant gets the
+    command a sample late. The α = 0.1 LQR without its one-step prediction
+    (delay_compensation = none) then diverges; the plant reports it with the time (not a
+    generator/LQR mismatch). With the default (predict) it meets the figures (test_masters)."""
     from flexrobot.errors import StepFailed
     with pytest.raises(StepFailed) as e:
-        run_scene("maneuver", algorithm="jacobi", stop=1.5)
+        run_scene("maneuver", algorithm="jacobi", stop=1.5, params={"controller.delay_compensation": "none"})
     assert e.value.component == "plant" and 0.1 < e.value.t < 1.5

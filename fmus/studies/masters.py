@@ -299,9 +299,9 @@ def metrics(run: MasterRun) -> dict:
     Maneuver scenes (``plant.xe``/``ye`` and a generator): ``ee_error_maneuver_m`` (max over
     0 < t <= t_f of the end-effector error against the planned X_E(t), paper 1 §8) and
     ``ee_error_final_m`` (max over t_f <= t <= 4 s), from
-    :func:`flexrobot.controllers.maneuver_metrics.maneuver`. Docking scenes (a tracker):
+    :func:`flexrobot.studies.maneuver.metrics.maneuver`. Docking scenes (a tracker):
     ``settle_time_s`` per x, y, θ and ``peak_tip_deflection_m`` [m], from
-    :func:`flexrobot.controllers.docking.settling_times`; the plant's deflection at a sample
+    :func:`flexrobot.studies.docking.loop.settling_times`; the plant's deflection at a sample
     t_s is the row read at t_s. The metrics cover the rows recorded (a run that stopped early
     gives the figures of its part, flagged ``to_stop`` False).
 
@@ -318,14 +318,14 @@ def metrics(run: MasterRun) -> dict:
     if not run.time.size:
         return out
     if "plant.xe" in s and "generator.F0[1]" in s:
-        from flexrobot.controllers.maneuver_metrics import maneuver
+        from flexrobot.studies.maneuver.metrics import maneuver
 
         m = maneuver(_View(run, run.time, s))
         out.update({k: m[k] for k in ("ee_error_maneuver_m", "ee_error_final_m", "ee_error_max_m",
                                       "tip_deflection_peak_m")})
     elif "controller.t_sample" in s or "tracker.t_sample" in s:
-        from flexrobot.controllers.docking import COMPONENTS, SimResult, settling_times
-        from flexrobot.controllers.docking_metrics import tracker_name
+        from flexrobot.studies.docking.loop import COMPONENTS, SimResult, settling_times
+        from flexrobot.studies.docking.metrics import tracker_name
 
         tr = tracker_name(s)
         ts = np.asarray(s[f"{tr}.t_sample"], float)

@@ -90,7 +90,7 @@ VARIANTS = {
 
 
 def write(root: str | Path | None = None) -> list[Path]:
-    root = Path(root) if root else Path(__file__).resolve().parents[2] / "ssp"
+    root = Path(root) if root else Path(__file__).resolve().parents[3] / "ssp"
     out = []
     for case in (1, 2):
         folder = root / f"docking-case{case}"

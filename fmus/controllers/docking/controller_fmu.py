@@ -14,7 +14,9 @@ Ports: the tracker's (:mod:`flexrobot.controllers.docking.tracker_fmu`) and the 
 (:mod:`flexrobot.controllers.docking.vibration_fmu`) under their own names, without the vibration FMU's
 ``ur``, ``M2``, ``M3``, ``Fx`` ... ``M1`` inputs and ``u_*`` relays (internal here); one ``T``
 and one ``t_sample``. Discrete-time, period ``T``: reads its inputs at t_k, publishes for
-[t_k, t_k + T).
+[t_k, t_k + T). At the first step, if every input from the plant and the target reads exactly
+0 (fmpy.ssp sets all inputs to 0.0 before the first step), it publishes a zero command and
+takes no sample.
 """
 
 from __future__ import annotations
@@ -48,7 +50,22 @@ class DockingControllerFmu(FlexrobotSlave):
         TrackerFmu._initialize(self)
         VibrationFmu._initialize(self)
 
+    def _unconnected(self) -> bool:
+        """All the plant's and the target's inputs read exactly 0 at the first step: a master
+        that sets every input to 0.0 before the first step (fmpy.ssp) and no value yet."""
+        import numpy as np
+
+        return self.tick == 0 and not any(np.any(getattr(self, n)) for n in ("qr", "qdr", "q", "qd", "yt"))
+
     def _do_step(self, t, h):
+        if self._unconnected():
+            # a harmless command: nothing, and no sample taken (the laws' first sample, which
+            # freezes V0, is the next step's)
+            for n in ("Fx", "Fy", "M0", "M1", "M2", "M3"):
+                setattr(self, n, 0.0)
+            self.tau1[:] = 0.0
+            self.tau2[:] = 0.0
+            return True
         TrackerFmu._do_step(self, t, h)      # Fx ... M3, ur of this sample
         return VibrationFmu._do_step(self, t, h)  # tau cancelling them (reads self.ur, M2, M3)
 

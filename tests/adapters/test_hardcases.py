@@ -172,8 +172,10 @@ def test_near_singular_path_generator_adapter_discards_with_time_and_cause():
         peak = max(peak, float(np.max(np.abs(s.F0))))
     else:
         pytest.fail("the generator crossed the near-singular configuration")
-    assert k * T == pytest.approx(T_SINGULAR)
+    # a pure time source: the step at t_k computes the value for t_k + T, so the step from
+    # 1.21 s (the value for 1.22 s) is the one that fails
+    assert (k + 1) * T == pytest.approx(T_SINGULAR)
     status, msg = logged[-1]
     assert status == Fmi2Status.error
-    assert msg.startswith("generator: t = 1.22 s:") and "J_M" in msg and "max_jm_condition" in msg
+    assert msg.startswith("generator: t = 1.21 s:") and "1.22" in msg and "J_M" in msg and "max_jm_condition" in msg, msg
     assert peak < 10.0 and np.all(np.isfinite(s.F0))

@@ -43,6 +43,10 @@ def _err(a_t, a_e, a_ed, ref, t_max=None):
             float(np.max(np.abs(a_ed[:k][sel] - ref.series["ed"][:k][sel]))))
 
 
+#: the paper's zero-delay idealization (Gauss-Seidel in this order, delay_compensation = none)
+ZERO_DELAY = ("controller", "plant", "target")
+
+
 def main(argv=None) -> int:
     from flexrobot.runner.cli import PlainHelpFormatter
     ap = argparse.ArgumentParser(prog="flexrobot bench docking", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
@@ -75,11 +79,12 @@ def main(argv=None) -> int:
                                                              "plant.atol": 1e-8, "plant.max_step": 0.0}),
                           ("scene, plant RK4 0.25 ms", {"plant.method": "RK4", "plant.max_step": 2.5e-4}),
                           ("scene, plant RK4 0.5 ms", {"plant.method": "RK4", "plant.max_step": 5e-4})):
-        run_scene("docking-case2", stop=0.002, params=params)          # build + warm up
+        # the scene under the zero-delay override (the reference loop has no delay either)
+        run_scene("docking-case2", stop=0.002, params=params, order=ZERO_DELAY)   # build + warm up
         walls = []
         for _ in range(max(1, ns.repeats)):
             t0 = time.perf_counter()
-            r = run_scene("docking-case2", stop=ns.stop, params=params)
+            r = run_scene("docking-case2", stop=ns.stop, params=params, order=ZERO_DELAY)
             walls.append(time.perf_counter() - t0)
         wall = float(np.median(walls))
         s = as_simresult(r)

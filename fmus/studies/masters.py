@@ -111,7 +111,17 @@ class SceneInfo:
 
 
 def scene_info(ssp: str | os.PathLike) -> SceneInfo:
-    """Name, experiment, declared output connectors and bindings of a packed scene."""
+    """Name, experiment, declared output connectors and bindings of a packed scene.
+
+    Parameters
+    ----------
+    ssp : path-like
+        The packed ``.ssp`` scene.
+
+    Returns
+    -------
+    SceneInfo
+    """
     from flexrobot.runner import load_scene, open_scene
 
     with open_scene(Path(ssp)) as ref:
@@ -143,7 +153,19 @@ def _wanted(info: SceneInfo, record: Sequence[str] | None) -> list[str]:
 
 # --------------------------------------------------------------------------- libcosim
 def run_libcosim(ssp, record: Sequence[str] | None = None) -> MasterRun:
-    """Run a packed scene in libcosim (libcosimpy's ``CosimExecution.from_ssp_file``)."""
+    """Run a packed scene in libcosim (libcosimpy's ``CosimExecution.from_ssp_file``).
+
+    Parameters
+    ----------
+    ssp : path-like
+        The packed ``.ssp`` scene.
+    record : sequence of str, optional
+        ``component.variable`` names to record besides the declared output connectors.
+
+    Returns
+    -------
+    MasterRun
+    """
     from libcosimpy import _internal
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -180,7 +202,21 @@ def run_libcosim(ssp, record: Sequence[str] | None = None) -> MasterRun:
 
 # --------------------------------------------------------------------------- ecos
 def run_ecos(ssp, record: Sequence[str] | None = None, parameter_set: str | None = None) -> MasterRun:
-    """Run a packed scene in Ecos (ecospy); the first non-finite value counts as the failure."""
+    """Run a packed scene in Ecos (ecospy); the first non-finite value counts as the failure.
+
+    Parameters
+    ----------
+    ssp : path-like
+        The packed ``.ssp`` scene.
+    record : sequence of str, optional
+        ``component.variable`` names to record besides the declared output connectors.
+    parameter_set : str, optional
+        Name of a parameter set of the scene (``init(parameter_set=NAME)``).
+
+    Returns
+    -------
+    MasterRun
+    """
     from ecospy import EcosSimulation
 
     info = scene_info(ssp)
@@ -219,7 +255,21 @@ class _ParamSet:
 
 
 def run_fmpy(ssp, record: Sequence[str] | None = None, pass_bindings: bool = True) -> MasterRun:
-    """Run a packed scene in ``fmpy.ssp.simulate_ssp`` (only declared connectors are recorded)."""
+    """Run a packed scene in ``fmpy.ssp.simulate_ssp`` (only declared connectors are recorded).
+
+    Parameters
+    ----------
+    ssp : path-like
+        The packed ``.ssp`` scene.
+    record : sequence of str, optional
+        ``component.variable`` names to record besides the declared output connectors.
+    pass_bindings : bool
+        Pass the scene's non-String bindings as ``parameter_set=`` (fmpy ignores the SSD's own).
+
+    Returns
+    -------
+    MasterRun
+    """
     from fmpy.ssp.simulation import simulate_ssp
 
     info = scene_info(ssp)
@@ -252,7 +302,23 @@ def run_fmpy(ssp, record: Sequence[str] | None = None, pass_bindings: bool = Tru
 # --------------------------------------------------------------------------- ours
 def run_flexrobot(ssp, record: Sequence[str] | None = None, algorithm: str = "gauss-seidel",
                   order: Sequence[str] | None = None) -> MasterRun:
-    """Run a packed scene in flexrobot's own master (row 0 after initialization dropped)."""
+    """Run a packed scene in flexrobot's own master (row 0 after initialization dropped).
+
+    Parameters
+    ----------
+    ssp : path-like
+        The packed ``.ssp`` scene.
+    record : sequence of str, optional
+        ``component.variable`` names to record besides the declared output connectors.
+    algorithm : {"gauss-seidel", "jacobi"}
+        Our algorithm; without ``order`` the default derives the order (= Jacobi here).
+    order : sequence of str, optional
+        An explicit order: the zero-delay override.
+
+    Returns
+    -------
+    MasterRun
+    """
     from flexrobot.errors import FlexrobotError
     from flexrobot.runner import run_scene
 
@@ -271,7 +337,21 @@ def run_flexrobot(ssp, record: Sequence[str] | None = None, algorithm: str = "ga
 
 
 def run_master(master: str, ssp, record: Sequence[str] | None = None) -> MasterRun:
-    """Dispatch on a name of :data:`MASTERS`."""
+    """Dispatch on a name of :data:`MASTERS`.
+
+    Parameters
+    ----------
+    master : str
+        One of :data:`MASTERS`.
+    ssp : path-like
+        The packed ``.ssp`` scene.
+    record : sequence of str, optional
+        ``component.variable`` names to record besides the declared output connectors.
+
+    Returns
+    -------
+    MasterRun
+    """
     if master == "libcosim":
         return run_libcosim(ssp, record)
     if master == "ecos":
@@ -348,6 +428,13 @@ def metrics(run: MasterRun) -> dict:
 
 def compare(a: MasterRun, b: MasterRun, rtol: float = 1e-9) -> dict:
     """Agreement of two runs on their common outputs and rows.
+
+    Parameters
+    ----------
+    a, b : MasterRun
+        The runs; ``b`` gives the scale max|y| of each output.
+    rtol : float
+        Relative threshold of the first difference reported.
 
     Returns ``max_rel`` (max over outputs of max_k |a - b| / max_k |b|), the output where
     it is largest, and the first time and output at which |a - b| > ``rtol`` * max|b|

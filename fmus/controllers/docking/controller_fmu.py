@@ -12,8 +12,9 @@ state over it.
 
 Ports: the tracker's (:mod:`flexrobot.controllers.docking.tracker_fmu`) and the vibration FMU's
 (:mod:`flexrobot.controllers.docking.vibration_fmu`) under their own names, without the vibration FMU's
-``ur``, ``M2``, ``M3``, ``Fx`` ... ``M1`` inputs and ``u_*`` relays (internal here); one ``T``
-and one ``t_sample``. Discrete-time, period ``T``: reads its inputs at t_k, publishes for
+``ur``, ``M2``, ``M3``, ``Fx`` ... ``M1`` inputs and ``u_*`` relays (internal here); one
+``period_s`` (the old name ``T`` stays declared, deprecated), one ``model_signature`` and one
+``t_sample``. Discrete-time, period ``period_s``: reads its inputs at t_k, publishes for
 [t_k, t_k + T). At the first step, if every input from the plant and the target reads exactly
 0 (fmpy.ssp sets all inputs to 0.0 before the first step), it publishes a zero command and
 takes no sample.
@@ -21,19 +22,22 @@ takes no sample.
 
 from __future__ import annotations
 
-from flexrobot.fmi import FlexrobotSlave
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave
 from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
 from flexrobot.controllers.docking.vibration_fmu import RELAYED, VibrationFmu
 
 __all__ = ["DockingControllerFmu"]
 
-_INTERNAL = {"ur", "M2", "M3", "Fx", "Fy", "M0", "M1", "T", "t_sample", *(f"u_{k}" for k in RELAYED)}
+_INTERNAL = {"ur", "M2", "M3", "Fx", "Fy", "M0", "M1", PERIOD_NAME, "t_sample", "model_signature",
+             *(f"u_{k}" for k in RELAYED)}
 
 
 class DockingControllerFmu(FlexrobotSlave):
     """Liapunov tracker + disturbance compensation and LQR through piezo actuators, paper 2 (flexrobot)."""
 
-    PERIOD_PORT = "T"
+    PERIOD_PORT = PERIOD_NAME
+    RENAMED = {"T": PERIOD_NAME}
+    PARAM_STARTS = VibrationFmu.PARAM_STARTS
 
     @classmethod
     def resolve_constants(cls, constants):

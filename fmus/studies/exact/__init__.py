@@ -1,1 +1,1 @@
-"""Geometrically exact references (Exudyn, test and bench extra only)."""
+"""Geometrically exact references (Exudyn ANCF models) for tests and benches; Exudyn is a test and bench extra, imported lazily."""

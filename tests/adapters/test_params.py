@@ -15,6 +15,7 @@ from flexrobot.blocks.target3d_fmu import Target3dFmu
 from flexrobot.blocks.target_fmu import TargetFmu
 from flexrobot.controllers.docking.tracker import TrackerParams
 from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
+from flexrobot.controllers.docking.controller_fmu import DockingControllerFmu
 from flexrobot.controllers.docking.vibration import VibrationParams
 from flexrobot.controllers.docking.vibration_fmu import VibrationFmu
 from flexrobot.controllers.docking3d.tracker import Tracker3DParams
@@ -75,6 +76,8 @@ def test_every_adapter_parameter_default_is_the_laws_default():
           "seed", "offset_x", "offset_y", "offset_z", "z_amp", "z_omega", "pitch_amp", "pitch_omega",
           "roll_amp", "roll_omega"}),
         (VibrationFmu, {"preset": "chen1993", "modes": 5, "family": "interleaved"}, [VibrationParams], set()),
+        (DockingControllerFmu, {"preset": "chen1993", "modes": 5, "family": "interleaved"},
+         [VibrationParams], set()),
         (Docking3dVibrationFmu, D3, [VibrationParams], set()),
         (TargetFmu, {}, [TargetParams], {"x_min", "x_max", "y_min", "y_max"}),
         (Target3dFmu, {}, [Target3DParams], {"x_min", "x_max", "y_min", "y_max", "z_min", "z_max"}),
@@ -82,8 +85,11 @@ def test_every_adapter_parameter_default_is_the_laws_default():
     ]
     for cls, const, laws, not_exposed in cases:
         s = instantiate(cls, const)
+        # the only deliberate differences: declared by the adapter (PARAM_STARTS), law fields
+        deliberate = getattr(cls, "PARAM_STARTS", {})
+        assert set(deliberate) <= {p.name for law in laws for p in ports_from_params(law)}, cls.__name__
         for law in laws:
-            for port in ports_from_params(law):
+            for port in ports_from_params(law, start=deliberate):
                 if port.name in not_exposed:
                     assert port.name not in s._port_by_name, (cls.__name__, port.name)
                     continue
@@ -170,7 +176,7 @@ def test_the_period_that_takes_effect_is_the_old_names_value():
     s2.setup_experiment(0.0)
     s2.exit_initialization_mode()
     assert s2.do_step(0.0, 0.002) is True and s2.do_step(0.002, 0.002) is True
-    assert s2.t_sample == 0.002
+    assert s2.t_sample == 0.004   # a time source: after do_step(t_k, h) it publishes y_t(t_k + h)
 
 
 @pytest.mark.parametrize("cls,const", [(TrackerFmu, {}), (Tracker3dFmu, D3), (ManeuverLqrFmu, LIM),

@@ -51,8 +51,8 @@ def test_old_binding_takes_effect_in_our_runner(old_scene):
     assert got == [PERIOD, PERIOD]
     assert any("'T' is deprecated" in m and "period_s" in m for m in warnings), list(inst.log)
     res = run_scene(old_scene)
-    # do_step(t_k, T) publishes the sample of t_k, held over [t_k, t_k + T): the row at t_k+1 shows t_k
-    np.testing.assert_array_equal(res["target.t_sample"], np.r_[0.0, np.arange(STEPS) * PERIOD])
+    # a time source: do_step(t_k, T) publishes the sample of t_k + T, so the row at t_k shows t_k
+    np.testing.assert_allclose(res["target.t_sample"], np.arange(STEPS + 1) * PERIOD, rtol=0, atol=1e-15)
     # the same scene without the binding runs at the default period and is refused
     with open_scene(old_scene) as ref:
         s2 = load_scene(ref, params={"target.T": 0.001})
@@ -84,4 +84,5 @@ def test_old_binding_takes_effect_in_libcosim(old_scene, tmp_path):
         assert ex.step(), _internal.get_last_error_message()
         samples.append(obs.last_real_values(idx, [vrs["t_sample"]])[0])
     assert obs.last_real_values(idx, [vrs["period_s"], vrs["T"]]) == [PERIOD, PERIOD]
-    np.testing.assert_allclose(samples, np.arange(STEPS) * PERIOD, rtol=0, atol=1e-15)
+    # after the step from t_k the target publishes y_t(t_k + T) (a time source, every master alike)
+    np.testing.assert_allclose(samples, (np.arange(STEPS) + 1) * PERIOD, rtol=0, atol=1e-15)

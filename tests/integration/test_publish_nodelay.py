@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from flexrobot.runner import run_scene
+from flexrobot.studies.maneuver.scenes import ZERO_DELAY as MANEUVER_ZERO_DELAY
+from flexrobot.studies.docking.bench import ZERO_DELAY as DOCKING_ZERO_DELAY
 
 pytestmark = pytest.mark.integration
 SLOW = pytest.mark.skipif(not os.environ.get("FLEXROBOT_SLOW"), reason="long run: set FLEXROBOT_SLOW=1 (and -m slow)")
@@ -29,7 +31,9 @@ def _on_grid(fine, coarse, key):
 
 def test_maneuver_nodelay_at_tau0_is_the_plain_scene():
     stop = 0.5
-    plain = run_scene("maneuver", stop=stop)
+    # the portable scene declares no order (one sample of delay, predicted); the variant keeps
+    # the zero-delay order, so the plain scene runs under the same override
+    plain = run_scene("maneuver", stop=stop, order=MANEUVER_ZERO_DELAY)
     nodelay = run_scene("maneuver-actuators-nodelay", stop=stop, params={"actuator.tau": "0"})
     # publish at the end (the libcosim default): the same structure is one sample late and
     # diverges (the plant's energy guard stops it at t = 0.415 s)
@@ -60,10 +64,11 @@ def _docking_point(scene, stop):
     they are not decimated and there is no delay to remove)."""
     from flexrobot.runner.api import run_structure
     from flexrobot.runner.sweep import RunSpec, prepare
+    from flexrobot.studies.sweeps import expand_docking
 
     spec = RunSpec(scene, {"study.T": "0.001", "actuator.tau": "0"},
                    {"study.law": "modified", "@stop": repr(stop), **_DOCKING_PLANT},
-                   expand="flexrobot.studies.sweeps:expand_docking")
+                   expand=expand_docking)
     structure, algorithm = prepare(spec)
     assert structure.component("tracker").decimation == 2
     return run_structure(structure, algorithm=algorithm, quiet=True)
@@ -75,7 +80,8 @@ def test_docking_nodelay_at_tau0_is_the_plain_scene():
     from flexrobot.errors import StepFailed
 
     stop = 0.5
-    plain = run_scene("docking-case2", stop=stop, params=_DOCKING_PLANT)
+    # the portable scene (one combined controller FMU, no order) under the zero-delay override
+    plain = run_scene("docking-case2", stop=stop, params=_DOCKING_PLANT, order=DOCKING_ZERO_DELAY)
     nodelay = _docking_point("docking-case2-actuators-nodelay", stop)
     assert nodelay.structure.component("tracker").publish == "start"
     for key in ("plant.q[1]", "plant.q[2]", "plant.q[4]", "plant.q[7]", "plant.u12", "plant.u23"):

@@ -26,18 +26,36 @@ the default, ``publish="end"``, is libcosim's behaviour, and other tools ignore 
 
 Time semantics of a step (every FMU of this project follows it)
 ----------------------------------------------------------------
-- A **discrete-time** component (controller, maneuver generator, target, sampler) reads its
-  inputs at ``t_k`` in ``do_step(t_k, h)``; it publishes the output it holds over
-  ``[t_k, t_k + h)``, computed from those inputs and from ``t_k``.
+- A **discrete-time law** (LQR, tracker, vibration control) reads its inputs at ``t_k`` in
+  ``do_step(t_k, h)``; it publishes the output it holds over ``[t_k, t_k + h)``, computed from
+  those inputs and from ``t_k``. With ``delay_compensation = "predict"`` (the default of the
+  maneuver LQR and the docking vibration law) it assumes that output acts over
+  ``[t_{k+1}, t_{k+2})``, as in every Jacobi master, and predicts the state one sample ahead.
+- A **pure time source** (maneuver generator, planar target) publishes its value *for*
+  ``t_k + h`` after ``do_step(t_k, h)`` (and for ``t_0`` after initialization).
 - A **continuous-time** component (plant, actuator lag) integrates over ``[t_k, t_k + h]``
   with its inputs held, and publishes its state at ``t_k + h``.
+- Every output is computed in ``fmi2DoStep``: ``ModelStructure`` declares
+  ``dependencies=""``, so under FMI semantics it is consumed in the *next* macro step.
 - Components compute ``k = round(t / T)`` rather than comparing floats.
 
 The CSV row of tick ``k`` holds the values published after the macro step that ends at
 ``t_k`` (row 0: after initialization).
 
-Gauss--Seidel (default, ``--algorithm gauss-seidel``)
------------------------------------------------------
+Which transfers happen within a macro step
+------------------------------------------
+- **No order given** (the portable scenes; the default): the order is derived from the FMUs'
+  ``ModelStructure`` (:func:`flexrobot.runner.structure.derived_order`); only connections
+  from direct-feedthrough outputs are transferred at once, every other one after all
+  components have stepped. With every output at ``dependencies=""`` this *is* Jacobi, bit
+  for bit, and the result is that of libcosim, Ecos and fmpy.ssp. An output without a
+  ``dependencies`` attribute counts as feedthrough (transferred at once, SSD order).
+- **An explicit order** (``flexrobot:StepOrder`` or ``--order``): the zero-delay override
+  described below, master-specific: every transfer happens at once, and
+  :func:`flexrobot.runner.api.zero_delay` sets ``delay_compensation = "none"``.
+
+Gauss--Seidel in an explicit order (the zero-delay override)
+------------------------------------------------------------
 Components step one after another in the declared order (the scene's
 ``flexrobot:StepOrder components="a,b,c"`` annotation or ``--order a,b,c``; components not
 named follow in SSD order). Right after a component steps, its outputs are transferred to
@@ -348,8 +366,10 @@ def _wire(structure: SystemStructure, record: Sequence[tuple[str, str]]) -> Wiri
     return Wiring(outs, buses, views, out_ports, in_ports, index, transfers, string_conns)
 
 
-def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring) -> list[StepEntry]:
-    """The components in stepping order, with their bound FMI calls and outgoing transfers."""
+def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring,
+               at_once: Callable[[Transfer], bool] = lambda tr: True) -> list[StepEntry]:
+    """The components in stepping order, with their bound FMI calls and the outgoing transfers
+    that Gauss--Seidel makes right after the component steps (``at_once``)."""
     h = structure.base_step
     by_source: dict[str, list[Transfer]] = {c.name: [] for c in structure.components}
     for tr in wiring.transfers:
@@ -364,7 +384,8 @@ def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring) -> lis
             if ip.n or op.n:
                 ports.append(PortCalls(inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
         plan.append(StepEntry(inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
-                              tuple(by_source[name]), d == 1 or inst.component.publish == "start"))
+                              tuple(tr for tr in by_source[name] if at_once(tr)),
+                              d == 1 or inst.component.publish == "start"))
     return plan
 
 
@@ -447,11 +468,19 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     for k in rec_kinds:
         rec[k][0] = views[k]
 
-    plan = _step_plan(structure, ex, wiring)
     gauss_seidel = algorithm == "gauss-seidel"
+    explicit = structure.order_origin is not None
+
+    def at_once(tr: Transfer) -> bool:
+        """Gauss--Seidel moves this connection right after its source steps: always under an
+        explicit order (the zero-delay override), else only a direct feedthrough."""
+        return gauss_seidel and (explicit or structure.feedthrough(tr.connection))
+
+    plan = _step_plan(structure, ex, wiring, at_once)
     groups: dict[int, list[Transfer]] = {}
-    for tr in wiring.transfers:
-        groups.setdefault(tr.period, []).append(tr)
+    for tr in wiring.transfers:  # moved after every component has stepped (Jacobi, FMI semantics)
+        if not at_once(tr):
+            groups.setdefault(tr.period, []).append(tr)
     jacobi_groups = sorted(groups.items())
     real_view = views["Real"] if "Real" in rec else None
     rec_real = rec.get("Real")
@@ -504,7 +533,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             for entry in deferred:
                 if kk % entry.decimation == 0:
                     publish(entry, t)
-            if not gauss_seidel:
+            if jacobi_groups:
                 for d, trs in jacobi_groups:
                     if d == 1 or kk % d == 0:
                         _move(trs)

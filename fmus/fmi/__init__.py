@@ -414,6 +414,15 @@ class FlexrobotSlave(Fmi2Slave):
         self._write_units(root, variables)
         self._write_default_experiment(root, variables)
         structure = root.find("ModelStructure")
+        # every output is computed in fmi2DoStep (or at initialization) and so does not depend
+        # on the inputs at the same communication point: dependencies="" (no attribute would
+        # mean "depends on every input", FMI 2.0 §3.3.1); a real feedthrough is declared in
+        # FEEDTHROUGH (output -> input names)
+        index_of = {sv.get("name"): i for i, sv in enumerate(variables.findall("ScalarVariable"), start=1)}
+        feed = self.feedthrough()
+        for u in structure.findall("Outputs/Unknown"):
+            name = variables.findall("ScalarVariable")[int(u.get("index")) - 1].get("name")
+            u.set("dependencies", " ".join(str(index_of[i]) for i in feed.get(name, ())))
         for old in structure.findall("InitialUnknowns"):
             structure.remove(old)
         if output_indices:
@@ -421,6 +430,15 @@ class FlexrobotSlave(Fmi2Slave):
             for index in output_indices:
                 SubElement(iu, "Unknown", attrib={"index": str(index)})
         return root
+
+    def feedthrough(self) -> Mapping[str, Sequence[str]]:
+        """Outputs that depend on inputs at the same communication point: ``{output: inputs}``.
+
+        Empty for every flexrobot FMU: discrete laws and sources publish what they computed in
+        ``fmi2DoStep``, plants their state at the step's end. Written to
+        ``ModelStructure/Outputs`` by :meth:`to_xml`.
+        """
+        return {}
 
     def _write_units(self, root: Element, variables: Element) -> None:
         """``unit=`` on every Real whose port declares one, and the ``UnitDefinitions``."""

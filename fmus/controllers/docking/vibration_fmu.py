@@ -8,14 +8,23 @@ parameter must match the plant's). Sampled with period ``period_s`` (T; the old 
 Ports
 -----
 Inputs: ``q[1..N]``, ``qd[1..N]``, ``qdd[1..N]`` (plant outputs at t_k; qdd is used by the
-naive compensation only), ``ur[1..6]`` (tracker), ``M2``, ``M3`` (tracker's hinge torques, N m).
+naive compensation only), ``ur[1..6]`` (tracker), ``M2``, ``M3`` (tracker's hinge torques, N m),
+``Fx``, ``Fy``, ``M0``, ``M1`` (the tracker's other commands).
+
+The cascade tracker -> vibration -> plant (paper 2, Eqs. 55/64): τ must cancel the disturbance
+of the tracker's command *of the same sample*. So the tracker's commands reach the plant
+through this FMU: outputs ``u_Fx``, ``u_Fy``, ``u_M0`` ... ``u_M3`` relay the inputs of the
+sample whose τ is published beside them. In a zero-delay Gauss-Seidel order (tracker ->
+vibration -> plant) nothing changes; in a Jacobi master both paths carry the same delay.
 Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
 (disturbance-rejection part, Fig. 8), ``tau_ee[1..2m]`` (LQR part, Fig. 9), ``Qer[1..2m]``,
 ``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
 0 = exact solve), ``t_sample`` (s).
 Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.VibrationParams`): ``period_s``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
 eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (predict | previous), ``q_weights[1..4]`` (Eq. 76),
-``r_weight``, ``energy_bound_J`` (divergence test), ``model_signature``.
+``r_weight``, ``delay_compensation`` (predict | none; this FMU starts at predict, see
+:attr:`VibrationFmu.PARAM_STARTS`), ``disturbance_gain``, ``energy_bound_J`` (divergence test),
+``model_signature``.
 Hidden state: the last three samples' Riccati solutions (warm start) and solver statistics.
 
 Failures: elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard with a
@@ -32,6 +41,9 @@ from flexrobot.controllers.docking.vibration import VibrationController, Vibrati
 from flexrobot.robot.factories import model_for
 
 __all__ = ["VibrationFmu", "energy_bound_port"]
+
+#: the tracker's commands the vibration FMU relays to the plant with the tau that cancels them
+RELAYED = ("Fx", "Fy", "M0", "M1", "M2", "M3")
 
 
 def energy_bound_port(what: str) -> Port:
@@ -56,6 +68,10 @@ class VibrationFmu(FlexrobotSlave):
 
     PERIOD_PORT = PERIOD_NAME
     RENAMED = {"T": PERIOD_NAME}
+    #: starts that deliberately differ from the law's defaults: an FMU runs under an FMI
+    #: master, whose command acts one sample after the state it reads (the law's default,
+    #: ``none``, is the zero-delay reference loop's)
+    PARAM_STARTS = {"delay_compensation": "predict"}
 
     @classmethod
     def resolve_constants(cls, constants):
@@ -75,6 +91,13 @@ class VibrationFmu(FlexrobotSlave):
             Port("ur", "input", size=6, description="tracker's u_r (Eq. 64)"),
             Port("M2", "input", description="hinge torque M2 from the tracker [N m]"),
             Port("M3", "input", description="hinge torque M3 from the tracker [N m]"),
+            Port("Fx", "input", description="tracker's base thrust Fx [N] (relayed to u_Fx)"),
+            Port("Fy", "input", description="tracker's base thrust Fy [N] (relayed to u_Fy)"),
+            Port("M0", "input", description="tracker's base torque M0 [N m] (relayed to u_M0)"),
+            Port("M1", "input", description="tracker's shoulder torque M1 [N m] (relayed to u_M1)"),
+            *(Port(f"u_{k}", "output", description=f"the tracker's {k} of the sample this tau cancels, "
+                                                    f"relayed to the plant [{'N' if k[0] == 'F' else 'N m'}]")
+              for k in RELAYED),
             Port("tau1", "output", size=nA, description="piezo moment on arm 1 [N m]"),
             Port("tau2", "output", size=nB, description="piezo moment on arm 2 [N m]"),
             Port("tau_er", "output", size=ne, description="disturbance-rejection part of tau [N m]"),
@@ -85,7 +108,7 @@ class VibrationFmu(FlexrobotSlave):
             Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
             Port("t_sample", "output", description="time of the sample, s"),
             period_port(1e-3),
-            *ports_from_params(VibrationParams),
+            *ports_from_params(VibrationParams, start=self.PARAM_STARTS),
             energy_bound_port("elastic energy"),
             signature_port(md["signature"]),
         )
@@ -95,6 +118,11 @@ class VibrationFmu(FlexrobotSlave):
         self._m = model_for(c["preset"], c["modes"], c["family"])
         self._vc = VibrationController(self._m, params_from_slave(VibrationParams, self), self.period_s)
         self.t_sample = float("nan")
+        self._relay()
+
+    def _relay(self):
+        for k in RELAYED:
+            setattr(self, f"u_{k}", float(getattr(self, k)))
 
     def _do_step(self, t, h):
         from flexrobot.controllers.docking.vibration import elastic_energy
@@ -113,6 +141,7 @@ class VibrationFmu(FlexrobotSlave):
         self.Qer[:], self.Qee[:] = out["Qer"], out["Qee"]
         self.riccati_iterations = int(self._vc.stats["newton_iterations"] - before["newton_iterations"])
         self.t_sample = float(t)
+        self._relay()
         return True
 
     def _get_extra_state(self):

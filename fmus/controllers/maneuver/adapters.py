@@ -1,8 +1,10 @@
 """FMU adapters of paper 1's maneuver: generator, discrete LQR and pass-through.
 
-All three are **discrete-time** components with period ``period_s`` (T): in
-``do_step(t_k, T)`` they read their inputs at t_k and publish, for [t_k, t_k + T), outputs
-computed from those inputs and from t_k (k = round(t/T)). Build-time constants ``preset``,
+All three are **discrete-time** components with period ``period_s`` (T). The LQR and the
+pass-through read their inputs in ``do_step(t_k, T)`` and publish, for [t_k, t_k + T), outputs
+computed from those inputs and from t_k (k = round(t/T)). The generator is a pure time source:
+it publishes the nominal *at* t_0 after initialization and *at* t_k + T after
+``do_step(t_k, T)``, the FMI output semantics of a value that depends on time only. Build-time constants ``preset``,
 ``modes``, ``family`` fix the robot model; each FMU carries the robot's ``model_signature`` so
 the runner refuses to wire it to a different plant.
 
@@ -116,7 +118,11 @@ class ManeuverGeneratorFmu(_ManeuverBase):
         self.xe_ref, self.ye_ref, self.thetae_ref = (float(v) for v in X)
 
     def _do_step(self, t, h):
-        self._publish(self.tick * float(self.period_s))
+        # a pure time source: after do_step(t_k, h) it publishes its value *for t_k + h*, so
+        # that every master (Jacobi or Gauss-Seidel) hands the LQR the nominal of the same
+        # instant as the plant state it reads (the generator steps after the LQR in a
+        # zero-delay Gauss-Seidel order)
+        self._publish((self.tick + self.step_ticks) * float(self.period_s))
         return True
 
 
@@ -196,38 +202,86 @@ class ManeuverLqrFmu(_CommandBase):
         p = params_from_slave(LqrParams, self)
         self.design = design(self.model, self.man, float(self.period_s), p.alpha, p.q_weight, p.r_weight,
                              p.pn_weight, p.horizon, p.schedule, p.feedforward)
+        if p.delay_compensation not in ("none", "predict"):
+            raise InvalidParameter("delay_compensation", p.delay_compensation, "choose 'none' or 'predict'")
         # the inputs do not hold connected values yet: publish the command at x = x0 (F1c = 0)
         self._apply(self.start_time, initial=True)
 
     def _apply(self, t, initial=False):
-        """F = F0 + F1o + G_k (x − x0) with F0 and the nominal x0 as *received* from the
-        generator (under Jacobi ordering they arrive one sample late, consistently with the
-        plant state: the controller then acts on delayed data, which is the effect studied),
-        and the gain G_k and feedforward F1o of this sample."""
+        """Publish the command F = F0 + F1o + G (x − x0) (see :meth:`_command`)."""
         d = self.design
         N = self.constants["model"]["n"]
         k = int(round(t / d.T))
         kn = min(k, d.k_f)
-        if initial:
-            F0, x0 = d.F0[kn], d.x0[kn]
+        predict = str(self.delay_compensation) == "predict"
+        unconnected = (not initial and k == 0 and not np.any(self.F0) and not np.any(self.q)
+                       and not np.any(self.qd))
+        if not initial and not unconnected:
+            self._check_f0(t, k)
+        if initial or unconnected:
+            # initialization, or a master that sets every input to 0 before the first step
+            # (fmpy.ssp): the command at x = x0 (F1c = 0) for the interval it will act on
+            j = min(k + 1, d.k_f) if (predict and not initial) else kn
+            F0, F1o = d.F0[j], d.F1o[j]
+            F1c = np.zeros_like(F0)
+        elif predict:
+            # one-step prediction (a full-sample computation delay): the command published now
+            # acts over [t_{k+1}, t_{k+2}); predict x_{k+1} from x_k and the command u_k the plant
+            # applies over [t_k, t_{k+1}] (the last one published), on the first-order model
+            # (Eqs. 49-53) about the design's nominal, whose residual E0 F1o cancels
+            j = min(k + 1, d.k_f)
+            x = np.concatenate([self.q, self.qd])
+            dx = d.Phi[kn] @ (x - d.x0[kn]) + d.Gam[kn] @ (self._last_command - d.F0[kn] - d.F1o[kn])
+            if self._predicted is not None:
+                # the last prediction's miss estimates the part of the persistent disturbance
+                # that E0 F1o leaves uncancelled (low-passed: gain ``disturbance_gain`` per sample)
+                self._w = self._w + float(self.disturbance_gain) * ((x - d.x0[kn]) - self._predicted)
+            dx = dx + self._w
+            self._predicted = dx
+            G = d.G[min(k + 1, len(d.G) - 1)]
+            F0, F1o = d.F0[j], d.F1o[j]
+            F1c = G @ dx
         else:
+            # F0 and the nominal x0 as *received* from the generator (for t_k, see its docs)
             F0 = np.asarray(self.F0, float)
-            # the generator's F0 must be this design's F0 at t_k or (one-sample delay) t_{k-1}
-            gaps = [np.max(np.abs(F0 - d.F0[min(j, d.k_f)])) for j in (k, max(k - 1, 0))]
-            tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(d.F0[kn]))))
-            if min(gaps) > tol:
-                raise InvalidParameter("F0", float(min(gaps)), f"the generator's zero-order forces differ from "
-                                       f"this LQR's design by {min(gaps):.3g} at t = {t:.6g} s: give both the same "
-                                       f"maneuver parameters")
             x0 = np.zeros(2 * N)
             x0[:N_RIGID] = self.q_nom
             x0[N:N + N_RIGID] = self.qd_nom
-        x = x0 if initial else np.concatenate([self.q, self.qd])
-        G = d.G[min(k, len(d.G) - 1)]
-        F1c = G @ (x - x0)
-        F1o = d.F1o[kn]
-        self._write(F0 + F1o + F1c, F1o, F1c)
+            x = np.concatenate([self.q, self.qd])
+            G = d.G[min(k, len(d.G) - 1)]
+            F1c = G @ (x - x0)
+            F1o = d.F1o[kn]
+        if initial or unconnected:
+            self._predicted = None
+            self._w = np.zeros(2 * N)
+        F = F0 + F1o + F1c
+        self._last_command = F
+        self._write(F, F1o, F1c)
+
+    def _check_f0(self, t, k):
+        """The generator publishes F0 for t_k (a pure time source, published after its step at
+        t_{k-1}, or at initialization for k = 0): it must equal this design's F0 at t_k."""
+        d = self.design
+        F0 = np.asarray(self.F0, float)
+        ref = d.F0[min(k, d.k_f)]
+        gap = float(np.max(np.abs(F0 - ref)))
+        tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(ref))))
+        if gap > tol:
+            ahead = float(np.max(np.abs(F0 - d.F0[min(k + 1, d.k_f)])))
+            hint = (" (it matches t_{k+1}: the generator stepped before this LQR in a Gauss-Seidel "
+                    "order; step it after the plant)" if ahead <= tol and k < d.k_f else
+                    ": give both the same maneuver parameters")
+            raise InvalidParameter("F0", gap, f"the generator's zero-order forces differ from this LQR's "
+                                   f"design at t_k = {t:.6g} s by {gap:.3g}{hint}")
 
     def _do_step(self, t, h):
         self._apply(self.tick * float(self.period_s))
         return True
+
+    def _get_extra_state(self):
+        return {"last_command": np.array(self._last_command),
+                "predicted": None if self._predicted is None else np.array(self._predicted)}
+
+    def _set_extra_state(self, state):
+        self._last_command = np.array(state["last_command"])
+        self._predicted = None if state["predicted"] is None else np.array(state["predicted"])

@@ -3,20 +3,25 @@ sets and the ``actuators`` variants of Case 2. Written by ``python -m flexrobot.
 (the files are checked in and carry a "generated" comment; ``tests/integration/test_scenes_sync.py``
 checks them).
 
-Wiring (Gauss-Seidel order target -> tracker -> vibration -> plant, T = 1 ms, 5 s, Eq. 72):
+Portable wiring, T = 1 ms, 5 s, Eq. 72: the tracker and the vibration control are one FMU
+(``controller``, :mod:`flexrobot.controllers.docking.controller_fmu`), so the vibration law
+cancels the tracker's command of the same sample in every master; the target publishes for
+t + T. The scenes declare no step order (portable: every master gives the same result); the
+zero-delay Gauss-Seidel override of the paper is ``--order controller,plant,target``.
 
-    target.yt/ydt/yddt           -> tracker.yt/ydt/yddt
-    plant.q[1..6], qd[1..6]      -> tracker.qr, tracker.qdr
-    plant.u12, u23 (+_dot, _ddot) -> tracker.qu, qdu, qddu
-    tracker.Fx, Fy, M0..M3       -> plant
-    tracker.ur, M2, M3           -> vibration
-    plant.q, qd, qdd             -> vibration
-    vibration.tau1, tau2         -> plant
+    target.yt/ydt/yddt            -> controller.yt/ydt/yddt
+    plant.q[1..6], qd[1..6]       -> controller.qr, controller.qdr
+    plant.u12, u23 (+_dot, _ddot) -> controller.qu, qdu, qddu
+    plant.q, qd, qdd              -> controller.q, qd, qdd
+    controller.Fx, Fy, M0..M3     -> plant
+    controller.tau1, tau2         -> plant
 
 Parameter sets (variants of the same scene, ``<folder>-<stem>``): ``original`` (tracker
 law = original, the bursting study), ``naive`` (compensation = naive, the instability),
 ``boundary`` (sat(z/φ) with φ = 0.05), ``exact`` (exact DARE at every sample). Structural
-variants of Case 2: ``actuators`` and ``actuators-nodelay`` (:mod:`flexrobot.studies.variants`).
+variants of Case 2: ``actuators`` and ``actuators-nodelay`` (:mod:`flexrobot.studies.variants`),
+built on the two-FMU cascade tracker -> vibration -> plant (:func:`cascade`, the sweeps' component
+names) in its zero-delay order, the sources last (:data:`CASCADE_ORDER`).
 """
 
 from __future__ import annotations
@@ -30,49 +35,117 @@ from flexrobot.studies.variants import BASE_STEP, DEFAULT_TAU, with_actuator
 N = 16
 M = 5
 PLANT = "plant_chen1993_n5_interleaved"
+#: both laws in one FMU (tracker then vibration control in one step): the cascade's two paths
+#: carry the same delay in every master (see flexrobot.controllers.docking.controller_fmu)
+CONTROLLER = "docking_controller_chen1993_n5_interleaved"
 #: the plant: one fixed step of the 8th-order Dormand-Prince tableau per 1 ms sample (the same error
 #: against the rtol 1e-11 reference as adaptive DOP853 at rtol 1e-6, 9e-12, at 12 instead of 13.6
 #: right-hand sides per sample and without the adaptive solver's overhead; `flexrobot bench docking`)
 PLANT_PARAMS = {"method": "DOP853-fixed", "max_step": 1e-3}
 #: the sampling period of the target, the tracker and the vibration control, s (also the base step)
 PERIOD_S = 0.001
+#: the zero-delay Gauss-Seidel order of the two-FMU cascade that the ``actuators`` variants
+#: keep (the sources last: the target publishes for t + T, so it steps after the tracker)
+CASCADE_ORDER = ["tracker", "vibration", "plant", "target"]
 
 
 def period_names() -> dict:
     """{component: the period parameter its adapter declares} (``T`` until the rename to
     ``period_s``; the scene binds whatever the adapter's ``PERIOD_PORT`` is)."""
+    from flexrobot.controllers.docking.controller_fmu import DockingControllerFmu
+
     return {"target": TargetFmu.PERIOD_PORT, "tracker": TrackerFmu.PERIOD_PORT,
-            "vibration": VibrationFmu.PERIOD_PORT}
+            "vibration": VibrationFmu.PERIOD_PORT, "controller": DockingControllerFmu.PERIOD_PORT}
 
 
-def components(case: int):
-    """The four components of Case ``case`` (1 or 2), in SSD order."""
+CMDS = ("Fx", "Fy", "M0", "M1", "M2", "M3")
+
+
+def _target_and_plant(per: dict):
     real = "Real"
-    per = period_names()
     tgt = Comp("target", "resources/target_eq71.fmu",
                outputs={**{f"yt[{i}]": real for i in range(1, 4)}, **{f"ydt[{i}]": real for i in range(1, 4)},
                         **{f"yddt[{i}]": real for i in range(1, 4)}},
                params={per["target"]: PERIOD_S}, period=per["target"])
+    tau = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
+    pl_in = {**{k: real for k in CMDS}, **tau}
+    pl_out = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
+              **{k: real for k in ("u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")}}
+    plant = Comp("plant", f"resources/{PLANT}.fmu", inputs=pl_in, outputs=pl_out, params=dict(PLANT_PARAMS))
+    return tgt, plant
+
+
+def components(case: int):
+    """The three components of Case ``case`` (1 or 2), in SSD order: target, the combined
+    controller (tracker then vibration control in one FMU), plant.
+
+    Parameters
+    ----------
+    case : int
+        1 or 2 (paper 2, Eqs. 74-75).
+    """
+    real = "Real"
+    per = period_names()
+    tgt, plant = _target_and_plant(per)
+    ctl_in = {**{f"qr[{i}]": real for i in range(1, 7)}, **{f"qdr[{i}]": real for i in range(1, 7)},
+              **{f"{p}[{i}]": real for p in ("qu", "qdu", "qddu") for i in (1, 2)},
+              **{f"{p}[{i}]": real for p in ("yt", "ydt", "yddt") for i in range(1, 4)},
+              **{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)}}
+    tau = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
+    # declared, unconnected: what the metrics need (fmpy.ssp records declared connectors only)
+    ctl_out = {**{k: real for k in CMDS}, **tau,
+               **{f"{p}[{i}]": real for p in ("e", "ed", "V") for i in range(1, 4)}, "t_sample": real,
+               "elastic_energy": real}
+    ctl = Comp("controller", f"resources/{CONTROLLER}.fmu", inputs=ctl_in, outputs=ctl_out,
+               params={per["controller"]: PERIOD_S, "case": int(case)}, period=per["controller"])
+    return [tgt, ctl, plant]
+
+
+def connections():
+    """The connections of :func:`components`, as ``(start, startConnector, end, endConnector)``."""
+    c = []
+    for p in ("yt", "ydt", "yddt"):
+        c += [("target", f"{p}[{i}]", "controller", f"{p}[{i}]") for i in range(1, 4)]
+    c += [("plant", f"q[{i}]", "controller", f"qr[{i}]") for i in range(1, 7)]
+    c += [("plant", f"qd[{i}]", "controller", f"qdr[{i}]") for i in range(1, 7)]
+    for k, tip in ((1, "u12"), (2, "u23")):
+        c += [("plant", tip, "controller", f"qu[{k}]"), ("plant", f"{tip}_dot", "controller", f"qdu[{k}]"),
+              ("plant", f"{tip}_ddot", "controller", f"qddu[{k}]")]
+    for p in ("q", "qd", "qdd"):
+        c += [("plant", f"{p}[{i}]", "controller", f"{p}[{i}]") for i in range(1, N + 1)]
+    c += [("controller", k, "plant", k) for k in CMDS]
+    c += [("controller", f"tau{a}[{j}]", "plant", f"tau{a}[{j}]") for a in (1, 2) for j in range(1, M + 1)]
+    return c
+
+
+def cascade_components(case: int):
+    """The four components of the two-FMU cascade (target, tracker, vibration, plant) of Case
+    ``case``, in SSD order: the base of the ``actuators`` variants.
+
+    Parameters
+    ----------
+    case : int
+        1 or 2 (paper 2, Eqs. 74-75).
+    """
+    real = "Real"
+    per = period_names()
+    tgt, plant = _target_and_plant(per)
     trk_in = {**{f"qr[{i}]": real for i in range(1, 7)}, **{f"qdr[{i}]": real for i in range(1, 7)},
               **{f"{p}[{i}]": real for p in ("qu", "qdu", "qddu") for i in (1, 2)},
               **{f"{p}[{i}]": real for p in ("yt", "ydt", "yddt") for i in range(1, 4)}}
-    trk_out = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **{f"ur[{i}]": real for i in range(1, 7)}}
+    trk_out = {**{k: real for k in CMDS}, **{f"ur[{i}]": real for i in range(1, 7)}}
     trk = Comp("tracker", "resources/tracker_chen1993.fmu", inputs=trk_in, outputs=trk_out,
                params={per["tracker"]: PERIOD_S, "case": int(case)}, period=per["tracker"])
     vib_in = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
               **{f"ur[{i}]": real for i in range(1, 7)}, "M2": real, "M3": real}
     vib_out = {f"tau{a}[{j}]": real for a in (1, 2) for j in range(1, M + 1)}
-    vib = Comp("vibration", f"resources/vibration_chen1993_n5_interleaved.fmu", inputs=vib_in, outputs=vib_out,
+    vib = Comp("vibration", "resources/vibration_chen1993_n5_interleaved.fmu", inputs=vib_in, outputs=vib_out,
                params={per["vibration"]: PERIOD_S}, period=per["vibration"])
-    pl_in = {**{k: real for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")}, **vib_out}
-    pl_out = {**{f"{p}[{i}]": real for p in ("q", "qd", "qdd") for i in range(1, N + 1)},
-              **{k: real for k in ("u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")}}
-    plant = Comp("plant", f"resources/{PLANT}.fmu", inputs=pl_in, outputs=pl_out, params=dict(PLANT_PARAMS))
     return [tgt, trk, vib, plant]
 
 
-def connections():
-    """The connections, as ``(start, startConnector, end, endConnector)``."""
+def cascade_connections():
+    """The connections of :func:`cascade_components`."""
     c = []
     for p in ("yt", "ydt", "yddt"):
         c += [("target", f"{p}[{i}]", "tracker", f"{p}[{i}]") for i in range(1, 4)]
@@ -81,7 +154,7 @@ def connections():
     for k, tip in ((1, "u12"), (2, "u23")):
         c += [("plant", tip, "tracker", f"qu[{k}]"), ("plant", f"{tip}_dot", "tracker", f"qdu[{k}]"),
               ("plant", f"{tip}_ddot", "tracker", f"qddu[{k}]")]
-    c += [("tracker", k, "plant", k) for k in ("Fx", "Fy", "M0", "M1", "M2", "M3")]
+    c += [("tracker", k, "plant", k) for k in CMDS]
     c += [("tracker", f"ur[{i}]", "vibration", f"ur[{i}]") for i in range(1, 7)]
     c += [("tracker", "M2", "vibration", "M2"), ("tracker", "M3", "vibration", "M3")]
     for p in ("q", "qd", "qdd"):
@@ -91,21 +164,45 @@ def connections():
 
 
 VARIANTS = {
-    "original": ({"tracker.law": "original"}, "original coupled Liapunov law (Eqs. 29-33), w = J_r^T z"),
-    "naive": ({"vibration.compensation": "naive"}, "naive compensation (Eq. 55) with the Eq. 56 LQR model"),
-    "boundary": ({"tracker.phi": 0.05}, "boundary layer sat(z/phi), phi = 0.05, instead of sgn(z)"),
-    "exact": ({"vibration.riccati": "exact"}, "exact scipy DARE at every sample"),
+    "original": ({"controller.law": "original"}, "original coupled Liapunov law (Eqs. 29-33), w = J_r^T z"),
+    "naive": ({"controller.compensation": "naive"}, "naive compensation (Eq. 55) with the Eq. 56 LQR model"),
+    "boundary": ({"controller.phi": 0.05}, "boundary layer sat(z/phi), phi = 0.05, instead of sgn(z)"),
+    "exact": ({"controller.riccati": "exact"}, "exact scipy DARE at every sample"),
 }
+
+_DESCRIPTION = ("paper 2 docking, Case {case} (Eq. {eq}): decoupled Liapunov tracker + modified vibration "
+                "control, T = 1 ms, 5 s, Eq. 72")
 
 
 def scene(case: int) -> Scene:
-    """The ``docking-case<case>`` scene (Case 1 or 2, Eqs. 74-75)."""
+    """The portable ``docking-case<case>`` scene (Case 1 or 2, Eqs. 74-75): no step order.
+
+    Parameters
+    ----------
+    case : int
+        1 or 2 (paper 2, Eqs. 74-75).
+    """
     return Scene(f"docking-case{case}", components(case), connections(), base_step=PERIOD_S, stop=5.0,
-                 order=["target", "tracker", "vibration", "plant"],
+                 order=None,
+                 metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
+                          "record": "controller.*,plant.u12,plant.u23,plant.q*"},
+                 description=_DESCRIPTION.format(case=case, eq=73 + case))
+
+
+def cascade(case: int) -> Scene:
+    """Case ``case`` as the two-FMU cascade tracker -> vibration -> plant in the zero-delay order
+    :data:`CASCADE_ORDER` (the base of the ``actuators`` variants; not written itself).
+
+    Parameters
+    ----------
+    case : int
+        1 or 2 (paper 2, Eqs. 74-75).
+    """
+    return Scene(f"docking-case{case}", cascade_components(case), cascade_connections(), base_step=PERIOD_S,
+                 stop=5.0, order=list(CASCADE_ORDER),
                  metrics={"module": "flexrobot.studies.docking.metrics", "function": "scene_metrics",
                           "record": "tracker.*,vibration.*,plant.u12,plant.u23,plant.q*"},
-                 description=f"paper 2 docking, Case {case} (Eq. {73 + case}): decoupled Liapunov tracker + "
-                             f"modified vibration control, T = 1 ms, 5 s, Eq. 72")
+                 description=_DESCRIPTION.format(case=case, eq=73 + case))
 
 
 def actuators(publish: str = "end") -> Scene:
@@ -113,7 +210,7 @@ def actuators(publish: str = "end") -> Scene:
     h = BASE_STEP["docking-case2"]
     delay = "" if publish == "end" else "; the controllers publish when their step starts (no computational delay)"
     return with_actuator(
-        scene(2), plant="plant", actuator_fmu="actuator_chen1993", channels=N, base_step=h,
+        cascade(2), plant="plant", actuator_fmu="actuator_chen1993", channels=N, base_step=h,
         decimated=["tracker", "vibration"], at_base_step=["target"], actuator_params={"order": 1, "tau": DEFAULT_TAU},
         metrics_function="docking_metrics", publish=publish,
         suffix="actuators" if publish == "end" else "actuators-nodelay",

@@ -3,7 +3,9 @@
 Written by ``python -m flexrobot.studies.scenes`` (the files are checked in and carry a
 "generated" comment; ``tests/integration/test_scenes_sync.py`` checks them).
 
-Wiring (Gauss-Seidel order generator -> controller -> plant, T = 0.01 s, 4 s; paper 1 §8):
+Wiring (T = 0.01 s, 4 s; paper 1 §8); the portable ``maneuver`` scene declares no step order
+(the generator publishes for t + T, every master gives the same answer); the other scenes keep
+the zero-delay Gauss-Seidel order :data:`ZERO_DELAY` (the source last):
 
     generator.F0, q_nom, qd_nom  -> controller
     plant.q[1..16], qd[1..16]    -> controller
@@ -33,6 +35,8 @@ PERIOD = ManeuverGeneratorFmu.PERIOD_PORT
 FORCES = ("Fx1", "Fy1", "M1", "M2", "M3", "M4", "M5", "M6", "M7", "M8")
 NQ = 16
 NBODY = 29
+#: the zero-delay Gauss-Seidel order (the generator, a time source publishing for t + T, last)
+ZERO_DELAY = ["controller", "plant", "generator"]
 
 
 def _vec(name: str, n: int) -> list[str]:
@@ -43,12 +47,14 @@ def _real(names) -> dict:
     return {k: "Real" for k in names}
 
 
-def base(controller: str = "lqr") -> Scene:
+def base(controller: str = "lqr", order: list | None = None) -> Scene:
     """The ``maneuver`` scene with the controller FMU ``maneuver_<controller>_<ROBOT>``.
 
     Parameters
     ----------
     controller : {"lqr", "passthrough"}
+    order : list of str, optional
+        A step order (default none: the portable scene, the order derived from feedthrough).
 
     Returns
     -------
@@ -70,7 +76,7 @@ def base(controller: str = "lqr") -> Scene:
     conns += [("plant", k, "controller", k) for k in state]
     conns += [("controller", k, "plant", k) for k in FORCES]
     return Scene("maneuver", [gen, ctl, plant], conns, base_step=PERIOD_S, stop=4.0,
-                 order=["generator", "controller", "plant"],
+                 order=None if order is None else list(order),
                  metrics={"module": "flexrobot.studies.maneuver.metrics", "function": "maneuver"},
                  description="paper 1 maneuver: generator -> discrete LQR (alpha = 0.1) -> lim1992 plant, "
                              "T = 0.01 s, 4 s")
@@ -78,7 +84,7 @@ def base(controller: str = "lqr") -> Scene:
 
 def uncontrolled() -> Scene:
     """``maneuver-uncontrolled``: the pass-through controller (F = F0, open loop)."""
-    s = base("passthrough")
+    s = base("passthrough", order=ZERO_DELAY)
     s.name = "maneuver-uncontrolled"
     s.description = "paper 1 maneuver, uncontrolled: generator -> pass-through (F0 only) -> lim1992 plant"
     return s
@@ -86,7 +92,7 @@ def uncontrolled() -> Scene:
 
 def tiny_payload() -> Scene:
     """``maneuver-tiny-payload``: the near-singular mass matrix hard case (preset ``lim1992tiny``)."""
-    return with_fmus(base(), fmus={"generator": f"maneuver_generator_{TINY}", "controller": f"maneuver_lqr_{TINY}",
+    return with_fmus(base(order=ZERO_DELAY), fmus={"generator": f"maneuver_generator_{TINY}", "controller": f"maneuver_lqr_{TINY}",
                                    "plant": f"plant_{TINY}"}, suffix="tiny-payload",
                      description="paper 1 maneuver with a tiny payload (m4 = 1e-4 kg, J2 = 3e-3 kg m2, preset "
                                  "lim1992tiny): generator -> discrete LQR (alpha = 0.1) -> plant, T = 0.01 s, 4 s")
@@ -97,7 +103,7 @@ def actuators(publish: str = "end") -> Scene:
     h = BASE_STEP["maneuver"]
     delay = "" if publish == "end" else "; the controllers publish when their step starts (no computational delay)"
     return with_actuator(
-        base(), plant="plant", actuator_fmu="actuator_lim1992", channels=len(FORCES), base_step=h,
+        base(order=ZERO_DELAY), plant="plant", actuator_fmu="actuator_lim1992", channels=len(FORCES), base_step=h,
         decimated=["controller"], at_base_step=["generator"], actuator_params={"order": 1, "tau": DEFAULT_TAU},
         metrics_function="maneuver_metrics", publish=publish,
         suffix="actuators" if publish == "end" else "actuators-nodelay",

@@ -11,6 +11,22 @@ Parameters:
     ``rtol`` (Real, 1)     relative tolerance of the adaptive methods
     ``atol`` (Real, 1)     absolute tolerance of the adaptive methods (units of the state)
     ``max_step`` (Real, s) largest internal step; 0 = unlimited (RK4: sub-step length)
+``input_hold`` (String) only where a subclass declares it (:meth:`ContinuousSlave.input_hold_ports`):
+                       ``zero`` (default) holds the inputs over the step; ``first`` extrapolates
+                       them linearly from the previous communication point's inputs
+
+Input hold
+----------
+A master sets the inputs at t_k and calls ``do_step(t_k, h)``; with ``input_hold = zero`` the
+FMU integrates with u(t) = u_k over [t_k, t_k + h], an error of first order in h for an input
+that varies smoothly. pythonfmu 0.7 does not expose ``fmi2SetRealInputDerivatives``, so
+``input_hold = first`` estimates the slope from the previous communication point:
+u(t) = u_k + (u_k - u_{k-1}) (t - t_k) / (t_k - t_{k-1}), exact for a linear input and of
+second order for a smooth one. The first step after initialization (no previous point) holds
+u_k. Inputs that are piecewise constant by design (every controller output) must keep
+``zero``: extrapolating across a held command's jump is wrong. With ``first`` the fixed-step
+methods run their Python loop (a compiled ``whole_step`` holds its input), and the previous
+point's (t, u) is part of the FMU state.
 
 Hooks
 -----
@@ -31,7 +47,10 @@ from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port
 from flexrobot.numerics.integrator import METHODS, Stepper
 
-__all__ = ["ContinuousSlave", "ModelPlantSlave"]
+__all__ = ["ContinuousSlave", "ModelPlantSlave", "INPUT_HOLDS"]
+
+#: values of the ``input_hold`` parameter
+INPUT_HOLDS = ("zero", "first")
 
 
 class ContinuousSlave(FlexrobotSlave):
@@ -45,6 +64,15 @@ class ContinuousSlave(FlexrobotSlave):
     DEFAULT_ATOL: ClassVar[float] = 1e-10
     DEFAULT_MAX_STEP: ClassVar[float] = 0.0
     HAS_JACOBIAN: ClassVar[bool] = False
+
+    def input_hold_ports(self) -> Sequence[Port]:
+        """The ``input_hold`` parameter (String, ``zero`` | ``first``), for subclasses that offer it."""
+        return (
+            Port("input_hold", "parameter", type="String", start="zero",
+                 description="input hold over a communication step: zero (held at the communication "
+                             "point's value) or first (extrapolated linearly from the previous "
+                             "communication point's input; not for piecewise-constant commands)"),
+        )
 
     def integrator_ports(self) -> Sequence[Port]:
         return (
@@ -90,20 +118,49 @@ class ContinuousSlave(FlexrobotSlave):
                 raise InvalidParameter(field, value, "must be > 0", self.instance_name)
         if not self.max_step >= 0.0:
             raise InvalidParameter("max_step", self.max_step, "must be >= 0 (0: unlimited)", self.instance_name)
+        hold = getattr(self, "input_hold", "zero")
+        if hold not in INPUT_HOLDS:
+            raise InvalidParameter("input_hold", hold, f"expected one of {list(INPUT_HOLDS)}", self.instance_name)
 
     def _initialize(self) -> None:
         self._setup_model()
         jac = self._jacobian_callable()
-        self.stepper = Stepper(self._rhs, method=self.method, rtol=self.rtol, atol=self.atol,
+        self._first_hold = getattr(self, "input_hold", "zero") == "first"
+        self._u_prev = None          # (t, u) of the previous communication point (input_hold = first)
+        self._ramp = (0.0, None)     # (t_k, slope) of the current step's extrapolated input
+        if self._first_hold:
+            fun = self._rhs_ramp
+            jac = None if jac is None else self._jacobian_ramp
+            whole_step = None        # a compiled whole step holds its input
+        else:
+            fun, whole_step = self._rhs, getattr(getattr(self, "model", None), "whole_step", None)
+        self.stepper = Stepper(fun, method=self.method, rtol=self.rtol, atol=self.atol,
                                max_step=self.max_step, jac=jac, name=self.instance_name,
-                               max_internal_steps=self.MAX_INTERNAL_STEPS,
-                               whole_step=getattr(getattr(self, "model", None), "whole_step", None))
+                               max_internal_steps=self.MAX_INTERNAL_STEPS, whole_step=whole_step)
         self.stepper.reset(self.start_time, self._x0())
         u = self._input_vector()
         self._publish(self.start_time, self.stepper.x, u)
 
     def _jacobian_callable(self):
         return self._jacobian if self.HAS_JACOBIAN else None
+
+    def _ramped(self, t, u):
+        t0, slope = self._ramp
+        return u if slope is None else u + slope * (t - t0)
+
+    def _rhs_ramp(self, t, x, u):
+        return self._rhs(t, x, self._ramped(t, u))
+
+    def _jacobian_ramp(self, t, x, u):
+        return self._jacobian(t, x, self._ramped(t, u))
+
+    def _set_ramp(self, t: float, u: np.ndarray) -> None:
+        """input_hold = first: the slope from the previous communication point to this one."""
+        prev = self._u_prev
+        slope = None
+        if prev is not None and t > prev[0]:
+            slope = (u - prev[1]) / (t - prev[0])
+        self._ramp = (t, slope)
 
     def _do_step(self, t: float, h: float) -> bool:
         st = self.stepper
@@ -114,12 +171,17 @@ class ContinuousSlave(FlexrobotSlave):
         st.t = t  # the master's time is authoritative (no accumulated round-off)
         u = np.array(self._input_vector(), dtype=float)
         saved = (st.t, st.x, st.h_abs)  # step() replaces, never mutates, these
+        first = self._first_hold
+        if first:
+            self._set_ramp(t, u)
         try:
             # overflow on the way to a non-finite state is detected and reported as a discard;
             # numpy's RuntimeWarnings would only be noise on the host's stderr
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 x = st.step(h, u)
-                self._publish(t + h, x, u)
+                self._publish(t + h, x, self._ramped(t + h, u) if first else u)
+            if first:
+                self._u_prev = (t, u)
         except IntegrationFailed:
             st.t, st.x, st.h_abs = saved
             raise
@@ -130,10 +192,17 @@ class ContinuousSlave(FlexrobotSlave):
         return True
 
     def _get_extra_state(self):
-        return {"stepper": self.stepper.get_state()}
+        state = {"stepper": self.stepper.get_state()}
+        if self._first_hold:
+            prev = self._u_prev
+            state["u_prev"] = None if prev is None else [prev[0], prev[1].tolist()]
+        return state
 
     def _set_extra_state(self, state) -> None:
         self.stepper.set_state(state["stepper"])
+        if self._first_hold:
+            prev = state.get("u_prev")
+            self._u_prev = None if prev is None else (float(prev[0]), np.array(prev[1], dtype=float))
 
 
 

@@ -31,6 +31,10 @@ Outputs (Real):
 Parameters:
     ``q0[i]``, ``qd0[i]``   initial state (defaults: the preset's initial configuration at rest)
     ``method`` (String), ``rtol``, ``atol``, ``max_step`` (s; 0 = unlimited)   integrator
+    ``input_hold`` (String, ``zero`` | ``first``)   inputs held over a step (default), or
+                                          extrapolated linearly from the previous communication
+                                          point (torque-driven runs; never for held commands),
+                                          see :mod:`flexrobot.fmi.continuous`
     ``model_signature`` (String, fixed)   preset, basis, modes, parameter hash, core version;
                                           the runner refuses to wire mismatched components
 Hidden state:
@@ -127,6 +131,7 @@ class PlantFmu(ModelPlantSlave):
             Port("qd0", "parameter", size=n, start=md["qd0"],
                  description=[f"initial rate of {names[i]} (units of q per s)" for i in range(n)]),
             *self.integrator_ports(),
+            *self.input_hold_ports(),
             Port("energy_bound", "parameter", start=1e6,
                  description="divergence bound on the energy, J: a step ending above it is discarded "
                              "(fmi2Discard with the time) instead of publishing a diverged state"),

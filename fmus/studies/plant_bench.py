@@ -1,4 +1,4 @@
-"""``flexrobot bench plant [--json] [--quick] [--repeats R]``: cost of the plant model and FMU.
+"""``flexrobot bench plant [--json] [--quick] [--repeats R] [--case torque [--exudyn]]``: cost of the plant model and FMU.
 
 Two parts, for both presets (``lim1992`` n5 quasi-comparison, ``chen1993`` n5 interleaved):
 
@@ -16,6 +16,16 @@ every elastic coordinate at 1e-3, zero input. With 1e-2 the free motion is chaot
 perturbation grows ~10x every 0.5 s). The reference is the model integrated monolithically by
 DOP853 at rtol 1e-12, atol 1e-13 (dense output at the communication points).
 
+``--quick`` (under a minute on the 2-core machine): DOP853 at rtol 1e-8 (the plant's default)
+and at 1e-6 (the fastest meeting 1e-6 m), and RK4 at max_step 5e-4, at T = 0.01 s only, for
+both presets: 6 runs instead of 24 (the period 1 ms, RK45, Radau and LSODA are in the full
+bench; they are 2-10x slower and never the fastest).
+
+``--case torque`` (issue 14, item 6) is the side-by-side bench against the anchor instead, see
+:func:`torque_bench`: the torque case of paper 2's robot (chen1993 n5 interleaved) through the
+plant FMU (fmpy) and in-process (the compiled kernel), over a ladder of integrator settings,
+CPU time per simulated second beside the end-effector error against a converged run.
+
 Nothing here asserts timings; it is a command, not a test.
 """
 
@@ -24,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -43,9 +54,11 @@ CONFIGS = (
     ("LSODA", 1e-6, 0.0), ("LSODA", 1e-8, 0.0),
     ("RK4", None, 1e-3), ("RK4", None, 5e-4),
 )
-QUICK_CONFIGS = (("RK45", 1e-6, 0.0), ("DOP853", 1e-6, 0.0), ("DOP853", 1e-8, 0.0), ("Radau", 1e-6, 0.0),
-                 ("LSODA", 1e-6, 0.0), ("RK4", None, 5e-4))
+#: --quick: the plant's default (DOP853 1e-8), the fastest meeting 1e-6 m (DOP853 1e-6) and the
+#: fixed-step method (RK4, 5e-4 s), at T = 0.01 s only (QUICK_PERIODS)
+QUICK_CONFIGS = (("DOP853", 1e-6, 0.0), ("DOP853", 1e-8, 0.0), ("RK4", None, 5e-4))
 PERIODS = (0.01, 0.001)
+QUICK_PERIODS = (0.01,)
 DURATION = 4.0
 ELASTIC0 = 1e-3
 
@@ -152,7 +165,7 @@ def run(quick: bool = False, repeat: int = 1, progress=None) -> dict:
         result["model_us"][preset] = timings
         path = ensure_built(fmu_name)
         sol = reference(model)
-        for T in PERIODS:
+        for T in (QUICK_PERIODS if quick else PERIODS):
             ref = reference_ee(model, sol, T)
             for method, rtol, max_step in configs:
                 walls, err, failure = [], None, None
@@ -206,14 +219,413 @@ def format_table(result) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------------------------------
+# --case torque: the side-by-side bench of issue 14 (item 6)
+
+TORQUE_FMU = "plant_chen1993_n5_interleaved"
+TORQUE_MODEL = ("chen1993", 5, "interleaved")
+#: the ladder: (method, T, max_step, rtol or None); every setting runs in-process and through the
+#: FMU with input_hold = zero, and through the FMU with input_hold = first. The explicit methods'
+#: stability limit is about h = 3.5 ms (RK4) for the stiffest elastic mode (~800 rad/s)
+TORQUE_LADDER = (
+    ("RK4", 1e-2, 2.5e-3, None),
+    ("RK4", 5e-3, 2.5e-3, None),
+    ("RK4", 2.5e-3, 0.0, None),
+    ("RK4", 1e-3, 0.0, None),
+    ("RK4", 5e-4, 0.0, None),
+    ("DOP853-fixed", 5e-3, 0.0, None),
+    ("DOP853-fixed", 2e-3, 0.0, None),
+    ("DOP853", 1e-2, 0.0, 1e-6),
+)
+TORQUE_HOLDS = ("zero", "first")
+#: simulated time of the bench, s (the torque case's 5 s)
+TORQUE_BENCH_DURATION = 5.0
+#: the converged reference: the continuous input M1(t), DOP853 at these tolerances, restarted at
+#: t = 2 s (the torque's kink); checked against a run at TORQUE_CHECK_RTOL
+TORQUE_REF_RTOL, TORQUE_REF_ATOL = 1e-12, 1e-13
+TORQUE_CHECK_RTOL = 1e-11
+#: the 1e-4 m target of issue 14
+TORQUE_TARGET_M = 1e-4
+
+
+def _loadavg() -> list | None:
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:  # pragma: no cover
+        return None
+
+
+def torque_reference(model, duration: float | None = None, rtol: float = TORQUE_REF_RTOL,
+                     atol: float = TORQUE_REF_ATOL):
+    """The converged run of the torque case: the model under the continuous input.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The chen1993 model (paper 2's robot; any kernel).
+    duration : float, optional
+        End time, s (default: the torque case's 5 s).
+    rtol, atol : float
+        DOP853's tolerances (the default 1e-12, 1e-13 is converged to about 1e-10 m here, see
+        ``reference_check_m`` in the bench's JSON).
+
+    Returns
+    -------
+    callable
+        ``ee(t) -> (K, 2) ndarray``: the end-effector position (xe, ye) in m (paper 2,
+        Eq. 34) at the times ``t`` (s), from the dense output.
+    """
+    from scipy.integrate import solve_ivp
+
+    from flexrobot.kernel.bench import TORQUE_DURATION, TORQUE_END, torque_input
+    from flexrobot.robot.configs import configuration
+
+    duration = TORQUE_DURATION if duration is None else duration
+    N = model.n
+    x = np.concatenate([configuration(model, "initial"), np.zeros(N)])
+    pieces = []
+    for a, b in ((0.0, min(TORQUE_END, duration)), (TORQUE_END, duration)):
+        if b <= a:
+            continue
+        sol = solve_ivp(lambda t, y: model.derivatives(t, y, torque_input(model, t)), (a, b), x,
+                        method="DOP853", rtol=rtol, atol=atol, dense_output=True)
+        if not sol.success:  # pragma: no cover
+            raise RuntimeError(f"torque reference failed: {sol.message}")
+        pieces.append((a, b, sol.sol))
+        x = sol.y[:, -1]
+
+    def ee(times):
+        out = np.empty((len(times), 2))
+        for i, t in enumerate(times):
+            f = next(s for a, b, s in pieces if t <= b + 1e-12) if t <= pieces[-1][1] + 1e-12 else None
+            if f is None:
+                raise ValueError(f"t = {t} s is beyond the reference's {duration} s")
+            out[i] = model.end_effector(f(t)[:N])[:2]
+        return out
+
+    return ee
+
+
+def torque_fmu_run(path, model, method: str, T: float, max_step: float, rtol: float | None,
+                   hold: str = "zero", duration: float | None = None):
+    """The torque case through the plant FMU in fmpy, M1 set at each communication point.
+
+    Parameters
+    ----------
+    path : path-like
+        The built ``plant_chen1993_n5_interleaved`` FMU.
+    model : RobotModel
+        The same model in-process (input names, initial configuration).
+    method : str
+        The FMU's ``method`` parameter.
+    T : float
+        Communication step, s.
+    max_step : float
+        The FMU's ``max_step``, s (0: one sub-step per communication step for RK4).
+    rtol : float or None
+        ``rtol`` (and ``atol`` = rtol / 100) of an adaptive method; None keeps the defaults.
+    hold : str
+        The FMU's ``input_hold``: ``zero`` or ``first``.
+    duration : float, optional
+        Simulated time, s (default 5 s).
+
+    Returns
+    -------
+    cpu_s, wall_s : float
+        Process and wall time of the stepping loop (set M1, doStep, get xe, ye), s.
+    ee : ndarray (K, 2) or None
+        (xe, ye) at t = T, 2T, ..., m; None when a step failed.
+    failure : str or None
+        The failing call and time.
+    """
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    from flexrobot.kernel.bench import TORQUE_DURATION, torque_input
+    from flexrobot.robot.configs import configuration
+
+    duration = TORQUE_DURATION if duration is None else duration
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(str(path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="plant")
+    fmu.instantiate()
+    i1 = model.input_names.index("M1")
+    m1 = [vr["M1"]]
+    out_vrs = [vr["xe"], vr["ye"]]
+    n_steps = round(duration / T)
+    inputs = [float(torque_input(model, k * T)[i1]) for k in range(n_steps)]
+    ee = np.empty((n_steps, 2))
+    failure = None
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setString([vr["method"], vr["input_hold"]], [method, hold])
+        if rtol is not None:
+            fmu.setReal([vr["rtol"], vr["atol"]], [rtol, rtol * 1e-2])
+        fmu.setReal([vr["max_step"]], [max_step])
+        q0 = configuration(model, "initial")
+        fmu.setReal([vr[f"q0[{i + 1}]"] for i in range(model.n)], [float(v) for v in q0])
+        fmu.exitInitializationMode()
+        set_real, do_step, get_real = fmu.setReal, fmu.doStep, fmu.getReal
+        c0, w0 = time.process_time(), time.perf_counter()
+        k = 0
+        try:
+            for k in range(n_steps):
+                set_real(m1, [inputs[k]])
+                do_step(k * T, T)
+                ee[k] = get_real(out_vrs)
+        except FMICallException as exc:
+            failure = f"{exc} at t = {k * T:.4g} s"
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()
+    return cpu, wall, (None if failure else ee), failure
+
+
+def torque_inprocess_run(model, method: str, T: float, max_step: float, rtol: float | None,
+                         duration: float | None = None):
+    """The torque case in-process: the plant's :class:`~flexrobot.numerics.integrator.Stepper`
+    on ``model`` (the compiled kernel's whole steps when it is selected), M1 held at its value
+    at each communication point as the FMU's ``input_hold = zero`` holds it.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The chen1993 model.
+    method : str
+        Stepper method.
+    T : float
+        Communication (hold) step, s.
+    max_step : float
+        Largest sub-step, s.
+    rtol : float or None
+        Tolerance of an adaptive method (atol = rtol / 100); None: the plant's defaults.
+    duration : float, optional
+        Simulated time, s (default 5 s).
+
+    Returns
+    -------
+    cpu_s, wall_s : float
+        Process and wall time of the stepping loop, s (the end-effector is computed after it).
+    ee : ndarray (K, 2)
+        (xe, ye) at t = T, 2T, ..., m.
+    failure : None
+        Always None (a failure raises).
+    """
+    from flexrobot.kernel.bench import TORQUE_DURATION, torque_input
+    from flexrobot.numerics.integrator import Stepper
+    from flexrobot.robot.configs import configuration
+
+    duration = TORQUE_DURATION if duration is None else duration
+    N = model.n
+    rt, at = (1e-8, 1e-10) if rtol is None else (rtol, rtol * 1e-2)
+    st = Stepper(model.derivatives, method=method, rtol=rt, atol=at, max_step=max_step, jac=model.jacobian,
+                 name="torque case", whole_step=model.whole_step)
+    st.reset(0.0, np.concatenate([configuration(model, "initial"), np.zeros(N)]))
+    n_steps = round(duration / T)
+    inputs = [torque_input(model, k * T) for k in range(n_steps)]
+    X = np.empty((n_steps, 2 * N))
+    c0, w0 = time.process_time(), time.perf_counter()
+    for k in range(n_steps):
+        st.t = k * T
+        X[k] = st.step(T, inputs[k])
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    ee = np.array([model.end_effector(x[:N])[:2] for x in X])
+    return cpu, wall, ee, None
+
+
+def exudyn_rows(repeats: int) -> dict:
+    """The optional Exudyn row(s) beside ours (issue 14, item 6), through the stiffening issue's
+    model module :mod:`flexrobot.studies.exact.exudyn_planar` (owned there).
+
+    Parameters
+    ----------
+    repeats : int
+        Repeats (median of CPU time).
+
+    Returns
+    -------
+    dict
+        ``{"available": False, "reason": ...}`` while that module (or exudyn) is missing;
+        otherwise ``{"available": True, "runs": [...]}`` with the anchor's settings (ANCF, 8
+        elements per arm, h = 2 ms, modified Newton) and ``ee_error_m`` against the same
+        model at h = 0.25 ms.
+    """
+    try:
+        from flexrobot.studies.exact import exudyn_planar as ex   # lands with the stiffening issue
+    except ImportError as exc:
+        return {"available": False, "reason": f"flexrobot.studies.exact.exudyn_planar: {exc}"}
+    try:
+        ref = ex.simulate_torque_case(n_el=8, h=2.5e-4, sample=1e-2)
+        cpus, run = [], None
+        for _ in range(max(1, repeats)):
+            run = ex.simulate_torque_case(n_el=8, h=2e-3, sample=1e-2, modified_newton=True)
+            cpus.append(float(run["cpu"]))
+        n = min(len(ref["t"]), len(run["t"]))
+        err = float(np.max(np.hypot(np.asarray(run["ee_x"][:n]) - ref["ee_x"][:n],
+                                    np.asarray(run["ee_y"][:n]) - ref["ee_y"][:n])))
+    except Exception as exc:     # an optional extra: report, never break the bench
+        return {"available": False, "reason": f"exudyn run failed: {type(exc).__name__}: {exc}"}
+    return {"available": True, "runs": [{"mode": "exudyn", "method": "ANCF n_el 8, generalized-alpha, "
+                                         "modified Newton", "T": 2e-3, "max_step": 2e-3,
+                                         "cpu_s_per_sim_s": statistics.median(cpus) / float(run["t"][-1]),
+                                         "ee_error_m": err}]}
+
+
+def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | None = None,
+                 exudyn: bool = False, progress=None) -> dict:
+    """``flexrobot bench plant --case torque``: issue 14's side-by-side bench.
+
+    The torque case (:mod:`flexrobot.kernel.bench`: paper 2's robot from rest at Eq. 72's rigid
+    configuration, M1 = 100 sin(πt) N·m for t ≤ 2 s, then 0) over ``ladder``, each setting
+    in-process (the compiled kernel, input held) and through the plant FMU in fmpy, once per
+    ``input_hold`` in ``holds``. ``ee_error_m`` is the largest end-effector distance from the
+    converged run (:func:`torque_reference`, continuous input) over the communication points:
+    it holds the hold error and the integration error. Times are medians of ``repeats``
+    interleaved repeats (every run once, then again), CPU (``time.process_time``) beside wall.
+
+    Parameters
+    ----------
+    repeats : int
+        Interleaved repeats.
+    ladder : sequence of (method, T, max_step, rtol or None), optional
+        The integrator settings (default :data:`TORQUE_LADDER`).
+    holds : sequence of str, optional
+        The FMU's ``input_hold`` values to run (default :data:`TORQUE_HOLDS`).
+    duration : float, optional
+        Simulated time, s (default :data:`TORQUE_BENCH_DURATION`, the torque case's 5 s).
+    exudyn : bool
+        Add the Exudyn row(s) (:func:`exudyn_rows`).
+    progress : callable, optional
+        Called with each finished row.
+
+    Returns
+    -------
+    dict
+        ``case``, ``model``, ``fmu``, ``kernel``, ``duration_s``, ``repeats``,
+        ``loadavg_before`` / ``loadavg_after`` (1, 5, 15 min), ``reference`` (its tolerances and
+        ``reference_check_m``), ``runs`` (``mode`` fmu | inprocess, ``method``, ``T``,
+        ``max_step``, ``rtol``, ``input_hold``, ``cpu_s_per_sim_s``, ``wall_s_per_sim_s``,
+        ``ee_error_m``, ``failure``), ``fastest_at_target`` (per mode and hold, the cheapest run
+        with ee_error_m ≤ 1e-4 m) and ``exudyn``.
+    """
+    from flexrobot.build import ensure_built
+    from flexrobot.robot.factories import model_for
+
+    duration = TORQUE_BENCH_DURATION if duration is None else duration
+    ladder = TORQUE_LADDER if ladder is None else ladder
+    holds = TORQUE_HOLDS if holds is None else holds
+    load0 = _loadavg()
+    model = model_for(*TORQUE_MODEL)
+    path = ensure_built(TORQUE_FMU)
+    ref = torque_reference(model, duration)
+    check = torque_reference(model, duration, rtol=TORQUE_CHECK_RTOL, atol=TORQUE_CHECK_RTOL * 0.1)
+    grid = np.arange(1, round(duration / 1e-2) + 1) * 1e-2
+    ref_check = float(np.max(np.hypot(*(ref(grid) - check(grid)).T)))
+    jobs = []
+    for method, T, max_step, rtol in ladder:
+        jobs.append(("inprocess", method, T, max_step, rtol, "zero"))
+        jobs.extend(("fmu", method, T, max_step, rtol, hold) for hold in holds)
+    times = {j: ([], []) for j in jobs}
+    errors, failures = {}, {}
+    for _ in range(max(1, repeats)):                     # interleaved: every job, then again
+        for job in jobs:
+            mode, method, T, max_step, rtol, hold = job
+            if failures.get(job):
+                continue
+            if mode == "fmu":
+                cpu, wall, ee, failure = torque_fmu_run(path, model, method, T, max_step, rtol, hold, duration)
+            else:
+                cpu, wall, ee, failure = torque_inprocess_run(model, method, T, max_step, rtol, duration)
+            times[job][0].append(cpu)
+            times[job][1].append(wall)
+            failures[job] = failure
+            if ee is not None:
+                t = np.arange(1, len(ee) + 1) * T
+                errors[job] = float(np.max(np.hypot(*(ee - ref(t)).T)))
+    runs = []
+    for job in jobs:
+        mode, method, T, max_step, rtol, hold = job
+        cpu, wall = times[job]
+        row = {"mode": mode, "method": method, "T": T, "max_step": max_step, "rtol": rtol, "input_hold": hold,
+               "cpu_s_per_sim_s": statistics.median(cpu) / duration,
+               "wall_s_per_sim_s": statistics.median(wall) / duration,
+               "ee_error_m": errors.get(job), "failure": failures.get(job)}
+        runs.append(row)
+        if progress:
+            progress(row)
+    fastest_ok = {}
+    for key in sorted({(r["mode"], r["input_hold"]) for r in runs}):
+        ok = [r for r in runs if (r["mode"], r["input_hold"]) == key and r["ee_error_m"] is not None
+              and r["ee_error_m"] <= TORQUE_TARGET_M]
+        fastest_ok[f"{key[0]}/{key[1]}"] = min(ok, key=lambda r: r["cpu_s_per_sim_s"]) if ok else None
+    return {
+        "case": "torque", "model": "chen1993 n5 interleaved", "fmu": TORQUE_FMU, "kernel": model.kernel,
+        "duration_s": duration, "repeats": max(1, repeats), "loadavg_before": load0,
+        "reference": {"method": "DOP853, continuous input, restarted at t = 2 s", "rtol": TORQUE_REF_RTOL,
+                      "atol": TORQUE_REF_ATOL, "reference_check_m": ref_check,
+                      "check_rtol": TORQUE_CHECK_RTOL},
+        "runs": runs, "target_m": TORQUE_TARGET_M, "fastest_at_target": fastest_ok,
+        "exudyn": exudyn_rows(repeats) if exudyn else {"available": False, "reason": "not asked (--exudyn)"},
+        "loadavg_after": _loadavg(),
+    }
+
+
+def _fmt_torque_row(r) -> str:
+    err = f"{r['ee_error_m']:.2e}" if r.get("ee_error_m") is not None else "failed"
+    wall = r.get("wall_s_per_sim_s")
+    return (f"{r['mode']:9s} {r.get('input_hold', '-'):5s} {r['method']:13s} {r['T']:>7g} {r['max_step']:>8g} "
+            f"{r['cpu_s_per_sim_s']:9.4f} {wall if wall is not None else float('nan'):9.4f} {err:>10s}"
+            + (f"  ({r['failure']})" if r.get("failure") else ""))
+
+
+def format_torque_table(result) -> str:
+    """The torque bench as a text table (CPU and wall s per simulated s, end-effector error)."""
+    lines = [f"torque case, {result['model']} ({result['kernel']} kernel), {result['duration_s']:g} s; "
+             f"medians of {result['repeats']} interleaved repeats; load average before {result['loadavg_before']}, "
+             f"after {result['loadavg_after']}",
+             f"reference: {result['reference']['method']}, rtol {result['reference']['rtol']:g}; against rtol "
+             f"{result['reference']['check_rtol']:g}: {result['reference']['reference_check_m']:.1e} m",
+             f"{'mode':9s} {'hold':5s} {'method':13s} {'T':>7s} {'max_step':>8s} {'cpu s/s':>9s} {'wall s/s':>9s} "
+             f"{'ee_err_m':>10s}"]
+    lines += [_fmt_torque_row(r) for r in result["runs"]]
+    ex = result.get("exudyn") or {}
+    lines += [_fmt_torque_row({**r, "input_hold": "-", "wall_s_per_sim_s": None}) for r in ex.get("runs", [])]
+    if not ex.get("available"):
+        lines.append(f"exudyn: not run ({ex.get('reason')})")
+    lines.append("")
+    for key, r in result["fastest_at_target"].items():
+        lines.append(f"cheapest with ee error <= {result['target_m']:g} m, {key}: "
+                     + (_fmt_torque_row(r) if r else "none"))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     from flexrobot.runner.cli import PlainHelpFormatter
     p = argparse.ArgumentParser(prog="flexrobot bench plant", description=__doc__.split("\n\n")[0], formatter_class=PlainHelpFormatter)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer integrator configurations")
-    p.add_argument("--repeats", "--repeat", dest="repeat", type=int, default=1,
-                   help="runs per configuration (median wall time); --repeat is an old alias")
+    p.add_argument("--repeats", "--repeat", dest="repeat", type=int, default=None,
+                   help="runs per configuration (median time; default 1, --case torque: 3 interleaved); "
+                        "--repeat is an old alias")
+    p.add_argument("--case", choices=("torque",), default=None,
+                   help="torque: issue 14's side-by-side bench (FMU and in-process over an integrator "
+                        "ladder, CPU s per simulated s against the end-effector error)")
+    p.add_argument("--exudyn", action="store_true",
+                   help="with --case torque: add the Exudyn row (flexrobot.studies.exact.exudyn_planar)")
     ns = p.parse_args(argv)
+    if ns.case == "torque":
+        progress = None if ns.json else (lambda r: print(_fmt_torque_row(r), file=sys.stderr, flush=True))
+        result = torque_bench(repeats=3 if ns.repeat is None else ns.repeat, exudyn=ns.exudyn, progress=progress)
+        print(json.dumps(result, allow_nan=False) if ns.json else format_torque_table(result))
+        return 0
+    if ns.exudyn:
+        p.error("--exudyn needs --case torque")
+    ns.repeat = 1 if ns.repeat is None else ns.repeat
     progress = None if ns.json else (lambda r: print(_fmt_row(r), file=sys.stderr, flush=True))
     result = run(quick=ns.quick, repeat=ns.repeat, progress=progress)
     if ns.json:

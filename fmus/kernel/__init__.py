@@ -186,6 +186,22 @@ def select(model, kernel: str | None = None) -> "PlanarKernel | None":
     """The compiled kernel for ``model`` (a :class:`~flexrobot.robot.model.RobotModel`), or
     None for its numpy reference; see the module docstring for the rules.
 
+    Parameters
+    ----------
+    model : RobotModel
+        The planar model whose precomputed constants the kernel copies (N ≤
+        :func:`max_coordinates`).
+    kernel : {None, "compiled", "numpy"}
+        None: the environment decides (``FLEXROBOT_KERNEL``, ``FLEXROBOT_REQUIRE_KERNEL``);
+        ``compiled``: the compiled kernel or a :class:`KernelUnavailable` error; ``numpy``: the
+        reference, without a warning.
+
+    Returns
+    -------
+    PlanarKernel or None
+        The compiled kernel, or None for the numpy reference (with a
+        :class:`KernelFallbackWarning` when the fallback was not asked for explicitly).
+
     Raises
     ------
     KernelUnavailable
@@ -224,7 +240,20 @@ class PlanarKernel:
 
     Built from the model's precomputed constants (virtual-point factors, the constant part
     of C, the masks, Φ(L), the γ map Γ, K, E), so geometry and modal data have one source.
-    Methods mirror the model's and return new arrays.
+    Methods mirror the model's and return new arrays. Construct it through :func:`select`.
+
+    Parameters
+    ----------
+    model : RobotModel
+        The planar model (paper 1, Eq. 28; paper 2, Eq. 21) with N ≤ :func:`max_coordinates`
+        coordinates.
+    lib : ctypes.PyDLL
+        The loaded library (:func:`load`).
+
+    Raises
+    ------
+    KernelUnavailable
+        The library refuses the model (too many coordinates, virtual points or inputs).
     """
 
     def __init__(self, model, lib):
@@ -310,19 +339,47 @@ class PlanarKernel:
 
     # ------------------------------------------------------------------ model functions
     def mass_matrix(self, q) -> np.ndarray:
-        """M(q), N × N (``RobotModel.mass_matrix``)."""
+        """M(q), N × N (``RobotModel.mass_matrix``).
+
+        Parameters
+        ----------
+        q : ndarray (N,)
+            Generalized coordinates (the seed's order; rad and m).
+        """
         self._set_qqd(q, None)
         self._mh(self._handle, self._pq, None, self._ptr["M"], None)
         return self._M.copy()
 
     def mass_and_h(self, q, qd):
-        """(M(q), h(q, q̇)) (``RobotModel.mass_and_h``)."""
+        """(M(q), h(q, q̇)) (``RobotModel.mass_and_h``).
+
+        Parameters
+        ----------
+        q : ndarray (N,)
+            Generalized coordinates (the seed's order; rad and m).
+        qd : ndarray (N,)
+            Their rates.
+        """
         self._set_qqd(q, qd)
         self._mh(self._handle, self._pq, self._pqd, self._ptr["M"], self._ptr["h"])
         return self._M.copy(), self._hb.copy()
 
     def qdd(self, q, qd, F, t=None, Qext=None) -> np.ndarray:
-        """q̈ = M⁻¹ (E F + Q_ext − h − K q) (``RobotModel.qdd``)."""
+        """q̈ = M⁻¹ (E F + Q_ext − h − K q) (``RobotModel.qdd``).
+
+        Parameters
+        ----------
+        q : ndarray (N,)
+            Generalized coordinates (the seed's order; rad and m).
+        qd : ndarray (N,)
+            Their rates.
+        F : ndarray (n_inputs,)
+            Inputs (N, N m).
+        t : float, optional
+            Time, s (messages only).
+        Qext : ndarray (N,), optional
+            Extra generalized forces.
+        """
         self._set_qqd(q, qd)
         self._set_u(F)
         pext = None
@@ -337,7 +394,17 @@ class PlanarKernel:
         return self._out[:self.n].copy()
 
     def derivatives(self, t, x, u) -> np.ndarray:
-        """ẋ = [q̇, q̈] (``RobotModel.derivatives``)."""
+        """ẋ = [q̇, q̈] (``RobotModel.derivatives``).
+
+        Parameters
+        ----------
+        t : float
+            Time, s (messages only: the model is autonomous).
+        x : ndarray (2N,)
+            State [q, q̇].
+        u : ndarray (n_inputs,)
+            Input vector F (N, N m; paper 2, Eq. 18 / paper 1, Eqs. 19-24).
+        """
         self._set_x(x)
         self._set_u(u)
         info = self._rhs(self._handle, self._px, self._pu, self._pout)
@@ -347,7 +414,19 @@ class PlanarKernel:
 
     def outputs(self, t, x, u, diagnostics: bool = True) -> dict:
         """The plant outputs (``RobotModel.outputs``: same keys, same meaning); the drawing
-        points and the momentum (``diagnostics``) come from the numpy model."""
+        points and the momentum (``diagnostics``) come from the numpy model.
+
+        Parameters
+        ----------
+        t : float
+            Time, s (messages only: the model is autonomous).
+        x : ndarray (2N,)
+            State [q, q̇].
+        u : ndarray (n_inputs,)
+            Input vector F (N, N m; paper 2, Eq. 18 / paper 1, Eqs. 19-24).
+        diagnostics : bool
+            Also the drawing points and the momentum (else those keys are None).
+        """
         N = self.n
         self._set_x(x)
         self._set_u(u)
@@ -374,7 +453,25 @@ class PlanarKernel:
         for a method the kernel does not cover. Failures raise what
         :class:`~flexrobot.plant.integrator.Stepper` raises for the same step:
         :class:`IntegrationFailed` (non-finite derivative or state, with the sub-step) or
-        :class:`SingularConfiguration` (a mass matrix not positive definite)."""
+        :class:`SingularConfiguration` (a mass matrix not positive definite).
+
+        Parameters
+        ----------
+        method : str
+            ``RK4`` or ``DOP853-fixed``.
+        t0 : float
+            Time of ``x``, s.
+        x : ndarray (2N,)
+            State [q, q̇] at ``t0``.
+        h : float
+            Length of the whole step, s.
+        n : int
+            Sub-steps.
+        u : ndarray (n_inputs,) or None
+            Input held over the step (None: not covered, returns None).
+        name : str
+            Used in messages.
+        """
         tab = self._tab_ptr.get(method)
         if tab is None or u is None:
             return None

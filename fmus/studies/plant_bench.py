@@ -16,10 +16,11 @@ every elastic coordinate at 1e-3, zero input. With 1e-2 the free motion is chaot
 perturbation grows ~10x every 0.5 s). The reference is the model integrated monolithically by
 DOP853 at rtol 1e-12, atol 1e-13 (dense output at the communication points).
 
-``--quick`` (under a minute on the 2-core machine): DOP853 at rtol 1e-8 (the plant's default)
-and at 1e-6 (the fastest meeting 1e-6 m), and RK4 at max_step 5e-4, at T = 0.01 s only, for
-both presets: 6 runs instead of 24 (the period 1 ms, RK45, Radau and LSODA are in the full
-bench; they are 2-10x slower and never the fastest).
+``--quick`` (under a minute on the 2-core machine, about 24 s of CPU of which 13 s are the two
+references): DOP853 at rtol 1e-6 (the fastest adaptive setting meeting 1e-6 m) and RK4 at
+max_step 5e-4 (the compiled fixed-step path), at T = 0.01 s only, for both presets: 4 runs
+instead of 24 (the plant's default DOP853 1e-8, the period 1 ms, RK45, Radau and LSODA are in
+the full bench; they cost more and are never the fastest).
 
 ``--case torque`` (issue 14, item 6) is the side-by-side bench against the anchor instead, see
 :func:`torque_bench`: the torque case of paper 2's robot (chen1993 n5 interleaved) through the
@@ -54,9 +55,10 @@ CONFIGS = (
     ("LSODA", 1e-6, 0.0), ("LSODA", 1e-8, 0.0),
     ("RK4", None, 1e-3), ("RK4", None, 5e-4),
 )
-#: --quick: the plant's default (DOP853 1e-8), the fastest meeting 1e-6 m (DOP853 1e-6) and the
-#: fixed-step method (RK4, 5e-4 s), at T = 0.01 s only (QUICK_PERIODS)
-QUICK_CONFIGS = (("DOP853", 1e-6, 0.0), ("DOP853", 1e-8, 0.0), ("RK4", None, 5e-4))
+#: --quick: the fastest adaptive setting meeting 1e-6 m (DOP853 1e-6, scipy's step loop over the
+#: compiled right-hand side) and the fixed-step method (RK4, 5e-4 s: compiled whole steps), at
+#: T = 0.01 s only (QUICK_PERIODS)
+QUICK_CONFIGS = (("DOP853", 1e-6, 0.0), ("RK4", None, 5e-4))
 PERIODS = (0.01, 0.001)
 QUICK_PERIODS = (0.01,)
 DURATION = 4.0

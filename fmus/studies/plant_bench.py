@@ -240,6 +240,9 @@ TORQUE_LADDER = (
     ("DOP853", 1e-2, 0.0, 1e-6),
 )
 TORQUE_HOLDS = ("zero", "first")
+#: in-process: M1 held at each communication point (as the FMU's zero hold), and the continuous
+#: M1(t) at every stage (the integration error alone; how Exudyn applies its load)
+TORQUE_INPROCESS_HOLDS = ("zero", "exact")
 #: simulated time of the bench, s (the torque case's 5 s)
 TORQUE_BENCH_DURATION = 5.0
 #: the converged reference: the continuous input M1(t), DOP853 at these tolerances, restarted at
@@ -389,10 +392,12 @@ def torque_fmu_run(path, model, method: str, T: float, max_step: float, rtol: fl
 
 
 def torque_inprocess_run(model, method: str, T: float, max_step: float, rtol: float | None,
-                         duration: float | None = None):
+                         duration: float | None = None, hold: str = "zero"):
     """The torque case in-process: the plant's :class:`~flexrobot.numerics.integrator.Stepper`
     on ``model`` (the compiled kernel's whole steps when it is selected), M1 held at its value
-    at each communication point as the FMU's ``input_hold = zero`` holds it.
+    at each communication point as the FMU's ``input_hold = zero`` holds it, or (``hold =
+    "exact"``) the continuous M1(t) at every stage (no hold error; the fixed-step methods then
+    run their Python loop over the compiled right-hand side).
 
     Parameters
     ----------
@@ -408,6 +413,8 @@ def torque_inprocess_run(model, method: str, T: float, max_step: float, rtol: fl
         Tolerance of an adaptive method (atol = rtol / 100); None: the plant's defaults.
     duration : float, optional
         Simulated time, s (default 5 s).
+    hold : {"zero", "exact"}
+        M1 held at each communication point, or evaluated at every stage.
 
     Returns
     -------
@@ -425,8 +432,16 @@ def torque_inprocess_run(model, method: str, T: float, max_step: float, rtol: fl
     duration = TORQUE_DURATION if duration is None else duration
     N = model.n
     rt, at = (1e-8, 1e-10) if rtol is None else (rtol, rtol * 1e-2)
-    st = Stepper(model.derivatives, method=method, rtol=rt, atol=at, max_step=max_step, jac=model.jacobian,
-                 name="torque case", whole_step=model.whole_step)
+    if hold == "exact":
+        fun = lambda t, x, _u: model.derivatives(t, x, torque_input(model, t))   # noqa: E731
+        jac = lambda t, x, _u: model.jacobian(t, x, torque_input(model, t))      # noqa: E731
+        whole = None
+    elif hold == "zero":
+        fun, jac, whole = model.derivatives, model.jacobian, model.whole_step
+    else:
+        raise ValueError(f"hold must be 'zero' or 'exact', not {hold!r}")
+    st = Stepper(fun, method=method, rtol=rt, atol=at, max_step=max_step, jac=jac,
+                 name="torque case", whole_step=whole)
     st.reset(0.0, np.concatenate([configuration(model, "initial"), np.zeros(N)]))
     n_steps = round(duration / T)
     inputs = [torque_input(model, k * T) for k in range(n_steps)]
@@ -484,8 +499,8 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
 
     The torque case (:mod:`flexrobot.kernel.bench`: paper 2's robot from rest at Eq. 72's rigid
     configuration, M1 = 100 sin(πt) N·m for t ≤ 2 s, then 0) over ``ladder``, each setting
-    in-process (the compiled kernel, input held) and through the plant FMU in fmpy, once per
-    ``input_hold`` in ``holds``. ``ee_error_m`` is the largest end-effector distance from the
+    in-process (the compiled kernel; input held, and continuous: :data:`TORQUE_INPROCESS_HOLDS`)
+    and through the plant FMU in fmpy, once per ``input_hold`` in ``holds``. ``ee_error_m`` is the largest end-effector distance from the
     converged run (:func:`torque_reference`, continuous input) over the communication points:
     it holds the hold error and the integration error. Times are medians of ``repeats``
     interleaved repeats (every run once, then again), CPU (``time.process_time``) beside wall.
@@ -530,7 +545,7 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
     ref_check = float(np.max(np.hypot(*(ref(grid) - check(grid)).T)))
     jobs = []
     for method, T, max_step, rtol in ladder:
-        jobs.append(("inprocess", method, T, max_step, rtol, "zero"))
+        jobs.extend(("inprocess", method, T, max_step, rtol, hold) for hold in TORQUE_INPROCESS_HOLDS)
         jobs.extend(("fmu", method, T, max_step, rtol, hold) for hold in holds)
     times = {j: ([], []) for j in jobs}
     errors, failures = {}, {}
@@ -542,7 +557,7 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
             if mode == "fmu":
                 cpu, wall, ee, failure = torque_fmu_run(path, model, method, T, max_step, rtol, hold, duration)
             else:
-                cpu, wall, ee, failure = torque_inprocess_run(model, method, T, max_step, rtol, duration)
+                cpu, wall, ee, failure = torque_inprocess_run(model, method, T, max_step, rtol, duration, hold)
             times[job][0].append(cpu)
             times[job][1].append(wall)
             failures[job] = failure

@@ -34,7 +34,7 @@ def test_torque_json_keys_and_recomputed_errors(tiny, capsys):
     assert all(keys <= set(r) for r in runs)
     assert [(r["mode"], r["input_hold"], r["method"], r["T"], r["max_step"]) for r in runs] == [
         (mode, hold, m, T, h) for m, T, h, _ in LADDER
-        for mode, hold in (("inprocess", "zero"), ("fmu", "zero"), ("fmu", "first"))]
+        for mode, hold in (("inprocess", "zero"), ("inprocess", "exact"), ("fmu", "zero"), ("fmu", "first"))]
     assert all(r["failure"] is None and r["cpu_s_per_sim_s"] > 0 for r in runs)
 
     model = model_for(*bench.TORQUE_MODEL)
@@ -54,6 +54,12 @@ def test_torque_json_keys_and_recomputed_errors(tiny, capsys):
         assert np.max(np.abs(ee_in - ee_fmu)) < 1e-9
         assert by[("inprocess", "zero", T)]["ee_error_m"] == pytest.approx(
             float(np.max(np.hypot(*(ee_in - ref(t)).T))), rel=1e-9, abs=1e-15)
+    _, _, ee_ex, _ = bench.torque_inprocess_run(model, "RK4", 2.5e-3, 0.0, None, DURATION, "exact")
+    t = np.arange(1, len(ee_ex) + 1) * 2.5e-3
+    assert by[("inprocess", "exact", 2.5e-3)]["ee_error_m"] == pytest.approx(
+        float(np.max(np.hypot(*(ee_ex - ref(t)).T))), rel=1e-9, abs=1e-15)
+    # without the hold error only the integration error is left: far below the held runs'
+    assert by[("inprocess", "exact", 2.5e-3)]["ee_error_m"] < 0.1 * by[("inprocess", "zero", 2.5e-3)]["ee_error_m"]
     # the hold error dominates at T = 10 ms: the linear extrapolation must reduce it
     assert by[("fmu", "first", 1e-2)]["ee_error_m"] < 0.5 * by[("fmu", "zero", 1e-2)]["ee_error_m"]
 

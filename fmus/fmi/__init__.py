@@ -51,7 +51,7 @@ Failure policy (what a host sees)
   ``"plant: t = 1.23 s: input 'Fx1' = nan is not finite"``.
 - *Nothing plausible after a failure*: after any refused step the state stays at ``t``, but
   every Real output reads NaN until ``fmi2SetFMUstate`` restores a state, and with it that
-  state's outputs (a host that ignores the status, as Ecos does, shows NaN, never frozen
+  state's outputs, or a later step succeeds (a host that ignores the status, as Ecos does, shows NaN, never frozen
   values). Inputs and parameters read as set.
 
 Ports table
@@ -601,11 +601,13 @@ class FlexrobotSlave(Fmi2Slave):
 
         A refused step (False, fmi2Discard) leaves the state at ``t`` and makes every Real
         output read NaN until ``fmi2SetFMUstate`` restores a state (and with it that state's
-        outputs), so that a host ignoring the status never shows frozen, plausible values.
+        outputs) or a later step succeeds, so that a host ignoring the status never shows
+        frozen, plausible values.
         """
         ok = self._checked_step(current_time, step_size)
-        if not ok:
-            self._discarded = True
+        # a later step that succeeds (a host retrying from t with corrected inputs) publishes
+        # the outputs it computed: those belong to a real state, not to the failure
+        self._discarded = not ok
         return ok
 
     def _checked_step(self, current_time: float, step_size: float) -> bool:

@@ -173,6 +173,14 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".replace("\n", " ")[:400]
 
 
+#: the zero-delay override (an explicit Gauss-Seidel order, sources last) under which each scene
+#: runs the same equations as its monolithic reference loop; the portable scenes declare no
+#: order (issue 12), so the bench passes it, as ``report maneuver`` and ``bench docking`` do
+ZERO_DELAY_ORDERS = {"maneuver": ("controller", "plant", "generator"),
+                     "docking-case1": ("controller", "plant", "target"),
+                     "docking-case2": ("controller", "plant", "target")}
+
+
 def _median(xs):
     return float(statistics.median(xs)) if xs else None
 
@@ -326,7 +334,8 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
     configs = spec.quick_configs if quick else spec.configs
     b = (_ManeuverBench if spec.kind == "maneuver" else _DockingBench)(name, spec, T)
 
-    run_scene(name, stop=T)                                   # build + imports, untimed
+    order = ZERO_DELAY_ORDERS.get(name)
+    run_scene(name, stop=T, order=order)                      # build + imports, untimed
     try:
         b.monolithic(Config("DOP853", 1e-6), T)               # imports, first-call costs, untimed
     except Exception:  # noqa: BLE001 - a real failure shows in the timed runs
@@ -335,7 +344,7 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
     ref_wall = None
     try:
         t0 = time.perf_counter()
-        ref_result = run_scene(name, stop=stop, params=REFERENCE.params())
+        ref_result = run_scene(name, stop=stop, params=REFERENCE.params(), order=order)
         ref_wall = time.perf_counter() - t0
         onset = b.set_reference(ref_result)
         ref_error = None
@@ -362,7 +371,7 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
                 else:
                     try:
                         t0 = time.perf_counter()
-                        r = run_scene(name, stop=stop, params=cfg.params())
+                        r = run_scene(name, stop=stop, params=cfg.params(), order=order)
                         walls.append(time.perf_counter() - t0)
                         errs = b.errors(r)
                     except Exception as exc:  # noqa: BLE001 - a failing configuration is a row

@@ -39,11 +39,12 @@ def _singular_path_params(components=("generator", "controller")):
 
 def test_near_singular_path_generator_fails_with_time_through_the_runner():
     """Open loop (the generator's F0 straight to the plant): the generator stops the run at the
-    first sample past cond(J_M) = 100, t = 1.22 s, with its cause."""
+    first sample past cond(J_M) = 100, t = 1.22 s, with its cause. The generator publishes its
+    value for t + h (issue 12), so the refused step is the one from 1.21 s to that sample."""
     with pytest.raises(StepFailed) as ei:
         run_scene("maneuver-uncontrolled", stop=2.5, params=_singular_path_params())
     e = ei.value
-    assert e.component == "generator" and e.t == pytest.approx(1.22)
+    assert e.component == "generator" and e.t == pytest.approx(1.21)
     assert "fmi2Discard" in e.status
     assert "t = 1.22 s" in e.log and "J_M" in e.log and "max_jm_condition" in e.log
     # (what it commanded before, below 10 N m, is checked on the adapter in tests/adapters/test_hardcases.py)

@@ -1,4 +1,8 @@
-"""The outcome contract on the real failing scene: ``maneuver-alpha1`` diverges at t = 0.24 s."""
+"""The outcome contract on the real failing scene: ``maneuver-alpha1`` diverges at t = 0.22 s.
+
+(Under the portable semantics of the shipped scene, with the LQR's one-sample delay
+compensation; under the paper's zero-delay override it diverges at 0.24 s, as
+``flexrobot report maneuver`` shows.)"""
 
 import json
 
@@ -18,17 +22,17 @@ def test_maneuver_alpha1_fails_with_exit_1_a_partial_csv_and_a_failed_summary(tm
     assert code == 1, err
     obj = json.loads(stdout)
     assert obj["status"] == "failed" and obj["component"] == "plant"
-    assert obj["t_fail_s"] == pytest.approx(0.24, abs=1e-12)
+    assert obj["t_fail_s"] == pytest.approx(0.22, abs=1e-12)
     assert sorted(p.name for p in out.iterdir()) == ["maneuver-alpha1.csv.partial", "maneuver-alpha1.json"]
     part = out / "maneuver-alpha1.csv.partial"
-    assert part.read_text().splitlines()[0].startswith("# partial: failed at t = 0.24 s: component 'plant'")
+    assert part.read_text().splitlines()[0].startswith("# partial: failed at t = 0.22 s: component 'plant'")
     data = np.loadtxt(part, delimiter=",", skiprows=2)
-    np.testing.assert_allclose(data[:, 0], np.arange(25) * 0.01, atol=1e-12)  # rows t = 0 .. 0.24 s
+    np.testing.assert_allclose(data[:, 0], np.arange(23) * 0.01, atol=1e-12)  # rows t = 0 .. 0.22 s
     assert np.isfinite(data).all()
     summary = json.loads((out / "maneuver-alpha1.json").read_text())
     assert summary["status"] == "failed" and summary["t_fail_s"] == obj["t_fail_s"]
-    assert summary["error"] == obj["error"] and summary["steps_done"] == 24
-    assert outcome.read_partial_header(part)["t_fail_s"] == pytest.approx(0.24)
+    assert summary["error"] == obj["error"] and summary["steps_done"] == 22
+    assert outcome.read_partial_header(part)["t_fail_s"] == pytest.approx(0.22)
 
 
 @pytest.mark.parametrize("name", ["maneuver", "docking-case2"])

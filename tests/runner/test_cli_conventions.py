@@ -251,7 +251,7 @@ def test_plot_without_pattern_uses_the_scenes_curated_set():
     # error (end-effector position / tracking error), effort, tip deflections
     assert maneuver.plot.split(",")[:2] == ["plant.xe", "plant.ye"] and "plant.u12" in maneuver.plot
     assert "controller.M*" in maneuver.plot
-    assert "tracker.e[[]*" in scene_metrics.plot and "plant.u23" in scene_metrics.plot
+    assert "controller.e[[]*" in scene_metrics.plot and "plant.u23" in scene_metrics.plot
 
 
 def test_sweep_accepts_stop_and_step_like_run(scene, tmp_path, capsys):

@@ -92,4 +92,5 @@ def scene_metrics(result) -> dict:
 
 
 #: ``flexrobot run --plot`` without a pattern: tracking error, effort, tip deflections
-scene_metrics.plot = "tracker.e[[]*,tracker.Fx,tracker.Fy,tracker.M*,plant.u12,plant.u23"
+#: (the shipped docking-case1/2 hold both laws in one FMU, component ``controller``)
+scene_metrics.plot = "controller.e[[]*,controller.Fx,controller.Fy,controller.M*,plant.u12,plant.u23"

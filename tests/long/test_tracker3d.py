@@ -69,3 +69,15 @@ def test_rigid_chain_out_of_plane_target_decays_as_designed():
     assert all(st[k] is not None and st[k] < 0.7 for k in st), st
 
 
+def test_out_of_plane_bending_needs_its_own_control():
+    """With the planar vibration control only (``out_of_plane="none"``), the z_t = 2 sin(πt/10)
+    m target bends the arms out of the plane by centimetres within 0.1 s (or the loop fails);
+    with the out-of-plane compensation + LQR they stay below 2 mm."""
+    tp = Target3DParams(z_amp=2.0)
+    bad = simulate3d(case=2, stop=0.1, target_params=tp, out_of_plane="none")
+    good = simulate3d(case=2, stop=0.1, target_params=tp)
+    assert good.failure is None
+    uz_good = np.abs(good.series["tip"][:, :, 1]).max()
+    uz_bad = np.abs(bad.series["tip"][:, :, 1]).max()
+    assert uz_good < 2e-3
+    assert bad.failure is not None or uz_bad > 0.02, (bad.failure, uz_bad)

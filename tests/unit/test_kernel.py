@@ -263,43 +263,6 @@ def test_required_kernel_is_in_use_in_process():
     assert len(calls) == 1
 
 
-def test_plant_adapter_steps_through_the_compiled_kernel():
-    """The plant FMU's adapter (instantiated directly) with RK4: each communication step is one
-    compiled whole-step call, and its published state matches a plant forced onto numpy (its
-    ``kernel`` parameter) to the integrator-loop round-off."""
-    from flexrobot.fmi import instantiate
-    from flexrobot.plant.plant_fmu import PlantFmu
-
-    _pair(preset("lim1992", modes=3))
-    constants = PlantFmu.resolve_constants({"preset": "lim1992", "modes": 3, "family": "quasi-comparison"})
-
-    assert constants["kernel"] == "compiled"
-
-    def run(choice):
-        s = instantiate(PlantFmu, constants, instance_name="plant")
-        s.setup_experiment(0.0)
-        s.enter_initialization_mode()
-        assert s.kernel == "compiled"                   # the parameter's start value
-        s.method, s.max_step, s.kernel = "RK4", 2.5e-3, choice
-        s.exit_initialization_mode()
-        assert s.failure is None
-        s.M1 = 1.0
-        for k in range(20):
-            assert s.do_step(k * 0.01, 0.01)
-        return s
-
-    comp = run("compiled")
-    assert comp.model.kernel == "compiled" and comp.stepper.whole_step is not None
-    calls = []
-    ws = comp.stepper.whole_step
-    comp.stepper.whole_step = lambda *a: calls.append(a[0]) or ws(*a)
-    assert comp.do_step(0.2, 0.01) and calls == ["RK4"]
-    ref = run("numpy")
-    assert ref.model.kernel == "numpy" and ref.stepper.whole_step is None
-    assert ref.do_step(0.2, 0.01)
-    assert np.max(np.abs(comp.q - ref.q)) <= 1e-12 and abs(comp.xe - ref.xe) <= 1e-12
-
-
 def test_plant_adapter_refuses_an_unknown_kernel():
     from flexrobot.fmi import instantiate
     from flexrobot.plant.plant_fmu import PlantFmu

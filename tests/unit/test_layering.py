@@ -18,6 +18,7 @@ The layers:
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -65,8 +66,9 @@ def _module_files():
     return out
 
 
-def imports_of(source: str, name: str, is_pkg: bool) -> list[tuple[str, int]]:
-    """Absolute names imported by a module's source, with line numbers."""
+@functools.lru_cache(maxsize=None)
+def imports_of(source: str, name: str, is_pkg: bool) -> tuple[tuple[str, int], ...]:
+    """Absolute names imported by a module's source, with line numbers (parsed once per source)."""
     package = name if is_pkg else name.rpartition(".")[0]
     found = []
     for node in ast.walk(ast.parse(source)):
@@ -82,7 +84,7 @@ def imports_of(source: str, name: str, is_pkg: bool) -> list[tuple[str, int]]:
                 full = node.module or ""
             found.append((full, node.lineno))
             found += [(f"{full}.{a.name}", node.lineno) for a in node.names]
-    return found
+    return tuple(found)
 
 
 def _within(name: str, prefixes) -> bool:

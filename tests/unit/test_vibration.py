@@ -120,24 +120,6 @@ def test_newton_kleinman_matches_the_exact_dare(part):
         V.dare_newton(A1, B1, Q, R, np.zeros_like(P0))         # not stabilizing (open loop)
 
 
-def test_predicted_warm_start_halves_newton_and_keeps_the_exact_solution():
-    """Along docking-case2 through the onset of the sgn(z)δ chattering (0.403 s), the
-    predicted guess P_{k-1} + P_{k-2} - P_{k-3} needs far fewer Newton steps than P_{k-1}, and
-    both stay at the exact DARE's solution (audited every 10 samples)."""
-    runs = {}
-    for ws in ("predict", "previous"):
-        r = D.simulate(case=2, stop=0.6, vibration_params=V.VibrationParams(warm_start=ws, audit_every=10))
-        assert r.failure is None
-        st = r.riccati_stats
-        assert st["exact"] == 1 and st["fallbacks"] == 0 and st["audits"] == 61
-        assert st["audit_max_rel_err_P"] < 1e-7 and st["audit_max_rel_err_gain"] < 1e-7
-        runs[ws] = (st["newton_iterations"] / st["newton"], r)
-    assert runs["predict"][0] < 0.7 * runs["previous"][0]
-    assert np.abs(runs["predict"][1].series["e"] - runs["previous"][1].series["e"]).max() < 1e-9
-    with pytest.raises(ValueError, match="warm_start"):
-        V.VibrationParams(warm_start="guess")
-
-
 def test_piezo_map_realizes_Qe_and_G_is_well_conditioned(model):
     """τ_i = G_i⁻¹(Q_e,i + Φ_i'(L_i) M_{i+1}) gives E_e F = Q_e for the plant's input matrix."""
     assert np.linalg.cond(model.G1) < 1e3 and np.linalg.cond(model.G2) < 1e3

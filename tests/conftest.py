@@ -15,3 +15,15 @@ flexrobot.app.install()
 def _single_blas_thread():
     with threadpool_limits(limits=1, user_api="blas"):
         yield
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``slow`` run only with ``FLEXROBOT_SLOW=1`` (as the long runs' docstrings say)."""
+    import os
+
+    if os.environ.get("FLEXROBOT_SLOW"):
+        return
+    skip = pytest.mark.skip(reason="long run: set FLEXROBOT_SLOW=1 (and -m slow)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

@@ -11,39 +11,18 @@ of skipping them.
 The plant adapter (instantiated directly) through the compiled kernel; split from tests/unit/test_kernel.py.
 """
 
-import math
 import os
-import warnings
 
 import numpy as np
 import pytest
-from scipy.integrate import DOP853
 
 from flexrobot import kernel
-from flexrobot.errors import IntegrationFailed
-from flexrobot.kernel.bench import torque_case
-from flexrobot.numerics.integrator import Stepper
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
 
 REQUIRED = os.environ.get(kernel.ENV_REQUIRE, "").strip() not in ("", "0")
 
 #: (preset, modes1, modes2, family): both presets, several mode counts and every family
-VARIANTS = [
-    ("lim1992", 5, 5, "quasi-comparison"),
-    ("chen1993", 5, 5, "interleaved"),
-    ("lim1992", 2, 2, "clamped-free"),
-    ("chen1993", 3, 3, "quasi-comparison"),
-    ("chen1993", 0, 0, "interleaved"),
-    ("lim1992", 8, 8, "interleaved"),
-    ("chen1993", 4, 1, "eq13-literal"),
-    ("lim1992", 1, 3, "clamped-free"),
-]
-IDS = [f"{p}-n{a},{b}-{f}" for p, a, b, f in VARIANTS]
-
-
-def _params(name, m1, m2, family):
-    return preset(name, modes1=m1, modes2=m2, family=family)
 
 
 def _pair(params):
@@ -57,30 +36,6 @@ def _pair(params):
     ref, comp = RobotModel(params, kernel="numpy"), RobotModel(params, kernel="compiled")
     assert ref.kernel == "numpy" and comp.kernel == "compiled"
     return ref, comp
-
-
-def _states(model, count=5, seed=0):
-    """Random states well away from the initial one: angles ±0.3 rad about it, elastic
-    coordinates of the order of the arm's tip deflection, rates of 1 per s, random inputs."""
-    rng = np.random.default_rng(seed)
-    for _ in range(count):
-        q = model.q0 + 0.3 * rng.standard_normal(model.n)
-        qd = rng.standard_normal(model.n)
-        F = 10.0 * rng.standard_normal(len(model.input_names))
-        yield q, qd, F
-
-
-def _backward_error(ref, q, qd, F, qdd, Qext=None):
-    """‖M q̈ + h + K q − E F − Q_ext‖ / (‖M‖‖q̈‖ + ‖h‖ + ‖K q‖ + ‖E F‖ + ‖Q_ext‖), with the
-    numpy reference's M, h, K and E(q)."""
-    M, h = ref.mass_and_h(q, qd)
-    Kq = ref.K @ q
-    EF = ref.input_matrix(q) @ F
-    Q = np.zeros(ref.n) if Qext is None else Qext
-    r = M @ qdd + h + Kq - EF - Q
-    scale = (np.linalg.norm(M, 2) * np.linalg.norm(qdd) + np.linalg.norm(h) + np.linalg.norm(Kq)
-             + np.linalg.norm(EF) + np.linalg.norm(Q))
-    return np.linalg.norm(r) / scale
 
 
 def test_plant_adapter_steps_through_the_compiled_kernel():

@@ -5,22 +5,15 @@ Long-horizon physics checks split from tests/unit/test_maneuver_lqr.py (no FMU; 
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
-from scipy.optimize import linear_sum_assignment
 
 from flexrobot.controllers.maneuver.plan import Maneuver
-from flexrobot.controllers.maneuver.lqr_design import design, ticks
+from flexrobot.controllers.maneuver.lqr_design import design
 from flexrobot.studies.maneuver.loop import ee_errors, simulate
-from flexrobot.errors import IntegrationFailed, InvalidParameter
+from flexrobot.errors import IntegrationFailed
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
 
 # paper 1, Table 3 (alpha = 0.1), closed-loop poles in the time-invariant period
-TABLE3 = np.array([-0.169 + 0.546j, -0.169 - 0.546j, 0.493e-2, 0.120e-1, 0.125, 0.204, 0.302 + 0.148j,
-                   0.302 - 0.148j, 0.454 + 0.493j, 0.454 - 0.493j, 0.468 + 0.323j, 0.468 - 0.323j,
-                   0.536 + 0.5j, 0.536 - 0.5j, 0.749 + 0.086j, 0.749 - 0.086j, 0.792, 0.803 + 0.0976j,
-                   0.803 - 0.0976j, 0.805, 0.807, 0.814 + 0.00362j, 0.814 - 0.00362j, 0.817, 0.817, 0.817,
-                   0.819, 0.821 + 0.00366j, 0.821 - 0.00366j, 0.822, 0.822, 0.827])
 
 
 @pytest.fixture(scope="module")
@@ -31,12 +24,6 @@ def model():
 @pytest.fixture(scope="module")
 def d01(model):
     return design(model, Maneuver(), alpha=0.1)
-
-
-def match(z, table):
-    D = np.abs(z[:, None] - table[None, :])
-    i, j = linear_sum_assignment(D)
-    return D[i, j].max()
 
 
 def test_feedforward_lowers_elastic_energy_at_tf(model, d01):

@@ -12,16 +12,11 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.linalg import eigh, expm
-from scipy.optimize import brentq
 
-from flexrobot.errors import SingularConfiguration
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
-from flexrobot.robot.shapes import beam_root
 from flexrobot.robot3d.model import ChainModel
 from flexrobot.robot3d.presets import chain_from_planar, planar_inputs, planar_state
-from flexrobot.robot3d.rotations import euler_matrix, matrix_to_quat, rot
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
 
 
@@ -76,45 +71,6 @@ def test_planar_special_case_reproduces_planar_plant(name):
 # clamped bars through the chain model
 # ------------------------------------------------------------------------------------------
 E_AL, G_AL, RHO_AL, K_CIRC = 70e9, 26e9, 2700.0, 0.9
-
-
-def _bar(r, n, theory="timoshenko", nt=0, L=1.0, family="legendre"):
-    A, I = math.pi * r * r, math.pi * r**4 / 4
-    return FlexibleBody3D("bar", L, RHO_AL * A, E_AL * I, E_AL * I, GJ=G_AL * 2 * I, kGA_y=K_CIRC * G_AL * A,
-                          kGA_z=K_CIRC * G_AL * A, rho_Iy=RHO_AL * I, rho_Iz=RHO_AL * I, theory=theory,
-                          modes_y=n, modes_z=0, modes_torsion=nt, family=family)
-
-
-def _clamped_frequencies(bar):
-    """Frequencies of the bar clamped at its root: the elastic block of the chain model's M
-    and K at rest (base and hinge held)."""
-    m = ChainModel(Chain3D("clamped", (RigidBody3D("root", 1.0, second_moments=(1, 1, 1)), bar), (Hinge3D("z"),)))
-    M = m.mass_matrix(m.q0)
-    s = m.ev[1]
-    return np.sqrt(np.clip(eigh(m.K[s, s], M[s, s], eigvals_only=True), 0.0, None))
-
-
-def _timoshenko_theory(bar, n):
-    """Clamped-free Timoshenko beam: roots of the frequency determinant of
-    μü = [kGA(u' − ψ)]', Jψ̈ = EIψ'' + kGA(u' − ψ), u = ψ = 0 at 0, ψ' = u' − ψ = 0 at ℓ
-    (transfer matrix of the constant-coefficient ODE, written here independently)."""
-    mu, J, EI, kGA, L = bar.mass_per_length, bar.rho_Iz, bar.EI_z, bar.kGA_y, bar.length
-
-    def det(w):
-        A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-mu * w * w / kGA, 0, 0, 1],
-                      [0, (kGA - J * w * w) / EI, -kGA / EI, 0]])
-        Y = expm(A * L)[:, 2:]
-        return np.linalg.det(np.array([[0, 0, 0, 1], [0, -1, 1, 0]]) @ Y)
-
-    ws = np.linspace(1.0, 30 * 1.8751**2 * math.sqrt(EI / mu) / L**2, 6000)
-    d = [det(w) for w in ws]
-    roots = [brentq(det, ws[i], ws[i + 1], xtol=1e-10) for i in range(len(ws) - 1) if d[i] * d[i + 1] < 0]
-    return np.array(roots[:n])
-
-
-def _euler_bernoulli(bar, n):
-    return np.array([beam_root("CF", k)[0] ** 2 for k in range(1, n + 1)]) * math.sqrt(
-        bar.EI_z / bar.mass_per_length) / bar.length**2
 
 
 # ------------------------------------------------------------------------------------------
@@ -215,22 +171,11 @@ def test_intermediate_axis_instability_with_hinges_locked():
 # ------------------------------------------------------------------------------------------
 # quasi-coordinates against the standard Lagrange form
 # ------------------------------------------------------------------------------------------
-def _Rc(ax, a):
-    """Elementary rotation, complex-safe (written here, independently of the model)."""
-    c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(c), np.zeros_like(c)
-    return {0: np.array([[o, z, z], [z, c, -s], [z, s, c]]), 1: np.array([[c, z, s], [z, o, z], [-s, z, c]]),
-            2: np.array([[c, -s, z], [s, c, z], [z, z, o]])}[ax]
 
 
 # ------------------------------------------------------------------------------------------
 # Euler-angle singularity
 # ------------------------------------------------------------------------------------------
-def _spinner(attitude):
-    b = RigidBody3D("sat", 10.0, second_moments=(3.0, 2.0, 1.0))
-    a2 = RigidBody3D("tip", 1.0, (0.2, 0.0, 0.0), (0.01, 0.01, 0.01))
-    return ChainModel(Chain3D("spinner", (b, a2), (Hinge3D("z", offset=(0.0, 0.0, 0.0)),), attitude=attitude),
-                      locked=["theta2_z_dot"])
 
 
 def test_free_floating_timoshenko_chain_conserves_energy_and_momentum():

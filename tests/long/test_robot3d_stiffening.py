@@ -10,22 +10,15 @@ Long-horizon physics checks split from tests/unit/test_robot3d_stiffening.py (no
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 import os
-import subprocess
 import sys
 
 import numpy as np
-import pytest
 from scipy.integrate import simpson, solve_ivp
-from scipy.optimize import brentq
 
-from flexrobot.errors import InvalidParameter
-from flexrobot.robot3d import model as model_mod
 from flexrobot.robot3d.model import ChainModel
-from flexrobot.robot3d.prescribed import ConstantRate, SpinUp
-from flexrobot.robot3d.presets import preset3d
+from flexrobot.robot3d.prescribed import SpinUp
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
 
 BASE_LOCK = ["Vx", "Vy", "Vz", "wx", "wy", "wz"]
@@ -45,84 +38,11 @@ def _spinner(stiffening, profile, n=5, nz=None, L=L, mu=MU, EI=EI):
 # ------------------------------------------------------------------------------------------
 # the default is the paper's model, bit for bit
 # ------------------------------------------------------------------------------------------
-BASE_COMMIT = "7534022"   # the branch point (main after the house): robot3d/model.py before the option
-
-
-def _old_model_module():
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    try:
-        src = subprocess.run(["git", "-C", root, "show", f"{BASE_COMMIT}:fmus/robot3d/model.py"],
-                             capture_output=True, text=True, check=True, timeout=30).stdout
-    except (OSError, subprocess.SubprocessError):
-        pytest.skip(f"git history with {BASE_COMMIT} not available: cannot load the model before the option")
-    spec = importlib.util.spec_from_loader("flexrobot.robot3d._model_before_stiffening", loader=None)
-    mod = importlib.util.module_from_spec(spec)
-    mod.__package__ = "flexrobot.robot3d"
-    exec(compile(src, f"{BASE_COMMIT}:fmus/robot3d/model.py", "exec"), mod.__dict__)
-    return mod
 
 
 # ------------------------------------------------------------------------------------------
 # Southwell: ω² = ω₀² + κΩ² out of the plane of rotation, ω₀² + (κ − 1)Ω² in it
 # ------------------------------------------------------------------------------------------
-KAPPA = 1.193                     # Southwell coefficient, first cantilever mode, zero hub radius
-
-
-def _cantilever_mode(n_quad=200):
-    """First clamped-free mode φ(x) on [0, 1] (written here from the characteristic equation
-    cos β cosh β = −1), with φ', φ'' at Gauss points: (x, w, φ, φ', φ'', β₁, β₂)."""
-    f = lambda b: math.cos(b) * math.cosh(b) + 1.0
-    b1, b2 = brentq(f, 1.5, 2.5, xtol=1e-15), brentq(f, 4.0, 5.5, xtol=1e-15)
-    sig = (math.cosh(b1) + math.cos(b1)) / (math.sinh(b1) + math.sin(b1))
-    xg, wg = np.polynomial.legendre.leggauss(n_quad)
-    x, w = 0.5 * (xg + 1.0), 0.5 * wg
-    bx = b1 * x
-    phi = np.cosh(bx) - np.cos(bx) - sig * (np.sinh(bx) - np.sin(bx))
-    d1 = b1 * (np.sinh(bx) + np.sin(bx) - sig * (np.cosh(bx) - np.cos(bx)))
-    d2 = b1**2 * (np.cosh(bx) + np.cos(bx) - sig * (np.sinh(bx) + np.sin(bx)))
-    return x, w, phi, d1, d2, b1, b2
-
-
-def _temple_bounds():
-    """For the uniform cantilever with centrifugal force N(x) = ρAΩ²(L² − x²)/2 (dimensionless,
-    L = 1, ω₀ = 1): the operator A = A₀ + Ω²G, G φ = −(1/ρA)(N φ')'/Ω². With the non-rotating
-    mode φ₁ as trial function (it meets every boundary condition of the rotating problem,
-    N(L) = 0), Rayleigh's quotient is ρ = 1 + κ₁Ω², κ₁ = ∫(1 − x²)/2 φ'² / ∫φ², and Temple's
-    inequality bounds the exact first eigenvalue: ρ − Ω⁴ε²/(λ₂ − ρ) ≤ ω² ≤ ρ, with
-    ε² = ∫(Gφ)²/∫φ² − κ₁² and λ₂ ≥ (β₂/β₁)⁴ (stiffening only raises λ₂). A Ritz basis that
-    contains φ₁ lies in the same interval (ω² ≤ ω²_Ritz ≤ ρ). Returns (κ₁, ε², λ₂)."""
-    x, w, phi, d1, d2, b1, b2 = _cantilever_mode()
-    m = w @ phi**2
-    kappa = (w @ (0.5 * (1.0 - x**2) * d1**2)) / m
-    g = x * d1 - 0.5 * (1.0 - x**2) * d2              # G φ₁ for L = 1
-    eps2 = (w @ g**2) / m - kappa**2
-    return kappa, eps2, (b2 / b1) ** 4
-
-
-def _spin_frequencies(stiffening, Omega, n=5):
-    """Frequencies of the model linearized about the steady spin q_e = 0, θ = Ωt (the body-axes
-    equations are autonomous): central differences of ẋ in the free elastic states. Returns
-    (in-plane u_y, out-of-plane u_z) first frequencies [rad/s]."""
-    m = _spinner(stiffening, ConstantRate(Omega), n=n)
-    x = m.impose(0.0, m.x0())
-    u = np.zeros(m.nu)
-    out = []
-    for fld in ("uy", "uz"):
-        s = m.flex[1].sl[fld]
-        iq = np.arange(m.eq[1].start + s.start, m.eq[1].start + s.stop)
-        iv = m.nq + np.arange(m.ev[1].start + s.start, m.ev[1].start + s.stop)
-        idx = np.r_[iq, iv]
-        A = np.empty((len(idx), len(idx)))
-        e = 1e-6
-        for c, j in enumerate(idx):
-            xp, xm = x.copy(), x.copy()
-            xp[j] += e
-            xm[j] -= e
-            A[:, c] = (m.derivatives(0.0, xp, u)[idx] - m.derivatives(0.0, xm, u)[idx]) / (2 * e)
-        # the other plane is decoupled at q_e = 0 (Coriolis acts along x, which is constrained)
-        w = np.sort(np.abs(np.linalg.eigvals(A).imag))
-        out.append(w[0])
-    return out
 
 
 # ------------------------------------------------------------------------------------------

@@ -13,8 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from flexrobot.errors import InvalidParameter
-from flexrobot.robot.model import ARM_STATIONS, RobotModel
+from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
 
 PRESETS = ["lim1992", "chen1993"]

@@ -18,35 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
-from flexrobot.robot.factories import model_for_docking
 from flexrobot.studies.docking3d.loop import settling_times6, simulate3d
-from flexrobot.controllers.docking3d.vibration import planar_command, planar_projection, state_from_planar
-from flexrobot.robot3d.factories import docking3d_models
-from flexrobot.blocks.target import TargetParams, eq71, make_rng, measure
-from flexrobot.blocks.target3d import Target3DParams, make_rngs, measure3d
-from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
-from flexrobot.controllers.docking3d.tracker import (LiapunovTracker3D, Tracker3DParams, ee_kinematics, euler_zyx_E, euler_zyx_rates, pose6, wrap)
-from flexrobot.errors import InvalidParameter, TargetOutsideWorkspace, TrackerSingular
-from flexrobot.robot3d.rotations import euler_matrix
-
-IN = [0, 1, 5, 6, 8, 10]            # 3-D rigid inputs that are the planar Fx, Fy, M0, M1, M2, M3
-OUT = [2, 3, 4, 7, 9, 11, 12]       # Fz, Mx, My, shoulder/elbow y, wrist y, x
-
-
-@pytest.fixture(scope="module")
-def models():
-    return docking3d_models()
-
-
-@pytest.fixture(scope="module")
-def planar():
-    return model_for_docking(), model_for_docking(modes=0)
-
-
-def _tp(case):
-    return TrackerParams(case=case, lengths=(2.5, 10.0, 10.0, 2.0))
+from flexrobot.blocks.target3d import Target3DParams
 
 
 def test_rigid_chain_out_of_plane_target_decays_as_designed():

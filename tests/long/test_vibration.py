@@ -8,24 +8,6 @@ import pytest
 
 from flexrobot.studies.docking import loop as D
 from flexrobot.controllers.docking import vibration as V
-from flexrobot.robot.linear import discretize
-from flexrobot.robot.model import RobotModel
-from flexrobot.robot.presets import preset
-
-
-@pytest.fixture(scope="module")
-def model():
-    return RobotModel(preset("chen1993"))
-
-
-QR = np.array([0.3, -14.0, 0.2, 0.5 * np.pi + 0.1, 0.4775 * np.pi - 0.2, 0.25 * np.pi])
-QDR = np.array([0.4, -0.3, 0.2, -0.5, 0.7, 0.9])
-ACC = np.array([1.0, -2.0, 0.5, 0.8, -1.2, 2.0])
-
-
-@pytest.fixture(scope="module")
-def part(model):
-    return V.partition(model, QR, QDR, ACC)
 
 
 def test_predicted_warm_start_halves_newton_and_keeps_the_exact_solution():

@@ -7,8 +7,7 @@ from scipy.optimize import linear_sum_assignment
 
 from flexrobot.controllers.maneuver.plan import Maneuver
 from flexrobot.controllers.maneuver.lqr_design import design, ticks
-from flexrobot.studies.maneuver.loop import ee_errors, simulate
-from flexrobot.errors import IntegrationFailed, InvalidParameter
+from flexrobot.errors import InvalidParameter
 from flexrobot.robot.model import RobotModel
 from flexrobot.robot.presets import preset
 

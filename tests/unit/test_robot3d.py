@@ -13,17 +13,10 @@ from scipy.linalg import eigh, expm
 from scipy.optimize import brentq
 
 from flexrobot.errors import SingularConfiguration
-from flexrobot.robot.model import RobotModel
-from flexrobot.robot.presets import preset
 from flexrobot.robot.shapes import beam_root
 from flexrobot.robot3d.model import ChainModel
-from flexrobot.robot3d.presets import chain_from_planar, planar_inputs, planar_state
 from flexrobot.robot3d.rotations import euler_matrix, matrix_to_quat, rot
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
-
-
-def _rel(a, b, scale):
-    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) / scale
 
 
 # ------------------------------------------------------------------------------------------
@@ -113,61 +106,6 @@ def test_torsional_frequencies():
 # ------------------------------------------------------------------------------------------
 # free-floating 3-D motion
 # ------------------------------------------------------------------------------------------
-def _tumbler(attitude="quaternion", torsion=1):
-    """Base, a flexible arm on a 3-rotation quasi-velocity shoulder, a second flexible arm on a
-    2-rotation elbow, a rigid end-effector on a 1-rotation wrist."""
-    base = RigidBody3D("base", 40.0, (0.3, -0.2, 0.1), (20.0, 8.0, 3.0))
-    arm = dict(mass_per_length=1.0, EI_y=600.0, EI_z=400.0, GJ=20.0, rho_Iy=0.02, rho_Iz=0.02,
-               modes_y=1, modes_z=1, modes_torsion=torsion, family="clamped-free")
-    a1 = FlexibleBody3D("arm1", 6.0, **arm)
-    a2 = FlexibleBody3D("arm2", 5.0, **arm)
-    ee = RigidBody3D("ee", 2.0, (0.5, 0.0, 0.0), (0.2, 0.05, 0.05))
-    hs = (Hinge3D("zyx", velocities="quasi", offset=(1.0, 0.5, 0.0)), Hinge3D("zy"), Hinge3D("x"))
-    return Chain3D("tumbler", (base, a1, a2, ee), hs, attitude=attitude, ee_point=(1.0, 0.0, 0.0))
-
-
-def _tumbler_state(m, shoulder=(0.4, -0.3, 0.2), elbow=(0.8, 0.3)):
-    rng = np.random.default_rng(3)
-    q = m.q0.copy()
-    q[m.hq[0]] = shoulder
-    q[m.hq[1]] = elbow
-    q[m.hq[2]] = [0.5]
-    for i, s in m.eq.items():
-        q[s] = 2e-3 * rng.standard_normal(s.stop - s.start)
-    v = np.zeros(m.nv)
-    v[0:3] = [0.05, -0.02, 0.01]
-    v[3:6] = [0.02, 0.05, -0.015]                    # |ω| ≈ 0.056 rad/s
-    v[6:] = 0.01 * rng.standard_normal(m.nv - 6)
-    return q, v
-
-
-def _locked_spin(axis_index, spin, t_end):
-    """Hinges and elastic coordinates locked (a rigid composite); spin about a principal axis of
-    the composite, with a 1e-4 perturbation; returns the largest angle (rad) between the
-    angular velocity and its initial principal axis, in base axes."""
-    ch = _tumbler(torsion=0)
-    m0 = ChainModel(ch)
-    q, _ = _tumbler_state(m0, shoulder=(1.0, 0.5, 0.2), elbow=(2.0, 1.0))
-    locked = list(range(6, m0.nv))
-    m = ChainModel(ch, locked=locked)
-    M = m.mass_matrix(q)[:6, :6]
-    mass = M[0, 0]
-    c = np.array([M[2, 4], M[0, 5], M[1, 3]]) / mass          # M[0:3, 3:6] = −m c̃  =>  centroid c
-    Ic = M[3:6, 3:6] - mass * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
-    w, V = np.linalg.eigh(Ic)
-    axis = V[:, axis_index]
-    other = V[:, (axis_index + 1) % 3]
-    omega = spin * (axis + 1e-4 * other)
-    v = np.zeros(m.nv)
-    v[3:6] = omega
-    v[0:3] = -np.cross(omega, c)                                # centroid at rest
-    u = np.zeros(m.nu)
-    sol = solve_ivp(lambda t, x: m.derivatives(t, x, u), (0, t_end), np.concatenate([q, v]), method="DOP853",
-                    rtol=1e-10, atol=1e-12, t_eval=np.linspace(0, t_end, 200))
-    assert sol.success
-    om = sol.y[m.nq + 3:m.nq + 6]
-    cosang = np.abs(axis @ om) / np.linalg.norm(om, axis=0)
-    return float(np.max(np.arccos(np.clip(cosang, -1, 1)))), w
 
 
 # ------------------------------------------------------------------------------------------

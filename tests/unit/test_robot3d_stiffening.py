@@ -11,17 +11,14 @@ import importlib.util
 import math
 import os
 import subprocess
-import sys
 
 import numpy as np
 import pytest
-from scipy.integrate import simpson, solve_ivp
 from scipy.optimize import brentq
 
 from flexrobot.errors import InvalidParameter
-from flexrobot.robot3d import model as model_mod
 from flexrobot.robot3d.model import ChainModel
-from flexrobot.robot3d.prescribed import ConstantRate, SpinUp
+from flexrobot.robot3d.prescribed import ConstantRate
 from flexrobot.robot3d.presets import preset3d
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, Hinge3D, RigidBody3D
 

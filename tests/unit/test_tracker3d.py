@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 from flexrobot.robot.factories import model_for_docking
-from flexrobot.studies.docking3d.loop import settling_times6, simulate3d
 from flexrobot.controllers.docking3d.vibration import planar_command, planar_projection, state_from_planar
 from flexrobot.robot3d.factories import docking3d_models
 from flexrobot.blocks.target import TargetParams, eq71, make_rng, measure

@@ -55,7 +55,9 @@ def test_our_runner_runs_the_packed_set(packed):
 
     with pytest.raises(RUN_FAILURES) as info:
         run_scene(packed, stop=0.5)
-    assert "plant" in str(info.value) and "0.24" in str(info.value)
+    # the portable scene's semantics (delay-compensated LQR): alpha = 1 diverges at 0.22 s
+    # (0.24 s under the paper's zero-delay override)
+    assert "plant" in str(info.value) and "0.22" in str(info.value)
 
 
 def libcosim_run(ssp, stop: float = 0.5):
@@ -95,16 +97,16 @@ def test_libcosim_reads_alpha_1_and_the_outcome_follows(packed, tmp_path):
     assert main(["pack", "maneuver", "-o", str(plain)]) == 0
     alpha_plain, t_last_plain = libcosim_run(plain)
     fails = {}
-    for name, ssp in (("alpha1", packed), ("maneuver", plain)):
-        with pytest.raises(RUN_FAILURES) as info:
-            run_scene(ssp, algorithm="jacobi", stop=0.5)
-        fails[name] = info.value.t
+    with pytest.raises(RUN_FAILURES) as info:
+        run_scene(packed, algorithm="jacobi", stop=0.5)
+    fails["alpha1"] = info.value.t
+    fails["maneuver"] = float(run_scene(plain, algorithm="jacobi", stop=0.5).time[-1])  # runs through
     print(f"\nlibcosim read-back: controller.alpha = {alpha!r} (plain pack: {alpha_plain!r})")
     print(f"libcosim last good step ends at {t_last} s (plain pack: {t_last_plain} s); "
           f"our runner under Jacobi fails at {fails['alpha1']} s ({fails['maneuver']} s)")
     assert alpha == 1.0 and alpha_plain == pytest.approx(0.1)
-    # libcosim steps like our Jacobi master: the same failure time on the same archive, and
-    # the bound alpha = 1 changes it (under Gauss-Seidel the alpha1 run fails at 0.24 s)
+    # libcosim steps like our Jacobi master: the same failure time on the alpha1 archive, and
+    # the plain archive runs through in both (the bound alpha = 1 is what makes it diverge)
     assert t_last == pytest.approx(fails["alpha1"], abs=1e-9)
     assert t_last_plain == pytest.approx(fails["maneuver"], abs=1e-9)
     assert t_last < t_last_plain

@@ -200,6 +200,10 @@ class SystemStructure:
         The scene's post-processing hook (``flexrobot:Metrics``), or None.
     parameter_set : str, optional
         The named parameter set applied, or None.
+    order_origin : {"--order", "flexrobot:StepOrder", None}
+        Where ``order`` came from: an explicit order (the zero-delay override: every transfer at
+        once, master-specific) or None (derived from the FMUs' declared dependencies: only
+        direct feedthrough is transferred within a macro step).
     """
 
     name: str

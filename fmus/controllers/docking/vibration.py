@@ -111,6 +111,12 @@ class VibrationParams:
     naive_first : {"measured", "ur"}
         The naive compensation's q̈_r at the first sample: the plant's published one (at
         rest) or u_r, as the modified scheme.
+    delay_compensation : {"none", "predict"}
+        "predict": the command published at t_k acts one sample later (a Jacobi master), so the
+        LQR acts on the predicted elastic state (Eq. 58) plus a low-passed estimate of the
+        prediction's miss; "none": it acts at once (the zero-delay reference loop's default).
+    disturbance_gain : float
+        With "predict": the per-sample gain of that estimate, dimensionless, in [0, 1].
 
     Raises
     ------

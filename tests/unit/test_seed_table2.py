@@ -11,26 +11,12 @@ centroid), see README "Modelling choices".
 import json
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from flexrobot.studies.modes import modes_report
 from flexrobot.cli import main
 
-TABLE2 = np.array([-0.840 + 0.543j, -0.778 + 0.629j, -0.700 + 0.714j, -0.690 + 0.724j, 0.586 + 0.810j,
-                   0.629 + 0.778j, 0.902 + 0.431j, 0.921 + 0.390j, 0.991 + 0.135j, 0.994 + 0.107j])
-T = 0.01
-
-
-def table2_comparison():
-    """Rows (table ω, model ω seen by the sampler, relative difference), optimally matched."""
-    r = modes_report("lim1992", "final", T, family="quasi-comparison")
-    z = np.array([complex(a, b) for a, b in r["poles"]])
-    elastic = z[np.abs(np.angle(z)) > 1e-6]
-    w_model = np.unique(np.round(np.abs(np.angle(elastic)) / T, 9))
-    w_table = np.abs(np.angle(TABLE2)) / T
-    D = np.abs(w_model[:, None] - w_table[None, :]) / w_table[None, :]
-    i, j = linear_sum_assignment(D)
-    return sorted(zip(w_table[j], w_model[i], D[i, j])), z
+#: paper 1, Table 2 and its side-by-side comparison: one source, shared with the results page
+#: that ``flexrobot report all --docs`` writes
+from flexrobot.studies.docs import table2_comparison  # noqa: E402
 
 
 def test_table2_all_ten_pairs_within_one_percent():

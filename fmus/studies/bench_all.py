@@ -176,9 +176,11 @@ def _one_line(exc: BaseException) -> str:
 #: the zero-delay override (an explicit Gauss-Seidel order, sources last) under which each scene
 #: runs the same equations as its monolithic reference loop; the portable scenes declare no
 #: order (issue 12), so the bench passes it, as ``report maneuver`` and ``bench docking`` do
-ZERO_DELAY_ORDERS = {"maneuver": ("controller", "plant", "generator"),
-                     "docking-case1": ("controller", "plant", "target"),
-                     "docking-case2": ("controller", "plant", "target")}
+def _zero_delay_orders() -> dict:
+    from flexrobot.studies.docking.bench import ZERO_DELAY as DOCKING
+    from flexrobot.studies.maneuver.scenes import ZERO_DELAY as MANEUVER
+
+    return {"maneuver": tuple(MANEUVER), "docking-case1": tuple(DOCKING), "docking-case2": tuple(DOCKING)}
 
 
 def _median(xs):
@@ -334,7 +336,7 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
     configs = spec.quick_configs if quick else spec.configs
     b = (_ManeuverBench if spec.kind == "maneuver" else _DockingBench)(name, spec, T)
 
-    order = ZERO_DELAY_ORDERS.get(name)
+    order = _zero_delay_orders().get(name)
     run_scene(name, stop=T, order=order)                      # build + imports, untimed
     try:
         b.monolithic(Config("DOP853", 1e-6), T)               # imports, first-call costs, untimed

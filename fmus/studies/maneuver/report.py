@@ -52,8 +52,8 @@ def match_poles(z, table):
     return rows, float(D[i, j].max())
 
 
-#: the zero-delay override (see flexrobot.runner.api.zero_delay)
-ZERO_DELAY_ORDER = ("controller", "plant", "generator")
+#: the zero-delay override (see flexrobot.runner.api.zero_delay): the scenes' one definition
+from flexrobot.studies.maneuver.scenes import ZERO_DELAY as ZERO_DELAY_ORDER  # noqa: E402
 
 
 def _run(name, **kw):

@@ -55,6 +55,7 @@ class Instance:
     handle: object
     log: deque = field(default_factory=lambda: deque(maxlen=20))
     initialized: bool = False
+    worst: int = 0  # the worst status any call returned (decides what close() may still call)
 
     @property
     def name(self) -> str:
@@ -70,6 +71,7 @@ class Instance:
     def check(self, status: int, what: str, t: float) -> None:
         """Raise StepFailed if ``status`` is worse than fmi2Warning."""
         if status > 1:
+            self.worst = max(self.worst, status)
             raise StepFailed(self.name, t, f"{status_name(status)} from {what}", self.last_message())
 
     # slow, general accessors (initialization, strings)
@@ -198,10 +200,21 @@ class Execution:
                        "fmi2ExitInitializationMode", s.start_time)
 
     def close(self) -> None:
-        """Terminate and free every instance, remove extracted FMUs (idempotent)."""
+        """Terminate and free every instance, remove extracted FMUs (idempotent).
+
+        Follows the FMI 2.0 state machine (section 2.1.3): after ``fmi2Error`` an instance may
+        only be freed or reset, so it is freed without ``fmi2Terminate``; after ``fmi2Fatal``
+        "it is not possible to call any other function for any of the FMU instances", so no
+        instance of that FMU is terminated or freed, and its library stays loaded until the
+        process ends. (pythonfmu 0.7 already released its Python objects when it returned
+        ``fmi2Fatal``; freeing the instance would release them again and corrupt the heap.)
+        """
+        fatal = {str(i.component.fmu.path) for i in self.instances.values() if i.worst >= 4}
         for inst in list(self.instances.values())[::-1]:
+            if str(inst.component.fmu.path) in fatal:
+                continue
             try:
-                if inst.initialized:
+                if inst.initialized and inst.worst < 3:
                     inst.fn["fmi2Terminate"](inst.handle)
             finally:
                 try:

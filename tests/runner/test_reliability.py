@@ -338,8 +338,8 @@ def test_an_fmus_own_exception_is_one_line_exit_1(tmp_path, mock_fmus, capsys):
     folder = Path(folder).parent if Path(folder).is_file() else Path(folder)
     out = tmp_path / "out"
 
-    def run(*extra):  # in a subprocess: after pythonfmu's fmi2Fatal, a later garbage collection
-        # in the same interpreter can segfault (seen in pytest), so keep it out of this process
+    def run(*extra):  # in a subprocess: the exit code and stderr are the whole contract, and a
+        # heap corruption after fmi2Fatal (see the next test) shows as an abort (-6) here
         p = subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), *extra],
                            capture_output=True, text=True, timeout=120)
         return p.returncode, p.stdout, p.stderr
@@ -350,6 +350,38 @@ def test_an_fmus_own_exception_is_one_line_exit_1(tmp_path, mock_fmus, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["raising.csv.partial", "raising.json"]
     code, _, err = run("--debug")
     assert code == 1 and "Traceback" in err
+
+
+def test_after_an_fmus_fmi2_fatal_the_master_calls_none_of_its_functions(tmp_path, mock_fmus, capsys,
+                                                                          monkeypatch):
+    """The hot loop records the fmi2Fatal it refuses, and close() then leaves that FMU alone
+    (FMI 2.0 section 2.1.3); freeing it made pythonfmu release its objects twice."""
+    from pythonfmu.builder import FmuBuilder
+    from flexrobot.runner import execution
+    from flexrobot.runner.sspwriter import write_scene
+
+    fmu = FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_raising.py", dest=tmp_path)
+    folder = write_scene(tmp_path / "raising", "raising", base_step=0.1, stop=1.0,
+                         fmus={"resources/source.fmu": mock_fmus["source"], "resources/raising.fmu": fmu},
+                         components=[Comp("src", "resources/source.fmu", outputs={"y": R}),
+                                     Comp("bad", "resources/raising.fmu", inputs={"u": R}, outputs={"y": R})],
+                         connections=[("src", "y", "bad", "u")])
+    folder = Path(folder).parent if Path(folder).is_file() else Path(folder)
+    seen, real_close = {}, execution.Execution.close
+
+    def close(self):
+        seen.update({name: inst.worst for name, inst in self.instances.items()})
+        freed = []
+        for inst in self.instances.values():
+            inst.slave.freeInstance = (lambda f, n: lambda: (freed.append(n), f()))(inst.slave.freeInstance,
+                                                                                   inst.name)
+        real_close(self)
+        seen["freed"] = freed
+
+    monkeypatch.setattr(execution.Execution, "close", close)
+    code, _, err = cli(capsys, "run", folder, "--out", tmp_path / "out", "--quiet")
+    assert code == 1, err
+    assert seen == {"src": 0, "bad": 4, "freed": ["src"]}
 
 
 def test_a_metrics_hook_raising_an_uncaught_type_is_one_line(scene, tmp_path, capsys, monkeypatch):

@@ -19,7 +19,8 @@ Building an entry
 4. pythonfmu packs the FMU (``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` true); the
    model description comes out validation-clean from :meth:`FlexrobotSlave.to_xml`, and
    ``fmpy.validation.validate_fmu`` is run on the result (any problem is a
-   :class:`~flexrobot.errors.BuildFailed`).
+   :class:`~flexrobot.errors.BuildFailed`). A checked-hash ``.pyc`` is added beside every
+   bundled source, so a host does not compile the bundle at each load (:func:`_add_bytecode`).
 5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
    repository root, else under the current directory).
 
@@ -515,6 +516,43 @@ def _write_stage(p: BuildPlan, stage: Path) -> Path:
     return script
 
 
+def _add_bytecode(fmu: Path) -> None:
+    """Add a hash-checked bytecode file beside every Python source under ``resources/``.
+
+    A host compiles every bundled module each time it loads an FMU: the extraction folder is
+    new per run, zip extraction does not keep modification times, and ``PYTHONDONTWRITEBYTECODE``
+    hosts never cache. Compiling the ~20 modules of a controller bundle cost about 0.15 s of CPU
+    per instance. PEP 552 *checked-hash* ``.pyc`` files are valid whatever the file times: the
+    interpreter hashes the source, uses the bytecode when it matches and otherwise compiles the
+    source as before; an interpreter of another version ignores them (its cache tag differs).
+    pythonfmu's builder skips ``__pycache__``, so they are added to the archive afterwards.
+    """
+    import py_compile
+    import zipfile
+
+    tag = sys.implementation.cache_tag
+    if tag is None:  # pragma: no cover - an interpreter without bytecode caching
+        return
+    with tempfile.TemporaryDirectory(prefix="flexrobot_pyc_") as tmp, zipfile.ZipFile(fmu, "a") as zf:
+        names = set(zf.namelist())
+        for name in sorted(names):
+            if not (name.startswith("resources/") and name.endswith(".py")):
+                continue
+            folder, _, leaf = name.rpartition("/")
+            arc = f"{folder}/__pycache__/{leaf[:-3]}.{tag}.pyc"
+            if arc in names:
+                continue
+            src = Path(tmp) / "src.py"
+            src.write_bytes(zf.read(name))
+            out = Path(tmp) / "out.pyc"
+            try:
+                py_compile.compile(str(src), cfile=str(out), dfile=name, doraise=True,
+                                   invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            except py_compile.PyCompileError as exc:
+                raise BuildFailed(f"{fmu.name}: {name} does not compile: {exc.msg}") from None
+            zf.write(out, arcname=arc, compress_type=zipfile.ZIP_DEFLATED)
+
+
 def default_out_dir() -> Path:
     """Where FMUs are built when no folder is given.
 
@@ -624,6 +662,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
             except (ValueError, TypeError, OSError, ImportError, AttributeError, RuntimeError) as exc:
                 raise BuildFailed(f"FMU {name!r}: pythonfmu failed: {type(exc).__name__}: {exc}") from exc
+            _add_bytecode(tmp_fmu)
             if validate:
                 from fmpy.validation import validate_fmu
 
@@ -642,10 +681,42 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
 
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
     """True if the FMU is missing or older than any of its bundled sources (or this module)."""
-    p = plan(name, resolve=False)
+    spec = REGISTRY[name]
     out = Path(out_dir) if out_dir is not None else default_out_dir()
-    fmu = out / f"{p.spec.name}.fmu"
-    return not fmu.is_file() or fmu.stat().st_mtime < p.newest_source_mtime
+    fmu = out / f"{spec.name}.fmu"
+    if not fmu.is_file():
+        return True
+    built = fmu.stat().st_mtime
+    sources = _bundled_sources(fmu)
+    if sources is None:
+        return True
+    return any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)])
+
+
+def _bundled_sources(fmu: Path) -> list[Path] | None:
+    """The source files an existing FMU bundled, from its archive's listing: each
+    ``resources/_fr_<hash>/<rel>`` is ``<flexrobot package>/<rel>``, the slave script excluded
+    (it is generated). None when the archive is unreadable or holds no bundle.
+
+    This is how :func:`is_stale` avoids recomputing the import closure (which imports the whole
+    physics into the host) at every run. It is complete: a module newly imported since the build
+    is imported from a bundled file, which then is newer than the FMU.
+    """
+    import zipfile
+
+    root = Path(__file__).resolve().parents[1]  # the flexrobot package folder
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            names = zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return None
+    files = []
+    for n in names:
+        parts = n.split("/")
+        if (len(parts) > 2 and parts[0] == "resources" and parts[1].startswith("_fr_")
+                and "__pycache__" not in parts):
+            files.append(root.joinpath(*parts[2:]))
+    return files or None
 
 
 def ensure_built(name: str, out_dir: Path | None = None) -> Path:

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,6 +69,38 @@ def test_bundle_has_no_flexrobot_imports(demo):
             if name.endswith(".py") and "/_fr_" in name:
                 src = z.read(name).decode()
                 assert "from flexrobot" not in src and "import flexrobot" not in src, name
+
+
+def test_bundled_modules_load_from_their_bytecode_not_their_source(demo):
+    """Every bundled source has a checked-hash .pyc beside it, and a host that extracts the FMU
+    afresh (new file times, PYTHONDONTWRITEBYTECODE) compiles none of the bundled modules."""
+    tag = sys.implementation.cache_tag
+    with zipfile.ZipFile(demo) as z:
+        names = set(z.namelist())
+    sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
+    assert len(sources) > 10
+    for n in sources:
+        folder, _, leaf = n.rpartition("/")
+        assert f"{folder}/__pycache__/{leaf[:-3]}.{tag}.pyc" in names, n
+    package = fb.plan("demo_oscillator").package
+    code = (
+        "import importlib._bootstrap_external as be, fmpy\n"
+        "compiled = []\n"
+        "real = be.SourceLoader.source_to_code\n"
+        "def count(self, data, path, *a, **k):\n"
+        "    compiled.append(str(path))\n"
+        "    return real(self, data, path, *a, **k)\n"
+        "be.SourceLoader.source_to_code = count\n"
+        f"r = fmpy.simulate_fmu({str(demo)!r}, stop_time=0.1, step_size=0.01)\n"
+        f"mine = [c for c in compiled if {package!r} in c or 'flexrobot_demo' in c]\n"
+        "print(len(mine), repr(float(r['x'][-1])))\n"
+    )
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    n_compiled, x_end = out.stdout.split()
+    assert n_compiled == "0", out.stdout
+    assert abs(float(x_end) - analytic(np.array([0.1]))[0]) < 1e-7
 
 
 def test_fmpy_simulation_matches_analytic(demo):
@@ -215,6 +248,13 @@ def test_ensure_built_caches_and_rebuilds_when_stale(out_dir):
     assert fb.is_stale("demo_oscillator", out_dir)
     fb.ensure_built("demo_oscillator", out_dir)
     assert path.stat().st_mtime > old
+
+
+def test_the_staleness_check_reads_the_bundled_sources_from_the_archive(demo):
+    # is_stale maps the archive's listing back to source files instead of recomputing the
+    # import closure; the two must name the same files, else an edit would go unnoticed
+    listed = sorted(Path(f).resolve() for f in fb._bundled_sources(demo))
+    assert listed == sorted(Path(f).resolve() for f in fb.plan("demo_oscillator").sources.values())
 
 
 def test_unknown_name_is_key_error(out_dir):

@@ -36,14 +36,15 @@ Monolithic run
     ``max_step``, so those rows have no monolithic run and a blank ratio (note
     ``mono n/a``). The docking loop uses the plant's own :class:`~flexrobot.numerics.integrator.Stepper`
     and supports every configuration. ``ratio_to_monolithic`` = scene wall / monolithic wall.
-Wall times
-    ``time.perf_counter`` around ``run_scene`` (loading and instantiating the FMUs and the
+Wall and CPU times
+    ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of the process, all threads;
+    ``cpu_s``, ``monolithic_cpu_s``) around ``run_scene`` (loading and instantiating the FMUs and the
     controller design included) and around the monolithic call; medians over ``--repeats``.
     Each scene is first run for one base step, untimed, so builds and imports are not timed.
 
 Table columns (fixed layout; one row per scene and configuration)
 -----------------------------------------------------------------
-``scene  config  method  rtol  max_step  stop[s]  wall[s]  error  kind  mono[s]  ratio  status  note``
+``scene  config  method  rtol  max_step  stop[s]  wall[s]  cpu[s]  error  kind  mono[s]  ratio  status  note``
 where ``rtol`` is ``-`` for RK4, ``max_step`` 0 means unlimited (RK4: one sub-step per
 communication step), ``mono[s]``/``ratio`` are blank where there is no monolithic run,
 ``status`` is ``ok`` or ``failed`` (the scene run), and ``note`` holds ``reference``, the
@@ -52,9 +53,9 @@ monolithic's absence or failure, or the error message of a failed run.
 JSON (``--json`` on stdout, and ``rows.json`` in ``--out``): a list of row dicts, every key in
 every row (``null`` where not applicable):
 
-``scene, config, method, rtol, atol, max_step, stop_s, repeats, is_reference, wall_s,
+``scene, config, method, rtol, atol, max_step, stop_s, repeats, is_reference, wall_s, cpu_s,
 error, error_kind, error_ed, error_whole_run, error_ed_whole_run, switching_onset_s,
-monolithic_wall_s, monolithic_error, monolithic_status, monolithic_message,
+monolithic_wall_s, monolithic_cpu_s, monolithic_error, monolithic_status, monolithic_message,
 ratio_to_monolithic, status, message``
 
 ``status`` ∈ {``ok``, ``failed``}; ``monolithic_status`` ∈ {``ok``, ``failed``, ``n/a``};
@@ -88,8 +89,8 @@ __all__ = ["main", "run", "format_table", "Config", "SCENES", "ROW_KEYS"]
 
 #: the stable keys of a row (``--json``)
 ROW_KEYS = ("scene", "config", "method", "rtol", "atol", "max_step", "stop_s", "repeats", "is_reference",
-            "wall_s", "error", "error_kind", "error_ed", "error_whole_run", "error_ed_whole_run",
-            "switching_onset_s", "monolithic_wall_s", "monolithic_error", "monolithic_status",
+            "wall_s", "cpu_s", "error", "error_kind", "error_ed", "error_whole_run", "error_ed_whole_run",
+            "switching_onset_s", "monolithic_wall_s", "monolithic_cpu_s", "monolithic_error", "monolithic_status",
             "monolithic_message", "ratio_to_monolithic", "status", "message")
 
 REF_RTOL, REF_ATOL = 1e-12, 1e-14
@@ -345,9 +346,9 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
     _say(f"[{name}] reference {REFERENCE.label}, {stop:g} s ...", quiet)
     ref_wall = None
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ref_result = run_scene(name, stop=stop, params=REFERENCE.params(), order=order)
-        ref_wall = time.perf_counter() - t0
+        ref_wall, ref_cpu = time.perf_counter() - t0, time.process_time() - c0
         onset = b.set_reference(ref_result)
         ref_error = None
     except Exception as exc:  # noqa: BLE001 - a failing reference fails the scene's rows
@@ -363,18 +364,20 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
             continue
         row["error_kind"] = b.error_kind
         row["switching_onset_s"] = onset
-        walls, mono_walls = [], []
+        walls, mono_walls, cpus, mono_cpus = [], [], [], []
         errs, mono_err, mono_status, mono_msg, msg = None, None, None, None, None
         for rep in range(repeats):
             if msg is None:
                 if cfg == REFERENCE and rep == 0:
                     walls.append(ref_wall)
+                    cpus.append(ref_cpu)
                     errs = b.errors(ref_result)
                 else:
                     try:
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), time.process_time()
                         r = run_scene(name, stop=stop, params=cfg.params(), order=order)
                         walls.append(time.perf_counter() - t0)
+                        cpus.append(time.process_time() - c0)
                         errs = b.errors(r)
                     except Exception as exc:  # noqa: BLE001 - a failing configuration is a row
                         msg = _one_line(exc)
@@ -383,7 +386,9 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
                 mono_msg = "monolithic code has no RK4 / max_step (solve_ivp)"
             elif mono_status != "failed":
                 try:
+                    c0 = time.process_time()
                     w, traj = b.monolithic(cfg, stop)
+                    mono_cpus.append(time.process_time() - c0)
                     mono_walls.append(w)
                     mono_err = b.mono_error(traj)
                     mono_status = "ok"
@@ -397,10 +402,12 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
             row.update(errs)
             row["status"] = "ok"
             row["wall_s"] = _median(walls)
+            row["cpu_s"] = _median(cpus)
         else:
             row["message"] = msg
         if mono_status == "ok" and mono_walls and len(mono_walls) == repeats:
             row["monolithic_wall_s"] = _median(mono_walls)
+            row["monolithic_cpu_s"] = _median(mono_cpus)
             row["monolithic_error"] = mono_err
             if row["status"] == "ok":
                 row["ratio_to_monolithic"] = row["wall_s"] / row["monolithic_wall_s"]
@@ -441,7 +448,7 @@ def run(scenes=tuple(SCENES), stop: float | None = None, quick: bool = False, re
 
 # ------------------------------------------------------------------------------- output
 _HEAD = (f"{'scene':<22} {'config':<14} {'method':<6} {'rtol':>6} {'max_step':>8} {'stop[s]':>7} "
-         f"{'wall[s]':>8} {'error':>8} {'kind':<7} {'mono[s]':>8} {'ratio':>6} {'status':<6} note")
+         f"{'wall[s]':>8} {'cpu[s]':>8} {'error':>8} {'kind':<7} {'mono[s]':>8} {'ratio':>6} {'status':<6} note")
 
 
 def _f(v, fmt, width):
@@ -460,7 +467,7 @@ def format_row(r: dict) -> str:
         note.append("mono failed: " + (r["monolithic_message"] or ""))
     rtol = "-" if r["rtol"] is None else f"{r['rtol']:.0e}"
     return (f"{r['scene']:<22} {r['config']:<14} {r['method']:<6} {rtol:>6} {r['max_step']:>8.1e} "
-            f"{r['stop_s']:>7g} {_f(r['wall_s'], '.3f', 8)} {_f(r['error'], '.1e', 8)} "
+            f"{r['stop_s']:>7g} {_f(r['wall_s'], '.3f', 8)} {_f(r.get('cpu_s'), '.3f', 8)} {_f(r['error'], '.1e', 8)} "
             f"{(r['error_kind'] or '-'):<7} {_f(r['monolithic_wall_s'], '.3f', 8)} "
             f"{_f(r['ratio_to_monolithic'], '.2f', 6)} {r['status']:<6} {'; '.join(note)}").rstrip()
 

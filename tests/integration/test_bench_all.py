@@ -63,8 +63,8 @@ def test_rows_keys_and_files(quick):
     assert json.loads((out / "rows.json").read_text()) == rows
     table = (out / "table.txt").read_text().splitlines()
     assert table[0].startswith("flexrobot bench all --quick --stop 0.1:") and "load average" in table[0]
-    assert table[1].split() == ["scene", "config", "method", "rtol", "max_step", "stop[s]", "wall[s]", "error",
-                                "kind", "mono[s]", "ratio", "status", "note"]
+    assert table[1].split() == ["scene", "config", "method", "rtol", "max_step", "stop[s]", "wall[s]", "cpu[s]",
+                                "error", "kind", "mono[s]", "ratio", "status", "note"]
     body = table[2:2 + len(rows)]
     head = bench_all._HEAD
     for line, r in zip(body, rows):
@@ -72,8 +72,12 @@ def test_rows_keys_and_files(quick):
         assert line[head.index("status"):].startswith(r["status"])
         # the table prints the rows' values: wall time and error, blank where there is none
         wall = line[head.index("stop[s]") + 7:head.index("wall[s]") + 7].strip()
-        err = line[head.index("wall[s]") + 7:head.index("error") + 5].strip()
+        cpu = line[head.index("wall[s]") + 7:head.index("cpu[s]") + 6].strip()
+        err = line[head.index("cpu[s]") + 6:head.index("error") + 5].strip()
         assert wall == ("" if r["wall_s"] is None else f"{r['wall_s']:.3f}")
+        assert cpu == ("" if r["cpu_s"] is None else f"{r['cpu_s']:.3f}")
+        if r["status"] == "ok":  # the process's CPU time of the same run: positive, measured
+            assert r["cpu_s"] > 0.0
         assert err == ("" if r["error"] is None else f"{r['error']:.1e}")
 
 

@@ -2,9 +2,11 @@ r"""Algorithm: order and step the components, move values along the connections.
 
 Ticks
 -----
-Time is an integer tick count ``k``: ``t_k = start + k * h`` with the base step ``h``; it is
-never accumulated with ``+=``. Component ``i`` has a decimation factor ``d_i`` (from
-``osp:StepSizeHint`` = ``d_i * h``, or our ``flexrobot:Decimation factor="d_i"``). It steps at
+Time is an integer tick count ``k``: ``t_k = start + k h`` with the base step ``h``, the
+double nearest to that exact decimal (:class:`~flexrobot.runner.timegrid.TimeGrid`; the
+floating-point ``start + k * h`` is one ulp off at ``35 * 0.01``, libcosim's nanosecond clock
+gives the same doubles as ours); it is never accumulated with ``+=``. Component ``i`` has a
+decimation factor ``d_i`` (from ``osp:StepSizeHint`` = ``d_i * h``, or our ``flexrobot:Decimation factor="d_i"``). It steps at
 the ticks with ``k % d_i == 0``, with ``do_step(t_k, d_i * h)``, and *publishes* (its outputs
 are read, recorded and transferred) when that step ends, after the macro step that ends at
 ``t_{k+d_i}`` -- as libcosim does. Inputs are held by zero-order hold: an input keeps the
@@ -110,6 +112,7 @@ import numpy as np
 
 from flexrobot.errors import StepFailed
 from flexrobot.runner.execution import Execution, Instance, status_name
+from flexrobot.runner.timegrid import TimeGrid
 from flexrobot.runner.structure import Connection, SystemStructure
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -370,7 +373,7 @@ def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring,
                at_once: Callable[[Transfer], bool] = lambda tr: True) -> list[StepEntry]:
     """The components in stepping order, with their bound FMI calls and the outgoing transfers
     that Gauss--Seidel makes right after the component steps (``at_once``)."""
-    h = structure.base_step
+    grid = TimeGrid(structure.start_time, structure.base_step)
     by_source: dict[str, list[Transfer]] = {c.name: [] for c in structure.components}
     for tr in wiring.transfers:
         by_source[tr.connection.start].append(tr)
@@ -383,7 +386,7 @@ def _step_plan(structure: SystemStructure, ex: Execution, wiring: Wiring,
             ip, op = wiring.in_ports[(name, kind)], wiring.out_ports[(name, kind)]
             if ip.n or op.n:
                 ports.append(PortCalls(inst.fn[sname], ip.vr, ip.n, ip.buf, inst.fn[gname], op.vr, op.n, op.buf))
-        plan.append(StepEntry(inst, inst.handle, d, d * h, inst.fn["fmi2DoStep"], tuple(ports),
+        plan.append(StepEntry(inst, inst.handle, d, grid.step(d), inst.fn["fmi2DoStep"], tuple(ports),
                               tuple(tr for tr in by_source[name] if at_once(tr)),
                               d == 1 or inst.component.publish == "start"))
     return plan
@@ -424,6 +427,8 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     views, out_ports, in_ports = wiring.views, wiring.out_ports, wiring.in_ports
     string_conns = wiring.string_connections
     h, t0, n = structure.base_step, structure.start_time, structure.n_steps
+    grid = TimeGrid(t0, h)
+    tick_time = grid.time
     insts = ex.instances
 
     def get_outputs(inst: Instance, t: float):
@@ -522,7 +527,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
         for k in range(k0, k1):
             if STOP.exc is not None:  # a stop was requested: rows 0..k are complete
                 raise STOP.exc
-            t = t0 + k * h
+            t = tick_time(k)
             for entry in plan:
                 d = entry.decimation
                 if d != 1 and k % d:
@@ -547,7 +552,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
 
     def series(rows: int) -> RawSeries:
         """The recorded rows ``0 .. rows - 1``."""
-        time = t0 + np.arange(rows) * h
+        time = grid.times(rows)
         names, columns = [], []
         for comp, var in record:
             kind, i = wiring.index[(comp, var)]
@@ -572,7 +577,7 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
         with contextlib.suppress(AttributeError):  # an exception without a __dict__
             exc.partial = series(max(1, min(j, n) + 1))
             if getattr(exc, "t", None) is None:
-                exc.t = t0 + j * h
+                exc.t = tick_time(j)
         raise
     return series(n + 1)
 

@@ -46,6 +46,8 @@ from typing import Sequence
 
 import numpy as np
 
+from flexrobot.runner.timegrid import TimeGrid
+
 __all__ = ["MasterRun", "MASTERS", "scene_info", "run_master", "run_libcosim", "run_ecos", "run_fmpy",
            "run_flexrobot", "metrics", "compare"]
 
@@ -140,7 +142,8 @@ def scene_info(ssp: str | os.PathLike) -> SceneInfo:
 
 
 def _grid(info: SceneInfo, n: int) -> np.ndarray:
-    return info.start + np.arange(1, n + 1) * info.step
+    """``t_1 .. t_n``, correctly rounded (the runner's and libcosim's communication points)."""
+    return TimeGrid(info.start, info.step).times(n + 1)[1:]
 
 
 def _wanted(info: SceneInfo, record: Sequence[str] | None) -> list[str]:

@@ -74,4 +74,24 @@ def test_main_job_prints_what_the_readme_shows(capsys):
     block = _block(README.read_text(encoding="utf-8"), "main-job").splitlines()
     shown = [ln for ln in block if ln and not ln.startswith("```") and not ln.startswith("$")]
     printed = [re.sub(r"in [0-9.]+ s wall", "in <wall> s wall", ln) for ln in main_job_lines()]
-    assert printed == shown
+    assert [_noise_free(ln) for ln in printed] == [_noise_free(ln) for ln in shown]
+    # and the comparison still sees every printed digit of every other number
+    assert sum("~0" in _noise_free(ln) for ln in shown) <= 2
+
+
+#: metrics whose exact value is zero (the robot at rest: the end-effector error and the energy
+#: at the end of the run): what is printed is round-off, 1e-13 m and 1e-24 J, which changes in
+#: its leading digit with the last bit of any intermediate result (the kernel, the time grid)
+_NOISE_FLOOR = {"m": 1e-9, "J": 1e-12}
+
+
+def _noise_free(line: str) -> str:
+    """``line`` with a metric below its unit's round-off floor written as ``~0``."""
+    m = re.match(r"^(\s+\S+\s+)(\S+)( (\S+))?$", line)
+    if m and m.group(4) in _NOISE_FLOOR:
+        try:
+            if abs(float(m.group(2))) < _NOISE_FLOOR[m.group(4)]:
+                return f"{m.group(1).strip()} ~0 {m.group(4)}"
+        except ValueError:
+            pass
+    return line

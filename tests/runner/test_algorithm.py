@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
@@ -27,7 +29,9 @@ def test_gauss_seidel_loop_has_zero_delay(scene):
     k = np.arange(r.steps + 1)
     # gain reads x_k in the same macro step: explicit Euler, x_k = x0 (1 - a h)^k
     np.testing.assert_allclose(r["integ.x"], x0 * (1 - a * h) ** k, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(r.time, k * h, rtol=0, atol=0)
+    # the time column is the exact decimal grid, correctly rounded (not k * h in floating point)
+    assert r.time.tolist() == [float(kk * Fraction(repr(h))) for kk in k.tolist()]
+    assert any(t != kk * h for t, kk in zip(r.time.tolist(), k.tolist()))
 
 
 def test_jacobi_loop_has_one_step_delay(scene):
@@ -105,8 +109,8 @@ def test_decimation_hits_the_right_ticks(scene):
         # a decimated component publishes when its step ends: rows k + d
         np.testing.assert_allclose(r["slow.last_h"][3:], 0.3, rtol=0, atol=1e-15)
         np.testing.assert_allclose(r["slower.last_h"][4:], 0.4, rtol=0, atol=1e-15)
-        # step times are exact multiples k*h (integer ticks, no accumulation)
-        assert set(r["slow.last_t"][3:]) == {k * h for k in (0, 3, 6, 9)}
+        # step times are the decimal grid k*h correctly rounded (integer ticks, no accumulation)
+        assert set(r["slow.last_t"][3:]) == {float(k * Fraction(repr(h))) for k in (0, 3, 6, 9)}
         # zero-order hold: between its steps the counter's output does not change
         assert list(r["slow.n"][:10]) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3]
         assert list(r["slower.n"][:9]) == [0, 0, 0, 0, 1, 1, 1, 1, 2]

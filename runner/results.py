@@ -146,7 +146,7 @@ def select(structure: SystemStructure, patterns: list[str] | None) -> list[tuple
         patterns = list(structure.metrics.record) if structure.metrics else []
     for pat in patterns:
         for cv in allv:
-            if fnmatch.fnmatchcase(f"{cv[0]}.{cv[1]}", pat) and cv not in chosen:
+            if matches(f"{cv[0]}.{cv[1]}", pat) and cv not in chosen:
                 chosen.append(cv)
     return chosen
 
@@ -184,7 +184,7 @@ def plot(path_stem: Path, result: Result, pattern: str = "*", per_figure: int = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [n for n in result.series if any(fnmatch.fnmatchcase(n, p) for p in pattern.split(","))]
+    names = [n for n in result.series if any(matches(n, p) for p in pattern.split(","))]
     units = variable_units(result.structure)
     out = []
     for i in range(0, len(names), per_figure):
@@ -240,6 +240,15 @@ def variable_units(structure: SystemStructure) -> dict[str, str]:
     return out
 
 
+def matches(name: str, pattern: str) -> bool:
+    """True if ``name`` is ``pattern`` itself or matches it as an fnmatch pattern.
+
+    A variable's own name always selects it, so ``plant.q[11]`` means that variable (as a pure
+    fnmatch pattern its ``[11]`` would be a character class and match ``plant.q1``).
+    """
+    return name == pattern or fnmatch.fnmatchcase(name, pattern)
+
+
 def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None:
     """The plot patterns to use: ``pattern`` as given, or for ``"@default"`` (``--plot`` without
     a pattern) the scene's curated list (the metrics hook function's ``plot`` attribute), else
@@ -257,7 +266,7 @@ def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None
             curated = None
         allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()]
         kept = [q for q in (curated or "").split(",")
-                if q.strip() and any(fnmatch.fnmatchcase(n, q.strip()) for n in allv)]
+                if q.strip() and any(matches(n, q.strip()) for n in allv)]
         if kept:  # a replaced component may lack some: the curated list is a default, not a demand
             return ",".join(kept)
     names = [f"{c}.{v}" for c, v in select(structure, None)][:8]
@@ -270,7 +279,7 @@ def check_patterns(structure: SystemStructure, patterns: str, flag: str) -> None
 
     allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()
             if v.type in ("Real", "Integer", "Enumeration", "Boolean")]
-    bad = [p for p in patterns.split(",") if p.strip() and not any(fnmatch.fnmatchcase(n, p.strip()) for n in allv)]
+    bad = [p for p in patterns.split(",") if p.strip() and not any(matches(n, p.strip()) for n in allv)]
     if bad:
         import difflib
 
@@ -279,7 +288,7 @@ def check_patterns(structure: SystemStructure, patterns: str, flag: str) -> None
             near = difflib.get_close_matches(b, allv, n=1)
             hints.append(f"{b!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
         raise UsageError(f"{flag}: {', '.join(hints)} matches no variable of {structure.name} "
-                         f"(patterns are fnmatch over instance.variable, e.g. plant.*)")
+                         f"(a variable's own name, or fnmatch patterns over instance.variable, e.g. plant.*)")
 
 
 def call_metrics(result: Result) -> dict:

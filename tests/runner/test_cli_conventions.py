@@ -307,3 +307,20 @@ def test_record_adds_what_the_metrics_need_and_says_which(scene, tmp_path, capsy
     assert "1 column(s) asked for by --record and 1 more the metrics hook reads (integ.x)" in capsys.readouterr().out
     assert main(["run", str(folder), "--record", "gain.zz", "--out", str(out)]) == 2
     assert "--record: 'gain.zz'" in capsys.readouterr().err
+
+
+def test_a_variables_own_name_selects_it_even_with_brackets():
+    """``--record plant.q[11]`` means that variable: as a pure fnmatch pattern ``[11]`` is a
+    character class, and the error used to say "did you mean 'plant.q[11]'?" to its own name."""
+    from types import SimpleNamespace as NS
+
+    from flexrobot.errors import UsageError
+    from flexrobot.runner.results import check_patterns, matches
+
+    assert matches("plant.q[11]", "plant.q[11]") and matches("plant.q[11]", "plant.q*")
+    assert not matches("plant.q[12]", "plant.q[11]")
+    variables = {n: NS(name=n, type="Real") for n in ("q[1]", "q[11]", "q1")}
+    structure = NS(name="s", components=[NS(name="plant", fmu=NS(variables=variables))])
+    check_patterns(structure, "plant.q[11],plant.q[[]1]", "--record")  # literal name; escaped pattern
+    with pytest.raises(UsageError, match=r"'plant.q\[7\]'"):
+        check_patterns(structure, "plant.q[7]", "--record")

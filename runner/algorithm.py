@@ -5,7 +5,10 @@ Ticks
 Time is an integer tick count ``k``: ``t_k = start + k h`` with the base step ``h``, the
 double nearest to that exact decimal (:class:`~flexrobot.runner.timegrid.TimeGrid`; the
 floating-point ``start + k * h`` is one ulp off at ``35 * 0.01``, libcosim's nanosecond clock
-gives the same doubles as ours); it is never accumulated with ``+=``. Component ``i`` has a
+gives the same doubles as ours); it is never accumulated with ``+=``. The step passed to
+``fmi2DoStep(t_k, h_k)`` is ``h_k = t_{k+d} - t_k`` of those doubles, as libcosim passes it: the
+subtraction is exact, so an FMU's own ``t_k + h_k`` is the next communication point to the
+bit (a constant ``h`` is not: ``0.05 + 0.01`` is ``0.060000000000000005``). Component ``i`` has a
 decimation factor ``d_i`` (from ``osp:StepSizeHint`` = ``d_i * h``, or our ``flexrobot:Decimation factor="d_i"``). It steps at
 the ticks with ``k % d_i == 0``, with ``do_step(t_k, d_i * h)``, and *publishes* (its outputs
 are read, recorded and transferred) when that step ends, after the macro step that ends at
@@ -288,7 +291,8 @@ class StepEntry:
     decimation : int
         It steps at the ticks ``k % decimation == 0``.
     step_size : float
-        ``decimation * base_step`` (s), the ``do_step`` communication step.
+        ``decimation * base_step`` (s), the nominal communication step; ``fmi2DoStep`` gets
+        ``t_{k+d} - t_k`` of the time grid, which equals it to within an ulp.
     do_step : callable
         The bound ``fmi2DoStep``.
     ports : tuple of PortCalls
@@ -511,15 +515,15 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
         if gauss_seidel:
             _move(entry.transfers)
 
-    def step(entry: StepEntry, t: float):
-        """Set a component's inputs and step it from ``t`` over its communication step."""
+    def step(entry: StepEntry, t: float, h_k: float):
+        """Set a component's inputs and step it from ``t`` over ``h_k`` (to the next point)."""
         c = entry.handle
         for p in entry.ports:
             if p.n_in:
                 st = p.set_fn(c, p.in_vr, p.n_in, p.in_buf)
                 if st > 1:
                     fail(entry.inst, "fmi2SetReal/Integer/Boolean", st, t)
-        st = entry.do_step(c, t, entry.step_size, 1)
+        st = entry.do_step(c, t, h_k, 1)
         if st > 1:
             fail(entry.inst, "fmi2DoStep", st, t)
 
@@ -528,11 +532,15 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
             if STOP.exc is not None:  # a stop was requested: rows 0..k are complete
                 raise STOP.exc
             t = tick_time(k)
+            h1 = tick_time(k + 1) - t  # exact (Sterbenz): t + h1 is t_{k+1} to the bit
             for entry in plan:
                 d = entry.decimation
-                if d != 1 and k % d:
-                    continue
-                step(entry, t)
+                if d != 1:
+                    if k % d:
+                        continue
+                    step(entry, t, tick_time(k + d) - t)
+                else:
+                    step(entry, t, h1)
                 if entry.publish_now:  # undecimated, or publish="start"; the others when their step ends
                     publish(entry, t)
             kk = k + 1

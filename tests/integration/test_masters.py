@@ -86,22 +86,21 @@ def test_default_run_is_jacobi_on_the_portable_scene(maneuver):
 
 
 def test_our_jacobi_agrees_with_libcosim(maneuver):
+    """Issue 12's criterion, 1e-9 relative; measured: bit for bit (max_rel 0).
+
+    Both masters call every FMU at the same communication points, the doubles nearest to
+    k * 0.01 s, with the step h_k = t_{k+1} - t_k of those doubles (libcosim's rule). With a
+    constant h = 0.01 s the plant's adaptive integrator ended its steps one ulp away from
+    libcosim's from t = 0.05 s on, and the runs drifted apart to 2.1e-8 relative.
+    """
     ours, theirs = maneuver("flexrobot-jacobi"), maneuver("libcosim")
     c = M.compare(ours, theirs, rtol=1e-9)
     assert c["outputs"] >= 150 and c["rows"] == 400
-    # measured 2.1e-8 (plant.qd[7]): the runs agree bit for bit to t = 0.04 s, then differ by
-    # one ulp in the plant (t = 0.05 s) and the adaptive integrator's step control carries that
-    # to ~1e-8 relative; the 1e-9 criterion of the issue is pinned below as a strict xfail
-    assert c["max_rel"] <= 1e-7, c
+    assert c["max_rel"] <= 1e-9, c
+    assert c["first_diff"] is None, c
     mo, mt = M.metrics(ours), M.metrics(theirs)
     for k in ("ee_error_maneuver_m", "ee_error_final_m"):
-        assert mo[k] == pytest.approx(mt[k], rel=1e-6)
-
-
-@pytest.mark.xfail(strict=True, reason="ulp-level differences from t = 0.05 s, amplified to 2e-8 relative")
-def test_our_jacobi_agrees_with_libcosim_to_1e9(maneuver):
-    c = M.compare(maneuver("flexrobot-jacobi"), maneuver("libcosim"), rtol=1e-9)
-    assert c["max_rel"] <= 1e-9, c
+        assert mo[k] == pytest.approx(mt[k], rel=1e-12)
 
 
 def test_fmpy_quirks_are_handled(maneuver):

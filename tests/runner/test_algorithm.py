@@ -111,6 +111,10 @@ def test_decimation_hits_the_right_ticks(scene):
         np.testing.assert_allclose(r["slower.last_h"][4:], 0.4, rtol=0, atol=1e-15)
         # step times are the decimal grid k*h correctly rounded (integer ticks, no accumulation)
         assert set(r["slow.last_t"][3:]) == {float(k * Fraction(repr(h))) for k in (0, 3, 6, 9)}
+        # and each step ends exactly on the next point: h_k = t_{k+d} - t_k, libcosim's rule
+        # (a constant 3 h = 0.3 s gives 0.6 + 0.3 = 0.8999999999999999)
+        ends = {t + hh for t, hh in zip(r["slow.last_t"][3:].tolist(), r["slow.last_h"][3:].tolist())}
+        assert ends == {float(k * Fraction(repr(h))) for k in (3, 6, 9, 12)}
         # zero-order hold: between its steps the counter's output does not change
         assert list(r["slow.n"][:10]) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3]
         assert list(r["slower.n"][:9]) == [0, 0, 0, 0, 1, 1, 1, 1, 2]

@@ -15,9 +15,17 @@ Ports: the tracker's (:mod:`flexrobot.controllers.docking.tracker_fmu`) and the 
 ``ur``, ``M2``, ``M3``, ``Fx`` ... ``M1`` inputs and ``u_*`` relays (internal here); one
 ``period_s`` (the old name ``T`` stays declared, deprecated), one ``model_signature`` and one
 ``t_sample``. Discrete-time, period ``period_s``: reads its inputs at t_k, publishes for
-[t_k, t_k + T). At the first step, if every input from the plant and the target reads exactly
-0 (fmpy.ssp sets all inputs to 0.0 before the first step), it publishes a zero command and
-takes no sample.
+[t_k, t_k + T).
+
+A master without initial propagation (fmpy.ssp sets every input to 0.0 before the first step)
+hands the first sample nothing: if every input from the plant and the target reads exactly 0
+at the first step, the FMU samples the *nominal* initial inputs instead and logs it once (a
+warning): the plant at rest in the preset's initial configuration (the plant FMU's ``q0``
+default, Eq. 72; its tip deflections and their rates from :meth:`RobotModel.outputs` with zero
+input) and the target's pose of Eq. 71 at t_0 without noise or delay
+(:func:`flexrobot.blocks.target.measure`). In a master that propagates, they are exactly the
+values it would deliver; a zero command instead left the plant uncontrolled for two samples
+(fmpy.ssp's docking tip peak 57 mm against 36 mm elsewhere).
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ from __future__ import annotations
 from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave
 from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
 from flexrobot.controllers.docking.vibration_fmu import RELAYED, VibrationFmu
+from flexrobot.blocks.target import WORKSPACE as _WORKSPACE
 
 __all__ = ["DockingControllerFmu"]
 
@@ -61,15 +70,33 @@ class DockingControllerFmu(FlexrobotSlave):
 
         return self.tick == 0 and not any(np.any(getattr(self, n)) for n in ("qr", "qdr", "q", "qd", "yt"))
 
+    def _sample_nominal_inputs(self, t: float) -> None:
+        """Set the inputs to the nominal initial values (see the module docstring)."""
+        import numpy as np
+
+        from flexrobot.blocks.target import TargetParams, measure
+        from flexrobot.robot.factories import model_for
+
+        c = self.constants
+        m = model_for(c["preset"], c["modes"], c["family"])
+        q0 = np.asarray(m.q0, dtype=float)
+        x0 = np.concatenate([q0, np.zeros_like(q0)])
+        out = m.outputs(t, x0, np.zeros(len(m.input_names)), diagnostics=False)
+        self.q[:], self.qd[:] = q0, 0.0
+        self.qr[:], self.qdr[:] = q0[:6], 0.0
+        self.qu[:] = (out["u12"], out["u23"])
+        self.qdu[:] = (out["u12_dot"], out["u23_dot"])
+        self.qddu[:] = (out["u12_ddot"], out["u23_ddot"])
+        y, yd, ydd = measure(t, TargetParams(**{k: getattr(self._ws, k) for k in _WORKSPACE}), None)
+        self.yt[:], self.ydt[:], self.yddt[:] = y, yd, ydd
+        self.log_warning(f"{self.instance_name}: every input reads 0 at the first step (a master "
+                         f"without initial propagation, e.g. fmpy.ssp): sampling the nominal initial "
+                         f"inputs at t = {t:g} s instead (the plant at rest in the preset's initial "
+                         f"configuration, the target's Eq. 71 pose)")
+
     def _do_step(self, t, h):
         if self._unconnected():
-            # a harmless command: nothing, and no sample taken (the laws' first sample, which
-            # freezes V0, is the next step's)
-            for n in ("Fx", "Fy", "M0", "M1", "M2", "M3"):
-                setattr(self, n, 0.0)
-            self.tau1[:] = 0.0
-            self.tau2[:] = 0.0
-            return True
+            self._sample_nominal_inputs(t)
         TrackerFmu._do_step(self, t, h)      # Fx ... M3, ur of this sample
         return VibrationFmu._do_step(self, t, h)  # tau cancelling them (reads self.ur, M2, M3)
 

@@ -198,7 +198,7 @@ def plant_name(preset: str, modes: int, family: str) -> str:
     return f"plant_{preset}_n{int(modes)}_{family}"
 
 
-def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> FmuSpec:
+def add_plant(preset: str, modes: int, family: str, *, default: bool = True, **constants) -> FmuSpec:
     """Register the plant FMU variant (preset, modes per arm, shape family).
 
     Parameters
@@ -211,6 +211,8 @@ def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> 
         Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
     default : bool
         Built by a plain ``flexrobot build``.
+    **constants
+        Further build constants of the plant, e.g. ``defaults`` (parameter start values).
 
     Returns
     -------
@@ -221,7 +223,7 @@ def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> 
     return add_fmu(plant_name(preset, modes, family), "flexrobot.plant.plant_fmu:PlantFmu",
                    description=f"flexible space robot plant: preset {preset}, {modes} modes per arm, "
                                f"{family} shape functions",
-                   default=default, preset=preset, modes=int(modes), family=family)
+                   default=default, preset=preset, modes=int(modes), family=family, **constants)
 
 
 # ---------------------------------------------------------------------------------------
@@ -873,7 +875,8 @@ def load_registry(table=None) -> None:
                                    "flexrobot.build.registry")
         c = dict(row.get("constants", {}))
         if row.get("plant"):
-            add_plant(c["preset"], c["modes"], c["family"], default=row.get("default", True))
+            extra = {k: v for k, v in c.items() if k not in ("preset", "modes", "family")}
+            add_plant(c["preset"], c["modes"], c["family"], default=row.get("default", True), **extra)
         else:
             add_fmu(row["name"], row["adapter"], description=row.get("description", ""),
                     default=row.get("default", True), **c)

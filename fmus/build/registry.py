@@ -9,7 +9,9 @@ Each row of :data:`TABLE` is a dict with the keys
     ``"flexrobot.<module>:<Class>"`` (part of the scene format: users' packs carry it);
     omitted for a plant row (:class:`flexrobot.plant.plant_fmu.PlantFmu`).
 ``constants``
-    build-time constants (JSON-compatible), passed to the adapter's ``resolve_constants``.
+    build-time constants (JSON-compatible), passed to the adapter's ``resolve_constants``;
+    ``defaults`` (``{parameter: value}``) replaces parameter start values
+    (:meth:`flexrobot.fmi.FlexrobotSlave._apply_defaults`).
 ``description``, ``default``
     optional; ``default: False`` keeps the row out of a plain ``flexrobot build``.
 ``plant``
@@ -31,7 +33,10 @@ _MANEUVER = "flexrobot.controllers.maneuver.adapters"
 
 TABLE: list[dict] = [
     {"plant": True, "constants": _LIM},
-    {"plant": True, "constants": dict(preset="chen1993", modes=5, family="interleaved")},
+    # defaults = the docking scenes' plant bindings (one fixed DOP853 step per 1-ms sample), so a
+    # master that applies no binding (Ecos without a parameter set, fmpy.ssp for Strings) runs them
+    {"plant": True, "constants": dict(preset="chen1993", modes=5, family="interleaved",
+                                      defaults=dict(method="DOP853-fixed", max_step=1e-3))},
     {"name": "demo_oscillator", "adapter": "flexrobot.plant.oscillator_fmu:OscillatorFmu", "default": False,
      "description": "damped mass-spring oscillator (demo and test of the FMU machinery)"},
     {"name": "actuator_lim1992", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",
@@ -69,6 +74,11 @@ TABLE: list[dict] = [
      "adapter": "flexrobot.controllers.docking.controller_fmu:DockingControllerFmu",
      "constants": dict(preset="chen1993", modes=5, family="interleaved"),
      "description": "paper 2 docking laws in one FMU: Liapunov tracker then vibration control, same sample"},
+    # docking-case2's controller: the same FMU with case = 2 as its default (see the plant row)
+    {"name": "docking_controller_chen1993_n5_interleaved_case2",
+     "adapter": "flexrobot.controllers.docking.controller_fmu:DockingControllerFmu",
+     "constants": dict(preset="chen1993", modes=5, family="interleaved", defaults=dict(case=2)),
+     "description": "paper 2 docking laws in one FMU, Case 2 (Eq. 75) by default: docking-case2"},
     {"name": "plant3d_chen1993_n3", "adapter": "flexrobot.plant.plant3d_fmu:Plant3dFmu",
      "constants": dict(preset="chen1993", modes=3, theory="euler-bernoulli", torsion=0, hinges="spatial",
                        attitude="quaternion"),

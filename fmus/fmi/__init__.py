@@ -241,7 +241,11 @@ class FlexrobotSlave(Fmi2Slave):
     ----------------
     CONSTANTS : dict
         Build-time constants (fixed structure: preset, number of modes, ...). The build
-        system writes them, resolved, into the generated FMU script.
+        system writes them, resolved, into the generated FMU script. The optional key
+        ``"defaults"`` (``{parameter: value}``) replaces parameter start values, so that a
+        registry row can give an FMU the defaults a scene binds: a master that applies no
+        ParameterBinding (Ecos without a parameter-set name; fmpy.ssp, which cannot set a
+        String) then runs the scene as written (:meth:`_apply_defaults`).
     FMU_NAME : str or None
         The FMU's variant name, written as ``modelName`` (e.g.
         ``plant_lim1992_n5_quasi-comparison``). The ``modelIdentifier`` stays the class name.
@@ -281,7 +285,7 @@ class FlexrobotSlave(Fmi2Slave):
         # True from a refused step until fmi2SetFMUstate: every Real output then reads NaN
         self._discarded = False
         self._real_output_vrs: set[int] = set()
-        self._ports: list[Port] = list(self.ports())
+        self._ports: list[Port] = self._apply_defaults(list(self.ports()))
         self._port_by_name: dict[str, Port] = {}
         self._getters: dict[str, dict[int, Any]] = {t: {} for t in _TYPES}
         self._setters: dict[str, dict[int, Any]] = {t: {} for t in _TYPES}
@@ -311,6 +315,36 @@ class FlexrobotSlave(Fmi2Slave):
     def ports(self) -> Sequence[Port]:
         """The port table (may depend on ``self.constants``). Override."""
         return ()
+
+    _DEFAULT_TYPES = {"Real": (float, int), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
+
+    def _apply_defaults(self, ports: list[Port]) -> list[Port]:
+        """``ports`` with the start values of ``CONSTANTS["defaults"]`` (scalar parameters).
+
+        Raises
+        ------
+        InvalidParameter
+            A name that is no scalar parameter of this FMU, or a value of the wrong type.
+        """
+        starts = self.constants.get("defaults") or {}
+        if not starts:
+            return ports
+        by_name = {p.name: p for p in ports if p.causality == "parameter" and p.size is None}
+        out = []
+        for name, value in starts.items():
+            port = by_name.get(name)
+            if port is None:
+                raise InvalidParameter("defaults", name, "is not a scalar parameter of this FMU",
+                                       type(self).__name__)
+            ok = self._DEFAULT_TYPES[port.type]
+            if not isinstance(value, ok) or (port.type != "Boolean" and isinstance(value, bool)):
+                raise InvalidParameter(f"defaults.{name}", value, f"must be a {port.type}", type(self).__name__)
+        for port in ports:
+            if port.name in starts and port.name in by_name:
+                v = starts[port.name]
+                port = dataclasses.replace(port, start=float(v) if port.type == "Real" else v)
+            out.append(port)
+        return out
 
     def _register_port(self, port: Port) -> None:
         cls = _TYPES[port.type]

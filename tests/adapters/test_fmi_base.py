@@ -259,3 +259,16 @@ def test_oscillator_communication_point_must_continue():
     assert s.do_step(0.0, 0.1)
     assert s.do_step(0.5, 0.1) is False  # skipped time without restoring a state
     assert "does not continue" in messages(s, Fmi2Status.error)[-1]
+
+
+def test_build_constant_defaults_replace_parameter_starts():
+    """``CONSTANTS["defaults"]``: a registry row gives an FMU the defaults its scene binds."""
+    s = instantiate(OscillatorFmu, {"defaults": {"stiffness": 9.0, "mass": 2}})
+    ports = {p.name: p for p in s._ports}
+    assert ports["stiffness"].start == 9.0 and ports["mass"].start == 2.0
+    assert isinstance(ports["mass"].start, float) and s.stiffness == 9.0
+    assert ports["damping"].start == 0.1  # the others keep theirs
+    with pytest.raises(InvalidParameter, match="no_such"):
+        instantiate(OscillatorFmu, {"defaults": {"no_such": 1.0}})
+    with pytest.raises(InvalidParameter, match="defaults.stiffness"):
+        instantiate(OscillatorFmu, {"defaults": {"stiffness": "stiff"}})

@@ -110,23 +110,64 @@ def test_fmpy_quirks_are_handled(maneuver):
     np.testing.assert_allclose(run.time, np.arange(1, 401) * 0.01, rtol=0, atol=1e-12)
 
 
-#: fmpy.ssp sets every input to 0 at its first step, so the combined controller publishes a zero
-#: command and the plant runs two samples uncontrolled: the tip peaks at 57.1 mm, outside the
-#: 20 % band (measured; no waiver yet, see docs/masters.md)
-FMPY_DOCKING = pytest.mark.xfail(strict=True, reason="fmpy.ssp: all inputs read 0 at the first step; tip peak 57 mm")
 SLOW = pytest.mark.slow
 
 
+@pytest.fixture(scope="module")
+def docking(tmp_path_factory):
+    """``docking(case)(master)``: the packed docking-case<case> run in that master, once."""
+    packs = {}
+
+    def runs(case):
+        if case not in packs:
+            ssp = pack_scene(f"docking-case{case}", tmp_path_factory.mktemp("dock") / f"docking-case{case}.ssp")
+            packs[case] = _Runs(ssp)
+        return packs[case]
+
+    return runs
+
+
 @pytest.mark.parametrize("case, master", [
-    (1, "flexrobot-jacobi"), (1, "libcosim"),                       # in CI
+    # fmpy.ssp sets every input to 0.0 before the first step: the combined controller then samples
+    # the nominal initial inputs (controller_fmu.py); with a zero command instead the plant ran
+    # two samples uncontrolled and the tip peaked at 57.1 mm
+    (1, "flexrobot-jacobi"), (1, "libcosim"), (1, "fmpy"),          # in CI
     pytest.param(2, "flexrobot-jacobi", marks=SLOW), pytest.param(2, "libcosim", marks=SLOW),
     pytest.param(1, "ecos", marks=(needs_ecos, SLOW)), pytest.param(2, "ecos", marks=(needs_ecos, SLOW)),
-    pytest.param(1, "fmpy", marks=(FMPY_DOCKING, SLOW)), pytest.param(2, "fmpy", marks=(FMPY_DOCKING, SLOW)),
+    pytest.param(2, "fmpy", marks=SLOW),
 ])
-def test_docking_meets_the_figures(tmp_path_factory, case, master):
-    ssp = pack_scene(f"docking-case{case}", tmp_path_factory.mktemp("dock") / f"docking-case{case}.ssp")
-    run = M.run_master(master, ssp)
+def test_docking_meets_the_figures(docking, case, master):
+    run = docking(case)(master)
     assert run.to_stop, (run.steps_done, run.error)
     m = M.metrics(run)
     assert all(v is not None and v < 1.0 for v in m["settle_time_s"].values()), m
     assert abs(m["peak_tip_deflection_m"] - 0.0356) <= 0.2 * 0.0356, m
+
+
+def test_docking_jacobi_agrees_with_libcosim(docking):
+    """Issue 12's 1e-9 criterion on docking-case1 (both runs are the figures test's, cached);
+    measured: bit for bit over 90 outputs x 5000 rows."""
+    c = M.compare(docking(1)("flexrobot-jacobi"), docking(1)("libcosim"), rtol=1e-9)
+    assert c["outputs"] >= 90 and c["rows"] == 5000
+    assert c["max_rel"] <= 1e-9 and c["first_diff"] is None, c
+
+
+@pytest.mark.parametrize("scene", ["maneuver", "docking-case1", "docking-case2"])
+def test_every_binding_of_a_portable_scene_is_its_fmus_default(scene):
+    """Ecos applies an SSD's inline ParameterBindings only for a named parameter set, and fmpy.ssp
+    none (the adapter passes them, but it cannot set a String). So each portable scene binds only
+    what its FMUs already default to (the registry's ``defaults``), and runs as written in every
+    master. (Before: Ecos ran docking-case2 as Case 1 and the plant at adaptive DOP853.)"""
+    from flexrobot.runner.api import load_scene, open_scene
+
+    with open_scene(scene) as ref:
+        s = load_scene(ref)
+    differ = []
+    for c in s.components:
+        for var, value in c.parameters.items():
+            v = c.fmu.variables[var]
+            start = {"Real": float, "Integer": int, "Boolean": lambda x: x in ("true", "1", True),
+                     "String": str}.get(v.type, str)(v.start)
+            if start != value:
+                differ.append(f"{c.name}.{var}: bound {value!r}, FMU default {v.start!r}")
+    assert not differ, differ

@@ -38,6 +38,9 @@ PLANT = "plant_chen1993_n5_interleaved"
 #: both laws in one FMU (tracker then vibration control in one step): the cascade's two paths
 #: carry the same delay in every master (see flexrobot.controllers.docking.controller_fmu)
 CONTROLLER = "docking_controller_chen1993_n5_interleaved"
+#: the controller FMU of each case: its default ``case`` is the scene's (the registry's
+#: ``defaults``), so the scene means the same in a master that applies no binding (Ecos)
+CONTROLLERS = {1: CONTROLLER, 2: "docking_controller_chen1993_n5_interleaved_case2"}
 #: the plant: one fixed step of the 8th-order Dormand-Prince tableau per 1 ms sample (the same error
 #: against the rtol 1e-11 reference as adaptive DOP853 at rtol 1e-6, 9e-12, at 12 instead of 13.6
 #: right-hand sides per sample and without the adaptive solver's overhead; `flexrobot bench docking`)
@@ -96,7 +99,7 @@ def components(case: int):
     ctl_out = {**{k: real for k in CMDS}, **tau,
                **{f"{p}[{i}]": real for p in ("e", "ed", "V") for i in range(1, 4)}, "t_sample": real,
                "elastic_energy": real}
-    ctl = Comp("controller", f"resources/{CONTROLLER}.fmu", inputs=ctl_in, outputs=ctl_out,
+    ctl = Comp("controller", f"resources/{CONTROLLERS[int(case)]}.fmu", inputs=ctl_in, outputs=ctl_out,
                params={per["controller"]: PERIOD_S, "case": int(case)}, period=per["controller"])
     return [tgt, ctl, plant]
 

@@ -79,6 +79,57 @@ class StepFailed(FlexrobotError, RuntimeError):
         super().__init__(msg)
 
 
+class StepTimeout(StepFailed):
+    """A component's FMI call did not return within the step timeout (``--step-timeout``).
+
+    Parameters
+    ----------
+    component : str
+        The component (instance name).
+    t : float
+        The call's time, s (a ``fmi2DoStep``'s communication point).
+    call : str
+        The FMI function, e.g. ``fmi2DoStep``.
+    timeout_s : float
+        The step timeout in force, s.
+    detail : str
+        What became of the run (appended after ``; ``).
+    """
+
+    def __init__(self, component: str, t: float, call: str, timeout_s: float, detail: str = ""):
+        self.call, self.timeout_s = call, timeout_s
+        super().__init__(component, t, f"no return from {call} within {timeout_s:g} s")
+        RuntimeError.__init__(self, f"component {component!r} did not return from {call} at t = {t:.6g} s "
+                                    f"within the step timeout of {timeout_s:g} s (--step-timeout)"
+                                    + (f"; {detail}" if detail else ""))
+
+
+class ComponentCrashed(StepFailed):
+    """The simulation process died by a signal (SIGSEGV, SIGKILL, ...) during a component's FMI call.
+
+    Parameters
+    ----------
+    component : str or None
+        The component whose call was in progress (None: no call was).
+    t : float
+        The call's time, s (or the last call's, or NaN).
+    call : str
+        The FMI function in progress (or the last one).
+    signal_name : str
+        E.g. ``SIGSEGV (signal 11)``.
+    """
+
+    def __init__(self, component: str | None, t: float, call: str, signal_name: str):
+        self.call, self.signal_name = call, signal_name
+        super().__init__(component or "?", t, f"{signal_name} in {call}")
+        if component is not None:
+            msg = f"component {component!r} crashed with {signal_name} in {call} at t = {t:.6g} s"
+        else:
+            msg = f"the simulation process died with {signal_name} outside any component call" + \
+                  (f" (the last: {call} at t = {t:.6g} s)" if call else "")
+        RuntimeError.__init__(self, msg + " (no rows kept)")
+
+
 class UnsafeArchive(FlexrobotError, ValueError):
     """An .ssp archive has entries escaping the target directory, absolute paths or links."""
 

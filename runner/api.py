@@ -89,7 +89,8 @@ def open_scene(scene: str | os.PathLike | SceneRef) -> Iterator[SceneRef]:
     if isinstance(scene, SceneRef):
         yield scene
         return
-    with tempfile.TemporaryDirectory(prefix="flexrobot-ssp-") as tmp:
+    # named with our pid: a later run removes it if this process dies (SIGKILL)
+    with tempfile.TemporaryDirectory(prefix=f"flexrobot-ssp-{os.getpid()}-") as tmp:
         yield resolve_scene(scene, extract_dir=Path(tmp))
 
 

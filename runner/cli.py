@@ -317,34 +317,76 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None,
     prog = parser.prog
 
     def report(code: int, status: str, exc: BaseException, usage: str = "") -> int:
-        if usage:
-            sys.stderr.write(usage)
-        first, *more = str(outcome.failure_fields(exc)["error"]).split("\n")
-        if isinstance(exc, (*outcome.RUN_FAILURES, _Uncaught)) and more:
-            first, more = _one_line("\n".join([first, *more])), []  # an FMU's log: one line
-        print(f"{prog}: {first}" if status == outcome.INTERRUPTED else f"{prog}: error: {first}",
-              file=sys.stderr)
-        for line in more:
-            print(line, file=sys.stderr)
-        files = outcome.failure_fields(exc).get("files") or {}
-        if files:  # what the failed run left to look at (the partial rows, the failed summary)
-            print(f"{prog}: wrote {', '.join(str(f) for f in files.values())}", file=sys.stderr)
-        if as_json:
-            print(outcome.dumps(outcome.status_object(status, exc)))
-        sys.stdout.flush()
-        return code
+        return _report(prog, as_json, code, status, exc, usage)
 
     with outcome.terminate_on_sigterm():
         try:
-            try:
-                ns = parser.parse_args(argv)
-            except ArgumentError as exc:
-                return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
-            except SystemExit as exc:  # --help, --version
-                return exc.code if isinstance(exc.code, int) else 0
-            if not getattr(ns, "func", None):
-                parser.print_help()
-                return outcome.EXIT_USAGE
+            ns = parser.parse_args(argv)
+        except ArgumentError as exc:
+            return report(outcome.EXIT_USAGE, outcome.USAGE_ERROR, exc, exc.usage)
+        except SystemExit as exc:  # --help, --version
+            return exc.code if isinstance(exc.code, int) else 0
+        except (FlexrobotError, KeyboardInterrupt, outcome.Terminated) as exc:
+            code, status = outcome.classify(exc)
+            return report(code, status, exc)
+        if not getattr(ns, "func", None):
+            parser.print_help()
+            return outcome.EXIT_USAGE
+        # what a command that runs itself in a child process (run) hands on to it
+        ns._context = (prog, as_json, debug, around)
+        return execute(ns, prog, as_json=as_json, debug=debug, around=around)
+
+
+def _report(prog: str, as_json: bool, code: int, status: str, exc: BaseException, usage: str = "") -> int:
+    """Print a failure by the outcome contract (one line on stderr, the status object with --json)."""
+    if usage:
+        sys.stderr.write(usage)
+    first, *more = str(outcome.failure_fields(exc)["error"]).split("\n")
+    if isinstance(exc, (*outcome.RUN_FAILURES, _Uncaught)) and more:
+        first, more = _one_line("\n".join([first, *more])), []  # an FMU's log: one line
+    print(f"{prog}: {first}" if status == outcome.INTERRUPTED else f"{prog}: error: {first}",
+          file=sys.stderr)
+    for line in more:
+        print(line, file=sys.stderr)
+    files = outcome.failure_fields(exc).get("files") or {}
+    if files:  # what the failed run left to look at (the partial rows, the failed summary)
+        print(f"{prog}: wrote {', '.join(str(f) for f in files.values())}", file=sys.stderr)
+    if as_json:
+        print(outcome.dumps(outcome.status_object(status, exc)))
+    sys.stdout.flush()
+    return code
+
+
+def execute(ns: argparse.Namespace, prog: str, *, as_json: bool = False, debug: bool = False,
+            around: Callable | None = None) -> int:
+    """Run a parsed command and apply the outcome contract (the second half of :func:`dispatch`).
+
+    Also the entry point of the isolated ``run`` child (:mod:`flexrobot.runner.isolation`),
+    which receives the parsed arguments of its parent.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed arguments (``ns.func(ns)`` runs the command).
+    prog : str
+        The program name that prefixes every message.
+    as_json : bool
+        ``--json`` was given: print the status object of a failure on stdout.
+    debug : bool
+        Print the traceback of a failure too.
+    around : callable, optional
+        ``around(func, ns) -> int`` wrapping the command call.
+
+    Returns
+    -------
+    int
+        The exit status (see :func:`dispatch`).
+    """
+    def report(code: int, status: str, exc: BaseException, usage: str = "") -> int:
+        return _report(prog, as_json, code, status, exc, usage)
+
+    with outcome.terminate_on_sigterm():
+        try:
             try:
                 if around is None:
                     return int(ns.func(ns) or 0)

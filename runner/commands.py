@@ -5,6 +5,7 @@
     flexrobot run SCENE [--stop S] [--step S] [--algorithm gauss-seidel|jacobi] [--order a,b,c]
                         [--set comp.var=value ...] [--parameter-set NAME] [--replace comp=path/to.fmu]
                         [--out DIR] [--plot [PATTERN]] [--json] [--record PATTERN] [--quiet]
+                        [--step-timeout S] [--in-process]
     flexrobot scenes
     flexrobot validate PATH
     flexrobot pack SCENE -o scene.ssp
@@ -152,6 +153,10 @@ def probe_output_folder(folder: str | os.PathLike, names: tuple[str, ...] = ()) 
 #: default of ``flexrobot run --max-steps``: a bound on the macro steps of one run
 MAX_STEPS = 10_000_000
 
+#: run every ``flexrobot run`` in-process, as ``--in-process`` does (the test suite sets it for
+#: its in-process ``main([...])`` calls; a command line keeps the default, a child process)
+IN_PROCESS = False
+
 
 def check_run_length(structure, max_steps: int | None = MAX_STEPS) -> int:
     """Refuse, before the run, a run with more macro steps than ``max_steps``.
@@ -218,8 +223,13 @@ def cmd_run(ns) -> int:
         An invalid scene (:class:`~flexrobot.errors.InvalidSystemStructure`) or a failed run;
         the dispatcher turns it into exit status 2 or 1.
     """
+    from flexrobot.runner import isolation
     from flexrobot.runner.api import load_scene, open_scene, run_structure
 
+    if not (getattr(ns, "in_process", True) or IN_PROCESS) and hasattr(ns, "_context"):
+        return isolation.supervise(ns)  # the simulation runs in a child process
+    if not getattr(ns, "isolated_child", False):
+        isolation.remove_stale()  # the child's parent did it already
     sets = _kv(ns.set, "--set")
     replace = _kv(ns.replace, "--replace")
     order = [s.strip() for s in ns.order.split(",") if s.strip()] if ns.order else None
@@ -228,6 +238,8 @@ def cmd_run(ns) -> int:
         structure = load_scene(ref, params=sets, parameter_set=ns.parameter_set, replace=replace,
                                stop=ns.stop, step=ns.step, order=order)
         check_run_length(structure, ns.max_steps)
+        if getattr(ns, "isolated_child", False):
+            isolation.publish_timeout(ns, structure)  # --step-timeout, else the scene's, else 30 s
         out = Path(ns.out) if ns.out else Path("results") / structure.name
         probe_output_folder(out, (f"{structure.name}.csv.partial", f"{structure.name}.json"))
         with deferred_interrupts():
@@ -405,6 +417,16 @@ def _positive(s: str) -> float:
     return v
 
 
+def _non_negative(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{s!r} must be a finite number >= 0")
+    return v
+
+
 def register(subparsers) -> None:
     """Add ``run``, ``scenes``, ``validate`` and ``pack`` to the CLI."""
     p = subparsers.add_parser("run", help="run a scene (name under ssp/, folder, .ssd or .ssp)")
@@ -431,6 +453,13 @@ def register(subparsers) -> None:
     p.add_argument("--max-steps", type=int, default=MAX_STEPS, metavar="N",
                    help="refuse a run of more than N macro steps before it starts (0: no bound; "
                         "default %(default)s)")
+    p.add_argument("--step-timeout", type=_non_negative, default=None, metavar="S",
+                   help="fail the run when one FMI call of a component (initialization included) "
+                        "takes longer than S seconds (0: no limit; default: the scene's "
+                        "flexrobot:StepTimeout, else 30)")
+    p.add_argument("--in-process", action="store_true",
+                   help="simulate in this process (no child process: a hung or crashing component "
+                        "then hangs or kills the command, and --step-timeout is not enforced)")
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser("scenes", help="list the runnable scenes")

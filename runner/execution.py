@@ -16,12 +16,19 @@ fmpy's per-call Python wrapping; a status above ``fmi2Warning`` becomes
 from __future__ import annotations
 
 import ctypes
+import os
 import shutil
+import tempfile
 from collections import deque
 from dataclasses import dataclass, field
 
 from flexrobot.errors import StepFailed
 from flexrobot.runner.structure import Component, SystemStructure
+
+#: called as ``CALL_MONITOR(execution, instance, index)`` right after each FMU is loaded and
+#: before ``fmi2Instantiate``, when set (the isolated ``run`` child sets it: it wraps the
+#: instance's FMI functions to record the call in progress, :mod:`flexrobot.runner.isolation`)
+CALL_MONITOR = None
 
 STATUS = ["fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending"]
 
@@ -138,7 +145,8 @@ class Execution:
         for comp in self.structure.components:
             key = str(comp.fmu.path)
             if key not in self._unzipdirs:
-                self._unzipdirs[key] = extract(key)
+                # named with our pid: a later run removes it if this process dies (SIGKILL)
+                self._unzipdirs[key] = extract(key, unzipdir=tempfile.mkdtemp(prefix=f"flexrobot-fmu-{os.getpid()}-"))
             log: deque = deque(maxlen=20)
             self._logs[comp.name] = log
 
@@ -163,6 +171,8 @@ class Execution:
             except Exception as exc:  # fmpy: bare Exception when the binary cannot be loaded
                 raise StepFailed(comp.name, t0, f"loading the FMU binary failed ({exc})") from None
             inst = Instance(comp, slave, dict(slave._functions), None, log)
+            if CALL_MONITOR is not None:
+                CALL_MONITOR(self, inst, len(self.instances))
             try:
                 slave.instantiate(callbacks=cb, loggingOn=True)
             except Exception as exc:

@@ -10,6 +10,13 @@ import flexrobot.app
 
 flexrobot.app.install()
 
+# in-process ``main(["run", ...])`` calls of the tests run in-process (as ``--in-process``): they
+# monkeypatch the runner and capture its output; a ``flexrobot run`` command line started by a
+# test (a subprocess) keeps the default, the simulation in a child process (issue 17)
+import flexrobot.runner.commands  # noqa: E402
+
+flexrobot.runner.commands.IN_PROCESS = True
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _single_blas_thread():

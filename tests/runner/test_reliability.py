@@ -94,11 +94,12 @@ def _start_run(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.Pope
 
 
 def _wait_stepping(proc: subprocess.Popen, tmpdir: Path, timeout: float = 90.0) -> None:
-    """Wait until the run has extracted its FMUs (fmpy's ``tmp*`` folders in TMPDIR)."""
+    """Wait until the run has extracted its FMUs (``flexrobot-fmu-*`` folders in TMPDIR, or in the
+    isolated child's run folder ``flexrobot-run-*`` there)."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         assert proc.poll() is None, proc.communicate()
-        if [p for p in tmpdir.iterdir() if p.name.startswith("tmp")]:
+        if list(tmpdir.glob("flexrobot-fmu-*")) or list(tmpdir.glob("flexrobot-run-*/flexrobot-fmu-*")):
             return
         time.sleep(0.05)
     raise AssertionError("the run never extracted its FMUs")
@@ -183,7 +184,11 @@ def test_a_second_ctrl_c_aborts_at_once(mock_fmus, slow_fmu, tmp_path):
 
 
 def test_a_signal_before_the_simulation_leaves_nothing(scene, tmp_path):
-    """SIGTERM while loading (no FMU stepping yet): exit 143, no result files, TMPDIR clean."""
+    """SIGTERM while loading (no FMU stepping yet): exit 143, no result files, TMPDIR clean.
+
+    In-process (``--in-process``: the patched loader must run in the signalled process); the
+    isolated run's early signals are in :func:`test_an_early_signal_to_the_parent_of_an_isolated_run`.
+    """
     folder = basic(scene)
     out, tmpdir = tmp_path / "out", tmp_path / "tmp"
     tmpdir.mkdir()
@@ -197,7 +202,7 @@ def test_a_signal_before_the_simulation_leaves_nothing(scene, tmp_path):
                              "api.load_scene = load\n"
                              "from flexrobot.cli import main\n"
                              "sys.exit(main(sys.argv[1:]))\n",
-                             "run", str(folder), "--out", str(out), "--quiet"],
+                             "run", str(folder), "--out", str(out), "--quiet", "--in-process"],
                             env=_env(tmpdir), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, stderr

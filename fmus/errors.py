@@ -94,13 +94,16 @@ class StepTimeout(StepFailed):
         The step timeout in force, s.
     detail : str
         What became of the run (appended after ``; ``).
+    origin : str
+        Where the timeout was set: ``--step-timeout``, ``flexrobot:StepTimeout`` or ``default``.
     """
 
-    def __init__(self, component: str, t: float, call: str, timeout_s: float, detail: str = ""):
+    def __init__(self, component: str, t: float, call: str, timeout_s: float, detail: str = "",
+                 origin: str = "--step-timeout"):
         self.call, self.timeout_s = call, timeout_s
         super().__init__(component, t, f"no return from {call} within {timeout_s:g} s")
         RuntimeError.__init__(self, f"component {component!r} did not return from {call} at t = {t:.6g} s "
-                                    f"within the step timeout of {timeout_s:g} s (--step-timeout)"
+                                    f"within the step timeout of {timeout_s:g} s ({origin})"
                                     + (f"; {detail}" if detail else ""))
 
 

@@ -403,9 +403,12 @@ def validate_path(path: str | os.PathLike, resolver: Resolver | None = None) -> 
         except Exception as exc:  # fmpy raises bare exceptions on unreadable files
             problems = [f"cannot validate {p.name}: {exc}"]
         return [str(x) for x in problems] + our_fmu_checks(p)
+    from flexrobot.runner.isolation import scene_step_timeout
+
     try:
         with open_scene(path) as ref:
             load_structure(ref, resolver=resolver)
+            scene_step_timeout(ref.ssd)  # flexrobot:StepTimeout seconds: a number >= 0
     except InvalidSystemStructure as exc:
         return exc.problems
     except FlexrobotError as exc:

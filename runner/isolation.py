@@ -345,7 +345,9 @@ def _on_timeout(signum, frame):
     comp, call, t, in_call = mon.describe() if mon is not None else (None, "", None, False)
     limit = mon.slots[3] if mon is not None else 0.0
     if _PENDING[0] is None:
-        _PENDING[0] = StepTimeout(comp or "?", t if t is not None else float("nan"), call or "a call", limit)
+        origin = mon.header().get("timeout_origin", "default") if mon is not None else "default"
+        _PENDING[0] = StepTimeout(comp or "?", t if t is not None else float("nan"), call or "a call", limit,
+                                  origin=origin)
     if in_call:  # inside a component's call: escape its own code
         raise _Abort()
     raise _PENDING[0]
@@ -370,13 +372,13 @@ def scene_step_timeout(ssd: str | os.PathLike) -> float | None:
     UsageError
         ``seconds`` is not a number >= 0 (the message names the file and the value).
     """
-    import xml.etree.ElementTree as ET
+    from lxml import etree
 
     from flexrobot.runner.structure import FLEXROBOT_ANNOTATION, NS, _annotation_children, _local
 
     try:
-        root = ET.parse(ssd).getroot()
-    except (OSError, ET.ParseError):
+        root = etree.parse(str(ssd)).getroot()
+    except (OSError, etree.XMLSyntaxError):  # the loader has reported it already
         return None
     sys_el = root.find("ssd:System", NS)
     value = None
@@ -397,19 +399,42 @@ def scene_step_timeout(ssd: str | os.PathLike) -> float | None:
     return value
 
 
-def child_timeout(ns, structure) -> float:
-    """The step timeout of a run, s: ``--step-timeout``, else the scene's, else the default (0: none)."""
+def step_timeout(ns, structure) -> tuple[float, str]:
+    """The step timeout of a run and where it was set.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The ``run`` arguments (``step_timeout``: ``--step-timeout`` S or None).
+    structure : SystemStructure
+        The loaded scene (its SSD may carry ``flexrobot:StepTimeout``).
+
+    Returns
+    -------
+    (float, str)
+        The timeout, s (0: none), and ``"--step-timeout"``, ``"flexrobot:StepTimeout"`` or
+        ``"default"`` (:data:`DEFAULT_STEP_TIMEOUT`).
+    """
     if getattr(ns, "step_timeout", None) is not None:
-        return float(ns.step_timeout)
+        return float(ns.step_timeout), "--step-timeout"
     v = scene_step_timeout(structure.ssd)
-    return DEFAULT_STEP_TIMEOUT if v is None else v
+    return (DEFAULT_STEP_TIMEOUT, "default") if v is None else (v, "flexrobot:StepTimeout")
 
 
 def publish_timeout(ns, structure) -> None:
-    """In the child, once the scene is loaded: tell the parent the step timeout in force."""
+    """In the child, once the scene is loaded: tell the parent the step timeout in force.
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The ``run`` arguments.
+    structure : SystemStructure
+        The loaded scene.
+    """
     mon = _ChildState.monitor
     if mon is not None:
-        v = child_timeout(ns, structure)
+        v, origin = step_timeout(ns, structure)
+        mon.publish(timeout_origin=origin)
         mon.slots[3] = v if v > 0 else -1.0
 
 
@@ -604,7 +629,9 @@ def _wait(proc, mon: CallMonitor, ns, started: float) -> int:
         comp, call, t, _ = mon.describe(timed_out[0], timed_out[1])
         exc: BaseException = StepTimeout(comp or "?", t, call, timed_out[2],
                                          "it ignored the stop request: the simulation process was "
-                                         "killed (no rows kept)")
+                                         "killed (no rows kept)",
+                                         origin=("--step-timeout" if cli_timeout is not None else
+                                                 mon.header().get("timeout_origin", "default")))
     elif killed and got:
         exc = KeyboardInterrupt() if got[-1] == signal.SIGINT else outcome.Terminated(got[-1])
         where = f" in component {comp!r}'s {call} at t = {t:g} s" if in_call else ""

@@ -210,8 +210,29 @@ def _report_all(argv):
 
 
 #: ``flexrobot bench TARGET [args]``
+def _bench_isolation(argv):
+    """Cost of ``flexrobot run``'s child process and call monitor (``flexrobot bench isolation``).
+
+    The module :mod:`flexrobot.runner.isolation_bench` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench isolation``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.runner.isolation_bench.main``.
+    """
+    from flexrobot.runner.isolation_bench import main as run
+
+    return run(argv)
+
+
 BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _bench_runner,
-                 "docking": _bench_docking, "maneuver": _bench_maneuver, "all": _bench_all}
+                 "docking": _bench_docking, "maneuver": _bench_maneuver, "isolation": _bench_isolation,
+                 "all": _bench_all}
 #: ``flexrobot report SCENE [args]``
 REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver, "all": _report_all}
 

@@ -138,10 +138,13 @@ def remove_stale(tmpdir: str | os.PathLike | None = None) -> list[Path]:
 class CallMonitor:
     """The shared record of the FMI call in progress: a small file mapped by parent and child.
 
-    Slots (float64): ``key`` (0 between calls, else ``(component + 1) * 64 + call code``),
-    ``t`` (s: the call's communication point; the component's current time for set/get
-    calls), ``seq`` (calls made), ``timeout`` (s, published by the child once the scene is
-    loaded: 0 unknown, -1 none); then a JSON header ``{"scene": ..., "components": [...]}``.
+    Slots (float64): ``key`` (``(component + 1) * 64 + call code`` during a call, its negative
+    after the call returned, 0 before the first), ``t`` (s: the call's communication point;
+    the component's current time for set/get calls), a spare slot, ``timeout`` (s, published
+    by the child once the scene is loaded: 0 unknown, -1 none); then the JSON header
+    ``{"scene": ..., "components": [...], "timeout_origin": ...}``. Two writes before a call
+    and one after it: a call that outlasts the timeout is one whose ``(key, t)`` the parent
+    sees unchanged (a master never repeats one call of one component at one time).
 
     Parameters
     ----------
@@ -186,11 +189,11 @@ class CallMonitor:
         except ValueError:
             return {}
 
-    def state(self) -> tuple[int, float, int]:
-        """``(key, t, seq)``: the call in progress (key > 0; -key after it returned, 0 before
-        the first), its time (s), the number of calls made."""
+    def state(self) -> tuple[int, float]:
+        """``(key, t)``: the call in progress (key > 0; -key after it returned, 0 before the
+        first) and its time (s)."""
         s = self.slots
-        return int(s[0]), float(s[1]), int(s[2])
+        return int(s[0]), float(s[1])
 
     def describe(self, key: int | None = None, t: float | None = None) -> tuple[str | None, str, float | None, bool]:
         """``(component, call, t, in_call)`` of ``key`` (default: the current one).
@@ -199,7 +202,7 @@ class CallMonitor:
         component is None before the first call.
         """
         if key is None:
-            key, t, _ = self.state()
+            key, t = self.state()
         if not key:
             return None, "", t, False
         comps = self.header().get("components", [])
@@ -231,14 +234,13 @@ def _wrap_step(fn, a, key, now, inst):
         try:
             a[1] = t
             a[0] = key
-            a[2] += 1.0
             st = fn(c, t, h, flag)
             a[0] = done
         except _Abort:
             a[0] = done
             st = 4
         now[0] = t + h
-        if pend[0] is not None:
+        if st > 1 and pend[0] is not None:
             _raise_pending(inst, st)
         return st
     return do_step
@@ -252,13 +254,12 @@ def _wrap_io(fn, a, key, now, inst):
         try:
             a[1] = now[0]
             a[0] = key
-            a[2] += 1.0
             st = fn(c, vr, n, buf)
             a[0] = done
         except _Abort:
             a[0] = done
             st = 4
-        if pend[0] is not None:
+        if st > 1 and pend[0] is not None:
             _raise_pending(inst, st)
         return st
     return io
@@ -272,7 +273,6 @@ def _wrap_any(fn, a, key, now, inst):
         try:
             a[1] = now[0]
             a[0] = key
-            a[2] += 1.0
             st = fn(*args, **kw)
             a[0] = done
         except BaseException:  # _Abort, or fmpy's exception for the call the handler broke
@@ -601,9 +601,9 @@ def _wait(proc, mon: CallMonitor, ns, started: float) -> int:
             now = time.monotonic()
             while held and mon.ready.value:
                 send(held.pop(0))
-            key, t, seq = mon.state()
-            if (key, seq) != last:
-                last, since = (key, seq), now
+            key, t = mon.state()
+            if (key, t) != last:
+                last, since = (key, t), now
             pub = mon.slots[3]
             limit = cli_timeout if cli_timeout is not None else (pub if pub else DEFAULT_STEP_TIMEOUT)
             if limit and limit > 0 and key > 0 and timed_out is None and now - since > limit:

@@ -84,13 +84,19 @@ _SIZE = 1 << 16
 
 # --------------------------------------------------------------------------- stale folders
 def _alive(pid: int) -> bool:
+    """``os.kill(pid, 0)`` succeeds and the process is no zombie (a dead process nobody reaped:
+    in a container without an init that reaps, an orphan's zombie stays)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:  # another user's live process
         return True
-    return True
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def remove_stale(tmpdir: str | os.PathLike | None = None) -> list[Path]:
@@ -439,8 +445,19 @@ def publish_timeout(ns, structure) -> None:
 
 
 # --------------------------------------------------------------------------- child
-def _pdeathsig(parent: int) -> None:
-    """Linux: die (SIGKILL) with the parent; exit at once if it is already gone."""
+def die_with_parent(parent: int) -> None:
+    """Linux: ask the kernel to SIGKILL this process when its parent dies (``PR_SET_PDEATHSIG``).
+
+    Used by the isolated ``run`` child and, as the pool's initializer, by the workers of
+    ``flexrobot sweep --workers N``: a parent killed by SIGKILL cannot take them down itself.
+    Elsewhere it only checks the parent.
+
+    Parameters
+    ----------
+    parent : int
+        The parent's process id; if it is already gone (the parent died before the call), the
+        process exits at once.
+    """
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)
@@ -465,7 +482,7 @@ def child_main(run_dir: str) -> int:
     from flexrobot.runner import outcome
 
     payload = pickle.loads(Path(run_dir, "payload.pkl").read_bytes())
-    _pdeathsig(payload["parent"])
+    die_with_parent(payload["parent"])
     prog = payload["prog"]
     try:
         with outcome.terminate_on_sigterm():

@@ -556,7 +556,11 @@ def _engine_local(specs: list[RunSpec], workers: int):
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    from flexrobot.runner.isolation import die_with_parent
+
+    # the workers die with this process, even when it is SIGKILLed (PR_SET_PDEATHSIG)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
         futs = {pool.submit(run_point, s): s for s in specs}
         for f in as_completed(futs):
             try:

@@ -273,3 +273,43 @@ def test_remove_stale_keeps_the_folders_of_live_processes(tmp_path):
     removed = isolation.remove_stale(tmp_path)
     assert sorted(p.name for p in removed) == sorted(names[:2])
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[2:] + [f"flexrobot-run-{dead.pid}-file"])
+
+
+# --------------------------------------------------------------------------- pool sweeps (§1)
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                status = (d / "status").read_text()
+            except OSError:
+                continue
+            if f"\nPPid:\t{pid}\n" in status and "\nState:\tZ" not in status:
+                out.append(int(d.name))
+    return out
+
+
+def test_pool_sweep_workers_die_with_a_sigkilled_parent(tmp_path, mock_fmus, bad_fmus):
+    """SIGKILL to ``flexrobot sweep --workers 2``: its workers (PR_SET_PDEATHSIG, set by the pool's
+    initializer) and the resource tracker are gone within a few seconds; the FMU folders the
+    workers left are named with their dead pids, and the next run removes them."""
+    folder = bad_scene(tmp_path, mock_fmus, bad_fmus, "slow", params={"delay": 0.01}, stop=1000.0)
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    proc = subprocess.Popen([sys.executable, "-m", "flexrobot", "sweep", str(folder), "--grid",
+                             "bad.delay=0.01,0.011,0.012,0.013", "--workers", "2", "--out", str(out), "--quiet"],
+                            env=_env(tmpdir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    t_end = time.monotonic() + 120
+    while len(list(tmpdir.glob("flexrobot-fmu-*"))) < 2 and time.monotonic() < t_end:  # both workers stepping
+        assert proc.poll() is None
+        time.sleep(0.1)
+    assert len(list(tmpdir.glob("flexrobot-fmu-*"))) >= 2
+    assert len(survivors(tmpdir)) >= 3  # the parent, its 2 workers (and the resource tracker)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    t_end = time.monotonic() + 5
+    while survivors(tmpdir) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert survivors(tmpdir) == []
+    left = sorted(p.name for p in tmpdir.iterdir())
+    assert isolation.remove_stale(tmpdir) and list(tmpdir.iterdir()) == [], left

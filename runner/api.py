@@ -276,16 +276,40 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
                                _time.perf_counter() - t_start, write_summary, done)
             raise
         if out is not None:
-            if plot_pattern:
-                for i, p in enumerate(plot(out / f"{structure.name}", result, plot_pattern)):
-                    result.files[f"plot{i + 1}" if i else "plot"] = str(p)
-            result.files["csv"] = str(write_csv(csv_path, result.time, result.series))
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(outcome.partial_path(csv_path))  # a stale partial of an earlier run
-            if write_summary:
-                result.files["json"] = str(out / f"{structure.name}.json")
-                write_json(out / f"{structure.name}.json", result.summary())
+            _write_results(result, out, csv_path, plot_pattern, write_summary)
     return result
+
+
+def _write_results(result: Result, out: Path, csv_path: Path, plot_pattern: str | None,
+                   write_summary: bool) -> None:
+    """Write the plots, ``<scene>.csv`` and ``<scene>.json`` of a complete run.
+
+    A write that fails (ENOSPC, EIO...) removes what this run wrote (every file is written
+    through a temporary name, so nothing half-written remains) and raises
+    :class:`~flexrobot.runner.outcome.OutputWriteFailed` naming the file (exit 1).
+    """
+    from flexrobot.runner import outcome
+
+    name = result.scene
+    target: Path = out / f"{name}.png"
+    try:
+        if plot_pattern:
+            for i, p in enumerate(plot(out / f"{name}", result, plot_pattern)):
+                result.files[f"plot{i + 1}" if i else "plot"] = str(p)
+        target = csv_path
+        result.files["csv"] = str(write_csv(csv_path, result.time, result.series))
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(outcome.partial_path(csv_path))  # a stale partial of an earlier run
+        if write_summary:
+            target = out / f"{name}.json"
+            result.files["json"] = str(target)
+            write_json(target, result.summary())
+    except OSError as exc:
+        for f in [*result.files.values(), csv_path, out / f"{name}.json"]:
+            with contextlib.suppress(OSError):
+                os.unlink(f)
+        result.files.clear()
+        raise outcome.OutputWriteFailed(target, exc) from None
 
 
 def _write_failure(exc, status, structure, algorithm, chosen, csv_path, wall, write_summary,

@@ -79,7 +79,7 @@ from flexrobot.errors import (BuildFailed, FlexrobotError, IntegrationFailed, Me
 __all__ = [
     "EXIT_OK", "EXIT_FAILED", "EXIT_PROBLEMS", "EXIT_USAGE", "EXIT_SIGINT", "EXIT_SIGTERM",
     "OK", "FAILED", "INTERRUPTED", "USAGE_ERROR", "RUN_FAILURES",
-    "Terminated", "OutputLocked", "OutputUnusable", "classify", "failure_fields", "annotate", "status_object",
+    "Terminated", "OutputLocked", "OutputUnusable", "OutputWriteFailed", "classify", "failure_fields", "annotate", "status_object",
     "jsonable", "dumps", "umask", "atomic_write", "write_text", "write_json", "partial_header",
     "read_partial_header", "write_partial_csv", "partial_path", "FolderLock", "terminate_on_sigterm",
 ]
@@ -99,9 +99,31 @@ EXIT_SIGTERM = 143
 
 OK, FAILED, INTERRUPTED, USAGE_ERROR = "ok", "failed", "interrupted", "usage-error"
 
+class OutputWriteFailed(FlexrobotError, OSError):
+    """Writing a result file failed after the run (a full disk, an I/O error): exit 1.
+
+    The temporary file was removed, and no result file of the run is left.
+
+    Parameters
+    ----------
+    path : path-like
+        The file being written.
+    cause : OSError
+        The system's error (its ``errno`` is kept, e.g. ``errno.ENOSPC``).
+    """
+
+    def __init__(self, path: str | os.PathLike, cause: OSError):
+        self.path, self.errno_ = str(path), cause.errno
+        reason = cause.strerror or str(cause)
+        super().__init__(f"cannot write {self.path}: {reason}"
+                         + (f" ({errno.errorcode.get(cause.errno, cause.errno)})" if cause.errno else "")
+                         + "; the run's result files were removed")
+
+
 #: errors that happen while a simulation, a sweep point or a build runs (exit 1)
 RUN_FAILURES: tuple[type, ...] = (StepFailed, IntegrationFailed, MetricsFailed, BuildFailed,
-                                  SingularConfiguration, TrackerSingular, TargetOutsideWorkspace)
+                                  SingularConfiguration, TrackerSingular, TargetOutsideWorkspace,
+                                  OutputWriteFailed)
 
 
 #: a component refused a parameter in its initialization: the latch message of the flexrobot

@@ -277,6 +277,60 @@ def test_an_unwritable_output_folder_is_refused_before_the_run(scene, tmp_path, 
     assert started == [] and list(out.iterdir()) == []
 
 
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 KiB tmpfs (needs root and mount rights; else the test using it is skipped)."""
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs: {p.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_a_full_disk_removes_the_temporary_file_and_reports_it(scene, tmp_path, full_disk):
+    """ENOSPC on a real (tiny tmpfs) file system, through the command line: the probe's few
+    bytes fit, the ~200 KB CSV does not. Exit 1, one line naming the file and ENOSPC, nothing
+    left in the output folder (no partial, no temporary file, no summary), TMPDIR clean."""
+    folder = basic(scene, stop=1000.0)  # 10000 rows
+    out, tmpdir = full_disk / "out", tmp_path / "tmp"
+    tmpdir.mkdir()
+    p = subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), "--quiet"],
+                       env=_env(tmpdir), capture_output=True, text=True, timeout=120)
+    assert_clean_error(p.returncode, p.stderr, 1, "cannot write", f"{out / 'basic.csv'}",
+                       "No space left on device", "ENOSPC")
+    assert list(out.iterdir()) == [] and list(tmpdir.iterdir()) == []
+
+
+def test_enospc_while_writing_the_csv_removes_its_temporary_file(scene, tmp_path, capsys, monkeypatch):
+    """The same, in-process, with the CSV's fsync raising ENOSPC (os.fsync monkeypatched for the
+    CSV's temporary file only): the temporary file existed and is gone, and an earlier run's
+    complete result and summary are removed too."""
+    import errno
+
+    folder = basic(scene)
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", folder, "--out", out, "--quiet")
+    assert code == 0 and sorted(p.name for p in out.iterdir()) == ["basic.csv", "basic.json"]
+    seen, real_fsync = [], os.fsync
+
+    def fsync(fd):
+        name = os.readlink(f"/proc/self/fd/{fd}")
+        if Path(name).name.startswith(".basic.csv.") and ".partial." not in name:
+            seen.append(name)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    code, _, err = cli(capsys, "run", folder, "--out", out, "--quiet")
+    assert_clean_error(code, err, 1, "cannot write", str(out / "basic.csv"), "No space left on device")
+    assert len(seen) == 1 and not Path(seen[0]).exists()
+    assert list(out.iterdir()) == []
+
+
 def _edit(path: Path, old: str, new: str) -> None:
     text = path.read_text()
     assert old in text, (old, text)

@@ -207,7 +207,11 @@ def cmd_run(ns) -> int:
         ``replace`` (lists of ``comp.var=value`` and ``comp=path/to.fmu``, or None);
         ``parameter_set``; ``out`` (folder, default ``results/<scene>``); ``plot`` (pattern,
         ``"@default"`` or None); ``record`` (comma-separated patterns, or None); ``json``
-        and ``quiet`` (bool).
+        and ``quiet`` (bool); ``step_timeout`` (s, or None: the scene's
+        ``flexrobot:StepTimeout``, else 30) and ``in_process`` (bool). Unless ``in_process``
+        (or :data:`IN_PROCESS`), the command runs itself again in a child process
+        (:func:`flexrobot.runner.isolation.supervise`), which reports a hung or crashed
+        component on one line (exit 1).
 
     Returns
     -------

@@ -1,8 +1,10 @@
 """``flexrobot bench isolation``: what running ``flexrobot run`` in a child process costs.
 
-Two measurements, each as the median of interleaved repeats (in-process, isolated,
+Three measurements, each as the median of interleaved repeats (in-process, isolated,
 in-process, ...), with CPU time beside wall time and the load average before and after:
 
+0. **Per FMI call**: a get/set wrapper of the call monitor around a stand-in call (a Python
+   function calling libc ``labs`` through ctypes), against the stand-in alone; process CPU, ns.
 1. **Per FMU step, in one process**: the call monitor's wrappers
    (:func:`flexrobot.runner.isolation.wrap_instance`) on the runner benchmark's gain chain
    (4 pythonfmu gains, ``flexrobot bench runner``), as the difference of a long and a short
@@ -58,6 +60,33 @@ def _chain_cost(ssp: Path, short: int, long: int, monitored: bool, tmp: Path) ->
     return (out[1][0] - out[0][0]) / n * 1e6, (out[1][1] - out[0][1]) / n * 1e6
 
 
+def _call_cost(tmp: Path, n: int = 200_000) -> tuple[float, float]:
+    """(plain, wrapped) CPU ns per call of a stand-in FMI function."""
+    import ctypes
+
+    from flexrobot.runner import isolation
+
+    f = ctypes.CDLL(None).labs
+    f.restype, f.argtypes = ctypes.c_long, [ctypes.c_long]
+
+    def plain(c, vr, k, buf):
+        return f(c)
+
+    class _Inst:
+        worst = 0
+
+    mon = isolation.CallMonitor(tmp / "monitor-calls", create=True)
+    wrapped = isolation._wrap_io(plain, mon.slots, 65.0, [0.0], _Inst())
+    out = []
+    for fn in (plain, wrapped):
+        t = time.process_time()
+        for _ in range(n):
+            fn(1, None, 0, None)
+        out.append((time.process_time() - t) / n * 1e9)
+    mon.close()
+    return out[0], out[1]
+
+
 def _cli(scene: str, out: Path, in_process: bool) -> dict:
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     w = time.perf_counter()
@@ -102,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix=f"flexrobot-bench-{os.getpid()}-") as tmp:
         tmp = Path(tmp)
         ssp = _scenes(tmp, _build(tmp))["gain-chain"]
+        calls = [_call_cost(tmp) for _ in range(ns.repeats)]
         for _ in range(ns.repeats):
             chain["in-process"].append(_chain_cost(ssp, 200, 200 + ns.steps, False, tmp))
             chain["monitored"].append(_chain_cost(ssp, 200, 200 + ns.steps, True, tmp))
@@ -119,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
                 for k, v in runs.items()},
         "steps": runs["isolated"][0]["steps"],
     }
+    fig["call_ns_cpu"] = {"plain": round(med(a for a, _ in calls), 1), "wrapped": round(med(b for _, b in calls), 1)}
+    fig["call_ns_cpu"]["monitor"] = round(fig["call_ns_cpu"]["wrapped"] - fig["call_ns_cpu"]["plain"], 1)
     c = fig["chain_us_per_fmu_step"]
     fig["monitor_us_per_fmu_step"] = {k: round(c["monitored"][k] - c["in-process"][k], 3) for k in ("wall", "cpu")}
     r = fig["run"]
@@ -131,6 +163,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, "
           f"after {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}; medians of {ns.repeats} interleaved repeats")
+    k = fig["call_ns_cpu"]
+    print(f"\n0. one FMI get/set call (stand-in), ns CPU: plain {k['plain']:.1f}, wrapped {k['wrapped']:.1f}, "
+          f"monitor {k['monitor']:+.1f}")
     print(f"\n1. gain chain (4 FMUs, {ns.steps} extra steps), µs per FMU step")
     print(f"{'':<14}{'wall':>10}{'cpu':>10}")
     for k in ("in-process", "monitored"):

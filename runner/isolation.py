@@ -171,10 +171,13 @@ class CallMonitor:
         self._n_len = ctypes.c_int64.from_buffer(self._mm, 32)
         #: set by the child once its signal handlers are in place (the parent holds signals till then)
         self.ready = ctypes.c_int64.from_buffer(self._mm, 40)
+        #: ``1000 + exit status`` once the child's command returned (its interpreter may still
+        #: crash while it exits: the run's outcome is this one)
+        self.done = ctypes.c_int64.from_buffer(self._mm, 48)
 
     def close(self) -> None:
         """Unmap the file (the slots must no longer be used)."""
-        self.slots = self._n_len = self.ready = None
+        self.slots = self._n_len = self.ready = self.done = None
         with contextlib.suppress(BufferError):
             self._mm.close()
 
@@ -486,6 +489,8 @@ def child_main(run_dir: str) -> int:
     prog = payload["prog"]
     try:
         with outcome.terminate_on_sigterm():
+            # the parent blocked them around the fork (its relay holds them until we are ready)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
             from flexrobot.runner import execution, extensions
             from flexrobot.runner.cli import execute
 
@@ -497,8 +502,10 @@ def child_main(run_dir: str) -> int:
             ns.in_process = True
             ns.isolated_child = True
             mon.ready.value = 1  # the parent relays the signals it held from now on
-            return execute(ns, prog, as_json=payload["as_json"], debug=payload["debug"],
-                           around=payload["around"])
+            rc = execute(ns, prog, as_json=payload["as_json"], debug=payload["debug"],
+                         around=payload["around"])
+            mon.done.value = 1000 + rc
+            return rc
     except _Abort:  # the timeout handler fired between a call's bookkeeping and the call
         print(f"{prog}: error: {_PENDING[0]}", file=sys.stderr)
         return 1
@@ -562,8 +569,20 @@ def supervise(ns) -> int:
         if extra:
             env["PYTHONPATH"] = os.pathsep.join(extra + [env["PYTHONPATH"]] if env.get("PYTHONPATH") else extra)
         started = time.time()
-        proc = subprocess.Popen([sys.executable, "-c", _BOOT, run_dir], env=env, process_group=0)
-        return _wait(proc, mon, ns, started)
+        relay = _Relay(mon)
+        # no signal between the fork and the relay's handlers: a Terminated raised inside Popen
+        # would lose the child; the child unblocks them once it can handle them (child_main)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            relay.install()
+            proc = relay.proc = subprocess.Popen([sys.executable, "-c", _BOOT, run_dir], env=env,
+                                                 process_group=0)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        try:
+            return _wait(proc, mon, ns, started, relay)
+        finally:
+            relay.restore()
     finally:
         if proc is not None and proc.poll() is None:
             with contextlib.suppress(OSError):
@@ -581,65 +600,84 @@ def _copy_ns(ns):
     return argparse.Namespace(**d)
 
 
-def _wait(proc, mon: CallMonitor, ns, started: float) -> int:
+class _Relay:
+    """The parent's SIGINT/SIGTERM handlers: each signal is passed on to the child, held until
+    the child has its own handlers in place (``monitor.ready``)."""
+
+    def __init__(self, mon: CallMonitor):
+        self.mon, self.proc = mon, None
+        self.got: list[int] = []   # every signal received
+        self.held: list[int] = []  # received before the child could handle them
+        self._old: dict = {}
+
+    def send(self, signum: int) -> None:
+        with contextlib.suppress(OSError):
+            os.kill(self.proc.pid, signum)
+
+    def __call__(self, signum, _frame):
+        self.got.append(signum)
+        if self.proc is not None and self.mon.ready.value:
+            self.send(signum)
+        else:
+            self.held.append(signum)
+
+    def flush(self) -> None:
+        while self.held and self.proc is not None and self.mon.ready.value:
+            self.send(self.held.pop(0))
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError, OSError):  # not the main thread: nothing to relay
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._old[sig] = signal.signal(sig, self)
+
+    def restore(self) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        self._old.clear()
+
+
+def _wait(proc, mon: CallMonitor, ns, started: float, relay: _Relay) -> int:
     from flexrobot.runner import outcome
 
-    got: list[int] = []
-    held: list[int] = []  # signals that arrived before the child could handle them
-
-    def send(signum):
-        with contextlib.suppress(OSError):
-            os.kill(proc.pid, signum)
-
-    def forward(signum, _frame):
-        got.append(signum)
-        if mon.ready.value:
-            send(signum)
-        else:
-            held.append(signum)
-
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(ValueError, OSError):  # not the main thread: nothing to relay
-            if signal.getsignal(sig) is not signal.SIG_IGN:
-                old[sig] = signal.signal(sig, forward)
+    got = relay.got
     cli_timeout = getattr(ns, "step_timeout", None)
     last, since = None, time.monotonic()
     timed_out = None   # (key, t) of the call that outlasted the timeout
     kill_at = None
     killed = False
-    try:
-        while True:
-            try:
-                rc = proc.wait(timeout=POLL)
-                break
-            except subprocess.TimeoutExpired:
-                pass
-            now = time.monotonic()
-            while held and mon.ready.value:
-                send(held.pop(0))
-            key, t = mon.state()
-            if (key, t) != last:
-                last, since = (key, t), now
-            pub = mon.slots[3]
-            limit = cli_timeout if cli_timeout is not None else (pub if pub else DEFAULT_STEP_TIMEOUT)
-            if limit and limit > 0 and key > 0 and timed_out is None and now - since > limit:
-                timed_out = (key, t, limit)
-                mon.slots[3] = limit  # the child's message names the limit in force
-                with contextlib.suppress(OSError):
-                    os.kill(proc.pid, signal.SIGUSR1)
-                kill_at = now + GRACE
-            if len(got) >= 2 and kill_at is None:
-                kill_at = now + GRACE
-            if kill_at is not None and now > kill_at and not killed:
-                with contextlib.suppress(OSError):
-                    proc.kill()
-                killed = True
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+    while True:
+        try:
+            rc = proc.wait(timeout=POLL)
+            break
+        except subprocess.TimeoutExpired:
+            pass
+        now = time.monotonic()
+        relay.flush()
+        key, t = mon.state()
+        if (key, t) != last:
+            last, since = (key, t), now
+        pub = mon.slots[3]
+        limit = cli_timeout if cli_timeout is not None else (pub if pub else DEFAULT_STEP_TIMEOUT)
+        if limit and limit > 0 and key > 0 and timed_out is None and now - since > limit:
+            timed_out = (key, t, limit)
+            mon.slots[3] = limit  # the child's message names the limit in force
+            relay.send(signal.SIGUSR1)
+            kill_at = now + GRACE
+        if len(got) >= 2 and kill_at is None:
+            kill_at = now + GRACE
+        if kill_at is not None and now > kill_at and not killed:
+            with contextlib.suppress(OSError):
+                proc.kill()
+            killed = True
     if rc >= 0:
+        if relay.held:  # the child ended before it could take the signal: it is ours
+            raise KeyboardInterrupt() if relay.held[-1] == signal.SIGINT else outcome.Terminated(relay.held[-1])
         return rc
+    if mon.done.value >= 1000:  # the command had finished: a crash in the interpreter's exit
+        print(f"{ns._context[0]}: warning: the simulation process died with {_signame(-rc)} while "
+              f"exiting, after the run had ended", file=sys.stderr)
+        return int(mon.done.value) - 1000
     # the child died by a signal: report it here, on one line
     comp, call, t, in_call = mon.describe()
     if killed and timed_out is not None:

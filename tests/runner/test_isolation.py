@@ -67,9 +67,24 @@ def start(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.Popen:
 
 
 def survivors(tmpdir: Path) -> list[int]:
-    """Processes (other than this one) whose TMPDIR lies in ``tmpdir``: the runs started here
-    and their children (the isolated child's TMPDIR is its run folder inside ``tmpdir``)."""
+    """Live processes (other than this one) whose TMPDIR lies in ``tmpdir``: the runs started
+    here and their children (the isolated child's TMPDIR is its run folder inside ``tmpdir``).
+    psutil when installed, else /proc; zombies (dead, not yet reaped) do not count."""
     root, found = str(tmpdir), []
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil is a test dependency here
+        psutil = None
+    if psutil is not None:
+        for p in psutil.process_iter():
+            try:
+                if p.pid == os.getpid() or p.status() == psutil.STATUS_ZOMBIE:
+                    continue
+                if p.environ().get("TMPDIR", "").startswith(root):
+                    found.append(p.pid)
+            except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+                continue
+        return found
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or int(d.name) == os.getpid():
             continue
@@ -78,7 +93,7 @@ def survivors(tmpdir: Path) -> list[int]:
             state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
             continue
-        if state == "Z":  # a zombie is dead (its parent has not reaped it yet)
+        if state == "Z":
             continue
         for item in env:
             if item.startswith(b"TMPDIR=") and item[7:].decode(errors="replace").startswith(root):
@@ -217,6 +232,21 @@ def test_an_isolated_run_writes_what_an_in_process_run_writes(tmp_path, mock_fmu
         s.pop("files", None)
     assert sa == sb
     assert list(tmpdir.iterdir()) == []
+
+
+def test_a_crash_while_the_child_exits_after_a_complete_run_keeps_the_results(tmp_path, mock_fmus, bad_fmus):
+    """The command had returned (0, results written) when the child's interpreter segfaulted
+    at exit: the run's own outcome stands, with a warning line."""
+    folder = bad_scene(tmp_path, mock_fmus, bad_fmus, "segfault", params={"crash_at": 5.0, "crash_at_exit": 1})
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    p = run(folder, out, tmpdir)
+    assert p.returncode == 0, p.stderr
+    assert "warning: the simulation process died with SIGSEGV (signal 11) while exiting" in p.stderr
+    assert sorted(x.name for x in out.iterdir()) == ["bad.csv", "bad.json"]
+    assert json.loads((out / "bad.json").read_text())["status"] == "ok"
+    assert list(tmpdir.iterdir()) == []
+    p = run(folder, tmp_path / "inp", tmpdir, "--in-process")
+    assert p.returncode == -signal.SIGSEGV  # what the same run does without the child
 
 
 # --------------------------------------------------------------------------- signals to the parent

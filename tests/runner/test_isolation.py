@@ -267,6 +267,27 @@ def test_an_early_signal_to_the_parent_of_an_isolated_run(tmp_path, mock_fmus, b
     assert survivors(tmpdir) == []
 
 
+def test_a_second_ctrl_c_kills_a_child_stuck_in_a_component(tmp_path, mock_fmus, bad_fmus):
+    """No timeout (--step-timeout 0), a call that never gives control back: the first SIGINT
+    waits, the second is relayed, and GRACE s later the parent kills the child: exit 130."""
+    folder = bad_scene(tmp_path, mock_fmus, bad_fmus, "hanging", params={"block_signals": 1})
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    proc = start(folder, out, tmpdir, "--step-timeout", 0)
+    wait_stepping(proc, tmpdir)
+    time.sleep(1.0)  # the run reaches t = 0.5 s at once and blocks there
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert isolation.GRACE - 0.5 < time.monotonic() - t0 < isolation.GRACE + 10
+    assert "Traceback" not in err
+    assert "did not stop in component 'bad''s fmi2DoStep at t = 0.5 s" in err
+    assert not list(out.glob("*.csv")) and list(tmpdir.iterdir()) == [] and survivors(tmpdir) == []
+
+
 def test_after_a_sigkill_the_child_dies_and_the_next_run_removes_the_stale_folder(tmp_path, mock_fmus, bad_fmus):
     """SIGKILL to the parent: the child dies with it (PR_SET_PDEATHSIG); its run folder, named
     with the dead parent's pid, is removed by the next run (§2 of the task)."""

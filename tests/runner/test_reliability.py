@@ -94,11 +94,12 @@ def _start_run(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.Pope
 
 
 def _wait_stepping(proc: subprocess.Popen, tmpdir: Path, timeout: float = 90.0) -> None:
-    """Wait until the run has extracted its FMUs (fmpy's ``tmp*`` folders in TMPDIR)."""
+    """Wait until the run has extracted its FMUs (``flexrobot-fmu-*`` folders in TMPDIR, or in the
+    isolated child's run folder ``flexrobot-run-*`` there)."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         assert proc.poll() is None, proc.communicate()
-        if [p for p in tmpdir.iterdir() if p.name.startswith("tmp")]:
+        if list(tmpdir.glob("flexrobot-fmu-*")) or list(tmpdir.glob("flexrobot-run-*/flexrobot-fmu-*")):
             return
         time.sleep(0.05)
     raise AssertionError("the run never extracted its FMUs")
@@ -183,7 +184,11 @@ def test_a_second_ctrl_c_aborts_at_once(mock_fmus, slow_fmu, tmp_path):
 
 
 def test_a_signal_before_the_simulation_leaves_nothing(scene, tmp_path):
-    """SIGTERM while loading (no FMU stepping yet): exit 143, no result files, TMPDIR clean."""
+    """SIGTERM while loading (no FMU stepping yet): exit 143, no result files, TMPDIR clean.
+
+    In-process (``--in-process``: the patched loader must run in the signalled process); the
+    isolated run's early signals are in :func:`test_an_early_signal_to_the_parent_of_an_isolated_run`.
+    """
     folder = basic(scene)
     out, tmpdir = tmp_path / "out", tmp_path / "tmp"
     tmpdir.mkdir()
@@ -197,7 +202,7 @@ def test_a_signal_before_the_simulation_leaves_nothing(scene, tmp_path):
                              "api.load_scene = load\n"
                              "from flexrobot.cli import main\n"
                              "sys.exit(main(sys.argv[1:]))\n",
-                             "run", str(folder), "--out", str(out), "--quiet"],
+                             "run", str(folder), "--out", str(out), "--quiet", "--in-process"],
                             env=_env(tmpdir), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, stderr
@@ -270,6 +275,60 @@ def test_an_unwritable_output_folder_is_refused_before_the_run(scene, tmp_path, 
         out.chmod(0o755)
     assert_refused(code, err, 2, "output folder", str(out), "Permission denied")
     assert started == [] and list(out.iterdir()) == []
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 KiB tmpfs (needs root and mount rights; else the test using it is skipped)."""
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True, text=True)
+    if p.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs: {p.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+
+
+def test_a_full_disk_removes_the_temporary_file_and_reports_it(scene, tmp_path, full_disk):
+    """ENOSPC on a real (tiny tmpfs) file system, through the command line: the probe's few
+    bytes fit, the ~200 KB CSV does not. Exit 1, one line naming the file and ENOSPC, nothing
+    left in the output folder (no partial, no temporary file, no summary), TMPDIR clean."""
+    folder = basic(scene, stop=1000.0)  # 10000 rows
+    out, tmpdir = full_disk / "out", tmp_path / "tmp"
+    tmpdir.mkdir()
+    p = subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), "--quiet"],
+                       env=_env(tmpdir), capture_output=True, text=True, timeout=120)
+    assert_clean_error(p.returncode, p.stderr, 1, "cannot write", f"{out / 'basic.csv'}",
+                       "No space left on device", "ENOSPC")
+    assert list(out.iterdir()) == [] and list(tmpdir.iterdir()) == []
+
+
+def test_enospc_while_writing_the_csv_removes_its_temporary_file(scene, tmp_path, capsys, monkeypatch):
+    """The same, in-process, with the CSV's fsync raising ENOSPC (os.fsync monkeypatched for the
+    CSV's temporary file only): the temporary file existed and is gone, and an earlier run's
+    complete result and summary are removed too."""
+    import errno
+
+    folder = basic(scene)
+    out = tmp_path / "out"
+    code, _, err = cli(capsys, "run", folder, "--out", out, "--quiet")
+    assert code == 0 and sorted(p.name for p in out.iterdir()) == ["basic.csv", "basic.json"]
+    seen, real_fsync = [], os.fsync
+
+    def fsync(fd):
+        name = os.readlink(f"/proc/self/fd/{fd}")
+        if Path(name).name.startswith(".basic.csv.") and ".partial." not in name:
+            seen.append(name)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    code, _, err = cli(capsys, "run", folder, "--out", out, "--quiet")
+    assert_clean_error(code, err, 1, "cannot write", str(out / "basic.csv"), "No space left on device")
+    assert len(seen) == 1 and not Path(seen[0]).exists()
+    assert list(out.iterdir()) == []
 
 
 def _edit(path: Path, old: str, new: str) -> None:

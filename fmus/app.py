@@ -2,7 +2,8 @@
 
 :func:`install` gives the runner (:mod:`flexrobot.runner.extensions`) what it must not import
 itself: the FMU builder as its resolver for ``resources/<name>.fmu``, the metrics-hook
-resolver (:func:`flexrobot.studies.hooks.resolve`), the shipped scenes' folder, the sweep
+resolver (:func:`flexrobot.studies.hooks.resolve`), the shipped scenes' folder (the checkout's
+``ssp/`` or, installed, the package's own copy: :mod:`flexrobot.paths`), the sweep
 studies and the version. The ``flexrobot`` CLI calls it first; scripts and notebooks that use
 :mod:`flexrobot.runner` directly call it once::
 
@@ -12,11 +13,12 @@ studies and the version. The ``flexrobot`` CLI calls it first; scripts and noteb
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from flexrobot import __version__
 
-__all__ = ["install", "fmu_resolver", "scene_root"]
+__all__ = ["install", "fmu_resolver", "announce_build", "scene_root"]
 
 
 def fmu_resolver(source: str, root: Path) -> Path | None:
@@ -41,17 +43,34 @@ def fmu_resolver(source: str, root: Path) -> Path | None:
 
     if p.stem not in REGISTRY:
         return None
-    return Path(ensure_built(p.stem))
+    return Path(ensure_built(p.stem, announce=announce_build))
+
+
+def announce_build(name: str, out_dir: Path) -> None:
+    """Say on stderr which FMU is being built and into which folder (a first use takes seconds).
+
+    Parameters
+    ----------
+    name : str
+        The registered FMU name.
+    out_dir : Path
+        The folder it is built into (:func:`flexrobot.build.default_out_dir`: ``build/fmus`` of
+        a checkout, else ``$XDG_CACHE_HOME/flexrobot/fmus``).
+    """
+    print(f"flexrobot: building {name}.fmu into {out_dir}", file=sys.stderr, flush=True)
 
 
 def scene_root() -> Path:
-    """Return the shipped scenes' folder (``ssp/`` beside the package source).
+    """Return the shipped scenes' folder: ``ssp/`` of the source checkout, or in an installed
+    package its own copy, the package data ``flexrobot/ssp/`` (:func:`flexrobot.paths.scene_root`).
 
     Returns
     -------
     Path
     """
-    return Path(__file__).resolve().parent.parent / "ssp"
+    from flexrobot.paths import scene_root as _scene_root
+
+    return _scene_root()
 
 
 def install() -> None:

@@ -234,7 +234,8 @@ def build_parser(command: str | None = None):
     registrars = [*RUNNER_REGISTRARS,
                   LazyCommand("modes", "free-floating elastic natural frequencies (rad/s) of the linearized robot",
                               _load_modes),
-                  LazyCommand("build", "build FMUs into build/fmus/", _load_build)]
+                  LazyCommand("build", "build FMUs (into build/fmus/ of a checkout, else ~/.cache/flexrobot/fmus)",
+                             _load_build)]
     if command is None:  # the full parser (documentation, tests): every command's options
         registrars = [(lambda sub, r=r: r.load()(sub)) if isinstance(r, LazyCommand) else r for r in registrars]
     return _build_parser("flexrobot", "FMI 2.0 co-simulation components for the flexible space robots of "

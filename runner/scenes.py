@@ -26,8 +26,9 @@ A structural variant wins over a parameter variant of the same stem. The one-lin
 description is the ``description`` attribute of the SSD's ``ssd:System`` (for a parameter
 variant, of its ``ssv:ParameterSet`` if it has one).
 
-The repository's ``ssp/`` is found next to the installed package source (editable install),
-else in the current working directory.
+The named scenes' folder is the application's ``scene_root`` (flexrobot: the checkout's ``ssp/``,
+or the installed package's own copy, ``flexrobot/ssp/``), else ``ssp/`` in the current working
+directory.
 """
 
 from __future__ import annotations

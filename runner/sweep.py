@@ -744,11 +744,11 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
 
 
 def _default_out(scene: str, study: str | None) -> Path:
-    from flexrobot.runner.scenes import ssp_dir
-
-    root = ssp_dir().parent if ssp_dir().is_dir() else Path.cwd()
+    """``results/sweeps/<study or scene>`` under the current directory, as ``flexrobot run``'s
+    ``results/<scene>`` (never beside the scene folder: in an installed package that is
+    ``site-packages``)."""
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in (study or Path(scene).stem))
-    return root / "results" / "sweeps" / safe
+    return Path("results") / "sweeps" / safe
 
 
 # --------------------------------------------------------------------------- plots

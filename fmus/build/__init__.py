@@ -22,7 +22,8 @@ Building an entry
    :class:`~flexrobot.errors.BuildFailed`). A checked-hash ``.pyc`` is added beside every
    bundled source, so a host does not compile the bundle at each load (:func:`_add_bytecode`).
 5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
-   repository root, else under the current directory).
+   repository root of a source checkout, else ``$XDG_CACHE_HOME/flexrobot/fmus``:
+   :func:`default_out_dir`).
 
 Why unique names: in one Python host the FMU script and every bundled module are imported by
 name, and the first import wins: two FMUs bundling the same module name would share one copy
@@ -565,12 +566,10 @@ def default_out_dir() -> Path:
     -------
     Path
     """
-    root = Path(__file__).resolve().parents[2]
-    pyproject = root / "pyproject.toml"
-    if pyproject.is_file() and 'name = "flexrobot"' in pyproject.read_text(encoding="utf-8"):
-        return root / "build" / "fmus"
-    cache = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
-    return Path(cache) / "flexrobot" / "fmus"
+    from flexrobot.paths import checkout_root, fmu_cache_dir
+
+    root = checkout_root()
+    return root / "build" / "fmus" if root is not None else fmu_cache_dir()
 
 
 _FOLDER_LOCKS: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) -> [fd, depth]
@@ -719,7 +718,7 @@ def _bundled_sources(fmu: Path) -> list[Path] | None:
     return files or None
 
 
-def ensure_built(name: str, out_dir: Path | None = None) -> Path:
+def ensure_built(name: str, out_dir: Path | None = None, announce=None) -> Path:
     """Path of the FMU ``name``, (re)built first if missing or older than its sources.
 
     Parameters
@@ -728,6 +727,9 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
         A registered FMU name.
     out_dir : pathlib.Path, optional
         The output folder (default :func:`default_out_dir`).
+    announce : callable, optional
+        ``announce(name, out_dir)``, called just before a (re)build starts (the CLI says
+        there which folder the FMU goes to); not called when the FMU is up to date.
 
     Returns
     -------
@@ -747,6 +749,8 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
     fmu = out / f"{name}.fmu"
     with _lock(out):
         if is_stale(name, out):
+            if announce is not None:
+                announce(name, out)
             build(name, out)
     return fmu
 
@@ -765,11 +769,12 @@ def register(subparsers) -> None:
         The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
     """
     p = subparsers.add_parser(
-        "build", help="build FMUs into build/fmus/",
+        "build", help="build FMUs (into build/fmus/ of a checkout, else ~/.cache/flexrobot/fmus)",
         description="Build every registered FMU (default), the named ones, or one plant variant "
                     "(--preset/--modes/--family).")
     p.add_argument("names", nargs="*", metavar="NAME", help="registered FMU names (default: all default ones)")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/ of a source checkout, "
+                        "else $XDG_CACHE_HOME/flexrobot/fmus, i.e. ~/.cache/flexrobot/fmus)")
     p.add_argument("--preset", help="build the plant variant of this preset (lim1992, chen1993)")
     p.add_argument("--modes", type=int, default=None, help="shape functions per arm (plant variant)")
     p.add_argument("--family", default=None,

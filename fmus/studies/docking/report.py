@@ -352,9 +352,10 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     ap.add_argument("--quick", action="store_true", help="short horizons (smoke test)")
     ns = ap.parse_args(list(argv or []))
-    from flexrobot.studies.docs import DOCS_RESULTS, stamp_page
+    from flexrobot.studies.docs import report_root, stamp_page
 
-    out = Path(ns.out) if ns.out else (DOCS_RESULTS / "docking" if ns.docs else Path("results/report/docking"))
+    root = report_root(ns.docs, "flexrobot report docking --docs")  # before any work
+    out = Path(ns.out) if ns.out else root / "docking"
     if ns.out is None and not ns.docs and Path("build/report/docking").is_dir():
         print("flexrobot report docking: note: the report moved from build/report/docking/ to "
               "results/report/docking/", file=sys.stderr)

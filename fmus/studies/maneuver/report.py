@@ -244,9 +244,10 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer maneuver speeds")
     ns = p.parse_args(argv)
-    from flexrobot.studies.docs import DOCS_RESULTS, stamp_page
+    from flexrobot.studies.docs import report_root, stamp_page
 
-    out = Path(ns.out) if ns.out else (DOCS_RESULTS / "maneuver" if ns.docs else Path("results/report/maneuver"))
+    root = report_root(ns.docs, "flexrobot report maneuver --docs")  # before any work
+    out = Path(ns.out) if ns.out else root / "maneuver"
     if ns.out is None and not ns.docs and Path("results/report-maneuver").is_dir():
         print("flexrobot report maneuver: note: the report moved from results/report-maneuver/ to "
               "results/report/maneuver/", file=sys.stderr)

@@ -643,6 +643,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     BuildFailed
         Bundling, packing or validation failed.
     """
+    _installed_pythonfmu()
     p = plan(name)
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     out.mkdir(parents=True, exist_ok=True)
@@ -676,6 +677,34 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
         for mod in [m for m in sys.modules if m == p.script or m == p.package or m.startswith(p.package + ".")]:
             del sys.modules[mod]
     return final
+
+
+def _installed_pythonfmu():
+    """Make ``sys.modules["pythonfmu"]`` the installed pythonfmu, not an FMU's embedded copy.
+
+    Every pythonfmu FMU carries pythonfmu's ``.py`` files in ``resources/pythonfmu/`` (without
+    the ``resources/binaries`` its builder copies into each FMU). An FMU loaded in this process
+    before pythonfmu was imported here imports that copy as ``pythonfmu``; building with it
+    writes FMUs with no ``binaries/`` at all, which no host can load ("Cannot find shared
+    library"): seen after ``run_scene`` then ``build`` in one process. The installed package is
+    then imported afresh (FMUs already loaded keep the objects they hold).
+    """
+    mod = sys.modules.get("pythonfmu")
+    if mod is not None and (Path(mod.__file__).parent / "resources" / "binaries").is_dir():
+        return mod
+    import importlib.metadata
+    import importlib.util
+
+    init = Path(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu/__init__.py"))
+    if not (init.parent / "resources" / "binaries").is_dir():
+        raise BuildFailed(f"pythonfmu at {init.parent} has no resources/binaries: cannot build FMUs")
+    for m in [m for m in sys.modules if m == "pythonfmu" or m.startswith("pythonfmu.")]:
+        del sys.modules[m]
+    spec = importlib.util.spec_from_file_location("pythonfmu", init, submodule_search_locations=[str(init.parent)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["pythonfmu"] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:

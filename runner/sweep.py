@@ -37,7 +37,11 @@ Outputs (in ``--out``, default ``results/sweeps/<scene>/``)
   written with ``repr`` (round-trip exact), so two engines give the same file bit for bit
   apart from ``wall_s``.
 - ``sweep.png`` -- one heat map per metric for two swept keys (more keys: one figure per
-  combination of the others, ``sweep-<i>.png``), or curves for one.
+  combination of the others, ``sweep-<i>.png``), or curves for one. The panels are the
+  *headline* metrics, then ``wall_s``: those named by ``--metric``, else the study's
+  ``headline``, else the scene's metrics hook's (an attribute of the hook function, e.g. the
+  end-effector error, force and torque peaks and tip deflection of the maneuver); a hook that
+  declares none gets its first five kept metrics (:func:`panel_metrics`).
 
 Where points run
 ----------------
@@ -70,7 +74,8 @@ from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.extensions import current
 
 __all__ = ["Grid", "parse_grid", "points", "RunSpec", "run_point", "sweep", "register", "cmd_sweep",
-           "write_csv", "read_journal", "repair_journal_tail", "append_journal_record"]
+           "write_csv", "read_journal", "repair_journal_tail", "append_journal_record", "panel_metrics",
+           "headline_metrics"]
 
 PSEUDO = ("@step", "@stop", "@algorithm")
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -618,13 +623,19 @@ class SweepResult:
                 "png": [str(p) for p in self.png]}
 
 
-def validate(scene: str, grid: Grid, fixed: Mapping[str, str], expand: str | None = None) -> None:
-    """Check every point (before any run): raises one error listing every problem."""
+def validate(scene: str, grid: Grid, fixed: Mapping[str, str], expand: str | None = None):
+    """Check every point (before any run): raises one error listing every problem.
+
+    Returns the first point's metrics hook reference (``structure.metrics``, or None).
+    """
     problems: list[str] = []
     seen: set[str] = set()
-    for p in points(grid):
+    hook = None
+    for i, p in enumerate(points(grid)):
         try:
-            prepare(RunSpec(scene, p, fixed, (), expand, current()))
+            structure, _ = prepare(RunSpec(scene, p, fixed, (), expand, current()))
+            if i == 0:
+                hook = structure.metrics
         except InvalidSystemStructure as exc:
             for prob in exc.problems:
                 if prob not in seen:
@@ -632,13 +643,41 @@ def validate(scene: str, grid: Grid, fixed: Mapping[str, str], expand: str | Non
                     problems.append(prob)
     if problems:
         raise GridError(f"sweep {scene}", problems)
+    return hook
+
+
+def headline_metrics(hook) -> tuple[str, ...]:
+    """The metrics a scene's hook declares worth a panel: its function's ``headline`` attribute.
+
+    Parameters
+    ----------
+    hook : object or None
+        The scene's ``flexrobot:Metrics`` reference (``module``, ``function``), as in
+        :attr:`flexrobot.runner.structure.SystemStructure.metrics`.
+
+    Returns
+    -------
+    tuple of str
+        The hook function's ``headline`` (flattened metric names, e.g. ``settle_time_s.x``);
+        empty when there is no hook, no resolver, or the hook declares none.
+    """
+    if hook is None:
+        return ()
+    resolve = current().metrics_resolver
+    if resolve is None:
+        return ()
+    try:
+        fn = resolve(hook.module, hook.function)
+    except (ImportError, AttributeError, LookupError):
+        return ()
+    return tuple(getattr(fn, "headline", ()) or ())
 
 
 def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
           metrics: Sequence[str] = (), workers: int | None = None, scheduler: str | None = None,
           out: str | os.PathLike | None = None, retry_failed: bool = False, quiet: bool = True,
           expand: str | None = None, study: str | None = None, plot: bool = True,
-          on_record: Callable[[dict], None] | None = None) -> SweepResult:
+          on_record: Callable[[dict], None] | None = None, headline: Sequence[str] = ()) -> SweepResult:
     """Run (the missing points of) a sweep; see the module docstring.
 
     Every point is validated before any runs; the output folder is locked for the sweep
@@ -673,6 +712,10 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
         Write the PNG figures (default True).
     on_record : callable, optional
         Called with each new journal record as its point finishes.
+    headline : sequence of str
+        The metrics the PNG panels show, in order (``wall_s`` is added); default: the scene's
+        metrics hook's ``headline`` (:func:`headline_metrics`); neither: the kept metrics
+        (:func:`plot_sweep`).
 
     Returns
     -------
@@ -688,17 +731,18 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
     """
     fixed = dict(fixed or {})
     metrics = tuple(metrics)
-    validate(scene, grid, fixed, expand)
+    hook = validate(scene, grid, fixed, expand)
+    headline = tuple(headline) or headline_metrics(hook)
     out_dir = Path(out) if out is not None else _default_out(scene, study)
     from flexrobot.runner.outcome import FolderLock
 
     with FolderLock(out_dir):  # a second sweep into this folder fails at once, naming the first
         return _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed,
-                             quiet, expand, study, plot, on_record)
+                             quiet, expand, study, plot, on_record, headline)
 
 
 def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed, quiet, expand,
-                  study, plot, on_record) -> SweepResult:
+                  study, plot, on_record, headline=()) -> SweepResult:
     ctx = context_id(scene, fixed, study, metrics)
     journal = out_dir / JOURNAL
     done = read_journal(journal, ctx)
@@ -739,7 +783,7 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
         if bar is not None:
             bar.close()
         csv_path = write_csv(out_dir / CSV_NAME, grid, records, metrics)
-    pngs = plot_sweep(out_dir, grid, records, metrics) if plot else []
+    pngs = plot_sweep(out_dir, grid, records, metrics, headline=headline) if plot else []
     return SweepResult(scene, out_dir, grid.size, len(todo), len(kept), failed, csv_path, pngs, records)
 
 
@@ -752,18 +796,50 @@ def _default_out(scene: str, study: str | None) -> Path:
 
 
 # --------------------------------------------------------------------------- plots
+def panel_metrics(records: Sequence[dict], metrics: Sequence[str] = (), headline: Sequence[str] = (),
+                  max_panels: int = 6) -> list[str]:
+    """The metrics a sweep's figure shows, one panel each, ``wall_s`` last.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        The sweep's records (their ``metrics``).
+    metrics : sequence of str
+        The metrics kept in the table (empty: all the hook returned).
+    headline : sequence of str
+        The declared headline metrics (``--metric``, the study's or the hook's ``headline``):
+        those present in the records, in this order, up to 8 panels.
+    max_panels : int
+        Panels, ``wall_s`` included, when no headline metric is present: the first
+        ``max_panels - 1`` of ``metrics`` (or of every numeric metric, sorted).
+
+    Returns
+    -------
+    list of str
+        Metric names, ending with ``wall_s``.
+    """
+    numeric = {k for r in records for k, v in r.get("metrics", {}).items()
+               if isinstance(v, (int, float)) or v is None}
+    chosen = [n for n in dict.fromkeys(headline) if n in numeric and n != "wall_s"][:8]
+    if not chosen:
+        names = list(metrics) if metrics else sorted(k for k in numeric
+                                                     if any(isinstance(r.get("metrics", {}).get(k), (int, float))
+                                                            for r in records))
+        chosen = [n for n in names if n != "wall_s"][: max_panels - 1]
+    return chosen + ["wall_s"]
+
+
 def plot_sweep(out_dir: Path, grid: Grid, records: Sequence[dict], metrics: Sequence[str] = (),
-               max_panels: int = 6) -> list[Path]:
-    """Heat maps (two swept keys, per combination of the others) or curves (one key)."""
+               max_panels: int = 6, headline: Sequence[str] = ()) -> list[Path]:
+    """Heat maps (two swept keys, per combination of the others) or curves (one key), one panel
+    per metric of :func:`panel_metrics` (the headline metrics when declared)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
     by_key = {_key(r["point"]): r for r in records}
-    names = list(metrics) if metrics else sorted({k for r in records for k, v in r.get("metrics", {}).items()
-                                                  if isinstance(v, (int, float))})
-    names = [n for n in names if n != "wall_s"][: max_panels - 1] + ["wall_s"]
+    names = panel_metrics(records, metrics, headline, max_panels)
 
     def value(p, name):
         r = by_key.get(_key(p))
@@ -902,6 +978,7 @@ def cmd_sweep(ns) -> int:
         grid = parse_grid([user.pop(g.partition("=")[0].strip(), g) for g in study.grid] + list(user.values()))
         fixed = {**study.fixed, **parse_fixed(ns.set, grid)}
         metrics = list(ns.metric or study.metrics)
+        headline = list(ns.metric or getattr(study, "headline", ()) or ())
         expand = study.expand
     else:
         if not ns.scene:
@@ -910,6 +987,7 @@ def cmd_sweep(ns) -> int:
         grid = parse_grid(ns.grid or [])
         fixed = parse_fixed(ns.set, grid)
         metrics = list(ns.metric or [])
+        headline = list(ns.metric or [])
         expand = None
     import contextlib
 
@@ -921,7 +999,7 @@ def cmd_sweep(ns) -> int:
     with (deferred_interrupts() if in_process else contextlib.nullcontext()):
         res = sweep(scene, grid, fixed=fixed, metrics=metrics, workers=ns.workers, scheduler=ns.scheduler,
                     out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
-                    study=ns.study)
+                    study=ns.study, headline=headline)
     if ns.json:
         from flexrobot.runner.outcome import dumps
 

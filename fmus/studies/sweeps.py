@@ -34,6 +34,8 @@ class Study:
         Settings shared by every point (as ``--set``).
     metrics : tuple of str
         Metrics of the scene's hook kept in the table (empty: all).
+    headline : tuple of str
+        The metrics the sweep's PNG panels show (empty: the metrics hook's ``headline``).
     expand : callable, optional
         ``expand(settings) -> settings``, deriving scene settings from the point (for
         ``study.*`` keys); a module-level function, since it is pickled.
@@ -47,6 +49,7 @@ class Study:
     fixed: Mapping[str, str] = dataclasses.field(default_factory=dict)
     metrics: tuple[str, ...] = ()
     expand: Callable[[dict], dict] | None = None
+    headline: tuple[str, ...] = ()
     description: str = ""
 
 
@@ -212,6 +215,12 @@ def docking_metrics(result) -> dict:
 
 maneuver_metrics.plot = "plant.xe,plant.ye,controller.Fx1,controller.Fy1,controller.M*,plant.u12,plant.u23"
 docking_metrics.plot = "tracker.e[[]*,tracker.Fx,tracker.Fy,tracker.M*,plant.u12,plant.u23"
+#: the PNG panels of a sweep (``flexrobot.runner.sweep.panel_metrics``): end-effector error (for
+#: docking: how fast it settles), force and torque peaks, tip deflection
+maneuver_metrics.headline = ("ee_error_max_m", "ee_error_settling_max_m", "force_peak_N", "torque_peak_Nm",
+                             "tip_deflection_peak_m")
+docking_metrics.headline = ("settle_time_s.x", "settle_time_s.y", "settle_time_s.theta", "applied_force_peak_N",
+                            "applied_torque_peak_Nm", "peak_tip_deflection_m")
 
 
 # --------------------------------------------------------------------------- expand functions
@@ -274,6 +283,9 @@ def expand_docking(s: dict) -> dict:
 _M_METRICS = ("ee_error_max_m", "ee_error_final_m", "force_peak_N", "torque_peak_Nm",
               "applied_force_rms_N", "applied_torque_rms_Nm", "tip_deflection_peak_m",
               "elastic_energy_peak_J", "stable")
+#: the maneuver studies' panels: their tables keep ee_error_final_m, the old name of the
+#: settling error (a table's columns are its journal's context, so they stay)
+_M_HEADLINE = ("ee_error_max_m", "ee_error_final_m", "force_peak_N", "torque_peak_Nm", "tip_deflection_peak_m")
 _D_METRICS = ("settle_time_s.x", "settle_time_s.y", "settle_time_s.theta", "peak_tip_deflection_m",
               "applied_force_peak_N", "applied_force_rms_N", "applied_torque_peak_Nm", "applied_torque_rms_Nm",
               "elastic_energy_peak_J", "stable")
@@ -290,14 +302,14 @@ for _hold in ("rate", "sample"):
         f"maneuver-{_hold}", "maneuver-actuators",
         grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "actuator.tau=0,0.01,0.02,0.05,0.1",
               "study.alpha_ref=0.1,1"),
-        fixed={"study.hold": _hold, **_FAST_PLANT}, metrics=_M_METRICS,
+        fixed={"study.hold": _hold, **_FAST_PLANT}, metrics=_M_METRICS, headline=_M_HEADLINE,
         expand=expand_maneuver,
         description=f"paper 1 maneuver, T x tau x alpha, {'alpha/T' if _hold == 'rate' else 'alpha'} held fixed"))
 add(Study(
     "maneuver-nodelay", "maneuver-actuators",
     grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "study.alpha_ref=0.1,1"),
     fixed={"study.hold": "rate", "study.base": "T", "actuator.tau": "0", **_FAST_PLANT}, metrics=_M_METRICS,
-    expand=expand_maneuver,
+    headline=_M_HEADLINE, expand=expand_maneuver,
     description="paper 1 maneuver, T x alpha without actuator and without the decimation delay "
                 "(base step = T: the variant reduces to the plain scene)"))
 for _hold in ("rate", "sample"):
@@ -306,7 +318,7 @@ for _hold in ("rate", "sample"):
         grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "actuator.tau=0,0.01,0.02,0.05,0.1",
               "study.alpha_ref=0.1,1"),
         fixed={"study.hold": _hold, "study.base": "T", "actuator.check_step": "false", **_FAST_PLANT},
-        metrics=_M_METRICS, expand=expand_maneuver,
+        metrics=_M_METRICS, headline=_M_HEADLINE, expand=expand_maneuver,
         description="paper 1 maneuver, T x tau x alpha with NO computational delay: base step = T, the lag "
                     "stepped at the controller's rate (exact for the held command; the plant sees its value "
                     "at the end of each step), i.e. below the tau/10 rule"))
@@ -314,13 +326,13 @@ add(Study(
     "maneuver-nodelay-sample", "maneuver-actuators",
     grid=("study.T=0.0025,0.005,0.01,0.02,0.05", "study.alpha_ref=0.1,1"),
     fixed={"study.hold": "sample", "study.base": "T", "actuator.tau": "0", **_FAST_PLANT}, metrics=_M_METRICS,
-    expand=expand_maneuver,
+    headline=_M_HEADLINE, expand=expand_maneuver,
     description="paper 1 maneuver, T x alpha (alpha per sample held), no actuator, no decimation delay"))
 add(Study(
     "maneuver-lag", "maneuver-actuators-nodelay",
     grid=("actuator.tau=0,0.001,0.002,0.003,0.005,0.01,0.02,0.05",),
     fixed={"study.T": "0.01", "study.alpha_ref": "0.1", "study.hold": "rate", "study.base": "tau"},
-    metrics=_M_METRICS, expand=expand_maneuver,
+    metrics=_M_METRICS, headline=_M_HEADLINE, expand=expand_maneuver,
     description="paper 1 maneuver at T = 0.01 s, actuator lag tau alone: the controller publishes when its step "
                 "starts (no computational delay), the lag stepped at tau/10, the scene's own plant (DOP853)"))
 add(Study(

@@ -94,3 +94,5 @@ def scene_metrics(result) -> dict:
 #: ``flexrobot run --plot`` without a pattern: tracking error, effort, tip deflections
 #: (the shipped docking-case1/2 hold both laws in one FMU, component ``controller``)
 scene_metrics.plot = "controller.e[[]*,controller.Fx,controller.Fy,controller.M*,plant.u12,plant.u23"
+#: ``flexrobot sweep``'s PNG panels: how fast the end-effector error settles, the tip deflection
+scene_metrics.headline = ("settle_time_s.x", "settle_time_s.y", "settle_time_s.theta", "peak_tip_deflection_m")

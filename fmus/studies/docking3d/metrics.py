@@ -72,3 +72,7 @@ def scene_metrics(result, eps: float = 1e-3) -> dict:
         if k in s:
             out[f"peak_{k}_m"] = float(np.max(np.abs(s[k])))
     return out
+
+
+#: ``flexrobot sweep``'s PNG panels: how fast each pose error settles, the tip deflections
+scene_metrics.headline = (*(f"settle_time_s.{k}" for k in COMPONENTS6), "peak_tip_uy_m", "peak_tip_uz_m")

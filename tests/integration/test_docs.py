@@ -66,12 +66,5 @@ def test_no_dangling_links(md):
     assert not missing, f"{md.relative_to(ROOT)}: dangling links {missing}"
 
 
-@pytest.mark.integration
-def test_main_job_prints_what_the_readme_shows(capsys):
-    """The README's expected output under the main command, to the printed precision."""
-    from flexrobot.studies.docs import main_job_lines
-
-    block = _block(README.read_text(encoding="utf-8"), "main-job").splitlines()
-    shown = [ln for ln in block if ln and not ln.startswith("```") and not ln.startswith("$")]
-    printed = [re.sub(r"in [0-9.]+ s wall", "in <wall> s wall", ln) for ln in main_job_lines()]
-    assert printed == shown
+# The README's main job and its expected output: tests/integration/test_readme_recipes.py runs the
+# Quick start's command in a temporary folder and compares its lines with the generated block.

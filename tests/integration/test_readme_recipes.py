@@ -289,9 +289,10 @@ def test_sample_period_study_own_grid(tmp_path, capsys):
 @pytest.mark.slow
 def test_sample_period_study_as_written(tmp_path, capsys):
     """The README's study command exactly as written (10 points; about a minute on 2 cores: at
-    T = 2.5 ms the LQR design alone takes some 15 s, so a shortened stop saves nothing). At
-    alpha_ref = 1 the sampled loop diverges at the finest T (as paper 1's alpha = 1 does): a
-    failed point is part of the answer, and the sweep exits 1 saying so."""
+    T = 2.5 ms the LQR design alone takes some 15 s, so a shortened stop saves nothing). Where
+    the sampled loop diverges (alpha_ref = 1 at every T, as paper 1's alpha = 1 does; alpha_ref =
+    0.1 from T = 20 ms on, measured) the point fails with the time and the cause: a failed point
+    is part of the answer, and the sweep exits 1 saying so."""
     study, _ = RECIPES[STUDY]
     code = flexrobot_cmd(study, tmp_path)
     err = capsys.readouterr().err
@@ -300,9 +301,10 @@ def test_sample_period_study_as_written(tmp_path, capsys):
     failed = [r for r in table if r["status"] != "ok"]
     assert code == (1 if failed else 0), err[-2000:]
     for r in failed:
-        assert r["study.alpha_ref"] == "1" and "divergence bound" in r["error"] and float(r["t_fail_s"]) > 0
-    ok = [r for r in table if r["status"] == "ok" and r["study.alpha_ref"] == "0.1"]
-    assert len(ok) == 5 and all(float(r["ee_error_max_m"]) < 0.05 for r in ok)
+        assert "divergence bound" in r["error"] and float(r["t_fail_s"]) > 0, r
+    # paper 1's loop (alpha = 0.1) at its own T = 10 ms and faster: the maneuver within 3 cm
+    fine = [r for r in table if r["study.alpha_ref"] == "0.1" and float(r["study.T"]) <= 0.01]
+    assert len(fine) == 3 and all(r["status"] == "ok" and float(r["ee_error_max_m"]) < 0.03 for r in fine)
     assert (tmp_path / "results" / "sweeps" / "maneuver-nodelay" / "sweep.png").is_file()
 
 

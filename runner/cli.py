@@ -112,7 +112,22 @@ class Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        raise ArgumentError(message, self.format_usage())
+        raise ArgumentError(_did_you_mean_choice(message), self.format_usage())
+
+
+_INVALID_CHOICE = re.compile(r"invalid choice: '([^']*)' \(choose from (.*)\)$")
+
+
+def _did_you_mean_choice(message: str) -> str:
+    """argparse's "invalid choice: 'rn' (choose from 'run', ...)" with "; did you mean 'run'?"."""
+    m = _INVALID_CHOICE.search(message)
+    if m:
+        import difflib
+
+        near = difflib.get_close_matches(m.group(1), re.findall(r"'([^']*)'", m.group(2)), n=1)
+        if near:
+            message += f"; did you mean {near[0]!r}?"
+    return message
 
 
 class LazyCommand:

@@ -762,7 +762,15 @@ def _check_elements(scene: ParsedScene, replace: Mapping, problems: list[str]) -
     if dup:
         problems.append(f"duplicate component names: {dup}")
     for unknown in sorted(set(replace) - set(names)):
-        problems.append(f"--replace {unknown}=...: no component {unknown!r} (have {names})")
+        problems.append(f"--replace {unknown}=...: no component {unknown!r}{_near(unknown, names)} (have {names})")
+
+
+def _near(name: str, names) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``names`` to a mistyped ``name``, or ``""``."""
+    import difflib
+
+    near = difflib.get_close_matches(name, list(names), n=1)
+    return f"; did you mean {near[0]!r}?" if near else ""
 
 
 def _check_experiment(scene: ParsedScene, stop: float | None, step: float | None,
@@ -991,7 +999,7 @@ def _check_order(scene: ParsedScene, order: Sequence[str] | None, problems: list
         wanted, origin = list(scene.step_order), "flexrobot:StepOrder"
     for w in wanted:
         if w not in declared_order:
-            problems.append(f"{origin}: no component {w!r} (have {declared_order})")
+            problems.append(f"{origin}: no component {w!r}{_near(w, declared_order)} (have {declared_order})")
     if len(set(wanted)) != len(wanted):
         problems.append(f"{origin}: a component is named twice: {wanted}")
     named = [w for w in dict.fromkeys(wanted) if w in declared_order]
@@ -1159,7 +1167,7 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
     for pv in given:
         comp, var, raw, origin = pv.component, pv.variable, pv.value, pv.origin
         if comp not in values:
-            problems.append(f"{origin}: no component {comp!r} (for {comp}.{var} = {raw!r})")
+            problems.append(f"{origin}: no component {comp!r}{_near(comp, values)} (for {comp}.{var} = {raw!r})")
             continue
         info = fmus.get(comp)
         if info is None:
@@ -1171,8 +1179,12 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
                 origin, comp, var, raw, info.path.name, var)
             continue
         if v is None:
+            import difflib
+
+            close = difflib.get_close_matches(var, list(info.variables), n=1)
             near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
             problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
+                            + (f"; did you mean {comp}.{close[0]}?" if close else "")
                             + (f"; similar: {near}" if near else ""))
             continue
         if v.causality not in ("parameter", "input") or v.variability == "constant":

@@ -307,3 +307,27 @@ def test_record_adds_what_the_metrics_need_and_says_which(scene, tmp_path, capsy
     assert "1 column(s) asked for by --record and 1 more the metrics hook reads (integ.x)" in capsys.readouterr().out
     assert main(["run", str(folder), "--record", "gain.zz", "--out", str(out)]) == 2
     assert "--record: 'gain.zz'" in capsys.readouterr().err
+
+
+def test_mistyped_command_option_choice_component_and_variable_get_did_you_mean(scene, capsys):
+    """Every name the user types is checked against the known ones, with the nearest offered
+    (scene names above; bench/report targets and studies in their own tests)."""
+    from flexrobot.runner.sspwriter import Comp
+
+    assert main(["rn", "maneuver"]) == 2
+    assert "invalid choice: 'rn'" in (err := capsys.readouterr().err) and "did you mean 'run'?" in err
+    folder = scene("names", base_step=0.1, stop=0.2,
+                   components=[Comp("gain", "resources/gain.fmu", inputs={"u": "Real"}, outputs={"y": "Real"},
+                                    params={"k": 2.0}),
+                               Comp("src", "resources/source.fmu", outputs={"y": "Real"})],
+                   connections=[("src", "y", "gain", "u")])
+    assert main(["run", str(folder), "--algorithm", "jacobbi"]) == 2
+    assert "did you mean 'jacobi'?" in capsys.readouterr().err
+    assert main(["run", str(folder), "--set", "gian.k=1", "--replace", "scr=x.fmu", "--order", "gain,sorce",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--set: no component 'gian'; did you mean 'gain'?" in err
+    assert "--replace scr=...: no component 'scr'; did you mean 'src'?" in err
+    assert "--order: no component 'sorce'; did you mean 'src'?" in err
+    assert main(["run", str(folder), "--set", "gain.kk=1", "--quiet"]) == 2
+    assert "unknown variable gain.kk (= '1'); did you mean gain.k?" in capsys.readouterr().err

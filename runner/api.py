@@ -59,8 +59,8 @@ from typing import Iterator, Mapping, Sequence
 from flexrobot.errors import FlexrobotError, InvalidSystemStructure
 from flexrobot.runner.algorithm import simulate
 from flexrobot.runner.execution import Execution
-from flexrobot.runner.results import (Progress, Result, call_metrics, check_patterns, plot, plot_patterns,
-                                      progress_chunk, select, write_csv, write_json)
+from flexrobot.runner.results import (Progress, Result, call_metrics, check_patterns, hook_attribute, plot,
+                                      plot_patterns, progress_chunk, select, write_csv, write_json)
 from flexrobot.runner.scenes import SceneRef, resolve_scene
 from flexrobot.runner.structure import Resolver, SystemStructure, load_structure, parse_ssd, read_fmu
 
@@ -241,9 +241,12 @@ def run_structure(structure: SystemStructure, *, algorithm: str = "gauss-seidel"
                 chosen.append(cv)
     recorded = {}
     if record is not None and structure.metrics is not None:
-        # the metrics hook reads the default selection (connected outputs + its record patterns):
-        # record those too, and say which columns were asked for and which the metrics need
-        extra = [cv for cv in select(structure, None) if cv not in chosen]
+        # the metrics hook reads the columns its function's ``reads`` patterns name, else the
+        # default selection (connected outputs + its record patterns): record those too, and
+        # say which columns were asked for and which the metrics need
+        reads = hook_attribute(structure, "reads")
+        need = select(structure, [p for p in reads.split(",") if p.strip()]) if reads else select(structure, None)
+        extra = [cv for cv in need if cv not in chosen]
         recorded = {"asked": [f"{c}.{v}" for c, v in chosen], "for_metrics": [f"{c}.{v}" for c, v in extra]}
         chosen += extra
     out = Path(out_dir) if out_dir is not None else None

@@ -301,7 +301,7 @@ def format_metrics(metrics, indent: str = "  ") -> list[str]:
             text = f"[{len(value)} values]"
         else:
             text = str(value)
-        rows.append((key, text, _unit(key)))
+        rows.append((key, text, _unit(key) if text != "unknown" else ""))
     if not rows:
         return []
     wk = max(len(k) for k, _, _ in rows)

@@ -240,21 +240,42 @@ def variable_units(structure: SystemStructure) -> dict[str, str]:
     return out
 
 
+def hook_attribute(structure: SystemStructure, name: str):
+    """An attribute the scene's metrics hook function declares (``plot``, ``reads``, ...), or None.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+        The scene (its ``flexrobot:Metrics`` reference).
+    name : str
+        The attribute.
+
+    Returns
+    -------
+    object or None
+        None when the scene has no hook, no resolver is installed, the hook cannot be loaded or
+        it has no such attribute.
+    """
+    hook = structure.metrics
+    if hook is None:
+        return None
+    from flexrobot.runner.extensions import current
+
+    resolve = current().metrics_resolver
+    try:
+        return getattr(resolve(hook.module, hook.function), name, None) if resolve else None
+    except (ImportError, AttributeError, LookupError):
+        return None
+
+
 def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None:
     """The plot patterns to use: ``pattern`` as given, or for ``"@default"`` (``--plot`` without
     a pattern) the scene's curated list (the metrics hook function's ``plot`` attribute), else
     the first 8 recorded series."""
     if pattern != "@default":
         return pattern
-    hook = structure.metrics
-    if hook is not None:
-        from flexrobot.runner.extensions import current
-
-        resolve = current().metrics_resolver
-        try:
-            curated = getattr(resolve(hook.module, hook.function), "plot", None) if resolve else None
-        except (ImportError, AttributeError, LookupError):
-            curated = None
+    if structure.metrics is not None:
+        curated = hook_attribute(structure, "plot")
         allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()]
         kept = [q for q in (curated or "").split(",")
                 if q.strip() and any(fnmatch.fnmatchcase(n, q.strip()) for n in allv)]

@@ -47,3 +47,26 @@ def test_every_curated_plot_pattern_matches_the_scene(name):
     curated = current().metrics_resolver(hook.module, hook.function).plot
     assert plot_patterns(structure, "@default") == curated  # none dropped
     check_patterns(structure, curated, "--plot")
+
+
+def test_record_adds_exactly_what_the_maneuver_hook_reads_and_the_metrics_are_unchanged(tmp_path, capsys):
+    """``--record plant.xe,plant.ye`` (the issue's example): the hook's declared ``reads`` columns
+    are added, not every default column, and the metrics equal those of the default selection."""
+    from flexrobot.studies.maneuver.metrics import maneuver
+
+    runs = {}
+    for label, extra in (("default", []), ("asked", ["--record", "plant.xe,plant.ye"])):
+        code = main(["run", "maneuver-uncontrolled", "--stop", "2.6", "--json", "--out", str(tmp_path / label), *extra])
+        out = capsys.readouterr().out
+        assert code == 0, out
+        runs[label] = json.loads(out)
+    rec = runs["asked"]["recorded"]
+    assert rec["asked"] == ["plant.xe", "plant.ye"]
+    need = rec["for_metrics"]
+    assert {"plant.u12", "plant.u23", "controller.Fx1", "controller.M8", "plant.q[16]"} <= set(need)
+    assert not [c for c in need if c.startswith("generator.")]  # the hook does not read those
+    assert runs["asked"]["metrics"] == runs["default"]["metrics"]  # nothing the hook needs is missing
+    assert "cond_M_max" in runs["asked"]["metrics"]
+    header = (tmp_path / "asked" / "maneuver-uncontrolled.csv").read_text().split("\n", 1)[0].split(",")
+    assert header == ["time", "plant.xe", "plant.ye", *need]
+    assert all(any(__import__("fnmatch").fnmatchcase(c, p) for p in maneuver.reads.split(",")) for c in need)

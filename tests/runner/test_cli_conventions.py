@@ -203,12 +203,11 @@ def test_human_output_is_aligned_lines_with_units(scene, tmp_path, capsys):
     from flexrobot.runner.commands import format_metrics
 
     lines = format_metrics({"ee_error_max_m": 0.0256, "torque_peak_Nm": 14.87, "stable": None,
-                            "ok": True, "detail": {"t_settle_s": 1.5}})
-    assert lines == ["  ee_error_max_m" + " " * 6 + "0.0256 m",
-                     "  torque_peak_Nm" + " " * 7 + "14.87 N m",
-                     "  stable" + " " * 13 + "unknown",
-                     "  ok" + " " * 21 + "yes",
-                     "  detail.t_settle_s" + " " * 6 + "1.5 s"]
+                            "ok": True, "detail": {"t_settle_s": 1.5}, "ee_error_settling_max_m": None})
+    rows = [("ee_error_max_m", "0.0256", " m"), ("torque_peak_Nm", "14.87", " N m"), ("stable", "unknown", ""),
+            ("ok", "yes", ""), ("detail.t_settle_s", "1.5", " s"),
+            ("ee_error_settling_max_m", "unknown", "")]  # no unit after unknown
+    assert lines == [f"  {k:<23}  {v:>7}{u}" for k, v, u in rows]
     assert not any("{" in line for line in lines)  # no dict reprs
 
 

@@ -73,6 +73,9 @@ def maneuver(result) -> dict:
 
 #: ``flexrobot run --plot`` without a pattern: end-effector position, effort, tip deflections
 maneuver.plot = "plant.xe,plant.ye,controller.Fx1,controller.Fy1,controller.M*,plant.u12,plant.u23"
+#: the columns :func:`maneuver` reads (``flexrobot run --record`` adds them to the user's)
+maneuver.reads = ("plant.xe,plant.ye,plant.u12,plant.u23,plant.energy,plant.q[[]*,"
+                  "controller.Fx1,controller.Fy1,controller.M*")
 #: ``flexrobot sweep``'s PNG panels: end-effector error, force and torque peaks, tip deflection
 maneuver.headline = ("ee_error_max_m", "ee_error_settling_max_m", "force_peak_N", "torque_peak_Nm",
                      "tip_deflection_peak_m")

@@ -373,9 +373,12 @@ class Progress:
                             mininterval=interval, miniters=1)
         else:
             self.last = start
+            # miniters is in the bar's unit, simulated seconds here: 1 would look at the clock
+            # once per simulated second (a 4 s run showed nothing); one base step looks at
+            # every call, and mininterval keeps the redraws to one per ``interval`` of wall time
             self.bar = tqdm(total=round(start + total * step, 12), initial=start, file=file, delay=delay,
                             desc=desc, leave=False,
-                            mininterval=interval, miniters=1,
+                            mininterval=interval, miniters=step,
                             bar_format="{desc}: t = {n:.3g}/{total:.3g} s simulated |{bar}| "
                                        "{elapsed} elapsed, {remaining} left")
 

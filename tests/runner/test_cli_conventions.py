@@ -141,6 +141,26 @@ def test_progress_shows_simulated_time_and_redraws_by_time():
     assert "t = 2" in text
 
 
+def test_progress_redraws_within_a_simulated_second():
+    """A run shorter than one simulated second still redraws by wall time (the bar's unit is the
+    simulated second: a minimum of one unit between clock checks showed nothing until t = 1 s)."""
+    import io
+    import time
+
+    from flexrobot.runner.results import Progress
+
+    buf = io.StringIO()
+    bar = Progress(50, desc="short", step=0.01, interval=0.05, delay=0.0, file=buf, force=True)
+    for k in range(1, 51):  # 0.5 s simulated in about 0.5 s of wall time
+        time.sleep(0.01)
+        bar(k)
+    text = buf.getvalue()
+    bar.close()
+    draws = [t for t in text.split("\r") if "simulated" in t]
+    assert len(draws) >= 3, text  # the first draw and at least two redraws before the end
+    assert any("t = 0.2" in d or "t = 0.3" in d for d in draws), draws
+
+
 def test_the_master_reports_progress_every_few_steps(scene, tmp_path, monkeypatch):
     import flexrobot.runner.api as api
     from flexrobot.runner.sspwriter import Comp

@@ -249,21 +249,42 @@ def matches(name: str, pattern: str) -> bool:
     return name == pattern or fnmatch.fnmatchcase(name, pattern)
 
 
+def hook_attribute(structure: SystemStructure, name: str):
+    """An attribute the scene's metrics hook function declares (``plot``, ``reads``, ...), or None.
+
+    Parameters
+    ----------
+    structure : SystemStructure
+        The scene (its ``flexrobot:Metrics`` reference).
+    name : str
+        The attribute.
+
+    Returns
+    -------
+    object or None
+        None when the scene has no hook, no resolver is installed, the hook cannot be loaded or
+        it has no such attribute.
+    """
+    hook = structure.metrics
+    if hook is None:
+        return None
+    from flexrobot.runner.extensions import current
+
+    resolve = current().metrics_resolver
+    try:
+        return getattr(resolve(hook.module, hook.function), name, None) if resolve else None
+    except (ImportError, AttributeError, LookupError):
+        return None
+
+
 def plot_patterns(structure: SystemStructure, pattern: str | None) -> str | None:
     """The plot patterns to use: ``pattern`` as given, or for ``"@default"`` (``--plot`` without
     a pattern) the scene's curated list (the metrics hook function's ``plot`` attribute), else
     the first 8 recorded series."""
     if pattern != "@default":
         return pattern
-    hook = structure.metrics
-    if hook is not None:
-        from flexrobot.runner.extensions import current
-
-        resolve = current().metrics_resolver
-        try:
-            curated = getattr(resolve(hook.module, hook.function), "plot", None) if resolve else None
-        except (ImportError, AttributeError, LookupError):
-            curated = None
+    if structure.metrics is not None:
+        curated = hook_attribute(structure, "plot")
         allv = [f"{c.name}.{v.name}" for c in structure.components for v in c.fmu.variables.values()]
         kept = [q for q in (curated or "").split(",")
                 if q.strip() and any(matches(n, q.strip()) for n in allv)]
@@ -361,9 +382,12 @@ class Progress:
                             mininterval=interval, miniters=1)
         else:
             self.last = start
+            # miniters is in the bar's unit, simulated seconds here: 1 would look at the clock
+            # once per simulated second (a 4 s run showed nothing); one base step looks at
+            # every call, and mininterval keeps the redraws to one per ``interval`` of wall time
             self.bar = tqdm(total=round(start + total * step, 12), initial=start, file=file, delay=delay,
                             desc=desc, leave=False,
-                            mininterval=interval, miniters=1,
+                            mininterval=interval, miniters=step,
                             bar_format="{desc}: t = {n:.3g}/{total:.3g} s simulated |{bar}| "
                                        "{elapsed} elapsed, {remaining} left")
 

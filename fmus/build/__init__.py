@@ -22,7 +22,8 @@ Building an entry
    :class:`~flexrobot.errors.BuildFailed`). A checked-hash ``.pyc`` is added beside every
    bundled source, so a host does not compile the bundle at each load (:func:`_add_bytecode`).
 5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
-   repository root, else under the current directory).
+   repository root of a source checkout, else ``$XDG_CACHE_HOME/flexrobot/fmus``:
+   :func:`default_out_dir`).
 
 Why unique names: in one Python host the FMU script and every bundled module are imported by
 name, and the first import wins: two FMUs bundling the same module name would share one copy
@@ -567,12 +568,10 @@ def default_out_dir() -> Path:
     -------
     Path
     """
-    root = Path(__file__).resolve().parents[2]
-    pyproject = root / "pyproject.toml"
-    if pyproject.is_file() and 'name = "flexrobot"' in pyproject.read_text(encoding="utf-8"):
-        return root / "build" / "fmus"
-    cache = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
-    return Path(cache) / "flexrobot" / "fmus"
+    from flexrobot.paths import checkout_root, fmu_cache_dir
+
+    root = checkout_root()
+    return root / "build" / "fmus" if root is not None else fmu_cache_dir()
 
 
 _FOLDER_LOCKS: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) -> [fd, depth]
@@ -646,6 +645,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     BuildFailed
         Bundling, packing or validation failed.
     """
+    _installed_pythonfmu()
     p = plan(name)
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     out.mkdir(parents=True, exist_ok=True)
@@ -679,6 +679,34 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
         for mod in [m for m in sys.modules if m == p.script or m == p.package or m.startswith(p.package + ".")]:
             del sys.modules[mod]
     return final
+
+
+def _installed_pythonfmu():
+    """Make ``sys.modules["pythonfmu"]`` the installed pythonfmu, not an FMU's embedded copy.
+
+    Every pythonfmu FMU carries pythonfmu's ``.py`` files in ``resources/pythonfmu/`` (without
+    the ``resources/binaries`` its builder copies into each FMU). An FMU loaded in this process
+    before pythonfmu was imported here imports that copy as ``pythonfmu``; building with it
+    writes FMUs with no ``binaries/`` at all, which no host can load ("Cannot find shared
+    library"): seen after ``run_scene`` then ``build`` in one process. The installed package is
+    then imported afresh (FMUs already loaded keep the objects they hold).
+    """
+    mod = sys.modules.get("pythonfmu")
+    if mod is not None and (Path(mod.__file__).parent / "resources" / "binaries").is_dir():
+        return mod
+    import importlib.metadata
+    import importlib.util
+
+    init = Path(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu/__init__.py"))
+    if not (init.parent / "resources" / "binaries").is_dir():
+        raise BuildFailed(f"pythonfmu at {init.parent} has no resources/binaries: cannot build FMUs")
+    for m in [m for m in sys.modules if m == "pythonfmu" or m.startswith("pythonfmu.")]:
+        del sys.modules[m]
+    spec = importlib.util.spec_from_file_location("pythonfmu", init, submodule_search_locations=[str(init.parent)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["pythonfmu"] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
@@ -721,7 +749,7 @@ def _bundled_sources(fmu: Path) -> list[Path] | None:
     return files or None
 
 
-def ensure_built(name: str, out_dir: Path | None = None) -> Path:
+def ensure_built(name: str, out_dir: Path | None = None, announce=None) -> Path:
     """Path of the FMU ``name``, (re)built first if missing or older than its sources.
 
     Parameters
@@ -730,6 +758,9 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
         A registered FMU name.
     out_dir : pathlib.Path, optional
         The output folder (default :func:`default_out_dir`).
+    announce : callable, optional
+        ``announce(name, out_dir)``, called just before a (re)build starts (the CLI says
+        there which folder the FMU goes to); not called when the FMU is up to date.
 
     Returns
     -------
@@ -749,6 +780,8 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
     fmu = out / f"{name}.fmu"
     with _lock(out):
         if is_stale(name, out):
+            if announce is not None:
+                announce(name, out)
             build(name, out)
     return fmu
 
@@ -767,11 +800,12 @@ def register(subparsers) -> None:
         The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
     """
     p = subparsers.add_parser(
-        "build", help="build FMUs into build/fmus/",
+        "build", help="build FMUs (into build/fmus/ of a checkout, else ~/.cache/flexrobot/fmus)",
         description="Build every registered FMU (default), the named ones, or one plant variant "
                     "(--preset/--modes/--family).")
     p.add_argument("names", nargs="*", metavar="NAME", help="registered FMU names (default: all default ones)")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/ of a source checkout, "
+                        "else $XDG_CACHE_HOME/flexrobot/fmus, i.e. ~/.cache/flexrobot/fmus)")
     p.add_argument("--preset", help="build the plant variant of this preset (lim1992, chen1993)")
     p.add_argument("--modes", type=int, default=None, help="shape functions per arm (plant variant)")
     p.add_argument("--family", default=None,

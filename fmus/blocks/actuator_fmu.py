@@ -6,7 +6,9 @@ every channel over ``[t, t + h]`` with the command held and publishes ``y(t + h)
 
 Build-time constant: ``channels`` (number of actuators; the registry builds one FMU per
 plant: ``actuator_lim1992`` with 10 channels for ``Fx1, Fy1, M1 ... M8``, ``actuator_chen1993``
-with 16 for ``Fx, Fy, M0 ... M3, tau1[1..5], tau2[1..5]``).
+with 16 for ``Fx, Fy, M0 ... M3, tau1[1..5], tau2[1..5]``) and ``units`` (one FMI unit per
+channel, e.g. N for the thrusters and N.m for the torques: the ``unit=`` of ``u``, ``y``,
+``u_max``, ``y0``, and per second of ``y_rate`` and ``rate_max``).
 
 Ports
 -----
@@ -37,7 +39,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexrobot.errors import InvalidParameter
-from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port
+from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port, channel_units, rate_units
 from flexrobot.blocks import actuator as law
 
 __all__ = ["ActuatorFmu"]
@@ -53,26 +55,29 @@ class ActuatorFmu(FlexrobotSlave):
         if not isinstance(n, int) or n < 1:
             raise InvalidParameter("channels", n, "actuator FMU needs a positive integer build constant",
                                    "ActuatorFmu")
+        c["units"] = channel_units(c.get("units"), n, "ActuatorFmu")
         return c
 
     def ports(self):
         n = int(self.constants.get("channels", 1))
+        u = self.constants.get("units")
+        du = None if u is None else rate_units(u, 1)
         return (
-            Port("u", "input", size=n, description="command of this channel (units of the plant input it "
-                                                     "feeds: N or N m), held over the step"),
-            Port("y", "output", size=n, description="actuator output applied to the plant, units of u"),
-            Port("y_rate", "output", size=n, description="rate of the actuator output at the end of the "
-                                                          "step, units of u per s"),
+            Port("u", "input", size=n, unit=u, description="command of this channel (units of the plant input it "
+                                                             "feeds: N or N m), held over the step"),
+            Port("y", "output", size=n, unit=u, description="actuator output applied to the plant, units of u"),
+            Port("y_rate", "output", size=n, unit=du, description="rate of the actuator output at the end of the "
+                                                                  "step, units of u per s"),
             Port("order", "parameter", type="Integer", start=1,
                  description="0 pass-through, 1 first-order lag (tau), 2 second order (wn, zeta)"),
-            Port("tau", "parameter", start=0.01, description="first-order time constant, s (0 = pass-through)"),
-            Port("wn", "parameter", start=50.0, description="second-order natural frequency, rad/s"),
-            Port("zeta", "parameter", start=0.7, description="second-order damping ratio, 1"),
-            Port("u_max", "parameter", size=n, start=0.0,
+            Port("tau", "parameter", start=0.01, unit="s", description="first-order time constant, s (0 = pass-through)"),
+            Port("wn", "parameter", start=50.0, unit="rad/s", description="second-order natural frequency, rad/s"),
+            Port("zeta", "parameter", start=0.7, unit="1", description="second-order damping ratio, 1"),
+            Port("u_max", "parameter", size=n, start=0.0, unit=u,
                  description="command amplitude limit, units of u (0 = no limit)"),
-            Port("rate_max", "parameter", size=n, start=0.0,
+            Port("rate_max", "parameter", size=n, start=0.0, unit=du,
                  description="output rate limit, units of u per s (0 = no limit)"),
-            Port("y0", "parameter", size=n, start=0.0, description="initial output, units of u"),
+            Port("y0", "parameter", size=n, start=0.0, unit=u, description="initial output, units of u"),
             Port("check_step", "parameter", type="Boolean", start=True,
                  description="refuse communication steps above tau/10 (second order: 1/(10 wn))"),
         )

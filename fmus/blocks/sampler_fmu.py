@@ -7,13 +7,14 @@ publishes, over ``[t_j, t_{j+1})``, the sample taken ``delay`` periods earlier. 
 between a plant and a controller it delays the measurement by ``delay * period_s`` (plus the
 master's ordering delay: none with Gauss--Seidel in the order plant -> sampler -> controller).
 
-Build-time constant: ``channels`` (``sampler_lim1992`` / ``sampler_chen1993`` have 32: the
-16 coordinates and their 16 rates).
+Build-time constants: ``channels`` (``sampler_lim1992`` / ``sampler_chen1993`` have 32: the
+16 coordinates and their 16 rates) and ``units`` (one FMI unit per channel, written as the
+``unit=`` of ``u[i]`` and ``y[i]``; the registry rows give the plant's coordinate units).
 
 Ports
 -----
 Inputs:
-    ``u[i]``       sampled signal, any unit
+    ``u[i]``       sampled signal, in ``units[i]``
 Outputs:
     ``y[i]``       held (and delayed) sample, units of u
 Parameters:
@@ -30,7 +31,7 @@ import math
 import numpy as np
 
 from flexrobot.errors import InvalidParameter
-from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, period_port
+from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, channel_units, period_port
 from flexrobot.blocks import sampler as law
 
 __all__ = ["SamplerFmu"]
@@ -48,13 +49,15 @@ class SamplerFmu(FlexrobotSlave):
         if not isinstance(n, int) or n < 1:
             raise InvalidParameter("channels", n, "sampler FMU needs a positive integer build constant",
                                    "SamplerFmu")
+        c["units"] = channel_units(c.get("units"), n, "SamplerFmu")
         return c
 
     def ports(self):
         n = int(self.constants.get("channels", 1))
+        u = self.constants.get("units")
         return (
-            Port("u", "input", size=n, description="sampled signal, any unit"),
-            Port("y", "output", size=n, description="held, delayed sample (units of u)"),
+            Port("u", "input", size=n, unit=u, description="sampled signal (units: the build constant units)"),
+            Port("y", "output", size=n, unit=u, description="held, delayed sample (units of u)"),
             period_port(0.01),
             Port("delay", "parameter", type="Integer", start=0, description="samples of delay, >= 0"),
         )

@@ -87,7 +87,8 @@ from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from flexrobot.numerics.threads import blas_single_thread
 
 __all__ = ["Port", "FlexrobotSlave", "instantiate", "ports_from_names", "ports_from_params", "params_from_slave",
-           "period_port", "signature_port", "rate_units", "PERIOD_NAME", "BASE_UNITS", "STEP_REL_TOL"]
+           "period_port", "signature_port", "rate_units", "channel_units", "energy_units", "PERIOD_NAME",
+           "BASE_UNITS", "FRACTIONAL_UNITS", "GENERALIZED_FORCE_UNITS", "STEP_REL_TOL"]
 
 #: the one name of the sampling-period parameter of every discrete FMU (seconds)
 PERIOD_NAME = "period_s"
@@ -158,6 +159,10 @@ class Port:
                 and len(self.description) != self.size):
             raise InvalidParameter("description", len(self.description),
                                    f"needs one entry per element ({self.size})", f"Port {self.name!r}")
+        if self.unit is not None and not isinstance(self.unit, str) \
+                and len(self.unit) != (1 if self.size is None else self.size):
+            raise InvalidParameter("unit", len(self.unit), f"needs one entry per element ({self.size})",
+                                   f"Port {self.name!r}")
 
     @property
     def resolved_variability(self) -> str:
@@ -178,7 +183,7 @@ class Port:
         n = 1 if self.size is None else self.size
         if self.unit is None or isinstance(self.unit, str):
             return [self.unit] * n
-        return [str(u) for u in self.unit]
+        return [None if u is None else str(u) for u in self.unit]
 
     def element_descriptions(self) -> list[str]:
         if self.size is None:
@@ -441,7 +446,8 @@ class FlexrobotSlave(Fmi2Slave):
         return {}
 
     def _write_units(self, root: Element, variables: Element) -> None:
-        """``unit=`` on every Real whose port declares one, and the ``UnitDefinitions``."""
+        """``unit=`` on every Real whose port declares one, and the ``UnitDefinitions`` (with the
+        SI exponents of :data:`BASE_UNITS`; a unit of :data:`FRACTIONAL_UNITS` has none)."""
         units = {}
         for port in self._ports:
             if port.type == "Real":
@@ -453,6 +459,9 @@ class FlexrobotSlave(Fmi2Slave):
             real = sv.find("Real")
             unit = units.get(sv.get("name"))
             if real is not None and unit:
+                if unit not in BASE_UNITS and unit not in FRACTIONAL_UNITS:
+                    raise InvalidParameter("unit", unit, "not a unit of flexrobot.fmi.BASE_UNITS or "
+                                           "FRACTIONAL_UNITS", f"{type(self).__name__} variable {sv.get('name')!r}")
                 real.set("unit", unit)
                 if unit not in used:
                     used.append(unit)
@@ -806,14 +815,28 @@ BASE_UNITS: dict[str, dict[str, int]] = {
     "N.s": {"kg": 1, "m": 1, "s": -1}, "N.m.s": {"kg": 1, "m": 2, "s": -1}, "kg.m2": {"kg": 1, "m": 2},
     "J": {"kg": 1, "m": 2, "s": -2}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
     "kg.m/s": {"kg": 1, "m": 1, "s": -1}, "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
-    "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2}, "N.s/m": {"kg": 1, "s": -1}, "1/s2": {"s": -2},
+    "N/s": {"kg": 1, "m": 1, "s": -3}, "N.m/s": {"kg": 1, "m": 2, "s": -3},
+    "m2/s2": {"m": 2, "s": -2}, "rad2/s2": {"rad": 2, "s": -2},
 }
+
+#: units with a non-integer SI exponent, which FMI 2.0's ``BaseUnit`` (integer exponents) cannot
+#: express: written in ``UnitDefinitions`` without a BaseUnit. Only the elastic coordinates of a
+#: normalized shape-function basis (paper 1 §8) and their rates carry them, see
+#: :data:`flexrobot.robot.shapes.ELASTIC_UNIT_NORMALIZED`
+FRACTIONAL_UNITS: dict[str, str] = {
+    "m3/2": "m^(3/2)", "m3/2/s": "m^(3/2) s^-1", "m3/2/s2": "m^(3/2) s^-2",
+    "N/m1/2": "kg m^(1/2) s^-2 (a generalized force on an m3/2 coordinate, J per m3/2)",
+}
+
+#: the unit of the generalized force conjugate to a coordinate of the given unit (work in J)
+GENERALIZED_FORCE_UNITS: dict[str, str] = {"m": "N", "rad": "N.m", "m3/2": "N/m1/2"}
 
 _ELEMENT_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[([0-9]+)\]$")
 
 
 def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequence[str] | None = None,
-                     type: str = "Real", start=None) -> list[Port]:
+                     type: str = "Real", start=None, units: Sequence[str] | None = None) -> list[Port]:
     """Ports for a list of FMI names, grouping runs ``a[1]``, ``a[2]``, ... into vector ports.
 
     ``names`` keep their order: ``["Fx", "M0", "tau1[1]", "tau1[2]"]`` gives scalar ports
@@ -832,6 +855,8 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
         The type of every port (default ``"Real"``).
     start : scalar, optional
         The start value of every port (element); None: the type's default.
+    units : sequence of str, optional
+        One FMI unit per name (default: none declared).
 
     Returns
     -------
@@ -847,12 +872,16 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
     if len(descriptions) != len(names):
         raise InvalidParameter("descriptions", len(descriptions), f"need one per name ({len(names)})",
                                "ports_from_names")
+    units = list(units) if units is not None else [None] * len(names)
+    if len(units) != len(names):
+        raise InvalidParameter("units", len(units), f"need one per name ({len(names)})", "ports_from_names")
     ports: list[Port] = []
     i = 0
     while i < len(names):
         m = _ELEMENT_RE.match(names[i])
         if m is None:
-            ports.append(Port(names[i], causality, type=type, start=start, description=descriptions[i]))
+            ports.append(Port(names[i], causality, type=type, start=start, description=descriptions[i],
+                              unit=units[i]))
             i += 1
             continue
         base, j = m.group(1), i
@@ -862,7 +891,9 @@ def ports_from_names(names: Sequence[str], causality: str, descriptions: Sequenc
         if int(m.group(2)) != 1:
             raise InvalidParameter("names", names[i], "vector elements must start at [1] and be consecutive",
                                    "ports_from_names")
-        ports.append(Port(base, causality, type=type, start=start, size=j - i, description=descriptions[i:j]))
+        vec_units = units[i:j]
+        ports.append(Port(base, causality, type=type, start=start, size=j - i, description=descriptions[i:j],
+                          unit=None if all(u is None for u in vec_units) else vec_units))
         i = j
     return ports
 
@@ -1026,7 +1057,8 @@ def _rebuild(cls, slave, fixed, shadowed):
 
 def rate_units(units: Sequence[str], order: int) -> tuple[str, ...]:
     """The units of the ``order``-th time derivative: ``rate_units(("m", "rad"), 2)`` is
-    ``("m/s2", "rad/s2")``.
+    ``("m/s2", "rad/s2")``; a rate differentiates further (``rate_units(("m/s",), 1)`` is
+    ``("m/s2",)``) and a dimensionless value gives ``1/s``.
 
     Parameters
     ----------
@@ -1039,8 +1071,72 @@ def rate_units(units: Sequence[str], order: int) -> tuple[str, ...]:
     -------
     tuple of str
     """
-    suffix = ("", "/s", "/s2")[order]
-    return tuple(u + suffix for u in units)
+    return tuple(_rate_unit(u, order) for u in units)
+
+
+def _rate_unit(unit: str, order: int) -> str:
+    """``unit`` differentiated ``order`` times: m -> m/s -> m/s2, 1 -> 1/s, rad/s -> rad/s2."""
+    base, have = unit, 0
+    if unit in ("1/s", "1/s2"):
+        base, have = "1", (1 if unit == "1/s" else 2)
+    elif unit.endswith("/s2"):
+        base, have = unit[:-3], 2
+    elif unit.endswith("/s"):
+        base, have = unit[:-2], 1
+    total = have + int(order)
+    if total > 2 or order < 0:
+        raise InvalidParameter("order", order, f"no unit for derivative {total} of {base!r}", "rate_units")
+    return base + ("", "/s", "/s2")[total] if base != "1" or total == 0 else ("1/s", "1/s2")[total - 1]
+
+
+def energy_units(units: Sequence[str]) -> tuple[str, ...]:
+    """The units of V_i = z_i²/2 for z_i of the given units (m/s -> m2/s2, rad/s -> rad2/s2).
+
+    Parameters
+    ----------
+    units : sequence of str
+        ``"m/s"`` or ``"rad/s"`` per component.
+
+    Returns
+    -------
+    tuple of str
+    """
+    table = {"m/s": "m2/s2", "rad/s": "rad2/s2"}
+    bad = [u for u in units if u not in table]
+    if bad:
+        raise InvalidParameter("units", bad[0], "expected m/s or rad/s", "energy_units")
+    return tuple(table[u] for u in units)
+
+
+def channel_units(units, n: int, where: str) -> list[str] | None:
+    """Check the ``units`` build constant of an n-channel block (one FMI unit per channel).
+
+    Parameters
+    ----------
+    units : sequence of str or None
+        The units, one per channel; None: the channels declare no unit.
+    n : int
+        The number of channels.
+    where : str
+        The adapter, for the error message.
+
+    Returns
+    -------
+    list of str or None
+
+    Raises
+    ------
+    InvalidParameter
+        Not one unit per channel, or a unit outside :data:`BASE_UNITS` and :data:`FRACTIONAL_UNITS`.
+    """
+    if units is None:
+        return None
+    if isinstance(units, str) or len(units) != n:
+        raise InvalidParameter("units", units, f"needs one unit per channel ({n})", where)
+    bad = [u for u in units if u not in BASE_UNITS and u not in FRACTIONAL_UNITS]
+    if bad:
+        raise InvalidParameter("units", bad[0], "not a unit of flexrobot.fmi.BASE_UNITS or FRACTIONAL_UNITS", where)
+    return [str(u) for u in units]
 
 
 def period_port(default: float, what: str = "sampling period") -> Port:

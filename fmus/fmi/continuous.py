@@ -79,11 +79,12 @@ class ContinuousSlave(FlexrobotSlave):
             Port("method", "parameter", type="String", start=self.DEFAULT_METHOD,
                  description=f"integrator: one of {', '.join(METHODS)} (restarted at every "
                              f"communication point)"),
-            Port("rtol", "parameter", start=self.DEFAULT_RTOL,
+            Port("rtol", "parameter", start=self.DEFAULT_RTOL, unit="1",
                  description="relative tolerance of the adaptive integrators, dimensionless"),
-            Port("atol", "parameter", start=self.DEFAULT_ATOL,
-                 description="absolute tolerance of the adaptive integrators, units of the state"),
-            Port("max_step", "parameter", start=self.DEFAULT_MAX_STEP,
+            Port("atol", "parameter", start=self.DEFAULT_ATOL, unit="1",
+                 description="absolute tolerance of the adaptive integrators: one number, applied to "
+                             "every state component in that component's own unit"),
+            Port("max_step", "parameter", start=self.DEFAULT_MAX_STEP, unit="s",
                  description="largest internal step, s; 0 = unlimited (RK4: one sub-step per "
                              "communication step)"),
         )

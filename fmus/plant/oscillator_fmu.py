@@ -38,17 +38,17 @@ class OscillatorFmu(ContinuousSlave):
 
     def ports(self):
         return (
-            Port("F", "input", description="force on the mass along the inertial x axis, N"),
-            Port("x", "output", description="position of the mass along the inertial x axis, m"),
-            Port("v", "output", description="velocity of the mass along x, m/s"),
-            Port("a", "output", description="acceleration of the mass along x, m/s^2"),
-            Port("energy", "output", description="kinetic plus spring energy, J"),
-            Port("x0", "parameter", start=float(self.constants.get("x0", 1.0)),
+            Port("F", "input", unit="N", description="force on the mass along the inertial x axis, N"),
+            Port("x", "output", unit="m", description="position of the mass along the inertial x axis, m"),
+            Port("v", "output", unit="m/s", description="velocity of the mass along x, m/s"),
+            Port("a", "output", unit="m/s2", description="acceleration of the mass along x, m/s^2"),
+            Port("energy", "output", unit="J", description="kinetic plus spring energy, J"),
+            Port("x0", "parameter", unit="m", start=float(self.constants.get("x0", 1.0)),
                  description="initial position, m"),
-            Port("v0", "parameter", start=0.0, description="initial velocity, m/s"),
-            Port("mass", "parameter", start=1.0, description="mass, kg"),
-            Port("damping", "parameter", start=0.1, description="viscous damping coefficient, N s/m"),
-            Port("stiffness", "parameter", start=4.0, description="spring stiffness, N/m"),
+            Port("v0", "parameter", unit="m/s", start=0.0, description="initial velocity, m/s"),
+            Port("mass", "parameter", unit="kg", start=1.0, description="mass, kg"),
+            Port("damping", "parameter", unit="N.s/m", start=0.1, description="viscous damping coefficient, N s/m"),
+            Port("stiffness", "parameter", unit="N/m", start=4.0, description="spring stiffness, N/m"),
             *self.integrator_ports(),
         )
 

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.fmi import Port, ports_from_names
+from flexrobot.fmi import Port, ports_from_names, rate_units
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot3d.factories import DEFAULTS, model3d_for
 
@@ -76,6 +76,8 @@ class Plant3dFmu(ModelPlantSlave):
             "q0": [float(v) for v in x0[:m.nq]], "v0": [float(v) for v in x0[m.nq:]],
             "signature": str(m.signature), "n_body_points": int(m.n_body_points),
             "flex_names": [m.chain.bodies[i].name for i in sorted(m.flex)],
+            "coord_units": list(m.coord_units), "velocity_units": list(m.velocity_units),
+            "input_units": list(m.input_units),
         }
         return c
 
@@ -84,35 +86,44 @@ class Plant3dFmu(ModelPlantSlave):
         nq, nv, qn, vn = md["nq"], md["nv"], md["coord_names"], md["velocity_names"]
         nf, nb = md["n_flex"], md["n_body_points"]
         fl = md["flex_names"]
-        inputs = ports_from_names(md["input_names"], "input", md["input_descriptions"])
+        inputs = ports_from_names(md["input_names"], "input", md["input_descriptions"], units=md["input_units"])
         self._input_ports = [p.name for p in inputs]
+        qu, vu = md["coord_units"], md["velocity_units"]
         return (
             *inputs,
-            Port("q", "output", size=nq, description=[f"coordinate {n} (m, rad, elastic units)" for n in qn]),
-            Port("v", "output", size=nv, description=[f"quasi-velocity {n} (body axes; m/s, rad/s)" for n in vn]),
-            Port("vdot", "output", size=nv, description=[f"rate of {n} at the held input" for n in vn]),
-            Port("xe", "output", description="end-effector point x, inertial [m]"),
-            Port("ye", "output", description="end-effector point y, inertial [m]"),
-            Port("ze", "output", description="end-effector point z, inertial [m]"),
+            Port("q", "output", size=nq, description=[f"coordinate {n} (m, rad, elastic units)" for n in qn], unit=qu),
+            Port("v", "output", size=nv, description=[f"quasi-velocity {n} (body axes; m/s, rad/s)" for n in vn],
+                 unit=vu),
+            Port("vdot", "output", size=nv, description=[f"rate of {n} at the held input" for n in vn],
+                 unit=rate_units(vu, 1)),
+            Port("xe", "output", description="end-effector point x, inertial [m]", unit="m"),
+            Port("ye", "output", description="end-effector point y, inertial [m]", unit="m"),
+            Port("ze", "output", description="end-effector point z, inertial [m]", unit="m"),
             Port("ee_quat", "output", size=4, description=[f"end-effector orientation quaternion {c} (end-effector "
-                                                           f"axes -> inertial)" for c in "wxyz"]),
+                                                           f"axes -> inertial)" for c in "wxyz"], unit="1"),
             Port("ee_R", "output", size=9, description=[f"end-effector rotation matrix R[{i // 3 + 1},{i % 3 + 1}] "
-                                                        f"(end-effector axes -> inertial)" for i in range(9)]),
-            Port("ee_vel", "output", size=3, description=[f"end-effector velocity {c}, inertial [m/s]" for c in "xyz"]),
-            Port("ee_omega", "output", size=3,
+                                                        f"(end-effector axes -> inertial)" for i in range(9)], unit="1"),
+            Port("ee_vel", "output", size=3, description=[f"end-effector velocity {c}, inertial [m/s]" for c in "xyz"],
+                 unit="m/s"),
+            Port("ee_omega", "output", size=3, unit="rad/s",
                  description=[f"end-effector angular velocity {c}, inertial [rad/s]" for c in "xyz"]),
-            Port("tip_uy", "output", size=nf, description=[f"tip deflection u_y of {n}, its body axes [m]" for n in fl]),
-            Port("tip_uz", "output", size=nf, description=[f"tip deflection u_z of {n}, its body axes [m]" for n in fl]),
-            Port("tip_twist", "output", size=nf, description=[f"tip twist psi_x of {n} [rad]" for n in fl]),
-            Port("body_x", "output", size=nb, description="inertial x of drawing points [m]"),
-            Port("body_y", "output", size=nb, description="inertial y of drawing points [m]"),
-            Port("body_z", "output", size=nb, description="inertial z of drawing points [m]"),
-            Port("energy", "output", description="kinetic plus strain energy [J]"),
-            Port("p", "output", size=3, description=[f"linear momentum {c}, inertial [kg m/s]" for c in "xyz"]),
-            Port("H", "output", size=3,
+            Port("tip_uy", "output", size=nf, description=[f"tip deflection u_y of {n}, its body axes [m]" for n in fl],
+                 unit="m"),
+            Port("tip_uz", "output", size=nf, description=[f"tip deflection u_z of {n}, its body axes [m]" for n in fl],
+                 unit="m"),
+            Port("tip_twist", "output", size=nf, description=[f"tip twist psi_x of {n} [rad]" for n in fl], unit="rad"),
+            Port("body_x", "output", size=nb, description="inertial x of drawing points [m]", unit="m"),
+            Port("body_y", "output", size=nb, description="inertial y of drawing points [m]", unit="m"),
+            Port("body_z", "output", size=nb, description="inertial z of drawing points [m]", unit="m"),
+            Port("energy", "output", description="kinetic plus strain energy [J]", unit="J"),
+            Port("p", "output", size=3, description=[f"linear momentum {c}, inertial [kg m/s]" for c in "xyz"],
+                 unit="kg.m/s"),
+            Port("H", "output", size=3, unit="kg.m2/s",
                  description=[f"angular momentum {c} about the inertial origin [kg m2/s]" for c in "xyz"]),
-            Port("q0", "parameter", size=nq, start=md["q0"], description=[f"initial value of {n}" for n in qn]),
-            Port("v0", "parameter", size=nv, start=md["v0"], description=[f"initial value of {n}" for n in vn]),
+            Port("q0", "parameter", size=nq, start=md["q0"], description=[f"initial value of {n}" for n in qn],
+                 unit=qu),
+            Port("v0", "parameter", size=nv, start=md["v0"], description=[f"initial value of {n}" for n in vn],
+                 unit=vu),
             *self.integrator_ports(),
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: chain, coordinates, parameter hash and core version (fixed)"),

@@ -59,7 +59,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexrobot.errors import IntegrationFailed, InvalidParameter
-from flexrobot.fmi import Port, ports_from_names
+from flexrobot.fmi import Port, ports_from_names, rate_units
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot.factories import model_for
 
@@ -69,6 +69,10 @@ __all__ = ["PlantFmu", "SCALAR_OUTPUTS"]
 SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
                   "u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")
 DIAGNOSTICS = ("energy", "px", "py", "hz")
+#: FMI units of the scalar outputs and diagnostics
+OUTPUT_UNITS = {"xe": "m", "ye": "m", "thetae": "rad", "xe_dot": "m/s", "ye_dot": "m/s", "thetae_dot": "rad/s",
+                "u12": "m", "u23": "m", "u12_dot": "m/s", "u23_dot": "m/s", "u12_ddot": "m/s2", "u23_ddot": "m/s2",
+                "energy": "J", "px": "kg.m/s", "py": "kg.m/s", "hz": "kg.m2/s"}
 #: outputs computed only when a host reads them (the drawing points and the momentum)
 LAZY_OUTPUTS = ("body_x", "body_y", "px", "py", "hz")
 
@@ -102,6 +106,8 @@ class PlantFmu(ModelPlantSlave):
             "signature": str(m.signature),
             "n_body_points": int(m.n_body_points),
             "output_descriptions": {k: str(v) for k, v in m.output_descriptions.items()},
+            "coord_units": list(m.coord_units),
+            "input_units": list(m.input_units),
         }
         c.setdefault("kernel", m.kernel)    # the path a build in this process bundles
         return c
@@ -114,25 +120,26 @@ class PlantFmu(ModelPlantSlave):
         def per_coord(key, what):
             return [f"{what} of {names[i]}: {od[key]}" for i in range(n)]
 
-        inputs = ports_from_names(md["input_names"], "input", md["input_descriptions"])
+        inputs = ports_from_names(md["input_names"], "input", md["input_descriptions"], units=md["input_units"])
         self._input_ports = [p.name for p in inputs]
         nb = md["n_body_points"]
+        qu = md["coord_units"]
         return (
             *inputs,
-            Port("q", "output", size=n, description=per_coord("q", "coordinate")),
-            Port("qd", "output", size=n, description=per_coord("qd", "rate")),
-            Port("qdd", "output", size=n, description=per_coord("qdd", "acceleration")),
-            *(Port(k, "output", description=od[k]) for k in SCALAR_OUTPUTS),
-            Port("body_x", "output", size=nb, description=od["body_x"]),
-            Port("body_y", "output", size=nb, description=od["body_y"]),
-            *(Port(k, "output", description=od[k]) for k in DIAGNOSTICS),
-            Port("q0", "parameter", size=n, start=md["q0"],
+            Port("q", "output", size=n, description=per_coord("q", "coordinate"), unit=qu),
+            Port("qd", "output", size=n, description=per_coord("qd", "rate"), unit=rate_units(qu, 1)),
+            Port("qdd", "output", size=n, description=per_coord("qdd", "acceleration"), unit=rate_units(qu, 2)),
+            *(Port(k, "output", description=od[k], unit=OUTPUT_UNITS[k]) for k in SCALAR_OUTPUTS),
+            Port("body_x", "output", size=nb, description=od["body_x"], unit="m"),
+            Port("body_y", "output", size=nb, description=od["body_y"], unit="m"),
+            *(Port(k, "output", description=od[k], unit=OUTPUT_UNITS[k]) for k in DIAGNOSTICS),
+            Port("q0", "parameter", size=n, start=md["q0"], unit=qu,
                  description=[f"initial value of {names[i]} (units of q)" for i in range(n)]),
-            Port("qd0", "parameter", size=n, start=md["qd0"],
+            Port("qd0", "parameter", size=n, start=md["qd0"], unit=rate_units(qu, 1),
                  description=[f"initial rate of {names[i]} (units of q per s)" for i in range(n)]),
             *self.integrator_ports(),
             *self.input_hold_ports(),
-            Port("energy_bound", "parameter", start=1e6,
+            Port("energy_bound", "parameter", start=1e6, unit="J",
                  description="divergence bound on the energy, J: a step ending above it is discarded "
                              "(fmi2Discard with the time) instead of publishing a diverged state"),
             Port("model_signature", "parameter", type="String", start=md["signature"],

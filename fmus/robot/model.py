@@ -52,7 +52,7 @@ from flexrobot import __version__
 from flexrobot import kernel as _kernel
 from flexrobot.errors import InvalidParameter, SingularConfiguration
 from flexrobot.robot.params import RobotParams
-from flexrobot.robot.shapes import make_basis, modal_integrals
+from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, make_basis, modal_integrals
 from flexrobot.robot.stiffening import GRAM_RTOL, STIFFENING, Foreshortening, shortening_matrix
 
 N_RIGID = 6
@@ -114,6 +114,12 @@ class RobotModel:
         else:
             self.coord_names = (["x0", "y0", "theta0", "theta1", "theta2", "theta3"]
                                 + [f"xi1[{j + 1}]" for j in range(nA)] + [f"xi2[{j + 1}]" for j in range(nB)])
+        #: FMI unit of every coordinate: m and rad for the rigid ones; an elastic coordinate has the
+        #: unit that makes u = Φᵀη a deflection in m (paper 1, Eq. 9; paper 2, Eq. 12): m for the
+        #: dimensionless functions of paper 2 (c = 1), m^(3/2) ("m3/2") for paper 1's normalized
+        #: functions φ = L^(-1/2) g(x/L) [m^(-1/2)] (see :data:`flexrobot.robot.shapes.ELASTIC_UNIT_NORMALIZED`)
+        self.coord_units = (("m", "m") + ("rad",) * (N_RIGID - 2)
+                            + (ELASTIC_UNIT_NORMALIZED if p.normalized else "m",) * (nA + nB))
 
         # --- rigid bodies: Gram of f = (1, x, y) about the body origin --------------------
         def rigid_gram(m, cx, cy, Jxx, Jyy):
@@ -268,6 +274,9 @@ class RobotModel:
             self._body_forces = False
         self.input_names = names
         self.input_descriptions = desc
+        #: FMI unit of every input: the thrusts (``F...``) in N, every torque, torquer and
+        #: piezoelectric moment in N.m
+        self.input_units = tuple("N" if nm.startswith("F") else "N.m" for nm in names)
         self._E = E
 
     def input_matrix(self, q) -> np.ndarray:

@@ -55,6 +55,13 @@ FAMILIES = ("clamped-free", "quasi-comparison", "interleaved", "eq13-literal")
 #: a basis whose modal mass matrix has a larger condition number is refused as singular
 MAX_CONDITION = 1e12
 
+#: FMI unit of an elastic coordinate of a *normalized* basis (paper 1 §8): with
+#: φ_k(x) = L^(-1/2) g_k(x/L), g_k dimensionless, φ_k is in m^(-1/2), so η_k in the deflection
+#: u = Σ φ_k η_k [m] is in m^(3/2). An unnormalized basis (c = 1, paper 2 Eq. 13) is
+#: dimensionless and its coordinates are in m. FMI 2.0 ``BaseUnit`` exponents are integers:
+#: this unit is declared without a BaseUnit.
+ELASTIC_UNIT_NORMALIZED = "m3/2"
+
 #: Gauss–Legendre points used for the modal integrals (exact to ~1e-15 for n ≤ 12 per family)
 N_QUAD = 96
 

@@ -90,7 +90,7 @@ from scipy.linalg import lapack
 
 from flexrobot import __version__
 from flexrobot.errors import InvalidParameter, SingularConfiguration
-from flexrobot.robot.shapes import make_basis
+from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, make_basis
 from flexrobot.robot3d.rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, RigidBody3D
 
@@ -159,6 +159,27 @@ class _Derivative:
 
     def eval(self, x, deriv=0):
         return self.basis.eval(x, deriv + 1)
+
+
+def _field_units(b: FlexibleBody3D) -> dict:
+    """FMI unit of the elastic coordinates of each field of a flexible body.
+
+    A coordinate's unit is the one that makes field = Φᵀ q_e come out in the field's unit
+    (u_y, u_z in m; ψ in rad): the beam functions of :mod:`flexrobot.robot.shapes` are
+    dimensionless unless normalized (φ = L^(-1/2) g, in m^(-1/2): q_e in m^(3/2), "m3/2"); the
+    integrated Legendre and the torsion functions are dimensionless (u in m, ψ in rad); the
+    derivative functions Φ′ of a beam basis are in 1/m (or m^(-3/2)), so their ψ coordinates
+    carry the u unit (they equal the u coordinates in the Euler–Bernoulli limit).
+    """
+    u = "m" if (b.family == "legendre" or not b.normalized) else ELASTIC_UNIT_NORMALIZED
+    out = {"uy": u, "uz": u, "px": "rad", "py": "rad", "pz": "rad"}
+    if b.timoshenko:
+        pb = b.psi_basis
+        if pb == "auto":
+            pb = "legendre" if b.family == "legendre" else "derivative"
+        if pb == "derivative":
+            out["py"] = out["pz"] = u
+    return out
 
 
 class _FlexData:
@@ -364,6 +385,9 @@ class ChainModel:
         qn = ["X", "Y", "Z"] + ([f"quat[{i}]" for i in range(4)] if na == 4
                                  else [f"theta1_{c}" for c in ch.euler_axes])
         vn = ["Vx", "Vy", "Vz", "wx", "wy", "wz"]
+        # FMI units beside the names (see :meth:`_field_units`)
+        qu = ["m"] * 3 + (["1"] * 4 if na == 4 else ["rad"] * 3)
+        vu = ["m/s"] * 3 + ["rad/s"] * 3
         self.hq, self.hv = [], []
         nq, nv = 3 + na, 6
         for k, hg in enumerate(ch.hinges):
@@ -372,6 +396,8 @@ class ChainModel:
             qn += [f"theta{k + 2}_{c}" for c in hg.axes]
             vn += ([f"w{k + 2}_{c}" for c in "xyz"] if hg.velocities == "quasi"
                    else [f"theta{k + 2}_{c}_dot" for c in hg.axes])
+            qu += ["rad"] * hg.dof
+            vu += ["rad/s"] * hg.dof
             nq += hg.dof
             nv += hg.dof
         self.flex = {}
@@ -383,9 +409,12 @@ class ChainModel:
                 self.eq[i] = slice(nq, nq + fd.n)
                 self.ev[i] = slice(nv, nv + fd.n)
                 names = []
+                units = _field_units(b)
                 for fld in ("uy", "uz", "px", "py", "pz"):
                     s = fd.sl[fld]
                     names += [f"{b.name}_{fld}[{j + 1}]" for j in range(s.stop - s.start)]
+                    qu += [units[fld]] * (s.stop - s.start)
+                    vu += [units[fld] + "/s"] * (s.stop - s.start)
                 qn += names
                 vn += [nm.replace("[", "_dot[") for nm in names]
                 nq += fd.n
@@ -393,6 +422,8 @@ class ChainModel:
         self.nq, self.nv = nq, nv
         self.nx = nq + nv
         self.coord_names, self.velocity_names = qn, vn
+        #: FMI units of the coordinates and of the velocities (quaternion: 1; see :func:`_field_units`)
+        self.coord_units, self.velocity_units = tuple(qu), tuple(vu)
         self.nq_el = nq - (3 + na + sum(h.dof for h in ch.hinges))
         # --- virtual points and stiffness -----------------------------------------------
         self._pts = []
@@ -771,6 +802,8 @@ class ChainModel:
                 desc.append(f"piezoelectric moment pair {j + 1} on {ch.bodies[b].name} at x = {x:.6g} m, bending "
                             f"about {c} [N m] (paper 2, A.8)")
         self.input_names, self.input_descriptions = names, desc
+        #: FMI unit of every input: the base forces (``F...``) in N, every moment and torque in N.m
+        self.input_units = tuple("N" if nm.startswith("F") else "N.m" for nm in names)
         self.nu = len(names)
         # constant parts
         self._piezo_maps = []

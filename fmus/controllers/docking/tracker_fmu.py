@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 
-from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, ports_from_params,
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, energy_units, ports_from_params,
                            signature_port)
 from flexrobot.blocks.target import WORKSPACE, TargetParams, check_workspace
 from flexrobot.controllers.docking.tracker import LiapunovTracker, TrackerParams, rigid_dynamics_from
@@ -70,7 +70,7 @@ class TrackerFmu(FlexrobotSlave):
             Port("qu", "input", size=2, description=["tip deflection u12 of arm 1 [m]", "tip deflection u23 of arm 2 [m]"], unit="m"),
             Port("qdu", "input", size=2, description=["rate of u12 [m/s]", "rate of u23 [m/s]"], unit="m/s"),
             Port("qddu", "input", size=2, description=["acceleration of u12 [m/s2]", "acceleration of u23 [m/s2]"], unit="m/s2"),
-            Port("yt", "input", size=3, description=[f"target {c} [m or rad]" for c in _COMP]),
+            Port("yt", "input", size=3, description=[f"target {c} [m or rad]" for c in _COMP], unit=_POSE_UNITS),
             Port("ydt", "input", size=3, description=[f"target rate of {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
             Port("yddt", "input", size=3, description=[f"target acceleration of {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 2)),
             Port("Fx", "output", description="base thrust along inertial x [N] (paper 2, Eq. 18)", unit="N"),
@@ -83,8 +83,10 @@ class TrackerFmu(FlexrobotSlave):
             Port("e", "output", size=3, description=[f"tracking error e = y_t - y_e, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 0)),
             Port("ed", "output", size=3, description=[f"tracking error rate, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
             Port("z", "output", size=3, description=[f"z = ed + beta e, {c}" for c in _COMP], unit=rate_units(_POSE_UNITS, 1)),
-            Port("V", "output", size=3, description=[f"V_i = z_i^2/2, {c}" for c in _COMP]),
-            Port("zJw", "output", description="denominator z^T J w of Eq. 32 (original law; NaN otherwise)"),
+            Port("V", "output", size=3, description=[f"V_i = z_i^2/2, {c}" for c in _COMP],
+                 unit=energy_units(rate_units(_POSE_UNITS, 1))),
+            Port("zJw", "output", unit="1", description="denominator z^T J w of Eq. 32 (original law; NaN otherwise), "
+                                                        "a number formed from components in mixed SI units"),
             Port("t_sample", "output", description="time of the sample the outputs were computed at, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(TrackerParams),

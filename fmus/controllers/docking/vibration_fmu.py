@@ -36,7 +36,8 @@ from __future__ import annotations
 import numpy as np
 
 from flexrobot.errors import IntegrationFailed
-from flexrobot.fmi import PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_params, signature_port
+from flexrobot.fmi import (GENERALIZED_FORCE_UNITS, PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port,
+                           ports_from_params, rate_units, signature_port)
 from flexrobot.controllers.docking.vibration import VibrationController, VibrationParams
 from flexrobot.robot.factories import model_for
 
@@ -77,36 +78,43 @@ class VibrationFmu(FlexrobotSlave):
     def resolve_constants(cls, constants):
         c = dict(constants)
         m = model_for(c["preset"], c["modes"], c["family"])
-        c["model"] = {"n": int(m.n), "nA": int(m.nA), "nB": int(m.nB), "signature": str(m.signature)}
+        c["model"] = {"n": int(m.n), "nA": int(m.nA), "nB": int(m.nB), "signature": str(m.signature),
+                      "coord_units": list(m.coord_units)}
         return c
 
     def ports(self):
         md = self.constants.get("model", {"n": 16, "nA": 5, "nB": 5, "signature": ""})
         n, nA, nB = md["n"], md["nA"], md["nB"]
         ne = nA + nB
+        qu = md.get("coord_units") or ["m", "m"] + ["rad"] * 4 + ["m"] * ne
+        qe = [GENERALIZED_FORCE_UNITS[u] for u in qu[n - ne:]]
         return (
-            Port("q", "input", size=n, description="plant generalized coordinates at t_k"),
-            Port("qd", "input", size=n, description="plant generalized velocities at t_k"),
-            Port("qdd", "input", size=n, description="plant accelerations published at t_k (naive compensation)"),
-            Port("ur", "input", size=6, description="tracker's u_r (Eq. 64)"),
-            Port("M2", "input", description="hinge torque M2 from the tracker [N m]"),
-            Port("M3", "input", description="hinge torque M3 from the tracker [N m]"),
-            Port("Fx", "input", description="tracker's base thrust Fx [N] (relayed to u_Fx)"),
-            Port("Fy", "input", description="tracker's base thrust Fy [N] (relayed to u_Fy)"),
-            Port("M0", "input", description="tracker's base torque M0 [N m] (relayed to u_M0)"),
-            Port("M1", "input", description="tracker's shoulder torque M1 [N m] (relayed to u_M1)"),
+            Port("q", "input", size=n, description="plant generalized coordinates at t_k", unit=qu),
+            Port("qd", "input", size=n, description="plant generalized velocities at t_k", unit=rate_units(qu, 1)),
+            Port("qdd", "input", size=n, description="plant accelerations published at t_k (naive compensation)",
+                 unit=rate_units(qu, 2)),
+            Port("ur", "input", size=6, description="tracker's u_r (Eq. 64)", unit=rate_units(qu[:6], 2)),
+            Port("M2", "input", description="hinge torque M2 from the tracker [N m]", unit="N.m"),
+            Port("M3", "input", description="hinge torque M3 from the tracker [N m]", unit="N.m"),
+            Port("Fx", "input", description="tracker's base thrust Fx [N] (relayed to u_Fx)", unit="N"),
+            Port("Fy", "input", description="tracker's base thrust Fy [N] (relayed to u_Fy)", unit="N"),
+            Port("M0", "input", description="tracker's base torque M0 [N m] (relayed to u_M0)", unit="N.m"),
+            Port("M1", "input", description="tracker's shoulder torque M1 [N m] (relayed to u_M1)", unit="N.m"),
             *(Port(f"u_{k}", "output", description=f"the tracker's {k} of the sample this tau cancels, "
-                                                    f"relayed to the plant [{'N' if k[0] == 'F' else 'N m'}]")
+                                                    f"relayed to the plant [{'N' if k[0] == 'F' else 'N m'}]",
+                   unit="N" if k[0] == "F" else "N.m")
               for k in RELAYED),
-            Port("tau1", "output", size=nA, description="piezo moment on arm 1 [N m]"),
-            Port("tau2", "output", size=nB, description="piezo moment on arm 2 [N m]"),
-            Port("tau_er", "output", size=ne, description="disturbance-rejection part of tau [N m]"),
-            Port("tau_ee", "output", size=ne, description="LQR part of tau [N m]"),
-            Port("Qer", "output", size=ne, description="compensation Q_er (Eq. 55/64)"),
-            Port("Qee", "output", size=ne, description="LQR force Q_ee (Eq. 61)"),
-            Port("elastic_energy", "output", description="elastic energy at t_k [J]"),
+            Port("tau1", "output", size=nA, description="piezo moment on arm 1 [N m]", unit="N.m"),
+            Port("tau2", "output", size=nB, description="piezo moment on arm 2 [N m]", unit="N.m"),
+            Port("tau_er", "output", size=ne, description="disturbance-rejection part of tau [N m]", unit="N.m"),
+            Port("tau_ee", "output", size=ne, description="LQR part of tau [N m]", unit="N.m"),
+            Port("Qer", "output", size=ne, description="compensation Q_er (Eq. 55/64), generalized force on the "
+                                                        "elastic coordinates", unit=qe),
+            Port("Qee", "output", size=ne, description="LQR force Q_ee (Eq. 61), generalized force on the elastic "
+                                                        "coordinates", unit=qe),
+            Port("elastic_energy", "output", description="elastic energy at t_k [J]", unit="J"),
             Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
-            Port("t_sample", "output", description="time of the sample, s"),
+            Port("t_sample", "output", description="time of the sample, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(VibrationParams, start=self.PARAM_STARTS),
             energy_bound_port("elastic energy"),

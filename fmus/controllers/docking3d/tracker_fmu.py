@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, ports_from_names,
+from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, rate_units, energy_units, ports_from_names,
                            ports_from_params, signature_port)
 from flexrobot.blocks.target3d import POSE_NAMES, WORKSPACE3D, Target3DParams
 from flexrobot.controllers.docking3d.tracker import LiapunovTracker3D, Tracker3DParams
@@ -63,32 +63,40 @@ class Tracker3dFmu(FlexrobotSlave):
         c["model"] = {"nq": int(m.nq), "nv": int(m.nv), "nr": int(r.nv), "signature": str(m.signature),
                       "coord_names": list(m.coord_names), "velocity_names": list(m.velocity_names),
                       "rigid_inputs": list(m.input_names[:r.nv]),
-                      "rigid_input_descriptions": list(m.input_descriptions[:r.nv])}
+                      "rigid_input_descriptions": list(m.input_descriptions[:r.nv]),
+                      "coord_units": list(m.coord_units), "velocity_units": list(m.velocity_units),
+                      "rigid_input_units": list(m.input_units[:r.nv])}
         return c
 
     def ports(self):
         md = self.constants.get("model")
         if md is None:
             md = {"nq": 0, "nv": 0, "nr": 0, "signature": "", "coord_names": [], "velocity_names": [],
-                  "rigid_inputs": [], "rigid_input_descriptions": []}
+                  "rigid_inputs": [], "rigid_input_descriptions": [], "coord_units": [], "velocity_units": [],
+                  "rigid_input_units": []}
         nq, nv, nr = md["nq"], md["nv"], md["nr"]
         pose = [f"{n}" for n in POSE_NAMES]
-        outs = ports_from_names(md["rigid_inputs"], "output", md["rigid_input_descriptions"])
+        outs = ports_from_names(md["rigid_inputs"], "output", md["rigid_input_descriptions"],
+                                units=md["rigid_input_units"])
+        qu, vu = md["coord_units"], md["velocity_units"]
         self._out_ports = [p.name for p in outs]
         return (
-            Port("q", "input", size=nq, description=[f"plant coordinate {n}" for n in md["coord_names"]]),
-            Port("v", "input", size=nv, description=[f"plant quasi-velocity {n}" for n in md["velocity_names"]]),
-            Port("vdot", "input", size=nv, description=[f"plant rate of {n}" for n in md["velocity_names"]]),
-            Port("yt", "input", size=6, description=[f"target {c} [m or rad]" for c in pose]),
+            Port("q", "input", size=nq, description=[f"plant coordinate {n}" for n in md["coord_names"]], unit=qu),
+            Port("v", "input", size=nv, description=[f"plant quasi-velocity {n}" for n in md["velocity_names"]],
+                 unit=vu),
+            Port("vdot", "input", size=nv, description=[f"plant rate of {n}" for n in md["velocity_names"]],
+                 unit=rate_units(vu, 1)),
+            Port("yt", "input", size=6, description=[f"target {c} [m or rad]" for c in pose], unit=_POSE_UNITS),
             Port("ydt", "input", size=6, description=[f"target rate of {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
             Port("yddt", "input", size=6, description=[f"target acceleration of {c}" for c in pose], unit=rate_units(_POSE_UNITS, 2)),
             *outs,
             Port("ur", "output", size=nr, description=[f"u_r: commanded rate of {n} per s" for n in
-                                                        md["velocity_names"][:nr]]),
+                                                        md["velocity_names"][:nr]], unit=rate_units(vu[:nr], 1)),
             Port("e", "output", size=6, description=[f"tracking error e = y_t - y_e, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 0)),
             Port("ed", "output", size=6, description=[f"tracking error rate, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
             Port("z", "output", size=6, description=[f"z = ed + beta e, {c}" for c in pose], unit=rate_units(_POSE_UNITS, 1)),
-            Port("V", "output", size=6, description=[f"V_i = z_i^2/2, {c}" for c in pose]),
+            Port("V", "output", size=6, description=[f"V_i = z_i^2/2, {c}" for c in pose],
+                 unit=energy_units(rate_units(_POSE_UNITS, 1))),
             Port("t_sample", "output", description="time of the sample the outputs were computed at, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(Tracker3DParams, exclude=PLANAR_ONLY),

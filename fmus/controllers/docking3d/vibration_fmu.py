@@ -38,7 +38,7 @@ import numpy as np
 
 from flexrobot.errors import IntegrationFailed
 from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
-                           ports_from_params, signature_port)
+                           ports_from_params, rate_units, signature_port)
 from flexrobot.controllers.docking.vibration import VibrationParams
 from flexrobot.controllers.docking.vibration_fmu import energy_bound_port
 from flexrobot.robot.factories import model_for_docking
@@ -67,28 +67,36 @@ class Docking3dVibrationFmu(FlexrobotSlave):
         i0 = m.input_names.index("piezo1_y")
         c["model"] = {"nq": int(m.nq), "nv": int(m.nv), "nr": int(i0), "ne": int(pm.nA + pm.nB),
                       "signature": str(m.signature), "piezo_names": list(m.input_names[i0:i0 + 2 * npz]),
-                      "piezo_descriptions": list(m.input_descriptions[i0:i0 + 2 * npz])}
+                      "piezo_descriptions": list(m.input_descriptions[i0:i0 + 2 * npz]),
+                      "piezo_units": list(m.input_units[i0:i0 + 2 * npz]),
+                      "coord_units": list(m.coord_units), "velocity_units": list(m.velocity_units)}
         return c
 
     def ports(self):
         md = self.constants.get("model") or {"nq": 0, "nv": 0, "nr": 0, "ne": 0, "signature": "",
-                                             "piezo_names": [], "piezo_descriptions": []}
+                                             "piezo_names": [], "piezo_descriptions": [], "piezo_units": [],
+                                             "coord_units": [], "velocity_units": []}
         nq, nv, nr, ne = md["nq"], md["nv"], md["nr"], md["ne"]
-        outs = ports_from_names(md["piezo_names"], "output", md["piezo_descriptions"])
+        outs = ports_from_names(md["piezo_names"], "output", md["piezo_descriptions"], units=md["piezo_units"])
+        qu, vu = md["coord_units"], md["velocity_units"]
         self._out_ports = [p.name for p in outs]
         return (
-            Port("q", "input", size=nq, description="3-D plant coordinates at t_k"),
-            Port("v", "input", size=nv, description="3-D plant quasi-velocities at t_k"),
-            Port("vdot", "input", size=nv, description="3-D plant published v' at t_k (naive compensation)"),
-            Port("ur", "input", size=nr, description="3-D tracker's rigid command u_r (v-space)"),
-            Port("M2", "input", description="elbow z torque T3_z from the tracker [N m] (planar M2)"),
-            Port("M3", "input", description="wrist z torque T4_z from the tracker [N m] (planar M3)"),
+            Port("q", "input", size=nq, description="3-D plant coordinates at t_k", unit=qu),
+            Port("v", "input", size=nv, description="3-D plant quasi-velocities at t_k", unit=vu),
+            Port("vdot", "input", size=nv, description="3-D plant published v' at t_k (naive compensation)",
+                 unit=rate_units(vu, 1)),
+            Port("ur", "input", size=nr, description="3-D tracker's rigid command u_r (v-space)",
+                 unit=rate_units(vu[:nr], 1)),
+            Port("M2", "input", description="elbow z torque T3_z from the tracker [N m] (planar M2)", unit="N.m"),
+            Port("M3", "input", description="wrist z torque T4_z from the tracker [N m] (planar M3)", unit="N.m"),
             *outs,
-            Port("tau_er", "output", size=ne, description="disturbance-rejection part of the in-plane tau [N m]"),
-            Port("tau_ee", "output", size=ne, description="LQR part of the in-plane tau [N m]"),
-            Port("elastic_energy_inplane", "output", description="elastic energy of the projected planar state [J]"),
+            Port("tau_er", "output", size=ne, description="disturbance-rejection part of the in-plane tau [N m]",
+                 unit="N.m"),
+            Port("tau_ee", "output", size=ne, description="LQR part of the in-plane tau [N m]", unit="N.m"),
+            Port("elastic_energy_inplane", "output", description="elastic energy of the projected planar state [J]",
+                 unit="J"),
             Port("riccati_iterations", "output", type="Integer", description="Newton steps at this sample (0: exact)"),
-            Port("t_sample", "output", description="time of the sample, s"),
+            Port("t_sample", "output", description="time of the sample, s", unit="s"),
             period_port(1e-3),
             *ports_from_params(VibrationParams),
             energy_bound_port("in-plane elastic energy"),

@@ -37,7 +37,7 @@ import numpy as np
 
 from flexrobot.errors import InvalidParameter, SingularConfiguration
 from flexrobot.fmi import (PERIOD_NAME, FlexrobotSlave, Port, params_from_slave, period_port, ports_from_names,
-                           ports_from_params, signature_port)
+                           ports_from_params, rate_units, signature_port)
 from flexrobot.controllers.maneuver.lqr_design import LqrParams
 from flexrobot.controllers.maneuver.plan import Maneuver
 from flexrobot.robot.factories import model_for
@@ -59,7 +59,8 @@ class _ManeuverBase(FlexrobotSlave):
         m = model_for(c["preset"], c["modes"], c["family"])
         c["model"] = {"n": int(m.n), "input_names": list(m.input_names),
                       "input_descriptions": list(m.input_descriptions),
-                      "coord_names": list(m.coord_names), "signature": str(m.signature)}
+                      "coord_names": list(m.coord_names), "signature": str(m.signature),
+                      "coord_units": list(m.coord_units), "input_units": list(m.input_units)}
         return c
 
     def maneuver_ports(self):
@@ -90,14 +91,17 @@ class ManeuverGeneratorFmu(_ManeuverBase):
         md = self.constants["model"]
         m = len(md["input_names"])
         rn = md["coord_names"][:N_RIGID]
+        ru, fu = md["coord_units"][:N_RIGID], md["input_units"]
         return (
-            Port("F0", "output", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]]),
-            Port("q_nom", "output", size=N_RIGID, description=[f"zero-order {n}" for n in rn]),
-            Port("qd_nom", "output", size=N_RIGID, description=[f"zero-order rate of {n}" for n in rn]),
-            Port("qdd_nom", "output", size=N_RIGID, description=[f"zero-order acceleration of {n}" for n in rn]),
-            Port("xe_ref", "output", description="planned end-effector x [m]"),
-            Port("ye_ref", "output", description="planned end-effector y [m]"),
-            Port("thetae_ref", "output", description="planned end-effector angle [rad]"),
+            Port("F0", "output", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]], unit=fu),
+            Port("q_nom", "output", size=N_RIGID, description=[f"zero-order {n}" for n in rn], unit=ru),
+            Port("qd_nom", "output", size=N_RIGID, description=[f"zero-order rate of {n}" for n in rn],
+                 unit=rate_units(ru, 1)),
+            Port("qdd_nom", "output", size=N_RIGID, description=[f"zero-order acceleration of {n}" for n in rn],
+                 unit=rate_units(ru, 2)),
+            Port("xe_ref", "output", description="planned end-effector x [m]", unit="m"),
+            Port("ye_ref", "output", description="planned end-effector y [m]", unit="m"),
+            Port("thetae_ref", "output", description="planned end-effector angle [rad]", unit="rad"),
             *self.maneuver_ports(),
         )
 
@@ -133,16 +137,21 @@ class _CommandBase(_ManeuverBase):
         md = self.constants["model"]
         n, m, cn = md["n"], len(md["input_names"]), md["coord_names"]
         rn = cn[:N_RIGID]
-        outs = ports_from_names(md["input_names"], "output", [f"command {d}" for d in md["input_descriptions"]])
+        qu, fu = md["coord_units"], md["input_units"]
+        outs = ports_from_names(md["input_names"], "output", [f"command {d}" for d in md["input_descriptions"]],
+                                units=fu)
         return (
-            Port("q", "input", size=n, description=[f"plant coordinate {c} at t_k" for c in cn]),
-            Port("qd", "input", size=n, description=[f"plant rate of {c} at t_k" for c in cn]),
-            Port("F0", "input", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]]),
-            Port("q_nom", "input", size=N_RIGID, description=[f"zero-order {c}" for c in rn]),
-            Port("qd_nom", "input", size=N_RIGID, description=[f"zero-order rate of {c}" for c in rn]),
+            Port("q", "input", size=n, description=[f"plant coordinate {c} at t_k" for c in cn], unit=qu),
+            Port("qd", "input", size=n, description=[f"plant rate of {c} at t_k" for c in cn], unit=rate_units(qu, 1)),
+            Port("F0", "input", size=m, description=[f"zero-order {d}" for d in md["input_descriptions"]], unit=fu),
+            Port("q_nom", "input", size=N_RIGID, description=[f"zero-order {c}" for c in rn], unit=qu[:N_RIGID]),
+            Port("qd_nom", "input", size=N_RIGID, description=[f"zero-order rate of {c}" for c in rn],
+                 unit=rate_units(qu[:N_RIGID], 1)),
             *outs,
-            Port("F1o", "output", size=m, description=[f"feedforward part of {nm}" for nm in md["input_names"]]),
-            Port("F1c", "output", size=m, description=[f"feedback part of {nm}" for nm in md["input_names"]]),
+            Port("F1o", "output", size=m, description=[f"feedforward part of {nm}" for nm in md["input_names"]],
+                 unit=fu),
+            Port("F1c", "output", size=m, description=[f"feedback part of {nm}" for nm in md["input_names"]],
+                 unit=fu),
         )
 
     def _bind_outputs(self):
@@ -191,8 +200,9 @@ class ManeuverLqrFmu(_CommandBase):
             *self.command_ports(),
             *self.maneuver_ports(),
             *ports_from_params(LqrParams),
-            Port("f0_tolerance", "parameter", start=1e-6,
-                 description="largest accepted difference between the generator's F0 and this design's [N, N m]"),
+            Port("f0_tolerance", "parameter", start=1e-6, unit="1",
+                 description="largest accepted difference between the generator's F0 and this design's, "
+                             "relative to max(1, |F0|) (N, N m below 1)"),
         )
 
     def _initialize(self):

@@ -28,6 +28,12 @@ _D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-berno
 _LIM = dict(preset="lim1992", modes=5, family="quasi-comparison")
 _TINY = dict(preset="lim1992tiny", modes=5, family="quasi-comparison")
 _MANEUVER = "flexrobot.controllers.maneuver.adapters"
+# channel units of the blocks (their channels are build-time constants): the plant inputs they
+# feed, and the plant coordinates and rates they sample (the unit of an elastic coordinate is the
+# one its shape functions give it: m3/2 for lim1992's normalized basis, m for chen1993's; docs/fmus.md)
+_RIGID_Q, _RIGID_QD = ["m", "m"] + ["rad"] * 4, ["m/s", "m/s"] + ["rad/s"] * 4
+_SAMPLER_LIM = _RIGID_Q + ["m3/2"] * 10 + _RIGID_QD + ["m3/2/s"] * 10
+_SAMPLER_CHEN = _RIGID_Q + ["m"] * 10 + _RIGID_QD + ["m/s"] * 10
 
 TABLE: list[dict] = [
     {"plant": True, "constants": _LIM},
@@ -35,16 +41,16 @@ TABLE: list[dict] = [
     {"name": "demo_oscillator", "adapter": "flexrobot.plant.oscillator_fmu:OscillatorFmu", "default": False,
      "description": "damped mass-spring oscillator (demo and test of the FMU machinery)"},
     {"name": "actuator_lim1992", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",
-     "constants": dict(channels=10),
+     "constants": dict(channels=10, units=["N"] * 2 + ["N.m"] * 8),
      "description": "actuator dynamics, 10 channels (lim1992 inputs Fx1, Fy1, M1..M8)"},
     {"name": "actuator_chen1993", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",
-     "constants": dict(channels=16),
+     "constants": dict(channels=16, units=["N"] * 2 + ["N.m"] * 14),
      "description": "actuator dynamics, 16 channels (chen1993 n5 inputs Fx, Fy, M0..M3, tau1[1..5], tau2[1..5])"},
     {"name": "sampler_lim1992", "adapter": "flexrobot.blocks.sampler_fmu:SamplerFmu",
-     "constants": dict(channels=32),
+     "constants": dict(channels=32, units=_SAMPLER_LIM),
      "description": "ZOH sampler + delay, 32 channels (lim1992 n5 q[1..16], qd[1..16])"},
     {"name": "sampler_chen1993", "adapter": "flexrobot.blocks.sampler_fmu:SamplerFmu",
-     "constants": dict(channels=32),
+     "constants": dict(channels=32, units=_SAMPLER_CHEN),
      "description": "ZOH sampler + delay, 32 channels (chen1993 n5 q[1..16], qd[1..16])"},
     # paper 1 maneuver components, for the lim1992 n5 plant
     *({"name": f"maneuver_{kind}_lim1992_n5_quasi-comparison", "adapter": f"{_MANEUVER}:{cls}",

@@ -33,6 +33,13 @@ public:
 
     void log(fmi2Status s, const std::string& category, const std::string& message)
     {
+        // flexrobot: loggingOn / fmi2SetDebugLogging switch *debug* logging (FMI 2.0, 2.1.5);
+        // a warning, discard, error or fatal message reaches the host's logger whatever they say
+        // (upstream dropped every message, errors included, when loggingOn was false)
+        if (s != fmi2OK && s != fmi2Pending) {
+            debugLog(s, category, message);
+            return;
+        }
         if (debugLogging_) {
             if (categories_.empty() || std::find(categories_.begin(), categories_.end(), category) != categories_.end()) {
                 debugLog(s, category, message);

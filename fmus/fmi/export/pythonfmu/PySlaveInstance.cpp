@@ -195,6 +195,10 @@ public:
 
 
                 log(statusValue, categoryStr, msgStr);
+                // flexrobot: PyObject_GetAttr returns new references (upstream leaked three per message)
+                Py_XDECREF(msgAttr);
+                Py_XDECREF(categoryAttr);
+                Py_XDECREF(statusAttr);
             }
             PyList_SetSlice(pMessages_, 0, size, nullptr);
         }
@@ -572,9 +576,10 @@ public:
 private:
     fmu_data data_;
 
-    PyObject* pClass_;
-    PyObject* pInstance_{};
-    PyObject* pMessages_{};
+    // flexrobot: mutable, so that cleanPyObject (const) can null them after releasing them
+    mutable PyObject* pClass_{};
+    mutable PyObject* pInstance_{};
+    mutable PyObject* pMessages_{};
 
     mutable std::vector<PyObject*> strBuffer;
     mutable std::vector<PyObject*> logStrBuffer;
@@ -619,44 +624,53 @@ private:
         clearLogBuffer();
         clearLogStrBuffer();
         clearStrBuffer();
+        // flexrobot: release each object once. handle_py_exception releases them and the destructor
+        // calls this again: upstream released them a second time (a double free of the instance,
+        // its class and its log queue after any fmi2Fatal, then heap corruption at exit)
         Py_XDECREF(pClass_);
+        pClass_ = nullptr;
         Py_XDECREF(pInstance_);
+        pInstance_ = nullptr;
         Py_XDECREF(pMessages_);
+        pMessages_ = nullptr;
     }
 
 
     void handle_py_exception(const std::string& what, PyGILState_STATE gilState) const
     {
-        const auto err = PyErr_Occurred();
-        if (err != nullptr) {
-            cleanPyObject();
+        // flexrobot: fetch the error before anything else calls into Python (upstream released the
+        // objects first, running Python code with the exception still set), release the objects
+        // once (cleanPyObject nulls them), and always throw: every caller goes on to use the
+        // result it found null (upstream returned silently when no exception was set)
+        PyObject *pExcType = nullptr, *pExcValue = nullptr, *pExcTraceback = nullptr;
+        PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
 
-            PyObject *pExcType, *pExcValue, *pExcTraceback;
-            PyErr_Fetch(&pExcType, &pExcValue, &pExcTraceback);
-
-            std::ostringstream oss;
-            oss << "Fatal py exception encountered: ";
-            oss << what << "\n";
-            if (pExcValue != nullptr) {
-                PyObject* pRepr = PyObject_Repr(pExcValue);
-                PyObject* pyStr = PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr);
-                oss << PyBytes_AsString(pyStr);
-                Py_DECREF(pyStr);
-                Py_DECREF(pRepr);
-            } else {
-                oss << "unknown error";
-            }
-
-            PyErr_Clear();
-
-            Py_XDECREF(pExcType);
-            Py_XDECREF(pExcValue);
-            Py_XDECREF(pExcTraceback);
-
-            PyGILState_Release(gilState);
-
-            throw fatal_error(oss.str());
+        std::ostringstream oss;
+        oss << "Fatal py exception encountered: ";
+        oss << what << "\n";
+        if (pExcValue != nullptr) {
+            PyObject* pRepr = PyObject_Repr(pExcValue);
+            PyObject* pyStr = pRepr != nullptr ? PyUnicode_AsEncodedString(pRepr, "utf-8", nullptr) : nullptr;
+            const char* text = pyStr != nullptr ? PyBytes_AsString(pyStr) : nullptr;
+            oss << (text != nullptr ? text : "(the exception has no printable repr)");
+            Py_XDECREF(pyStr);
+            Py_XDECREF(pRepr);
+        } else {
+            oss << "unknown error";
         }
+
+        PyErr_Clear();
+
+        Py_XDECREF(pExcType);
+        Py_XDECREF(pExcValue);
+        Py_XDECREF(pExcTraceback);
+
+        cleanPyObject();
+        PyErr_Clear();
+
+        PyGILState_Release(gilState);
+
+        throw fatal_error(oss.str());
     }
 };
 

@@ -19,18 +19,21 @@ class Fmi2Logger : public pythonfmu::PyLogger
 public:
     explicit Fmi2Logger(const std::string& instanceName, const fmi2CallbackFunctions* f)
         : PyLogger(instanceName)
-        , f_(f)
+        , f_(f != nullptr ? *f : fmi2CallbackFunctions{})
     { }
 
 protected:
     void debugLog(fmi2Status s, const std::string& category, const std::string& message) override
     {
-        f_->logger(f_->componentEnvironment, instanceName_.c_str(),
+        // flexrobot: a copy of the host's callbacks (the host's struct need not outlive
+        // fmi2Instantiate), and no call through a null logger
+        if (f_.logger == nullptr) return;
+        f_.logger(f_.componentEnvironment, instanceName_.c_str(),
             s, category.empty() ? nullptr : category.c_str(), message.c_str());
     }
 
 private:
-    const fmi2CallbackFunctions* f_;
+    fmi2CallbackFunctions f_;
 };
 
 // A struct that holds all the data for one model instance.
@@ -55,6 +58,12 @@ struct Fmi2Component
 
 // FMI functions
 extern "C" {
+
+#ifdef FR_EXPORT_SHA256
+// flexrobot: the SHA-256 of the sources this library was built from, found by flexrobot.build in the
+// library's bytes (it refuses a stale in-place build and falls back to pythonfmu's own binary)
+__attribute__((used)) const char flexrobot_export_id[] = "FLEXROBOT_EXPORT_SHA256=" FR_EXPORT_SHA256;
+#endif
 
 // =============================================================================
 // FMI 2.0 functions

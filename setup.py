@@ -1,4 +1,4 @@
-"""Build of flexrobot's compiled kernel; everything else is declared in pyproject.toml.
+"""Build of flexrobot's compiled parts; everything else is declared in pyproject.toml.
 
 ``fmus/kernel/planar.c`` becomes a plain shared library ``flexrobot/kernel/_planar.so``
 (``.dll`` on Windows): a C ABI loaded through ctypes, with no ``Python.h``, no ``PyInit_``
@@ -9,6 +9,14 @@ saying so with a ``KernelFallbackWarning`` (``flexrobot.kernel``).
 
 The SHA-256 of ``planar.c`` is compiled in; the loader refuses a library built from another
 source (a stale in-place build).
+
+``fmus/fmi/export/`` (pythonfmu 0.7.0's C++ FMI export layer with flexrobot's patches: error-level
+messages reach the host whatever ``loggingOn`` says, no double free after fmi2Fatal) becomes
+``flexrobot/fmi/_pythonfmu_export.so`` with the system C++ compiler, linked like pythonfmu's own
+(no libpython: the host provides Python's symbols). :mod:`flexrobot.build` ships it in every
+Linux FMU in place of pythonfmu's ``binaries/linux64`` library. Also ``optional``: without a C++
+compiler the install succeeds, and the build ships pythonfmu's binary with a warning. The
+SHA-256 of its sources is compiled in, and the builder refuses a stale library.
 """
 
 import hashlib
@@ -16,15 +24,30 @@ import os
 import sys
 
 from setuptools import Extension, setup
+from setuptools.errors import CompileError
 from setuptools.command.build_ext import build_ext
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = "fmus/kernel/planar.c"
+EXPORT_DIR = "fmus/fmi/export"
+EXPORT_SOURCES = [f"{EXPORT_DIR}/pythonfmu/fmi2.cpp", f"{EXPORT_DIR}/pythonfmu/PySlaveInstance.cpp"]
 
 
 def _sha256(path: str) -> str:
     with open(os.path.join(HERE, path), "rb") as f:
         return hashlib.sha256(f.read()).hexdigest()
+
+
+def _export_sha256() -> str:
+    """SHA-256 over the export library's sources (the same digest as ``flexrobot.build``'s)."""
+    h = hashlib.sha256()
+    root = os.path.join(HERE, EXPORT_DIR)
+    for folder in ("fmi", "pythonfmu"):
+        for name in sorted(os.listdir(os.path.join(root, folder))):
+            if name.endswith((".h", ".hpp", ".cpp")):
+                with open(os.path.join(root, folder, name), "rb") as f:
+                    h.update(f"{folder}/{name}".encode() + b"\0" + f.read() + b"\0")
+    return h.hexdigest()
 
 
 class build_plain_library(build_ext):
@@ -42,7 +65,18 @@ class build_plain_library(build_ext):
         return list(ext.libraries)      # never link libpython
 
     def build_extension(self, ext):
-        if self.compiler.compiler_type == "msvc":
+        if ext.language == "c++":
+            if self.compiler.compiler_type == "msvc" or sys.platform != "linux":
+                # FMUs carry the patched library for linux64 only; elsewhere pythonfmu's own serves
+                # (an optional extension: setuptools reports this as one "failed" warning)
+                raise CompileError(f"{ext.name}: built on Linux only; FMUs keep pythonfmu's export library")
+            # visibility hidden: only the FMI functions (FMI2_Export) are exported
+            # Py_LIMITED_API: the stable ABI, as pythonfmu builds it, so that an FMU runs in any
+            # CPython >= 3.8 host; -g0: no debug information (pythonfmu's is 0.35 MB)
+            ext.extra_compile_args = ["-O2", "-g0", "-std=c++17", "-fvisibility=hidden", "-fvisibility-inlines-hidden",
+                                      "-DPy_LIMITED_API=0x03080000"]
+            ext.libraries = []
+        elif self.compiler.compiler_type == "msvc":
             ext.extra_compile_args = ["/O2", "/fp:precise"]
         else:
             # no fused multiply-adds: the rounding follows the source, as numpy's does
@@ -74,7 +108,15 @@ setup(
             sources=[SOURCE],
             define_macros=[("FR_SOURCE_SHA256", '"%s"' % _sha256(SOURCE))],
             optional=True,
-        )
+        ),
+        Extension(
+            "flexrobot.fmi._pythonfmu_export",
+            sources=EXPORT_SOURCES,
+            include_dirs=[EXPORT_DIR, f"{EXPORT_DIR}/pythonfmu"],
+            define_macros=[("FR_EXPORT_SHA256", '"%s"' % _export_sha256())],
+            language="c++",
+            optional=True,
+        ),
     ],
     cmdclass=cmdclass,
 )

@@ -21,6 +21,10 @@ Building an entry
    ``fmpy.validation.validate_fmu`` is run on the result (any problem is a
    :class:`~flexrobot.errors.BuildFailed`). A checked-hash ``.pyc`` is added beside every
    bundled source, so a host does not compile the bundle at each load (:func:`_add_bytecode`).
+   On Linux, pythonfmu's ``binaries/linux64`` library is replaced by flexrobot's patched build of
+   it (:func:`export_library`: error-level messages reach the host whatever ``loggingOn`` says,
+   no double free after fmi2Fatal); without it, pythonfmu's ships with an
+   :class:`ExportFallbackWarning`.
 5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
    repository root, else under the current directory).
 
@@ -74,7 +78,8 @@ from typing import Any, Iterable, Mapping
 from flexrobot.errors import BuildFailed, InvalidParameter, UsageError
 
 __all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
-           "default_out_dir", "plan", "register", "main", "load_registry"]
+           "default_out_dir", "plan", "register", "main", "load_registry", "export_library", "replace_export_library",
+           "ExportFallbackWarning", "EXPORT_LIBRARY"]
 
 NAMESPACE = "flexrobot"
 #: modules outside the flexrobot namespace that a bundled FMU may import
@@ -82,6 +87,107 @@ ALLOWED_EXTERNAL = frozenset({"numpy", "scipy", "pythonfmu"}) | frozenset(sys.st
 #: bump when the generated layout changes (part of the build hash)
 BUILD_FORMAT = 2
 _NAME_RE = re.compile(r"^[a-z][a-z0-9]*([_-][a-z0-9]+)*$")
+
+#: flexrobot's build of pythonfmu's FMI export library (``setup.py`` compiles it from
+#: ``fmus/fmi/export``), shipped in every FMU in place of ``binaries/linux64`` of pythonfmu's
+EXPORT_LIBRARY = Path(__file__).resolve().parents[1] / "fmi" / "_pythonfmu_export.so"
+_EXPORT_SOURCES = Path(__file__).resolve().parents[1] / "fmi" / "export"
+_EXPORT_MARK = b"FLEXROBOT_EXPORT_SHA256="
+
+
+class ExportFallbackWarning(RuntimeWarning):
+    """An FMU is built with pythonfmu's own export library (no C++ compiler at install, or a stale
+    build): its error messages reach a host only if the host enables logging, and a Python
+    exception in the FMU (fmi2Fatal) corrupts the heap at fmi2FreeInstance."""
+
+
+def _export_sources_sha256() -> str | None:
+    """SHA-256 over the export library's sources, as ``setup.py`` compiles it in (None: no sources)."""
+    if not _EXPORT_SOURCES.is_dir():
+        return None
+    h = hashlib.sha256()
+    for folder in ("fmi", "pythonfmu"):
+        for f in sorted((_EXPORT_SOURCES / folder).iterdir(), key=lambda p: p.name):
+            if f.name.endswith((".h", ".hpp", ".cpp")):
+                h.update(f"{folder}/{f.name}".encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def export_library() -> tuple[Path | None, str]:
+    """The patched export library to ship, or None and why pythonfmu's own is shipped instead.
+
+    The library is used when it exists and was built from the sources in ``fmus/fmi/export``
+    (their SHA-256 is compiled in; an in-place build older than the sources is refused). Only
+    the ``linux64`` binary is replaced; ``FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu`` forces
+    pythonfmu's own (for comparisons).
+
+    Returns
+    -------
+    (Path or None, str)
+        The library and ``"flexrobot"``, or None and the reason.
+    """
+    if os.environ.get("FLEXROBOT_PYTHONFMU_EXPORT", "").strip() == "pythonfmu":
+        return None, "FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu"
+    if not sys.platform.startswith("linux"):
+        return None, f"the patched library is built on Linux only (platform {sys.platform})"
+    if not EXPORT_LIBRARY.is_file():
+        return None, (f"{EXPORT_LIBRARY.name} was not built (no C++ compiler at install? reinstall with "
+                      f"`pip install -e .` once g++ is present)")
+    data = EXPORT_LIBRARY.read_bytes()
+    at = data.find(_EXPORT_MARK)
+    built = data[at + len(_EXPORT_MARK):at + len(_EXPORT_MARK) + 64].decode("ascii", "replace") if at >= 0 else None
+    want = _export_sources_sha256()
+    if want is not None and built != want:
+        return None, f"{EXPORT_LIBRARY.name} is stale (built from {built}, sources are {want}): reinstall"
+    return EXPORT_LIBRARY, "flexrobot"
+
+
+def replace_export_library(fmu: Path | str) -> str:
+    """Swap ``binaries/linux64/*.so`` of a pythonfmu FMU for :data:`EXPORT_LIBRARY` (in place).
+
+    :func:`build` does this for every FMU; tests use it on FMUs packed by pythonfmu directly.
+    Without a usable patched library (:func:`export_library`) the FMU is left as it is, with an
+    :class:`ExportFallbackWarning` (none when ``FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu`` asks for it).
+
+    Parameters
+    ----------
+    fmu : path-like
+        The FMU archive.
+
+    Returns
+    -------
+    str
+        The library the FMU now carries: ``"flexrobot"`` or ``"pythonfmu"``.
+
+    Raises
+    ------
+    BuildFailed
+        The archive does not hold exactly one ``binaries/linux64/*.so``.
+    """
+    fmu = Path(fmu)
+    import warnings
+    import zipfile
+
+    lib, why = export_library()
+    if lib is None:
+        if why != "FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu":
+            warnings.warn(f"{fmu.name}: shipping pythonfmu's own export library: {why}; error messages then "
+                          f"reach a host only with logging on", ExportFallbackWarning, stacklevel=3)
+        return "pythonfmu"
+    data = lib.read_bytes()
+    tmp = fmu.with_suffix(".swap")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w") as zout:
+        swapped = 0
+        for item in zin.infolist():
+            body = zin.read(item.filename)
+            if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
+                body, swapped = data, swapped + 1
+            zout.writestr(item, body)
+    if swapped != 1:
+        tmp.unlink()
+        raise BuildFailed(f"{fmu.name}: expected one binaries/linux64/*.so from pythonfmu, found {swapped}")
+    os.replace(tmp, fmu)
+    return "flexrobot"
 
 
 # ---------------------------------------------------------------------------------------
@@ -464,8 +570,10 @@ def plan(name: str, *, resolve: bool = True) -> BuildPlan:
     import pythonfmu
 
     h = hashlib.sha256()
+    lib, _ = export_library()
     h.update(json.dumps({"name": spec.name, "adapter": spec.adapter, "constants": constants,
-                         "pythonfmu": pythonfmu.__version__, "format": BUILD_FORMAT},
+                         "pythonfmu": pythonfmu.__version__, "format": BUILD_FORMAT,
+                         "export": None if lib is None else hashlib.sha256(lib.read_bytes()).hexdigest()},
                         sort_keys=True).encode())
     for rel, path in sorted(sources.items()):
         h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
@@ -663,6 +771,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
             except (ValueError, TypeError, OSError, ImportError, AttributeError, RuntimeError) as exc:
                 raise BuildFailed(f"FMU {name!r}: pythonfmu failed: {type(exc).__name__}: {exc}") from exc
             _add_bytecode(tmp_fmu)
+            replace_export_library(tmp_fmu)
             if validate:
                 from fmpy.validation import validate_fmu
 
@@ -680,7 +789,8 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
 
 
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
-    """True if the FMU is missing or older than any of its bundled sources (or this module)."""
+    """True if the FMU is missing or older than any of its bundled sources (or this module), or
+    carries another export library than :func:`export_library`'s."""
     spec = REGISTRY[name]
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     fmu = out / f"{spec.name}.fmu"
@@ -690,7 +800,24 @@ def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
     sources = _bundled_sources(fmu)
     if sources is None:
         return True
-    return any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)])
+    if any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)]):
+        return True
+    return _carries_other_export_library(fmu)
+
+
+def _carries_other_export_library(fmu: Path) -> bool:
+    """True when the patched export library is available but the FMU carries another one."""
+    import zipfile
+
+    lib, _ = export_library()
+    if lib is None:
+        return False
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            names = [n for n in zf.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            return len(names) != 1 or zf.read(names[0]) != lib.read_bytes()
+    except (OSError, zipfile.BadZipFile):
+        return True
 
 
 def _bundled_sources(fmu: Path) -> list[Path] | None:

@@ -278,9 +278,14 @@ class ManeuverLqrFmu(_CommandBase):
         tol = float(self.f0_tolerance) * max(1.0, float(np.max(np.abs(ref))))
         if gap > tol:
             ahead = float(np.max(np.abs(F0 - d.F0[min(k + 1, d.k_f)])))
-            hint = (" (it matches t_{k+1}: the generator stepped before this LQR in a Gauss-Seidel "
-                    "order; step it after the plant)" if ahead <= tol and k < d.k_f else
-                    ": give both the same maneuver parameters")
+            if not np.any(F0):
+                hint = (": every F0 input reads 0.0 -- the inputs are not connected (this law needs a "
+                        "maneuver generator's F0, q_nom, qd_nom and a plant's q, qd)")
+            elif ahead <= tol and k < d.k_f:
+                hint = (" (it matches t_{k+1}: the generator stepped before this LQR in a Gauss-Seidel "
+                        "order; step it after the plant)")
+            else:
+                hint = ": give both the same maneuver parameters"
             raise InvalidParameter("F0", gap, f"the generator's zero-order forces differ from this LQR's "
                                    f"design at t_k = {t:.6g} s by {gap:.3g}{hint}")
 

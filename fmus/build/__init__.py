@@ -178,6 +178,7 @@ def replace_export_library(fmu: Path | str) -> str:
     tmp = fmu.with_suffix(".swap")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w") as zout:
         swapped = 0
+        binaries = [n for n in zin.namelist() if n.startswith("binaries/")]
         for item in zin.infolist():
             body = zin.read(item.filename)
             if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
@@ -185,7 +186,8 @@ def replace_export_library(fmu: Path | str) -> str:
             zout.writestr(item, body)
     if swapped != 1:
         tmp.unlink()
-        raise BuildFailed(f"{fmu.name}: expected one binaries/linux64/*.so from pythonfmu, found {swapped}")
+        raise BuildFailed(f"{fmu.name}: expected one binaries/linux64/*.so from pythonfmu, found {swapped} "
+                          f"(binaries: {binaries})")
     os.replace(tmp, fmu)
     return "flexrobot"
 
@@ -758,6 +760,14 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     final = out / f"{p.spec.name}.fmu"
     saved_path = list(sys.path)
     from pythonfmu import FmuBuilder
+
+    here = Path(sys.modules[FmuBuilder.__module__].__file__).parent
+    if not any((here / "resources" / "binaries").rglob("*.so")) and not any((here / "resources" / "binaries").rglob("*.dll")):
+        # an FMU loaded in this process before pythonfmu was imported puts its resources folder
+        # first on sys.path, and its bundled copy of pythonfmu (no binaries) becomes the process's
+        raise BuildFailed(f"FMU {name!r}: pythonfmu was imported from {here}, a copy without its binaries (an "
+                          f"FMU's bundled copy, imported because an FMU was loaded before pythonfmu); import "
+                          f"pythonfmu before loading FMUs in a process that builds")
 
     try:
         with _lock(out), tempfile.TemporaryDirectory(prefix="flexrobot_build_") as tmp:

@@ -7,6 +7,7 @@ import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS
 from threadpoolctl import threadpool_limits
 
 import flexrobot.app
+import pythonfmu  # noqa: F401  -- the installed one, before any FMU puts its bundled copy on sys.path
 
 flexrobot.app.install()
 
@@ -27,3 +28,30 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+# fmpy's native logger proxy (fmpy.logging.addLoggerProxy) keeps ONE Python callback for the
+# whole process: the last one registered. After fmpy.simulate_fmu(logger=...) or a runner
+# Execution has dropped its callback, every instance instantiated with fmpy's default callbacks
+# logs through a freed ctypes thunk (SIGSEGV). flexrobot's FMUs log warnings and errors whatever
+# loggingOn says (docs/fmus.md, "The export library"), so in one pytest process that fmpy fault is
+# reachable: after each test the proxy is pointed back at a permanent printLogMessage thunk.
+_FMPY_DEFAULT_LOGGER = []
+
+
+@pytest.fixture(autouse=True)
+def _fmpy_logger_proxy_points_at_a_live_callback():
+    yield
+    try:
+        import ctypes
+
+        from fmpy.fmi1 import printLogMessage
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.logging import addLoggerProxy
+    except Exception:  # noqa: BLE001 -- no fmpy (or no native proxy): nothing to repair
+        return
+    if not _FMPY_DEFAULT_LOGGER:
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(printLogMessage)
+        _FMPY_DEFAULT_LOGGER.append(cb)
+    addLoggerProxy(ctypes.byref(_FMPY_DEFAULT_LOGGER[0]))

@@ -221,7 +221,16 @@ def test_failing_fmu_does_not_break_the_host(demo):
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(demo)),
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
-    fmu.instantiate()
+    # fmpy's native logger proxy keeps the last Python logger registered (simulate_fmu's, freed
+    # by now); the FMU logs errors whatever loggingOn says, so give it a live one
+    import ctypes
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.logging import addLoggerProxy
+    logs2 = []
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda *a: logs2.append(a[-1]))
+    addLoggerProxy(ctypes.byref(cb))
+    fmu.instantiate(callbacks=cb)                      # loggingOn = false
     try:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
@@ -230,6 +239,7 @@ def test_failing_fmu_does_not_break_the_host(demo):
         with pytest.raises(FMICallException) as exc:
             fmu.doStep(0.0, 0.01)
         assert exc.value.status == 2  # fmi2Discard (pythonfmu 0.7 cannot return fmi2Error)
+        assert any(b"'F' = inf is not finite" in m for m in logs2), logs2  # with logging off
         fmu.setReal([vr["F"]], [0.0])
         fmu.doStep(0.0, 0.01)  # the instance is still usable
         assert fmu.getReal([vr["x"]])[0] == pytest.approx(analytic(0.01), abs=1e-9)

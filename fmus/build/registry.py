@@ -32,6 +32,15 @@ _MANEUVER = "flexrobot.controllers.maneuver.adapters"
 TABLE: list[dict] = [
     {"plant": True, "constants": _LIM},
     {"plant": True, "constants": dict(preset="chen1993", modes=5, family="interleaved")},
+    # the same plants with geometric stiffening as their default (issue 15): their own names, so a
+    # scene that names one means the stiffened robot in every master (the maneuver-stiffened and
+    # docking-case2-stiffened scenes)
+    *({"name": f"plant_{c['preset']}_n{c['modes']}_{c['family']}_stiffened",
+       "adapter": "flexrobot.plant.plant_fmu:PlantFmu", "constants": {**c, "stiffening": "foreshortening"},
+       "description": f"flexible space robot plant: preset {c['preset']}, {c['modes']} modes per arm, "
+                      f"{c['family']} shape functions, stiffening = foreshortening by default (the arms' "
+                      f"second-order axial shortening; numpy kernel)"}
+      for c in (_LIM, dict(preset="chen1993", modes=5, family="interleaved"))),
     {"name": "demo_oscillator", "adapter": "flexrobot.plant.oscillator_fmu:OscillatorFmu", "default": False,
      "description": "damped mass-spring oscillator (demo and test of the FMU machinery)"},
     {"name": "actuator_lim1992", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",

@@ -7,7 +7,10 @@ communication point, publish the state at t_k + h).
 
 Build-time constants (fixed structure, encoded in the FMU name
 ``plant_<preset>_n<modes>_<family>``): ``preset`` (lim1992 | chen1993), ``modes`` (shape
-functions per arm), ``family`` (clamped-free | quasi-comparison | interleaved). At build time
+functions per arm), ``family`` (clamped-free | quasi-comparison | interleaved), and optionally
+``stiffening`` (none | foreshortening: the *default* of the ``stiffening`` parameter; a plant
+built with ``foreshortening`` carries its own name, ``..._stiffened``, in the registry, so a
+scene that names it means the stiffened robot in every master). At build time
 :meth:`PlantFmu.resolve_constants` evaluates the model once and embeds its port data (names,
 descriptions, default state, signature), so instantiation is cheap; the model itself is
 constructed in ``exit_initialization_mode`` and its signature is checked against the embedded
@@ -25,7 +28,12 @@ Outputs (Real):
                                       accelerations (at the held input), i = 1..N
     ``xe``, ``ye``, ``thetae``, ``xe_dot``, ``ye_dot``, ``thetae_dot``   end-effector pose and
                                       rates, inertial (m, rad, m/s, rad/s)
-    ``u12``, ``u23`` (+ ``_dot``, ``_ddot``)   elastic tip deflections of the arms, m
+    ``u12``, ``u23`` (+ ``_dot``, ``_ddot``)   elastic tip deflections of the arms, m (normal to
+                                      the root tangent, with and without stiffening)
+    ``a12``, ``a23``                  axial shortening of the arms' tips along their root
+                                      tangents, a = -1/2 int_0^L (u')^2 dx, m (0 with
+                                      ``stiffening = none``); the joint and end-effector
+                                      outputs include it when the option is on
     ``body_x[j]``, ``body_y[j]``      inertial points along every body (for drawing), m
     ``energy`` (J), ``px``, ``py`` (kg m/s), ``hz`` (kg m^2/s, about the inertial origin)
 Parameters:
@@ -35,8 +43,17 @@ Parameters:
                                           extrapolated linearly from the previous communication
                                           point (torque-driven runs; never for held commands),
                                           see :mod:`flexrobot.fmi.continuous`
-    ``model_signature`` (String, fixed)   preset, basis, modes, parameter hash, core version;
-                                          the runner refuses to wire mismatched components
+    ``stiffening`` (String, ``none`` | ``foreshortening``)   geometric stiffening of the arms
+                                          (:mod:`flexrobot.robot.stiffening`; Kane, Ryan &
+                                          Banerjee 1987); ``none`` is the paper's model. A
+                                          stiffened model runs on the numpy kernel
+    ``model_signature`` (String, fixed)   preset, basis, modes, parameter hash, core version,
+                                          then the declared fidelity part
+                                          `` | fidelity: stiffening=...`` of the build default
+                                          (absent for ``none``); the runner refuses to wire
+                                          components whose identity parts differ and ignores
+                                          the fidelity part (controllers designed on the
+                                          paper's model drive the stiffened plant)
 Hidden state:
     the integrator's ``(t, [q, q̇], h_abs)`` (part of get/set FMU state).
 
@@ -58,16 +75,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrobot.errors import IntegrationFailed, InvalidParameter
+from flexrobot.errors import IntegrationFailed, InvalidParameter, SignatureMismatch
 from flexrobot.fmi import Port, ports_from_names
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot.factories import model_for
+from flexrobot.robot.model import fidelity_suffix, signature_identity
+from flexrobot.robot.stiffening import STIFFENING
 
 __all__ = ["PlantFmu", "SCALAR_OUTPUTS"]
 
 #: scalar outputs, in port order
 SCALAR_OUTPUTS = ("xe", "ye", "thetae", "xe_dot", "ye_dot", "thetae_dot",
                   "u12", "u23", "u12_dot", "u23_dot", "u12_ddot", "u23_ddot")
+#: the shortening outputs (0 without stiffening)
+SHORTENING_OUTPUTS = ("a12", "a23")
+SHORTENING_DESCRIPTIONS = {
+    "a12": "axial shortening of arm 1 (A) at its tip, along its root tangent, -1/2 int_0^L (u')^2 dx [m] "
+           "(0 with stiffening = none)",
+    "a23": "axial shortening of arm 2 (B) at its tip, along its root tangent [m] (0 with stiffening = none)",
+}
 DIAGNOSTICS = ("energy", "px", "py", "hz")
 #: outputs computed only when a host reads them (the drawing points and the momentum)
 LAZY_OUTPUTS = ("body_x", "body_y", "px", "py", "hz")
@@ -91,7 +117,8 @@ class PlantFmu(ModelPlantSlave):
         for key in ("preset", "modes", "family"):
             if key not in c:
                 raise KeyError(f"plant FMU needs build constant {key!r}")
-        m = model_for(c["preset"], c["modes"], c["family"])
+        c.setdefault("stiffening", "none")
+        m = model_for(c["preset"], c["modes"], c["family"], stiffening=c["stiffening"])
         c["model"] = {
             "n": int(m.n),
             "coord_names": list(m.coord_names),
@@ -100,6 +127,7 @@ class PlantFmu(ModelPlantSlave):
             "q0": [float(v) for v in m.q0],
             "qd0": [float(v) for v in m.qd0],
             "signature": str(m.signature),
+            "identity": signature_identity(str(m.signature)),
             "n_body_points": int(m.n_body_points),
             "output_descriptions": {k: str(v) for k, v in m.output_descriptions.items()},
         }
@@ -123,6 +151,7 @@ class PlantFmu(ModelPlantSlave):
             Port("qd", "output", size=n, description=per_coord("qd", "rate")),
             Port("qdd", "output", size=n, description=per_coord("qdd", "acceleration")),
             *(Port(k, "output", description=od[k]) for k in SCALAR_OUTPUTS),
+            *(Port(k, "output", description=SHORTENING_DESCRIPTIONS[k], unit="m") for k in SHORTENING_OUTPUTS),
             Port("body_x", "output", size=nb, description=od["body_x"]),
             Port("body_y", "output", size=nb, description=od["body_y"]),
             *(Port(k, "output", description=od[k]) for k in DIAGNOSTICS),
@@ -135,9 +164,14 @@ class PlantFmu(ModelPlantSlave):
             Port("energy_bound", "parameter", start=1e6,
                  description="divergence bound on the energy, J: a step ending above it is discarded "
                              "(fmi2Discard with the time) instead of publishing a diverged state"),
+            Port("stiffening", "parameter", type="String", start=self.constants.get("stiffening", "none"),
+                 description="geometric stiffening of the arms: none (the paper's linear-elastic model) or "
+                             "foreshortening (second-order axial shortening, Kane, Ryan & Banerjee 1987; "
+                             "numpy kernel)"),
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: preset, basis, mode counts, parameter hash and core "
-                             "version (fixed; the runner refuses mismatched components)"),
+                             "version, then ' | fidelity: stiffening=...' of the build default (fixed; the "
+                             "runner refuses components whose parts before ' | fidelity: ' differ)"),
             Port("kernel", "parameter", type="String", start=self.constants.get("kernel", "numpy"),
                  description="dynamics kernel in use: compiled (the bundled C library) or numpy (the "
                              "reference model); set numpy to force the reference. Logged at initialization"),
@@ -148,9 +182,17 @@ class PlantFmu(ModelPlantSlave):
         c = self.constants
         if self.kernel not in ("compiled", "numpy"):
             raise InvalidParameter("kernel", self.kernel, "choose compiled or numpy", self.instance_name)
-        self.model = model_for(c["preset"], c["modes"], c["family"], kernel=self.kernel)
-        self.log(f"{self.instance_name}: dynamics kernel {self.model.kernel}")
-        self.check_model(self.model)
+        stiffening = getattr(self, "stiffening", "none")
+        if stiffening not in STIFFENING:
+            raise InvalidParameter("stiffening", stiffening, f"choose one of {', '.join(STIFFENING)}",
+                                   self.instance_name)
+        self.model = model_for(c["preset"], c["modes"], c["family"], kernel=self.kernel, stiffening=stiffening)
+        self.log(f"{self.instance_name}: dynamics kernel {self.model.kernel}, stiffening {stiffening}")
+        md = self.constants["model"]
+        expected = md.get("identity", signature_identity(md["signature"])) + fidelity_suffix(stiffening)
+        if self.model.signature != expected:
+            raise SignatureMismatch(f"bundled core gives signature {self.model.signature!r}, the FMU was "
+                                    f"built as {expected!r}")
         self._n = self.model.n
 
     def _x0(self):
@@ -180,6 +222,8 @@ class PlantFmu(ModelPlantSlave):
         self.qdd = np.array(out["qdd"], dtype=float)
         for k in SCALAR_OUTPUTS:
             setattr(self, k, float(out[k]))
+        for k in SHORTENING_OUTPUTS:          # absent from the paper's model (and the compiled kernel)
+            setattr(self, k, float(out.get(k, 0.0)))
         self.energy = float(out["energy"])
         # body points and momentum: computed from this state when first read (__getattr__)
         for k in LAZY_OUTPUTS:

@@ -7,7 +7,7 @@ import numpy as np
 __all__ = ["model_for", "model_for_docking"]
 
 
-def model_for(preset_name: str, modes: int, family: str, kernel: str | None = None):
+def model_for(preset_name: str, modes: int, family: str, kernel: str | None = None, stiffening: str = "none"):
     """The core model of a plant variant (imports the physics lazily); ``kernel``: compiled,
     numpy or None (the compiled kernel when it loads, :mod:`flexrobot.kernel`).
 
@@ -20,7 +20,11 @@ def model_for(preset_name: str, modes: int, family: str, kernel: str | None = No
     family : str
         Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``...).
     kernel : {"compiled", "numpy"}, optional
-        The dynamics kernel (:func:`flexrobot.kernel.select`).
+        The dynamics kernel (:func:`flexrobot.kernel.select`; a stiffened model always runs
+        on numpy).
+    stiffening : {"none", "foreshortening"}
+        Geometric stiffening of the arms (:mod:`flexrobot.robot.stiffening`); ``"none"`` is
+        the paper's model.
 
     Returns
     -------
@@ -29,12 +33,12 @@ def model_for(preset_name: str, modes: int, family: str, kernel: str | None = No
     Raises
     ------
     InvalidParameter
-        An unknown preset or family, or an invalid kernel choice.
+        An unknown preset, family or stiffening option, or an invalid kernel choice.
     """
     from flexrobot.robot.model import RobotModel
     from flexrobot.robot.presets import preset
 
-    return RobotModel(preset(preset_name, modes=int(modes), family=family), kernel=kernel)
+    return RobotModel(preset(preset_name, modes=int(modes), family=family), kernel=kernel, stiffening=stiffening)
 
 
 def model_for_docking(modes: int = 5, family: str = "interleaved", **overrides):

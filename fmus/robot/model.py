@@ -56,6 +56,11 @@ from flexrobot.robot.shapes import make_basis, modal_integrals
 from flexrobot.robot.stiffening import GRAM_RTOL, STIFFENING, Foreshortening, shortening_matrix
 
 N_RIGID = 6
+#: the declared fidelity part of a model signature, ``<identity> | fidelity: <text>`` (the
+#: runner's format, :data:`flexrobot.runner.structure.FIDELITY_MARK`): connected components
+#: must agree on the identity (preset, basis, mode counts, parameters, core version), not on
+#: how faithfully the same robot is modelled (``stiffening``)
+FIDELITY_MARK = " | fidelity: "
 #: stations drawn along each arm (``body_x``/``body_y`` outputs)
 ARM_STATIONS = 11
 
@@ -70,6 +75,38 @@ def _gram_factor(G: np.ndarray, rtol: float | None = None) -> np.ndarray:
         keep = w > rtol * w.max()
         w, V = w[keep], V[:, keep]
     return V * np.sqrt(w)
+
+
+def fidelity_suffix(stiffening: str) -> str:
+    """The fidelity part a model signature ends with: ``""`` for the paper's model, else
+    :data:`FIDELITY_MARK` + ``stiffening=<option>``.
+
+    Parameters
+    ----------
+    stiffening : {"none", "foreshortening"}
+        The geometric-stiffening option (:mod:`flexrobot.robot.stiffening`).
+
+    Returns
+    -------
+    str
+    """
+    return "" if stiffening == "none" else f"{FIDELITY_MARK}stiffening={stiffening}"
+
+
+def signature_identity(signature: str) -> str:
+    """The identity part of a model signature (the text before :data:`FIDELITY_MARK`), the
+    part a controller built for the robot must match.
+
+    Parameters
+    ----------
+    signature : str
+        A model signature (:attr:`RobotModel.signature`).
+
+    Returns
+    -------
+    str
+    """
+    return signature.split(FIDELITY_MARK, 1)[0]
 
 
 class RobotModel:
@@ -888,5 +925,5 @@ class RobotModel:
         digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
         return (f"flexrobot/{__version__} preset={p.preset} family={p.family} normalized={p.normalized} "
                 f"modes={p.modes1},{p.modes2} actuators={p.actuators} params={digest}"
-                + (f" stiffening={self.stiffening}" if self.stiffening != "none" else ""))
+                + fidelity_suffix(self.stiffening))
 

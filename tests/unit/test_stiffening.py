@@ -109,7 +109,7 @@ def test_undeformed_state_equals_the_paper_model_and_signature_marks_the_option(
     M0, h0 = lin.mass_and_h(q, qd)
     assert np.allclose(M1, M0, rtol=0, atol=1e-12 * np.abs(M0).max())
     assert np.allclose(h1, h0, rtol=0, atol=1e-12 * np.abs(h0).max())
-    assert st.signature == lin.signature + " stiffening=foreshortening"
+    assert st.signature == lin.signature + " | fidelity: stiffening=foreshortening"
     with pytest.raises(InvalidParameter, match="stiffening"):
         RobotModel(p, stiffening="spin")
 

@@ -15,7 +15,10 @@ then checks everything the schema cannot and raises one
 - the step order and ``--replace`` / ``--set`` name existing components and variables.
 
 Connected components that both carry a ``model_signature`` parameter must agree, else
-:class:`~flexrobot.errors.SignatureMismatch`.
+:class:`~flexrobot.errors.SignatureMismatch`. A signature may end with a declared *fidelity*
+part, ``<identity> | fidelity: <text>`` (:data:`FIDELITY_MARK`): only the identities are
+compared, so a higher-fidelity model of the same system can replace the nominal one behind
+components built for it (:func:`signature_identity`).
 
 Phases
 ------
@@ -1193,9 +1196,36 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
 
 
 # --------------------------------------------------------------------------- phase 4: signatures
+#: the separator of a ``model_signature``'s declared fidelity part: ``<identity> | fidelity: <text>``
+FIDELITY_MARK = " | fidelity: "
+
+
+def signature_identity(signature: str) -> str:
+    """The part of a ``model_signature`` that connected components must share: the text
+    before :data:`FIDELITY_MARK` (the whole signature when it declares no fidelity part).
+
+    Parameters
+    ----------
+    signature : str
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> signature_identity("robot/1 modes=5 | fidelity: stiffening=on")
+    'robot/1 modes=5'
+    >>> signature_identity("robot/1 modes=5")
+    'robot/1 modes=5'
+    """
+    return signature.split(FIDELITY_MARK, 1)[0]
+
+
 def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str, Mapping[str, object]],
                      connections: Sequence[Connection]) -> None:
-    """Connected components that both have a ``model_signature`` parameter must agree.
+    """Connected components that both have a ``model_signature`` parameter must agree on its
+    identity part (:func:`signature_identity`); a declared fidelity part may differ.
 
     Parameters
     ----------
@@ -1210,7 +1240,7 @@ def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str,
     Raises
     ------
     SignatureMismatch
-        Listing every differing pair.
+        Listing every pair whose identities differ.
     """
     def signature(comp: str):
         info = fmus[comp]
@@ -1223,7 +1253,7 @@ def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str,
     mism = []
     for con in connections:
         a, b = signature(con.start), signature(con.end)
-        if a is not None and b is not None and a != b:
+        if a is not None and b is not None and signature_identity(a) != signature_identity(b):
             mism.append(f"{con.start} ({a!r}) -> {con.end} ({b!r}) via {con.start}.{con.start_var}")
     if mism:
         raise SignatureMismatch(f"{src}: model_signature of connected components differ: "

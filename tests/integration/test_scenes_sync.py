@@ -128,6 +128,40 @@ def test_variant_deltas():
     assert len(list(act.iter(f"{{{NS['ssd']}}}Connection"))) == n_base + 10
 
 
+@pytest.mark.parametrize("rel, base, plant", [
+    ("maneuver/stiffened.ssd", "maneuver/SystemStructure.ssd", "plant_lim1992_n5_quasi-comparison"),
+    ("docking-case2/stiffened.ssd", "docking-case2/SystemStructure.ssd", "plant_chen1993_n5_interleaved")])
+def test_stiffened_variants_swap_only_the_plant(rel, base, plant):
+    """The stiffened scenes are their portable base with the plant FMU whose default is
+    ``stiffening = foreshortening`` (its own registry name); controllers, wiring, parameters
+    and metrics unchanged."""
+    text, base_text = GENERATED[rel], GENERATED[base]
+    root, broot = etree.fromstring(text.encode()), etree.fromstring(base_text.encode())
+    assert root.get("name") == broot.get("name") + "-stiffened"
+    assert f"resources/{plant}_stiffened.fmu" in text and f"resources/{plant}.fmu" not in text
+    assert build.REGISTRY[f"{plant}_stiffened"].constants["stiffening"] == "foreshortening"
+
+    def comps(r):
+        return {c.get("name"): c for c in r.iter(f"{{{NS['ssd']}}}Component")}
+
+    def conns(r):
+        return [tuple(c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
+                for c in r.iter(f"{{{NS['ssd']}}}Connection")]
+
+    assert conns(root) == conns(broot)
+    new, old = comps(root), comps(broot)
+    assert list(new) == list(old)
+    for name in old:
+        if name != "plant":
+            assert etree.tostring(new[name]) == etree.tostring(old[name]), name
+    connectors = [c.get("name") for c in new["plant"].iter(f"{{{NS['ssd']}}}Connector")]
+    assert connectors == [c.get("name") for c in old["plant"].iter(f"{{{NS['ssd']}}}Connector")] + ["a12", "a23"]
+    params = lambda c: [etree.tostring(p) for p in c.iterfind(".//ssv:Parameter", NS)]   # noqa: E731
+    assert params(new["plant"]) == params(old["plant"])
+    for tag in ("ssd:DefaultExperiment", ".//flexrobot:Metrics"):
+        assert etree.tostring(root.find(tag, NS)) == etree.tostring(broot.find(tag, NS))
+
+
 def test_check_names_stale_missing_and_unguarded_files(tmp_path, capsys):
     scenes.write(tmp_path)
     assert scenes.check(tmp_path) == []

@@ -21,7 +21,9 @@ law = original, the bursting study), ``naive`` (compensation = naive, the instab
 ``boundary`` (sat(z/φ) with φ = 0.05), ``exact`` (exact DARE at every sample). Structural
 variants of Case 2: ``actuators`` and ``actuators-nodelay`` (:mod:`flexrobot.studies.variants`),
 built on the two-FMU cascade tracker -> vibration -> plant (:func:`cascade`, the sweeps' component
-names) in its zero-delay order, the sources last (:data:`CASCADE_ORDER`).
+names) in its zero-delay order, the sources last (:data:`CASCADE_ORDER`); ``stiffened``
+(:func:`stiffened`): the portable Case 2 scene with the plant whose default is geometric
+stiffening (:data:`PLANT_STIFFENED`), the controller unchanged.
 """
 
 from __future__ import annotations
@@ -30,11 +32,13 @@ from flexrobot.blocks.target_fmu import TargetFmu
 from flexrobot.controllers.docking.tracker_fmu import TrackerFmu
 from flexrobot.controllers.docking.vibration_fmu import VibrationFmu
 from flexrobot.runner.sspwriter import Comp, Scene, ssv_xml
-from flexrobot.studies.variants import BASE_STEP, DEFAULT_TAU, with_actuator
+from flexrobot.studies.variants import BASE_STEP, DEFAULT_TAU, with_actuator, with_fmus
 
 N = 16
 M = 5
 PLANT = "plant_chen1993_n5_interleaved"
+#: the same plant with ``stiffening = foreshortening`` as its default (the registry's own name)
+PLANT_STIFFENED = PLANT + "_stiffened"
 #: both laws in one FMU (tracker then vibration control in one step): the cascade's two paths
 #: carry the same delay in every master (see flexrobot.controllers.docking.controller_fmu)
 CONTROLLER = "docking_controller_chen1993_n5_interleaved"
@@ -189,6 +193,24 @@ def scene(case: int) -> Scene:
                  description=_DESCRIPTION.format(case=case, eq=73 + case))
 
 
+def stiffened(case: int = 2) -> Scene:
+    """``docking-case<case>-stiffened``: the portable scene with the stiffened plant
+    :data:`PLANT_STIFFENED` and its shortening outputs ``a12``, ``a23`` declared (recorded); the
+    combined controller is the paper-model one (designed on the
+    linear-elastic model; the runner compares only the signatures' identity parts).
+
+    Parameters
+    ----------
+    case : int
+        1 or 2 (paper 2, Eqs. 74-75); the shipped variant is Case 2.
+    """
+    s = with_fmus(scene(case), fmus={"plant": PLANT_STIFFENED}, suffix="stiffened",
+                  description=_DESCRIPTION.format(case=case, eq=73 + case)
+                  + ", on the geometrically stiffened plant (foreshortening of the arms)")
+    s.component("plant").outputs.update({"a12": "Real", "a23": "Real"})    # the shortening, recorded
+    return s
+
+
 def cascade(case: int) -> Scene:
     """Case ``case`` as the two-FMU cascade tracker -> vibration -> plant in the zero-delay order
     :data:`CASCADE_ORDER` (the base of the ``actuators`` variants; not written itself).
@@ -228,4 +250,5 @@ def files() -> dict:
             out[f"docking-case{case}/{stem}.ssv"] = ssv_xml(stem, params, description=desc, generated_by=g)
     out["docking-case2/actuators.ssd"] = actuators("end").xml(g)
     out["docking-case2/actuators-nodelay.ssd"] = actuators("start").xml(g)
+    out["docking-case2/stiffened.ssd"] = stiffened(2).xml(g)
     return out

@@ -14,8 +14,10 @@ the zero-delay Gauss-Seidel order :data:`ZERO_DELAY` (the source last):
 Scenes: ``maneuver`` (the discrete LQR, alpha = 0.1), ``maneuver-uncontrolled`` (the
 pass-through: F = F0), ``maneuver-tiny-payload`` (the FMUs of the derived preset
 ``lim1992tiny``), ``maneuver-actuators`` and ``maneuver-actuators-nodelay`` (an actuator lag
-between the LQR and the plant, see :mod:`flexrobot.studies.variants`); parameter set
-``alpha1`` (paper 1 Fig. 7 / Table 4).
+between the LQR and the plant, see :mod:`flexrobot.studies.variants`), ``maneuver-stiffened``
+(the portable scene with the plant whose default is geometric stiffening,
+``plant_<ROBOT>_stiffened``; the generator and the LQR unchanged, designed on the paper's
+model); parameter set ``alpha1`` (paper 1 Fig. 7 / Table 4).
 """
 
 from __future__ import annotations
@@ -98,6 +100,19 @@ def tiny_payload() -> Scene:
                                  "lim1992tiny): generator -> discrete LQR (alpha = 0.1) -> plant, T = 0.01 s, 4 s")
 
 
+def stiffened() -> Scene:
+    """``maneuver-stiffened``: the portable ``maneuver`` scene with the stiffened plant
+    (``plant_<ROBOT>_stiffened``, default ``stiffening = foreshortening``) and its shortening
+    outputs ``a12``, ``a23`` declared (recorded); the controllers are the paper-model ones (the
+    runner compares only the signatures' identity parts)."""
+    s = with_fmus(base(), fmus={"plant": f"plant_{ROBOT}_stiffened"}, suffix="stiffened",
+                  description="paper 1 maneuver on the geometrically stiffened plant (foreshortening of the "
+                              "arms): generator -> discrete LQR (alpha = 0.1, designed on the paper's model) "
+                              "-> lim1992 plant, T = 0.01 s, 4 s")
+    s.component("plant").outputs.update(_real(("a12", "a23")))    # the shortening, recorded
+    return s
+
+
 def actuators(publish: str = "end") -> Scene:
     """``maneuver-actuators`` (``publish="end"``) or ``maneuver-actuators-nodelay`` (``"start"``)."""
     h = BASE_STEP["maneuver"]
@@ -120,6 +135,7 @@ def files() -> dict:
         "maneuver/tiny-payload.ssd": tiny_payload().xml(g),
         "maneuver/actuators.ssd": actuators("end").xml(g),
         "maneuver/actuators-nodelay.ssd": actuators("start").xml(g),
+        "maneuver/stiffened.ssd": stiffened().xml(g),
         "maneuver/alpha1.ssv": ssv_xml("alpha1", {"controller.alpha": 1.0},
                                        description="paper 1 Fig. 7 / Table 4: alpha = 1", generated_by=g),
     }

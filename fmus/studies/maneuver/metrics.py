@@ -12,8 +12,12 @@ on when the generator's outputs are published:
   it is not the error at the final time but the maximum after the maneuver;
 - ``ee_error_end_m``: the error at the last recorded time;
 - ``ee_error_maneuver_m``: max over the maneuver, 0 ≤ t ≤ t_f;
+- ``ee_settle_time_s``: the first recorded time from which the error stays within
+  :data:`SETTLE_TOL_M` (1 mm) to the end of the run (None if it does not);
 - ``force_peak_N``, ``torque_peak_Nm``: peak |force| (Fx1, Fy1) and |torque| (M1…M8) commanded;
 - ``tip_deflection_peak_m``: peak |u12|, |u23|; ``elastic_energy_final_J``;
+- ``shortening_peak_m``: peak |a12|, |a23| (the arms' axial shortening), when the plant's
+  ``a12``, ``a23`` are recorded (``maneuver-stiffened``);
 - ``cond_M_max``, ``cond_M_min``: the 2-norm condition number of the mass matrix M(q) along
   the run (at the recorded q), and ``cond_M_rigid_max`` that of its 6 × 6 rigid-body block
   M_rr, from the model the plant's ``model_signature`` names (omitted when that model cannot
@@ -46,6 +50,20 @@ def planned(result, t):
     return man, np.array([man.pose(tt)[0] for tt in t])
 
 
+#: the band of ``ee_settle_time_s``, m
+SETTLE_TOL_M = 1e-3
+
+
+def _settle_time(t, err, tol):
+    """The first recorded time from which |err| stays <= tol to the end (None if it never does)."""
+    bad = np.flatnonzero(~(np.asarray(err) <= tol))
+    if bad.size == 0:
+        return float(t[0])
+    if bad[-1] == len(t) - 1:
+        return None
+    return float(t[bad[-1] + 1])
+
+
 def maneuver(result) -> dict:
     t = np.asarray(result.time)
     s = result.series
@@ -61,12 +79,15 @@ def maneuver(result) -> dict:
         "ee_error_final_m": float(err[after].max()) if after.any() else float("nan"),  # old name (alias)
         "ee_error_end_m": float(err[-1]),
         "ee_error_maneuver_m": float(err[during].max()),
+        "ee_settle_time_s": _settle_time(t, err, SETTLE_TOL_M),
         "force_peak_N": float(max(np.abs(f).max() for f in forces)) if forces else float("nan"),
         "torque_peak_Nm": float(max(np.abs(f).max() for f in torques)) if torques else float("nan"),
         "tip_deflection_peak_m": float(max(np.abs(s[f"{PLANT}.u12"]).max(), np.abs(s[f"{PLANT}.u23"]).max())),
     }
     if f"{PLANT}.energy" in s:
         out["energy_final_J"] = float(s[f"{PLANT}.energy"][-1])
+    if f"{PLANT}.a12" in s:                  # a plant with geometric stiffening (maneuver-stiffened)
+        out["shortening_peak_m"] = float(max(np.abs(s[f"{PLANT}.a12"]).max(), np.abs(s[f"{PLANT}.a23"]).max()))
     out.update(conditioning(result))
     return out
 
@@ -76,11 +97,12 @@ maneuver.plot = "plant.xe,plant.ye,controller.Fx1,controller.Fy1,controller.M*,p
 
 
 def plant_model(result):
-    """The plant's core model, rebuilt from its ``model_signature`` (preset, family, modes);
-    None if the signature is missing or the rebuilt model's signature differs."""
+    """The plant's core model, rebuilt from its ``model_signature`` (preset, family, modes) and
+    its ``stiffening`` (the parameter when set, else the signature's fidelity part); None if
+    the signature is missing or the rebuilt model's identity differs."""
     import re
 
-    from flexrobot.robot.model import RobotModel
+    from flexrobot.robot.model import RobotModel, signature_identity
     from flexrobot.robot.presets import preset
 
     try:
@@ -91,11 +113,14 @@ def plant_model(result):
     m = re.search(r"preset=(\S+) family=(\S+) .*modes=(\d+),(\d+)", sig or "")
     if m is None:
         return None
+    st = re.search(r"\| fidelity: .*stiffening=(\S+)", sig)
+    stiffening = result.structure.component(PLANT).parameters.get("stiffening") or (st.group(1) if st else "none")
     try:
-        model = RobotModel(preset(m.group(1), family=m.group(2), modes1=int(m.group(3)), modes2=int(m.group(4))))
+        model = RobotModel(preset(m.group(1), family=m.group(2), modes1=int(m.group(3)), modes2=int(m.group(4))),
+                           stiffening=stiffening)
     except ValueError:
         return None
-    return model if model.signature == sig else None
+    return model if signature_identity(model.signature) == signature_identity(sig) else None
 
 
 def conditioning(result) -> dict:

@@ -28,6 +28,7 @@ __all__ = ["TABLE"]
 _D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-bernoulli", torsion=0, hinges="spatial",
            attitude="quaternion")
 _LIM = dict(preset="lim1992", modes=5, family="quasi-comparison")
+_CHEN = dict(preset="chen1993", modes=5, family="interleaved", defaults=dict(method="DOP853-fixed", max_step=1e-3))
 _TINY = dict(preset="lim1992tiny", modes=5, family="quasi-comparison")
 _MANEUVER = "flexrobot.controllers.maneuver.adapters"
 # channel units of the blocks (their channels are build-time constants): the plant inputs they
@@ -41,8 +42,16 @@ TABLE: list[dict] = [
     {"plant": True, "constants": _LIM},
     # defaults = the docking scenes' plant bindings (one fixed DOP853 step per 1-ms sample), so a
     # master that applies no binding (Ecos without a parameter set, fmpy.ssp for Strings) runs them
-    {"plant": True, "constants": dict(preset="chen1993", modes=5, family="interleaved",
-                                      defaults=dict(method="DOP853-fixed", max_step=1e-3))},
+    {"plant": True, "constants": _CHEN},
+    # the same plants with geometric stiffening as their default (issue 15): their own names, so a
+    # scene that names one means the stiffened robot in every master (the maneuver-stiffened and
+    # docking-case2-stiffened scenes)
+    *({"name": f"plant_{c['preset']}_n{c['modes']}_{c['family']}_stiffened",
+       "adapter": "flexrobot.plant.plant_fmu:PlantFmu", "constants": {**c, "stiffening": "foreshortening"},
+       "description": f"flexible space robot plant: preset {c['preset']}, {c['modes']} modes per arm, "
+                      f"{c['family']} shape functions, stiffening = foreshortening by default (the arms' "
+                      f"second-order axial shortening; numpy kernel)"}
+      for c in (_LIM, _CHEN)),
     {"name": "demo_oscillator", "adapter": "flexrobot.plant.oscillator_fmu:OscillatorFmu", "default": False,
      "description": "damped mass-spring oscillator (demo and test of the FMU machinery)"},
     {"name": "actuator_lim1992", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",

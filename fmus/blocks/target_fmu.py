@@ -57,7 +57,7 @@ class TargetFmu(FlexrobotSlave):
         self.t_sample = float(t)
 
     def _do_step(self, t, h):
-        self._publish((self.tick + self.step_ticks) * float(self.period_s))
+        self._publish(t + h)  # for the master's next point (see the generator's _do_step)
         return True
 
     def _get_extra_state(self):

@@ -67,6 +67,7 @@ def monolithic_pd(t_end: float):
     from flexrobot.numerics.integrator import Stepper
     from flexrobot.plant.plant_fmu import PlantFmu
     from flexrobot.robot.factories import model_for
+    from flexrobot.runner.timegrid import TimeGrid
     from flexrobot.studies.maneuver.loop import ee_errors
 
     law = pd_law()
@@ -78,14 +79,17 @@ def monolithic_pd(t_end: float):
                  whole_step=getattr(model, "whole_step", None))
     st.reset(0.0, np.concatenate([model.q0, model.qd0]))
     K = int(round(t_end / T))
-    ts, X = np.arange(K + 1) * T, [st.x.copy()]
+    # the master's communication points and steps (flexrobot.runner.timegrid): this PD loop is
+    # so sensitive that the last bit of t or h grows to 0.17 m over 4 s
+    grid = TimeGrid(0.0, T)
+    ts, X = grid.times(K + 1), [st.x.copy()]
     for k in range(K):
-        t = k * T
+        t = grid.time(k)
         qn, qdn, qddn = nominal_state(model, man, t)
         F0, _ = zero_order_forces(model, qn, qdn, qddn)
         u = law(st.x[:n], st.x[n:], F0, qn[:6], qdn[:6])
         st.t = t
-        X.append(st.step(T, u).copy())
+        X.append(st.step(grid.time(k + 1) - t, u).copy())
     X = np.array(X)
     return ts, X, ee_errors(model, man, ts, X)
 

@@ -125,8 +125,9 @@ class ManeuverGeneratorFmu(_ManeuverBase):
         # a pure time source: after do_step(t_k, h) it publishes its value *for t_k + h*, so
         # that every master (Jacobi or Gauss-Seidel) hands the LQR the nominal of the same
         # instant as the plant state it reads (the generator steps after the LQR in a
-        # zero-delay Gauss-Seidel order)
-        self._publish((self.tick + self.step_ticks) * float(self.period_s))
+        # zero-delay Gauss-Seidel order). t + h is the master's next communication point (exact
+        # under libcosim's and flexrobot's h_k = t_{k+1} - t_k), not the float (k + 1) * T
+        self._publish(t + h)
         return True
 
 

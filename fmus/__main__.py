@@ -1,7 +1,5 @@
 """``python -m flexrobot``: the ``flexrobot`` command line."""
 
-import sys
+from flexrobot.cli import console
 
-from flexrobot.cli import main
-
-sys.exit(main())
+console()

@@ -10,11 +10,12 @@ machine (19 ms against 0.18 ms, measured).
 
 from __future__ import annotations
 
+import os
 import sys
 
 from flexrobot import __version__
 
-__all__ = ["main", "build_parser", "BENCH_TARGETS", "REPORT_TARGETS"]
+__all__ = ["main", "console", "build_parser", "BENCH_TARGETS", "REPORT_TARGETS"]
 
 
 def _load_modes():
@@ -295,5 +296,39 @@ def main(argv: list[str] | None = None) -> int:
     return dispatch(build_parser(command_of(argv) or ""), argv, around=_single_blas_thread)
 
 
+def _fmu_libraries_loaded() -> bool:
+    """True if this process has loaded an FMU's binary (``.../binaries/linux64/*.so``)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            return any("/binaries/linux64/" in line for line in fh)
+    except OSError:  # not Linux: no such teardown problem known
+        return False
+
+
+def console() -> None:
+    """The ``flexrobot`` console script and ``python -m flexrobot``: :func:`main`, then exit.
+
+    Once an FMU's binary is loaded, the process ends with ``os._exit`` after flushing its
+    streams and logging, without interpreter finalization. pythonfmu 0.7's export library,
+    which FMUs built by other tools carry (the tests' mock FMUs; ours when no C++ compiler
+    built flexrobot's patched copy), can corrupt the heap while the interpreter shuts down
+    (``corrupted double-linked list``, SIGABRT, exit -6: 1 of 4 runs of a resumed sweep on a
+    loaded machine, and issue 13's measurements). By then every result file is complete and
+    closed, so only the exit status was at stake: it stays the command's.
+    """
+    code = main()
+    if _fmu_libraries_loaded():
+        import logging
+
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        logging.shutdown()
+        os._exit(code if isinstance(code, int) else 1)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -665,3 +665,27 @@ def test_a_signal_stops_an_in_process_sweep_and_a_resume_recomputes_the_point(mo
     assert done.returncode == 0, done.stderr
     recs = _journal_lines(journal)
     assert sorted((r["point"]["slow.delay"], r["status"]) for r in recs) == [("0.0005", "ok"), ("0.002", "ok")]
+
+
+@pytest.mark.parametrize("in_process", [True, False])
+def test_the_console_entry_skips_finalization_once_an_fmu_was_loaded(scene, tmp_path, in_process):
+    """``flexrobot``/``python -m flexrobot`` end with ``os._exit`` after an FMU's binary was
+    loaded (pythonfmu's export library can corrupt the heap while the interpreter shuts down),
+    keeping the command's exit code and complete output; without an FMU they exit normally."""
+    folder = basic(scene)
+    code = ("import atexit, sys\n"
+            "atexit.register(lambda: print('FINALIZED', flush=True))\n"
+            "from flexrobot.cli import console\n"
+            "sys.argv = ['flexrobot'] + sys.argv[1:]\n"
+            "console()\n")
+    extra = ["--in-process"] if in_process else []
+    p = subprocess.run([sys.executable, "-c", code, "run", str(folder), "--out", str(tmp_path / "o"), "--json",
+                        "--quiet", *extra], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    out = p.stdout.replace("FINALIZED\n", "")
+    assert json.loads(out)["status"] == "ok"
+    # the in-process run loaded the FMUs here: no finalization; the isolated run loads them in
+    # its child, and this process exits normally
+    assert ("FINALIZED" in p.stdout) == (not in_process)
+    p = subprocess.run([sys.executable, "-c", code, "--version"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "FINALIZED" in p.stdout

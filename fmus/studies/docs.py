@@ -179,8 +179,8 @@ def main_job_lines() -> list[str]:
     from flexrobot.cli import main as cli
 
     buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = cli(["run", "maneuver"])
+    with contextlib.redirect_stdout(buf):  # in-process: a child process would print past the redirect
+        rc = cli(["run", "maneuver", "--in-process"])
     if rc != 0:
         raise RuntimeError(f"flexrobot run maneuver exited {rc}")
     return [ln for ln in buf.getvalue().splitlines() if ln.strip()]

@@ -367,7 +367,9 @@ def execute(ns: argparse.Namespace, prog: str, *, as_json: bool = False, debug: 
     Parameters
     ----------
     ns : argparse.Namespace
-        The parsed arguments (``ns.func(ns)`` runs the command).
+        The parsed arguments (``ns.func(ns)`` runs the command). When ``ns.parent`` is set, it
+        is called first, without ``around``: a result other than None is the exit status (it
+        ran the command in a child process, e.g. :func:`flexrobot.runner.commands.run_parent`).
     prog : str
         The program name that prefixes every message.
     as_json : bool
@@ -388,6 +390,11 @@ def execute(ns: argparse.Namespace, prog: str, *, as_json: bool = False, debug: 
     with outcome.terminate_on_sigterm():
         try:
             try:
+                parent = getattr(ns, "parent", None)  # a command that may run itself in a child
+                if parent is not None:
+                    rc = parent(ns)  # without `around`: the parent runs none of the command's work
+                    if rc is not None:
+                        return int(rc)
                 if around is None:
                     return int(ns.func(ns) or 0)
                 return int(around(ns.func, ns) or 0)

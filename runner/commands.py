@@ -209,9 +209,9 @@ def cmd_run(ns) -> int:
         ``"@default"`` or None); ``record`` (comma-separated patterns, or None); ``json``
         and ``quiet`` (bool); ``step_timeout`` (s, or None: the scene's
         ``flexrobot:StepTimeout``, else 30) and ``in_process`` (bool). Unless ``in_process``
-        (or :data:`IN_PROCESS`), the command runs itself again in a child process
-        (:func:`flexrobot.runner.isolation.supervise`), which reports a hung or crashed
-        component on one line (exit 1).
+        (or :data:`IN_PROCESS`), the dispatcher calls :func:`run_parent` instead, which runs
+        this function in a child process (:func:`flexrobot.runner.isolation.supervise`) and
+        reports a hung or crashed component on one line (exit 1).
 
     Returns
     -------
@@ -230,8 +230,6 @@ def cmd_run(ns) -> int:
     from flexrobot.runner import isolation
     from flexrobot.runner.api import load_scene, open_scene, run_structure
 
-    if not (getattr(ns, "in_process", True) or IN_PROCESS) and hasattr(ns, "_context"):
-        return isolation.supervise(ns)  # the simulation runs in a child process
     if not getattr(ns, "isolated_child", False):
         isolation.remove_stale()  # the child's parent did it already
     sets = _kv(ns.set, "--set")
@@ -264,6 +262,31 @@ def cmd_run(ns) -> int:
         for line in format_metrics(result.metrics or {}):
             print(line)
     return 0
+
+
+def run_parent(ns) -> int | None:
+    """``flexrobot run`` as the parent of a child process (the dispatcher calls it first).
+
+    Parameters
+    ----------
+    ns : argparse.Namespace
+        The parsed ``run`` arguments, with the dispatcher's ``_context``.
+
+    Returns
+    -------
+    int or None
+        None when the run is to happen in this process (``--in-process``, :data:`IN_PROCESS`,
+        or no dispatcher context); else the exit status of
+        :func:`flexrobot.runner.isolation.supervise`, which ran :func:`cmd_run` in a child
+        process. The parent imports none of the master (numpy, fmpy, lxml) and runs without
+        the dispatcher's ``around`` wrapper (the BLAS thread limit, which imports numpy and
+        scipy: about 1 s of CPU); the child applies it.
+    """
+    if getattr(ns, "in_process", True) or IN_PROCESS or not hasattr(ns, "_context"):
+        return None
+    from flexrobot.runner import isolation
+
+    return isolation.supervise(ns)
 
 
 def _shorten(names, n: int = 4) -> str:
@@ -464,7 +487,7 @@ def register(subparsers) -> None:
     p.add_argument("--in-process", action="store_true",
                    help="simulate in this process (no child process: a hung or crashing component "
                         "then hangs or kills the command, and --step-timeout is not enforced)")
-    p.set_defaults(func=cmd_run)
+    p.set_defaults(func=cmd_run, parent=run_parent)
 
     p = subparsers.add_parser("scenes", help="list the runnable scenes")
     p.set_defaults(func=cmd_scenes)

@@ -596,7 +596,7 @@ def supervise(ns) -> int:
 def _copy_ns(ns):
     import argparse
 
-    d = {k: v for k, v in vars(ns).items() if k != "_context"}
+    d = {k: v for k, v in vars(ns).items() if k not in ("_context", "parent")}
     return argparse.Namespace(**d)
 
 

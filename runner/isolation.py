@@ -12,7 +12,8 @@ process that took it. So the ``run`` command (unless ``--in-process``) starts a 
 - a **call monitor** (:class:`CallMonitor`), a small file in that folder mapped by both
   processes. Before each FMI call the child writes ``(component, call, t)`` to it, and zero
   after the call returns (:func:`wrap_instance` wraps the instance's FMI functions; the hot
-  loop is unchanged). The parent only waits (polling every 0.1 s), relays SIGINT and SIGTERM,
+  loop is unchanged). The parent only waits (it wakes when the child exits, through a pidfd,
+  and every 0.1 s to look at the monitor), relays SIGINT and SIGTERM,
   and reads the monitor when the child dies by a signal or a call outlasts the step timeout.
 
 Outcomes (the parent's exit status and one line on stderr):
@@ -47,6 +48,7 @@ import mmap
 import os
 import pickle
 import re
+import select
 import shutil
 import signal
 import subprocess
@@ -643,33 +645,43 @@ def _wait(proc, mon: CallMonitor, ns, started: float, relay: _Relay) -> int:
     got = relay.got
     cli_timeout = getattr(ns, "step_timeout", None)
     last, since = None, time.monotonic()
-    timed_out = None   # (key, t) of the call that outlasted the timeout
+    timed_out = None   # (key, t, limit) of the call that outlasted the timeout
     kill_at = None
     killed = False
-    while True:
-        try:
-            rc = proc.wait(timeout=POLL)
-            break
-        except subprocess.TimeoutExpired:
-            pass
-        now = time.monotonic()
-        relay.flush()
-        key, t = mon.state()
-        if (key, t) != last:
-            last, since = (key, t), now
-        pub = mon.slots[3]
-        limit = cli_timeout if cli_timeout is not None else (pub if pub else DEFAULT_STEP_TIMEOUT)
-        if limit and limit > 0 and key > 0 and timed_out is None and now - since > limit:
-            timed_out = (key, t, limit)
-            mon.slots[3] = limit  # the child's message names the limit in force
-            relay.send(signal.SIGUSR1)
-            kill_at = now + GRACE
-        if len(got) >= 2 and kill_at is None:
-            kill_at = now + GRACE
-        if kill_at is not None and now > kill_at and not killed:
-            with contextlib.suppress(OSError):
-                proc.kill()
-            killed = True
+    try:  # Linux >= 5.3: wake when the child exits, else every POLL s (few wake-ups)
+        pidfd = os.pidfd_open(proc.pid)
+    except (AttributeError, OSError):
+        pidfd = None
+    try:
+        while True:
+            if pidfd is not None:
+                select.select([pidfd], [], [], POLL)
+            else:
+                time.sleep(POLL)
+            rc = proc.poll()
+            if rc is not None:
+                break
+            now = time.monotonic()
+            relay.flush()
+            key, t = mon.state()
+            if (key, t) != last:
+                last, since = (key, t), now
+            pub = mon.slots[3]
+            limit = cli_timeout if cli_timeout is not None else (pub if pub else DEFAULT_STEP_TIMEOUT)
+            if limit and limit > 0 and key > 0 and timed_out is None and now - since > limit:
+                timed_out = (key, t, limit)
+                mon.slots[3] = limit  # the child's message names the limit in force
+                relay.send(signal.SIGUSR1)
+                kill_at = now + GRACE
+            if len(got) >= 2 and kill_at is None:
+                kill_at = now + GRACE
+            if kill_at is not None and now > kill_at and not killed:
+                with contextlib.suppress(OSError):
+                    proc.kill()
+                killed = True
+    finally:
+        if pidfd is not None:
+            os.close(pidfd)
     if rc >= 0:
         if relay.held:  # the child ended before it could take the signal: it is ours
             raise KeyboardInterrupt() if relay.held[-1] == signal.SIGINT else outcome.Terminated(relay.held[-1])

@@ -15,7 +15,10 @@ then checks everything the schema cannot and raises one
 - the step order and ``--replace`` / ``--set`` name existing components and variables.
 
 Connected components that both carry a ``model_signature`` parameter must agree, else
-:class:`~flexrobot.errors.SignatureMismatch`.
+:class:`~flexrobot.errors.SignatureMismatch`. A signature may end with a declared *fidelity*
+part, ``<identity> | fidelity: <text>`` (:data:`FIDELITY_MARK`): only the identities are
+compared, so a higher-fidelity model of the same system can replace the nominal one behind
+components built for it (:func:`signature_identity`).
 
 Phases
 ------
@@ -762,7 +765,15 @@ def _check_elements(scene: ParsedScene, replace: Mapping, problems: list[str]) -
     if dup:
         problems.append(f"duplicate component names: {dup}")
     for unknown in sorted(set(replace) - set(names)):
-        problems.append(f"--replace {unknown}=...: no component {unknown!r} (have {names})")
+        problems.append(f"--replace {unknown}=...: no component {unknown!r}{_near(unknown, names)} (have {names})")
+
+
+def _near(name: str, names) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``names`` to a mistyped ``name``, or ``""``."""
+    import difflib
+
+    near = difflib.get_close_matches(name, list(names), n=1)
+    return f"; did you mean {near[0]!r}?" if near else ""
 
 
 def _check_experiment(scene: ParsedScene, stop: float | None, step: float | None,
@@ -991,7 +1002,7 @@ def _check_order(scene: ParsedScene, order: Sequence[str] | None, problems: list
         wanted, origin = list(scene.step_order), "flexrobot:StepOrder"
     for w in wanted:
         if w not in declared_order:
-            problems.append(f"{origin}: no component {w!r} (have {declared_order})")
+            problems.append(f"{origin}: no component {w!r}{_near(w, declared_order)} (have {declared_order})")
     if len(set(wanted)) != len(wanted):
         problems.append(f"{origin}: a component is named twice: {wanted}")
     named = [w for w in dict.fromkeys(wanted) if w in declared_order]
@@ -1159,7 +1170,7 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
     for pv in given:
         comp, var, raw, origin = pv.component, pv.variable, pv.value, pv.origin
         if comp not in values:
-            problems.append(f"{origin}: no component {comp!r} (for {comp}.{var} = {raw!r})")
+            problems.append(f"{origin}: no component {comp!r}{_near(comp, values)} (for {comp}.{var} = {raw!r})")
             continue
         info = fmus.get(comp)
         if info is None:
@@ -1171,8 +1182,12 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
                 origin, comp, var, raw, info.path.name, var)
             continue
         if v is None:
+            import difflib
+
+            close = difflib.get_close_matches(var, list(info.variables), n=1)
             near = fnmatch.filter(info.variables, f"*{var[:3]}*")[:5]
             problems.append(f"{origin}: unknown variable {comp}.{var} (= {raw!r})"
+                            + (f"; did you mean {comp}.{close[0]}?" if close else "")
                             + (f"; similar: {near}" if near else ""))
             continue
         if v.causality not in ("parameter", "input") or v.variability == "constant":
@@ -1193,9 +1208,36 @@ def resolve_parameters(scene: ParsedScene, fmus: Mapping[str, FmuInfo], *,
 
 
 # --------------------------------------------------------------------------- phase 4: signatures
+#: the separator of a ``model_signature``'s declared fidelity part: ``<identity> | fidelity: <text>``
+FIDELITY_MARK = " | fidelity: "
+
+
+def signature_identity(signature: str) -> str:
+    """The part of a ``model_signature`` that connected components must share: the text
+    before :data:`FIDELITY_MARK` (the whole signature when it declares no fidelity part).
+
+    Parameters
+    ----------
+    signature : str
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> signature_identity("robot/1 modes=5 | fidelity: stiffening=on")
+    'robot/1 modes=5'
+    >>> signature_identity("robot/1 modes=5")
+    'robot/1 modes=5'
+    """
+    return signature.split(FIDELITY_MARK, 1)[0]
+
+
 def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str, Mapping[str, object]],
                      connections: Sequence[Connection]) -> None:
-    """Connected components that both have a ``model_signature`` parameter must agree.
+    """Connected components that both have a ``model_signature`` parameter must agree on its
+    identity part (:func:`signature_identity`); a declared fidelity part may differ.
 
     Parameters
     ----------
@@ -1210,7 +1252,7 @@ def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str,
     Raises
     ------
     SignatureMismatch
-        Listing every differing pair.
+        Listing every pair whose identities differ.
     """
     def signature(comp: str):
         info = fmus[comp]
@@ -1223,7 +1265,7 @@ def check_signatures(src: str, fmus: Mapping[str, FmuInfo], values: Mapping[str,
     mism = []
     for con in connections:
         a, b = signature(con.start), signature(con.end)
-        if a is not None and b is not None and a != b:
+        if a is not None and b is not None and signature_identity(a) != signature_identity(b):
             mism.append(f"{con.start} ({a!r}) -> {con.end} ({b!r}) via {con.start}.{con.start_var}")
     if mism:
         raise SignatureMismatch(f"{src}: model_signature of connected components differ: "

@@ -21,8 +21,13 @@ Building an entry
    ``fmpy.validation.validate_fmu`` is run on the result (any problem is a
    :class:`~flexrobot.errors.BuildFailed`). A checked-hash ``.pyc`` is added beside every
    bundled source, so a host does not compile the bundle at each load (:func:`_add_bytecode`).
+   On Linux, pythonfmu's ``binaries/linux64`` library is replaced by flexrobot's patched build of
+   it (:func:`export_library`: error-level messages reach the host whatever ``loggingOn`` says,
+   no double free after fmi2Fatal); without it, pythonfmu's ships with an
+   :class:`ExportFallbackWarning`.
 5. The file is written atomically to ``<out>/<name>.fmu`` (default ``build/fmus/`` at the
-   repository root, else under the current directory).
+   repository root of a source checkout, else ``$XDG_CACHE_HOME/flexrobot/fmus``:
+   :func:`default_out_dir`).
 
 Why unique names: in one Python host the FMU script and every bundled module are imported by
 name, and the first import wins: two FMUs bundling the same module name would share one copy
@@ -74,7 +79,8 @@ from typing import Any, Iterable, Mapping
 from flexrobot.errors import BuildFailed, InvalidParameter, UsageError
 
 __all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
-           "default_out_dir", "plan", "register", "main", "load_registry"]
+           "default_out_dir", "plan", "register", "main", "load_registry", "export_library", "replace_export_library",
+           "ExportFallbackWarning", "EXPORT_LIBRARY"]
 
 NAMESPACE = "flexrobot"
 #: modules outside the flexrobot namespace that a bundled FMU may import
@@ -82,6 +88,109 @@ ALLOWED_EXTERNAL = frozenset({"numpy", "scipy", "pythonfmu"}) | frozenset(sys.st
 #: bump when the generated layout changes (part of the build hash)
 BUILD_FORMAT = 2
 _NAME_RE = re.compile(r"^[a-z][a-z0-9]*([_-][a-z0-9]+)*$")
+
+#: flexrobot's build of pythonfmu's FMI export library (``setup.py`` compiles it from
+#: ``fmus/fmi/export``), shipped in every FMU in place of ``binaries/linux64`` of pythonfmu's
+EXPORT_LIBRARY = Path(__file__).resolve().parents[1] / "fmi" / "_pythonfmu_export.so"
+_EXPORT_SOURCES = Path(__file__).resolve().parents[1] / "fmi" / "export"
+_EXPORT_MARK = b"FLEXROBOT_EXPORT_SHA256="
+
+
+class ExportFallbackWarning(RuntimeWarning):
+    """An FMU is built with pythonfmu's own export library (no C++ compiler at install, or a stale
+    build): its error messages reach a host only if the host enables logging, and a Python
+    exception in the FMU (fmi2Fatal) corrupts the heap at fmi2FreeInstance."""
+
+
+def _export_sources_sha256() -> str | None:
+    """SHA-256 over the export library's sources, as ``setup.py`` compiles it in (None: no sources)."""
+    if not _EXPORT_SOURCES.is_dir():
+        return None
+    h = hashlib.sha256()
+    for folder in ("fmi", "pythonfmu"):
+        for f in sorted((_EXPORT_SOURCES / folder).iterdir(), key=lambda p: p.name):
+            if f.name.endswith((".h", ".hpp", ".cpp")):
+                h.update(f"{folder}/{f.name}".encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def export_library() -> tuple[Path | None, str]:
+    """The patched export library to ship, or None and why pythonfmu's own is shipped instead.
+
+    The library is used when it exists and was built from the sources in ``fmus/fmi/export``
+    (their SHA-256 is compiled in; an in-place build older than the sources is refused). Only
+    the ``linux64`` binary is replaced; ``FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu`` forces
+    pythonfmu's own (for comparisons).
+
+    Returns
+    -------
+    (Path or None, str)
+        The library and ``"flexrobot"``, or None and the reason.
+    """
+    if os.environ.get("FLEXROBOT_PYTHONFMU_EXPORT", "").strip() == "pythonfmu":
+        return None, "FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu"
+    if not sys.platform.startswith("linux"):
+        return None, f"the patched library is built on Linux only (platform {sys.platform})"
+    if not EXPORT_LIBRARY.is_file():
+        return None, (f"{EXPORT_LIBRARY.name} was not built (no C++ compiler at install? reinstall with "
+                      f"`pip install -e .` once g++ is present)")
+    data = EXPORT_LIBRARY.read_bytes()
+    at = data.find(_EXPORT_MARK)
+    built = data[at + len(_EXPORT_MARK):at + len(_EXPORT_MARK) + 64].decode("ascii", "replace") if at >= 0 else None
+    want = _export_sources_sha256()
+    if want is not None and built != want:
+        return None, f"{EXPORT_LIBRARY.name} is stale (built from {built}, sources are {want}): reinstall"
+    return EXPORT_LIBRARY, "flexrobot"
+
+
+def replace_export_library(fmu: Path | str) -> str:
+    """Swap ``binaries/linux64/*.so`` of a pythonfmu FMU for :data:`EXPORT_LIBRARY` (in place).
+
+    :func:`build` does this for every FMU; tests use it on FMUs packed by pythonfmu directly.
+    Without a usable patched library (:func:`export_library`) the FMU is left as it is, with an
+    :class:`ExportFallbackWarning` (none when ``FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu`` asks for it).
+
+    Parameters
+    ----------
+    fmu : path-like
+        The FMU archive.
+
+    Returns
+    -------
+    str
+        The library the FMU now carries: ``"flexrobot"`` or ``"pythonfmu"``.
+
+    Raises
+    ------
+    BuildFailed
+        The archive does not hold exactly one ``binaries/linux64/*.so``.
+    """
+    fmu = Path(fmu)
+    import warnings
+    import zipfile
+
+    lib, why = export_library()
+    if lib is None:
+        if why != "FLEXROBOT_PYTHONFMU_EXPORT=pythonfmu":
+            warnings.warn(f"{fmu.name}: shipping pythonfmu's own export library: {why}; error messages then "
+                          f"reach a host only with logging on", ExportFallbackWarning, stacklevel=3)
+        return "pythonfmu"
+    data = lib.read_bytes()
+    tmp = fmu.with_suffix(".swap")
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w") as zout:
+        swapped = 0
+        binaries = [n for n in zin.namelist() if n.startswith("binaries/")]
+        for item in zin.infolist():
+            body = zin.read(item.filename)
+            if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
+                body, swapped = data, swapped + 1
+            zout.writestr(item, body)
+    if swapped != 1:
+        tmp.unlink()
+        raise BuildFailed(f"{fmu.name}: expected one binaries/linux64/*.so from pythonfmu, found {swapped} "
+                          f"(binaries: {binaries})")
+    os.replace(tmp, fmu)
+    return "flexrobot"
 
 
 # ---------------------------------------------------------------------------------------
@@ -198,7 +307,7 @@ def plant_name(preset: str, modes: int, family: str) -> str:
     return f"plant_{preset}_n{int(modes)}_{family}"
 
 
-def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> FmuSpec:
+def add_plant(preset: str, modes: int, family: str, *, default: bool = True, **constants) -> FmuSpec:
     """Register the plant FMU variant (preset, modes per arm, shape family).
 
     Parameters
@@ -211,6 +320,8 @@ def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> 
         Shape-function family (``clamped-free``, ``quasi-comparison``, ``interleaved``).
     default : bool
         Built by a plain ``flexrobot build``.
+    **constants
+        Further build constants of the plant, e.g. ``defaults`` (parameter start values).
 
     Returns
     -------
@@ -221,7 +332,7 @@ def add_plant(preset: str, modes: int, family: str, *, default: bool = True) -> 
     return add_fmu(plant_name(preset, modes, family), "flexrobot.plant.plant_fmu:PlantFmu",
                    description=f"flexible space robot plant: preset {preset}, {modes} modes per arm, "
                                f"{family} shape functions",
-                   default=default, preset=preset, modes=int(modes), family=family)
+                   default=default, preset=preset, modes=int(modes), family=family, **constants)
 
 
 # ---------------------------------------------------------------------------------------
@@ -464,8 +575,10 @@ def plan(name: str, *, resolve: bool = True) -> BuildPlan:
     import pythonfmu
 
     h = hashlib.sha256()
+    lib, _ = export_library()
     h.update(json.dumps({"name": spec.name, "adapter": spec.adapter, "constants": constants,
-                         "pythonfmu": pythonfmu.__version__, "format": BUILD_FORMAT},
+                         "pythonfmu": pythonfmu.__version__, "format": BUILD_FORMAT,
+                         "export": None if lib is None else hashlib.sha256(lib.read_bytes()).hexdigest()},
                         sort_keys=True).encode())
     for rel, path in sorted(sources.items()):
         h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
@@ -565,12 +678,10 @@ def default_out_dir() -> Path:
     -------
     Path
     """
-    root = Path(__file__).resolve().parents[2]
-    pyproject = root / "pyproject.toml"
-    if pyproject.is_file() and 'name = "flexrobot"' in pyproject.read_text(encoding="utf-8"):
-        return root / "build" / "fmus"
-    cache = os.environ.get("XDG_CACHE_HOME", "").strip() or str(Path.home() / ".cache")
-    return Path(cache) / "flexrobot" / "fmus"
+    from flexrobot.paths import checkout_root, fmu_cache_dir
+
+    root = checkout_root()
+    return root / "build" / "fmus" if root is not None else fmu_cache_dir()
 
 
 _FOLDER_LOCKS: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) -> [fd, depth]
@@ -644,12 +755,21 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     BuildFailed
         Bundling, packing or validation failed.
     """
+    _installed_pythonfmu()
     p = plan(name)
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     out.mkdir(parents=True, exist_ok=True)
     final = out / f"{p.spec.name}.fmu"
     saved_path = list(sys.path)
     from pythonfmu import FmuBuilder
+
+    here = Path(sys.modules[FmuBuilder.__module__].__file__).parent
+    if not any((here / "resources" / "binaries").rglob("*.so")) and not any((here / "resources" / "binaries").rglob("*.dll")):
+        # an FMU loaded in this process before pythonfmu was imported puts its resources folder
+        # first on sys.path, and its bundled copy of pythonfmu (no binaries) becomes the process's
+        raise BuildFailed(f"FMU {name!r}: pythonfmu was imported from {here}, a copy without its binaries (an "
+                          f"FMU's bundled copy, imported because an FMU was loaded before pythonfmu); import "
+                          f"pythonfmu before loading FMUs in a process that builds")
 
     try:
         with _lock(out), tempfile.TemporaryDirectory(prefix="flexrobot_build_") as tmp:
@@ -663,6 +783,7 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
             except (ValueError, TypeError, OSError, ImportError, AttributeError, RuntimeError) as exc:
                 raise BuildFailed(f"FMU {name!r}: pythonfmu failed: {type(exc).__name__}: {exc}") from exc
             _add_bytecode(tmp_fmu)
+            replace_export_library(tmp_fmu)
             if validate:
                 from fmpy.validation import validate_fmu
 
@@ -679,8 +800,37 @@ def build(name: str, out_dir: Path | str | None = None, *, validate: bool = True
     return final
 
 
+def _installed_pythonfmu():
+    """Make ``sys.modules["pythonfmu"]`` the installed pythonfmu, not an FMU's embedded copy.
+
+    Every pythonfmu FMU carries pythonfmu's ``.py`` files in ``resources/pythonfmu/`` (without
+    the ``resources/binaries`` its builder copies into each FMU). An FMU loaded in this process
+    before pythonfmu was imported here imports that copy as ``pythonfmu``; building with it
+    writes FMUs with no ``binaries/`` at all, which no host can load ("Cannot find shared
+    library"): seen after ``run_scene`` then ``build`` in one process. The installed package is
+    then imported afresh (FMUs already loaded keep the objects they hold).
+    """
+    mod = sys.modules.get("pythonfmu")
+    if mod is not None and (Path(mod.__file__).parent / "resources" / "binaries").is_dir():
+        return mod
+    import importlib.metadata
+    import importlib.util
+
+    init = Path(importlib.metadata.distribution("pythonfmu").locate_file("pythonfmu/__init__.py"))
+    if not (init.parent / "resources" / "binaries").is_dir():
+        raise BuildFailed(f"pythonfmu at {init.parent} has no resources/binaries: cannot build FMUs")
+    for m in [m for m in sys.modules if m == "pythonfmu" or m.startswith("pythonfmu.")]:
+        del sys.modules[m]
+    spec = importlib.util.spec_from_file_location("pythonfmu", init, submodule_search_locations=[str(init.parent)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["pythonfmu"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
-    """True if the FMU is missing or older than any of its bundled sources (or this module)."""
+    """True if the FMU is missing or older than any of its bundled sources (or this module), or
+    carries another export library than :func:`export_library`'s."""
     spec = REGISTRY[name]
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     fmu = out / f"{spec.name}.fmu"
@@ -690,7 +840,24 @@ def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
     sources = _bundled_sources(fmu)
     if sources is None:
         return True
-    return any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)])
+    if any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)]):
+        return True
+    return _carries_other_export_library(fmu)
+
+
+def _carries_other_export_library(fmu: Path) -> bool:
+    """True when the patched export library is available but the FMU carries another one."""
+    import zipfile
+
+    lib, _ = export_library()
+    if lib is None:
+        return False
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            names = [n for n in zf.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            return len(names) != 1 or zf.read(names[0]) != lib.read_bytes()
+    except (OSError, zipfile.BadZipFile):
+        return True
 
 
 def _bundled_sources(fmu: Path) -> list[Path] | None:
@@ -719,7 +886,7 @@ def _bundled_sources(fmu: Path) -> list[Path] | None:
     return files or None
 
 
-def ensure_built(name: str, out_dir: Path | None = None) -> Path:
+def ensure_built(name: str, out_dir: Path | None = None, announce=None) -> Path:
     """Path of the FMU ``name``, (re)built first if missing or older than its sources.
 
     Parameters
@@ -728,6 +895,9 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
         A registered FMU name.
     out_dir : pathlib.Path, optional
         The output folder (default :func:`default_out_dir`).
+    announce : callable, optional
+        ``announce(name, out_dir)``, called just before a (re)build starts (the CLI says
+        there which folder the FMU goes to); not called when the FMU is up to date.
 
     Returns
     -------
@@ -747,6 +917,8 @@ def ensure_built(name: str, out_dir: Path | None = None) -> Path:
     fmu = out / f"{name}.fmu"
     with _lock(out):
         if is_stale(name, out):
+            if announce is not None:
+                announce(name, out)
             build(name, out)
     return fmu
 
@@ -765,11 +937,12 @@ def register(subparsers) -> None:
         The ``flexrobot`` sub-parsers, from ``ArgumentParser.add_subparsers``.
     """
     p = subparsers.add_parser(
-        "build", help="build FMUs into build/fmus/",
+        "build", help="build FMUs (into build/fmus/ of a checkout, else ~/.cache/flexrobot/fmus)",
         description="Build every registered FMU (default), the named ones, or one plant variant "
                     "(--preset/--modes/--family).")
     p.add_argument("names", nargs="*", metavar="NAME", help="registered FMU names (default: all default ones)")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: build/fmus/ of a source checkout, "
+                        "else $XDG_CACHE_HOME/flexrobot/fmus, i.e. ~/.cache/flexrobot/fmus)")
     p.add_argument("--preset", help="build the plant variant of this preset (lim1992, chen1993)")
     p.add_argument("--modes", type=int, default=None, help="shape functions per arm (plant variant)")
     p.add_argument("--family", default=None,
@@ -873,7 +1046,8 @@ def load_registry(table=None) -> None:
                                    "flexrobot.build.registry")
         c = dict(row.get("constants", {}))
         if row.get("plant"):
-            add_plant(c["preset"], c["modes"], c["family"], default=row.get("default", True))
+            extra = {k: v for k, v in c.items() if k not in ("preset", "modes", "family")}
+            add_plant(c["preset"], c["modes"], c["family"], default=row.get("default", True), **extra)
         else:
             add_fmu(row["name"], row["adapter"], description=row.get("description", ""),
                     default=row.get("default", True), **c)

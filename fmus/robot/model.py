@@ -52,10 +52,15 @@ from flexrobot import __version__
 from flexrobot import kernel as _kernel
 from flexrobot.errors import InvalidParameter, SingularConfiguration
 from flexrobot.robot.params import RobotParams
-from flexrobot.robot.shapes import make_basis, modal_integrals
+from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, make_basis, modal_integrals
 from flexrobot.robot.stiffening import GRAM_RTOL, STIFFENING, Foreshortening, shortening_matrix
 
 N_RIGID = 6
+#: the declared fidelity part of a model signature, ``<identity> | fidelity: <text>`` (the
+#: runner's format, :data:`flexrobot.runner.structure.FIDELITY_MARK`): connected components
+#: must agree on the identity (preset, basis, mode counts, parameters, core version), not on
+#: how faithfully the same robot is modelled (``stiffening``)
+FIDELITY_MARK = " | fidelity: "
 #: stations drawn along each arm (``body_x``/``body_y`` outputs)
 ARM_STATIONS = 11
 
@@ -70,6 +75,38 @@ def _gram_factor(G: np.ndarray, rtol: float | None = None) -> np.ndarray:
         keep = w > rtol * w.max()
         w, V = w[keep], V[:, keep]
     return V * np.sqrt(w)
+
+
+def fidelity_suffix(stiffening: str) -> str:
+    """The fidelity part a model signature ends with: ``""`` for the paper's model, else
+    :data:`FIDELITY_MARK` + ``stiffening=<option>``.
+
+    Parameters
+    ----------
+    stiffening : {"none", "foreshortening"}
+        The geometric-stiffening option (:mod:`flexrobot.robot.stiffening`).
+
+    Returns
+    -------
+    str
+    """
+    return "" if stiffening == "none" else f"{FIDELITY_MARK}stiffening={stiffening}"
+
+
+def signature_identity(signature: str) -> str:
+    """The identity part of a model signature (the text before :data:`FIDELITY_MARK`), the
+    part a controller built for the robot must match.
+
+    Parameters
+    ----------
+    signature : str
+        A model signature (:attr:`RobotModel.signature`).
+
+    Returns
+    -------
+    str
+    """
+    return signature.split(FIDELITY_MARK, 1)[0]
 
 
 class RobotModel:
@@ -114,6 +151,12 @@ class RobotModel:
         else:
             self.coord_names = (["x0", "y0", "theta0", "theta1", "theta2", "theta3"]
                                 + [f"xi1[{j + 1}]" for j in range(nA)] + [f"xi2[{j + 1}]" for j in range(nB)])
+        #: FMI unit of every coordinate: m and rad for the rigid ones; an elastic coordinate has the
+        #: unit that makes u = Φᵀη a deflection in m (paper 1, Eq. 9; paper 2, Eq. 12): m for the
+        #: dimensionless functions of paper 2 (c = 1), m^(3/2) ("m3/2") for paper 1's normalized
+        #: functions φ = L^(-1/2) g(x/L) [m^(-1/2)] (see :data:`flexrobot.robot.shapes.ELASTIC_UNIT_NORMALIZED`)
+        self.coord_units = (("m", "m") + ("rad",) * (N_RIGID - 2)
+                            + (ELASTIC_UNIT_NORMALIZED if p.normalized else "m",) * (nA + nB))
 
         # --- rigid bodies: Gram of f = (1, x, y) about the body origin --------------------
         def rigid_gram(m, cx, cy, Jxx, Jyy):
@@ -268,6 +311,9 @@ class RobotModel:
             self._body_forces = False
         self.input_names = names
         self.input_descriptions = desc
+        #: FMI unit of every input: the thrusts (``F...``) in N, every torque, torquer and
+        #: piezoelectric moment in N.m
+        self.input_units = tuple("N" if nm.startswith("F") else "N.m" for nm in names)
         self._E = E
 
     def input_matrix(self, q) -> np.ndarray:
@@ -888,5 +934,5 @@ class RobotModel:
         digest = hashlib.sha256(blob.encode()).hexdigest()[:12]
         return (f"flexrobot/{__version__} preset={p.preset} family={p.family} normalized={p.normalized} "
                 f"modes={p.modes1},{p.modes2} actuators={p.actuators} params={digest}"
-                + (f" stiffening={self.stiffening}" if self.stiffening != "none" else ""))
+                + fidelity_suffix(self.stiffening))
 

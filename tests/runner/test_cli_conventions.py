@@ -141,6 +141,26 @@ def test_progress_shows_simulated_time_and_redraws_by_time():
     assert "t = 2" in text
 
 
+def test_progress_redraws_within_a_simulated_second():
+    """A run shorter than one simulated second still redraws by wall time (the bar's unit is the
+    simulated second: a minimum of one unit between clock checks showed nothing until t = 1 s)."""
+    import io
+    import time
+
+    from flexrobot.runner.results import Progress
+
+    buf = io.StringIO()
+    bar = Progress(50, desc="short", step=0.01, interval=0.05, delay=0.0, file=buf, force=True)
+    for k in range(1, 51):  # 0.5 s simulated in about 0.5 s of wall time
+        time.sleep(0.01)
+        bar(k)
+    text = buf.getvalue()
+    bar.close()
+    draws = [t for t in text.split("\r") if "simulated" in t]
+    assert len(draws) >= 3, text  # the first draw and at least two redraws before the end
+    assert any("t = 0.2" in d or "t = 0.3" in d for d in draws), draws
+
+
 def test_the_master_reports_progress_every_few_steps(scene, tmp_path, monkeypatch):
     import flexrobot.runner.api as api
     from flexrobot.runner.sspwriter import Comp
@@ -203,12 +223,11 @@ def test_human_output_is_aligned_lines_with_units(scene, tmp_path, capsys):
     from flexrobot.runner.commands import format_metrics
 
     lines = format_metrics({"ee_error_max_m": 0.0256, "torque_peak_Nm": 14.87, "stable": None,
-                            "ok": True, "detail": {"t_settle_s": 1.5}})
-    assert lines == ["  ee_error_max_m" + " " * 6 + "0.0256 m",
-                     "  torque_peak_Nm" + " " * 7 + "14.87 N m",
-                     "  stable" + " " * 13 + "unknown",
-                     "  ok" + " " * 21 + "yes",
-                     "  detail.t_settle_s" + " " * 6 + "1.5 s"]
+                            "ok": True, "detail": {"t_settle_s": 1.5}, "ee_error_settling_max_m": None})
+    rows = [("ee_error_max_m", "0.0256", " m"), ("torque_peak_Nm", "14.87", " N m"), ("stable", "unknown", ""),
+            ("ok", "yes", ""), ("detail.t_settle_s", "1.5", " s"),
+            ("ee_error_settling_max_m", "unknown", "")]  # no unit after unknown
+    assert lines == [f"  {k:<23}  {v:>7}{u}" for k, v, u in rows]
     assert not any("{" in line for line in lines)  # no dict reprs
 
 
@@ -307,3 +326,44 @@ def test_record_adds_what_the_metrics_need_and_says_which(scene, tmp_path, capsy
     assert "1 column(s) asked for by --record and 1 more the metrics hook reads (integ.x)" in capsys.readouterr().out
     assert main(["run", str(folder), "--record", "gain.zz", "--out", str(out)]) == 2
     assert "--record: 'gain.zz'" in capsys.readouterr().err
+
+
+def test_a_variables_own_name_selects_it_even_with_brackets():
+    """``--record plant.q[11]`` means that variable: as a pure fnmatch pattern ``[11]`` is a
+    character class, and the error used to say "did you mean 'plant.q[11]'?" to its own name."""
+    from types import SimpleNamespace as NS
+
+    from flexrobot.errors import UsageError
+    from flexrobot.runner.results import check_patterns, matches
+
+    assert matches("plant.q[11]", "plant.q[11]") and matches("plant.q[11]", "plant.q*")
+    assert not matches("plant.q[12]", "plant.q[11]")
+    variables = {n: NS(name=n, type="Real") for n in ("q[1]", "q[11]", "q1")}
+    structure = NS(name="s", components=[NS(name="plant", fmu=NS(variables=variables))])
+    check_patterns(structure, "plant.q[11],plant.q[[]1]", "--record")  # literal name; escaped pattern
+    with pytest.raises(UsageError, match=r"'plant.q\[7\]'"):
+        check_patterns(structure, "plant.q[7]", "--record")
+
+
+def test_mistyped_command_option_choice_component_and_variable_get_did_you_mean(scene, capsys):
+    """Every name the user types is checked against the known ones, with the nearest offered
+    (scene names above; bench/report targets and studies in their own tests)."""
+    from flexrobot.runner.sspwriter import Comp
+
+    assert main(["rn", "maneuver"]) == 2
+    assert "invalid choice: 'rn'" in (err := capsys.readouterr().err) and "did you mean 'run'?" in err
+    folder = scene("names", base_step=0.1, stop=0.2,
+                   components=[Comp("gain", "resources/gain.fmu", inputs={"u": "Real"}, outputs={"y": "Real"},
+                                    params={"k": 2.0}),
+                               Comp("src", "resources/source.fmu", outputs={"y": "Real"})],
+                   connections=[("src", "y", "gain", "u")])
+    assert main(["run", str(folder), "--algorithm", "jacobbi"]) == 2
+    assert "did you mean 'jacobi'?" in capsys.readouterr().err
+    assert main(["run", str(folder), "--set", "gian.k=1", "--replace", "scr=x.fmu", "--order", "gain,sorce",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--set: no component 'gian'; did you mean 'gain'?" in err
+    assert "--replace scr=...: no component 'scr'; did you mean 'src'?" in err
+    assert "--order: no component 'sorce'; did you mean 'src'?" in err
+    assert main(["run", str(folder), "--set", "gain.kk=1", "--quiet"]) == 2
+    assert "unknown variable gain.kk (= '1'); did you mean gain.k?" in capsys.readouterr().err

@@ -497,9 +497,9 @@ def simulate(structure: SystemStructure, ex: Execution, *, algorithm: str = "gau
     has_strings = bool(string_conns)
 
     def fail(inst, what, code, t):
+        inst.worst = max(inst.worst, code)  # close() must know it, whatever is raised here
         if STOP.forced and STOP.exc is not None:  # the forced interrupt broke the component's call
             raise STOP.exc
-        inst.worst = max(inst.worst, code)
         raise StepFailed(inst.name, t, f"{status_name(code)} from {what}", inst.last_message())
 
     deferred = [entry for entry in plan if not entry.publish_now]  # publish when their step ends

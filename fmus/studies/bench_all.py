@@ -43,8 +43,11 @@ Wall times
 
 Table columns (fixed layout; one row per scene and configuration)
 -----------------------------------------------------------------
-``scene  config  method  rtol  max_step  stop[s]  wall[s]  error  kind  mono[s]  ratio  status  note``
-where ``rtol`` is ``-`` for RK4, ``max_step`` 0 means unlimited (RK4: one sub-step per
+``scene  config  method  rtol  max_step  stop[s]  wall[s]  error  kind  mono[s]  ratio  model_err  status  note``
+where ``model_err`` is the model error (issue 15): the run's distance from a geometrically exact
+reference of the scene, where one exists (:data:`EXACT_REFERENCES`; ``-`` where none does, today
+every scene here: the exact reference of the torque case is in ``flexrobot bench plant --case
+torque`` and the model table in ``--case models``), ``rtol`` is ``-`` for RK4, ``max_step`` 0 means unlimited (RK4: one sub-step per
 communication step), ``mono[s]``/``ratio`` are blank where there is no monolithic run,
 ``status`` is ``ok`` or ``failed`` (the scene run), and ``note`` holds ``reference``, the
 monolithic's absence or failure, or the error message of a failed run.
@@ -55,7 +58,7 @@ every row (``null`` where not applicable):
 ``scene, config, method, rtol, atol, max_step, stop_s, repeats, is_reference, wall_s,
 error, error_kind, error_ed, error_whole_run, error_ed_whole_run, switching_onset_s,
 monolithic_wall_s, monolithic_error, monolithic_status, monolithic_message,
-ratio_to_monolithic, status, message``
+ratio_to_monolithic, model_error, model_error_reference, status, message``
 
 ``status`` ∈ {``ok``, ``failed``}; ``monolithic_status`` ∈ {``ok``, ``failed``, ``n/a``};
 ``monolithic_error`` is the monolithic run's error against the *scene's* reference, same
@@ -90,7 +93,13 @@ __all__ = ["main", "run", "format_table", "Config", "SCENES", "ROW_KEYS"]
 ROW_KEYS = ("scene", "config", "method", "rtol", "atol", "max_step", "stop_s", "repeats", "is_reference",
             "wall_s", "error", "error_kind", "error_ed", "error_whole_run", "error_ed_whole_run",
             "switching_onset_s", "monolithic_wall_s", "monolithic_error", "monolithic_status",
-            "monolithic_message", "ratio_to_monolithic", "status", "message")
+            "monolithic_message", "ratio_to_monolithic", "model_error", "model_error_reference", "status", "message")
+
+#: scene -> (reference name, ``error(result) -> float``): the geometrically exact references of
+#: the scenes, for the ``model_error`` column. None of the four paper scenes has one yet (the
+#: closed loops would need an exact model of the controlled robot); the torque case's is
+#: in ``flexrobot bench plant --case torque``
+EXACT_REFERENCES: dict = {}
 
 REF_RTOL, REF_ATOL = 1e-12, 1e-14
 
@@ -370,12 +379,18 @@ def bench_scene(name: str, stop: float | None = None, quick: bool = False, repea
                 if cfg == REFERENCE and rep == 0:
                     walls.append(ref_wall)
                     errs = b.errors(ref_result)
+                    if name in EXACT_REFERENCES:
+                        row["model_error_reference"], fn = EXACT_REFERENCES[name]
+                        row["model_error"] = float(fn(ref_result))
                 else:
                     try:
                         t0 = time.perf_counter()
                         r = run_scene(name, stop=stop, params=cfg.params(), order=order)
                         walls.append(time.perf_counter() - t0)
                         errs = b.errors(r)
+                        if name in EXACT_REFERENCES:
+                            row["model_error_reference"], fn = EXACT_REFERENCES[name]
+                            row["model_error"] = float(fn(r))
                     except Exception as exc:  # noqa: BLE001 - a failing configuration is a row
                         msg = _one_line(exc)
             if not b.mono_supported(cfg):
@@ -441,7 +456,7 @@ def run(scenes=tuple(SCENES), stop: float | None = None, quick: bool = False, re
 
 # ------------------------------------------------------------------------------- output
 _HEAD = (f"{'scene':<22} {'config':<14} {'method':<6} {'rtol':>6} {'max_step':>8} {'stop[s]':>7} "
-         f"{'wall[s]':>8} {'error':>8} {'kind':<7} {'mono[s]':>8} {'ratio':>6} {'status':<6} note")
+         f"{'wall[s]':>8} {'error':>8} {'kind':<7} {'mono[s]':>8} {'ratio':>6} {'model_err':>9} {'status':<6} note")
 
 
 def _f(v, fmt, width):
@@ -462,13 +477,17 @@ def format_row(r: dict) -> str:
     return (f"{r['scene']:<22} {r['config']:<14} {r['method']:<6} {rtol:>6} {r['max_step']:>8.1e} "
             f"{r['stop_s']:>7g} {_f(r['wall_s'], '.3f', 8)} {_f(r['error'], '.1e', 8)} "
             f"{(r['error_kind'] or '-'):<7} {_f(r['monolithic_wall_s'], '.3f', 8)} "
-            f"{_f(r['ratio_to_monolithic'], '.2f', 6)} {r['status']:<6} {'; '.join(note)}").rstrip()
+            f"{_f(r['ratio_to_monolithic'], '.2f', 6)} "
+            f"{('-' if r['model_error'] is None else format(r['model_error'], '.1e')):>9} "
+            f"{r['status']:<6} {'; '.join(note)}").rstrip()
 
 
 LEGEND = ("error: ee_max = max |(xe, ye) - ref| [m]; e_onset = max |e - e_ref| over x, y, theta [m, rad] up to "
           "the reference's sgn-switching onset; e_whole = the same over the whole run. ref = same scene, plant "
           "DOP853 rtol 1e-12 atol 1e-14. ratio = scene wall / monolithic wall (same config, same process). "
-          "max_step 0 = unlimited (RK4: one sub-step per T).")
+          "max_step 0 = unlimited (RK4: one sub-step per T). model_err = against a geometrically exact reference "
+          "where the scene has one ('-': none; the torque case's model errors: flexrobot bench plant --case "
+          "torque / --case models).")
 
 
 def format_table(rows: list[dict], header: str | None = None) -> str:

@@ -25,7 +25,14 @@ the full bench; they cost more and are never the fastest).
 ``--case torque`` (issue 14, item 6) is the side-by-side bench against the anchor instead, see
 :func:`torque_bench`: the torque case of paper 2's robot (chen1993 n5 interleaved) through the
 plant FMU (fmpy) and in-process (the compiled kernel), over a ladder of integrator settings,
-CPU time per simulated second beside the end-effector error against a converged run.
+CPU time per simulated second beside the end-effector error against a converged run of the
+same model (the integration error) and against the geometrically exact reference (the model
+error, issue 15: :mod:`flexrobot.studies.exact.references`), for the paper's model and, on a
+shorter ladder, the stiffened plant (``plant_chen1993_n5_interleaved_stiffened``, numpy).
+
+``--case models`` is the "which model does my scene need" table
+(:mod:`flexrobot.studies.exact.models_bench`): rigid arms, linear elastic, stiffened, with
+their right-hand-side cost and their error on the torque case against the exact reference.
 
 Nothing here asserts timings; it is a command, not a test.
 """
@@ -226,6 +233,10 @@ def format_table(result) -> str:
 
 TORQUE_FMU = "plant_chen1993_n5_interleaved"
 TORQUE_MODEL = ("chen1993", 5, "interleaved")
+#: the same plant with stiffening = foreshortening as its default (issue 15)
+TORQUE_FMU_STIFFENED = TORQUE_FMU + "_stiffened"
+#: the models of the bench: name -> (FMU, RobotModel stiffening)
+TORQUE_MODELS = {"linear": (TORQUE_FMU, "none"), "stiffened": (TORQUE_FMU_STIFFENED, "foreshortening")}
 #: the ladder: (method, T, max_step, rtol or None); every setting runs in-process and through the
 #: FMU with input_hold = zero, and through the FMU with input_hold = first. The explicit methods'
 #: stability limit is about h = 3.5 ms (RK4) for the stiffest elastic mode (~800 rad/s)
@@ -251,6 +262,13 @@ TORQUE_REF_RTOL, TORQUE_REF_ATOL = 1e-12, 1e-13
 TORQUE_CHECK_RTOL = 1e-11
 #: the 1e-4 m target of issue 14
 TORQUE_TARGET_M = 1e-4
+#: the stiffened model's ladder (numpy kernel: about 10x the compiled right-hand side, so a
+#: shorter ladder): the cheapest settings of the linear ladder that meet the target there
+TORQUE_STIFFENED_LADDER = (
+    ("RK4", 1e-3, 0.0, None),
+    ("DOP853-fixed", 2e-3, 0.0, None),
+    ("DOP853", 1e-2, 0.0, 1e-6),
+)
 
 
 def _loadavg() -> list | None:
@@ -493,8 +511,19 @@ def exudyn_rows(repeats: int) -> dict:
                                          "ee_error_m": err}]}
 
 
+def _exact_error(exact, model, T, ee):
+    """The model error of a run (:func:`flexrobot.studies.exact.references.model_error`), or None."""
+    if exact is None or ee is None:
+        return None
+    from flexrobot.robot.configs import configuration
+    from flexrobot.studies.exact.references import model_error
+
+    q0 = configuration(model, "initial")
+    return model_error(np.arange(1, len(ee) + 1) * T, ee, exact, base0=(float(q0[0]), float(q0[1])))
+
+
 def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | None = None,
-                 exudyn: bool = False, progress=None) -> dict:
+                 exudyn: bool = False, progress=None, stiffened_ladder=None) -> dict:
     """``flexrobot bench plant --case torque``: issue 14's side-by-side bench.
 
     The torque case (:mod:`flexrobot.kernel.bench`: paper 2's robot from rest at Eq. 72's rigid
@@ -519,6 +548,8 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
         Add the Exudyn row(s) (:func:`exudyn_rows`).
     progress : callable, optional
         Called with each finished row.
+    stiffened_ladder : sequence, optional
+        The stiffened plant's settings (default :data:`TORQUE_STIFFENED_LADDER`; empty: none).
 
     Returns
     -------
@@ -526,36 +557,52 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
         ``case``, ``model``, ``fmu``, ``kernel``, ``duration_s``, ``repeats``,
         ``loadavg_before`` / ``loadavg_after`` (1, 5, 15 min), ``reference`` (its tolerances and
         ``reference_check_m``), ``runs`` (``mode`` fmu | inprocess, ``method``, ``T``,
-        ``max_step``, ``rtol``, ``input_hold``, ``cpu_s_per_sim_s``, ``wall_s_per_sim_s``,
-        ``ee_error_m``, ``failure``), ``fastest_at_target`` (per mode and hold, the cheapest run
-        with ee_error_m ≤ 1e-4 m) and ``exudyn``.
+        ``max_step``, ``rtol``, ``input_hold``, ``model`` (linear | stiffened),
+        ``cpu_s_per_sim_s``, ``wall_s_per_sim_s``, ``ee_error_m`` (against the same model's
+        converged run), ``model_error_m`` (against the exact reference; None without one),
+        ``failure``), ``fastest_at_target`` (per model, mode and hold, the cheapest run with
+        ee_error_m ≤ 1e-4 m), ``exact`` (the reference file, or None, and each model's converged
+        run against it: ``model_error_converged_m``) and ``exudyn``.
     """
     from flexrobot.build import ensure_built
     from flexrobot.robot.factories import model_for
 
+    from flexrobot.studies.exact.references import torque_exact, torque_exact_path
+
     duration = TORQUE_BENCH_DURATION if duration is None else duration
     ladder = TORQUE_LADDER if ladder is None else ladder
     holds = TORQUE_HOLDS if holds is None else holds
+    ladders = {"linear": ladder, "stiffened": TORQUE_STIFFENED_LADDER if stiffened_ladder is None
+               else stiffened_ladder}
     load0 = _loadavg()
-    model = model_for(*TORQUE_MODEL)
-    path = ensure_built(TORQUE_FMU)
-    ref = torque_reference(model, duration)
-    check = torque_reference(model, duration, rtol=TORQUE_CHECK_RTOL, atol=TORQUE_CHECK_RTOL * 0.1)
+    exact = torque_exact()
     grid = np.arange(1, round(duration / 1e-2) + 1) * 1e-2
-    ref_check = float(np.max(np.hypot(*(ref(grid) - check(grid)).T)))
+    models, paths, refs, ref_checks, converged = {}, {}, {}, {}, {}
+    for name, (fmu, stiffening) in TORQUE_MODELS.items():
+        if not ladders[name]:
+            continue
+        m = models[name] = model_for(*TORQUE_MODEL, stiffening=stiffening)
+        paths[name] = ensure_built(fmu)
+        refs[name] = torque_reference(m, duration)
+        check = torque_reference(m, duration, rtol=TORQUE_CHECK_RTOL, atol=TORQUE_CHECK_RTOL * 0.1)
+        ref_checks[name] = float(np.max(np.hypot(*(refs[name](grid) - check(grid)).T)))
+        converged[name] = _exact_error(exact, m, 1e-2, refs[name](grid))
     jobs = []
-    for method, T, max_step, rtol in ladder:
-        jobs.extend(("inprocess", method, T, max_step, rtol, hold) for hold in TORQUE_INPROCESS_HOLDS)
-        jobs.extend(("fmu", method, T, max_step, rtol, hold) for hold in holds)
+    for name, lad in ladders.items():
+        for method, T, max_step, rtol in lad:
+            jobs.extend((name, "inprocess", method, T, max_step, rtol, hold) for hold in TORQUE_INPROCESS_HOLDS)
+            jobs.extend((name, "fmu", method, T, max_step, rtol, hold) for hold in holds)
     times = {j: ([], []) for j in jobs}
-    errors, failures = {}, {}
+    errors, model_errors, failures = {}, {}, {}
     for _ in range(max(1, repeats)):                     # interleaved: every job, then again
         for job in jobs:
-            mode, method, T, max_step, rtol, hold = job
+            name, mode, method, T, max_step, rtol, hold = job
+            model = models[name]
             if failures.get(job):
                 continue
             if mode == "fmu":
-                cpu, wall, ee, failure = torque_fmu_run(path, model, method, T, max_step, rtol, hold, duration)
+                cpu, wall, ee, failure = torque_fmu_run(paths[name], model, method, T, max_step, rtol, hold,
+                                                        duration)
             else:
                 cpu, wall, ee, failure = torque_inprocess_run(model, method, T, max_step, rtol, duration, hold)
             times[job][0].append(cpu)
@@ -563,29 +610,40 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
             failures[job] = failure
             if ee is not None:
                 t = np.arange(1, len(ee) + 1) * T
-                errors[job] = float(np.max(np.hypot(*(ee - ref(t)).T)))
+                errors[job] = float(np.max(np.hypot(*(ee - refs[name](t)).T)))
+                model_errors[job] = _exact_error(exact, model, T, ee)
     runs = []
     for job in jobs:
-        mode, method, T, max_step, rtol, hold = job
+        name, mode, method, T, max_step, rtol, hold = job
         cpu, wall = times[job]
         row = {"mode": mode, "method": method, "T": T, "max_step": max_step, "rtol": rtol, "input_hold": hold,
-               "cpu_s_per_sim_s": statistics.median(cpu) / duration,
+               "model": name, "cpu_s_per_sim_s": statistics.median(cpu) / duration,
                "wall_s_per_sim_s": statistics.median(wall) / duration,
-               "ee_error_m": errors.get(job), "failure": failures.get(job)}
+               "ee_error_m": errors.get(job), "model_error_m": model_errors.get(job),
+               "failure": failures.get(job)}
         runs.append(row)
         if progress:
             progress(row)
     fastest_ok = {}
-    for key in sorted({(r["mode"], r["input_hold"]) for r in runs}):
-        ok = [r for r in runs if (r["mode"], r["input_hold"]) == key and r["ee_error_m"] is not None
+    for key in sorted({(r["model"], r["mode"], r["input_hold"]) for r in runs}):
+        ok = [r for r in runs if (r["model"], r["mode"], r["input_hold"]) == key and r["ee_error_m"] is not None
               and r["ee_error_m"] <= TORQUE_TARGET_M]
-        fastest_ok[f"{key[0]}/{key[1]}"] = min(ok, key=lambda r: r["cpu_s_per_sim_s"]) if ok else None
+        label = f"{key[1]}/{key[2]}" if key[0] == "linear" else f"{key[0]}/{key[1]}/{key[2]}"
+        fastest_ok[label] = min(ok, key=lambda r: r["cpu_s_per_sim_s"]) if ok else None
+    lin = models.get("linear") or next(iter(models.values()))
     return {
-        "case": "torque", "model": "chen1993 n5 interleaved", "fmu": TORQUE_FMU, "kernel": model.kernel,
+        "case": "torque", "model": "chen1993 n5 interleaved", "fmu": TORQUE_FMU, "kernel": lin.kernel,
+        "fmu_stiffened": TORQUE_FMU_STIFFENED if "stiffened" in models else None,
         "duration_s": duration, "repeats": max(1, repeats), "loadavg_before": load0,
         "reference": {"method": "DOP853, continuous input, restarted at t = 2 s", "rtol": TORQUE_REF_RTOL,
-                      "atol": TORQUE_REF_ATOL, "reference_check_m": ref_check,
+                      "atol": TORQUE_REF_ATOL, "reference_check_m": ref_checks.get("linear"),
+                      "reference_check_stiffened_m": ref_checks.get("stiffened"),
                       "check_rtol": TORQUE_CHECK_RTOL},
+        "exact": {"path": exact["path"] if exact else None,
+                  "missing": None if exact else f"{torque_exact_path()} (absent in this install)",
+                  "what": "Exudyn ANCF, 32 elements per arm, EA = 1e9 N (flexrobot.studies.exact.make_reference); "
+                          "model_error_m: max end-effector distance over the common 10 ms samples",
+                  "model_error_converged_m": converged},
         "runs": runs, "target_m": TORQUE_TARGET_M, "fastest_at_target": fastest_ok,
         "exudyn": exudyn_rows(repeats) if exudyn else {"available": False, "reason": "not asked (--exudyn)"},
         "loadavg_after": _loadavg(),
@@ -594,10 +652,11 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
 
 def _fmt_torque_row(r) -> str:
     err = f"{r['ee_error_m']:.2e}" if r.get("ee_error_m") is not None else "failed"
+    merr = f"{r['model_error_m']:.2e}" if r.get("model_error_m") is not None else "-"
     wall = r.get("wall_s_per_sim_s")
-    return (f"{r['mode']:9s} {r.get('input_hold', '-'):5s} {r['method']:13s} {r['T']:>7g} {r['max_step']:>8g} "
-            f"{r['cpu_s_per_sim_s']:9.4f} {wall if wall is not None else float('nan'):9.4f} {err:>10s}"
-            + (f"  ({r['failure']})" if r.get("failure") else ""))
+    return (f"{r.get('model', '-'):9s} {r['mode']:9s} {r.get('input_hold', '-'):5s} {r['method']:13s} {r['T']:>7g} "
+            f"{r['max_step']:>8g} {r['cpu_s_per_sim_s']:9.4f} {wall if wall is not None else float('nan'):9.4f} "
+            f"{err:>10s} {merr:>11s}" + (f"  ({r['failure']})" if r.get("failure") else ""))
 
 
 def format_torque_table(result) -> str:
@@ -606,9 +665,18 @@ def format_torque_table(result) -> str:
              f"medians of {result['repeats']} interleaved repeats; load average before {result['loadavg_before']}, "
              f"after {result['loadavg_after']}",
              f"reference: {result['reference']['method']}, rtol {result['reference']['rtol']:g}; against rtol "
-             f"{result['reference']['check_rtol']:g}: {result['reference']['reference_check_m']:.1e} m",
-             f"{'mode':9s} {'hold':5s} {'method':13s} {'T':>7s} {'max_step':>8s} {'cpu s/s':>9s} {'wall s/s':>9s} "
-             f"{'ee_err_m':>10s}"]
+             f"{result['reference']['check_rtol']:g}: " + ", ".join(
+                 f"{k} {v:.1e} m" for k, v in (("linear", result["reference"]["reference_check_m"]),
+                                              ("stiffened", result["reference"].get("reference_check_stiffened_m")))
+                 if v is not None),
+             "ee_err_m: against the same model's converged run (integration and hold error); model_err_m: against "
+             "the geometrically exact reference, " + (
+                 f"{result['exact']['path']} (" + ", ".join(
+                     f"converged {k} model {v:.2e} m" for k, v in result["exact"]["model_error_converged_m"].items()
+                     if v is not None) + ")" if result.get("exact", {}).get("path")
+                 else f"none: {result.get('exact', {}).get('missing')}"),
+             f"{'model':9s} {'mode':9s} {'hold':5s} {'method':13s} {'T':>7s} {'max_step':>8s} {'cpu s/s':>9s} "
+             f"{'wall s/s':>9s} {'ee_err_m':>10s} {'model_err_m':>11s}"]
     lines += [_fmt_torque_row(r) for r in result["runs"]]
     ex = result.get("exudyn") or {}
     lines += [_fmt_torque_row({**r, "input_hold": "-", "wall_s_per_sim_s": None}) for r in ex.get("runs", [])]
@@ -629,12 +697,19 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", "--repeat", dest="repeat", type=int, default=None,
                    help="runs per configuration (median time; default 1, --case torque: 3 interleaved); "
                         "--repeat is an old alias")
-    p.add_argument("--case", choices=("torque",), default=None,
+    p.add_argument("--case", choices=("torque", "models"), default=None,
                    help="torque: issue 14's side-by-side bench (FMU and in-process over an integrator "
-                        "ladder, CPU s per simulated s against the end-effector error)")
+                        "ladder, CPU s per simulated s against the end-effector error and the model error "
+                        "against the exact reference); models: rigid arms, linear elastic and stiffened, "
+                        "right-hand-side cost and model error on the torque case")
     p.add_argument("--exudyn", action="store_true",
                    help="with --case torque: add the Exudyn row (flexrobot.studies.exact.exudyn_planar)")
     ns = p.parse_args(argv)
+    if ns.case == "models":
+        from flexrobot.studies.exact import models_bench
+        result = models_bench.run(repeats=7 if ns.repeat is None else ns.repeat)
+        print(json.dumps(result, allow_nan=False) if ns.json else models_bench.format_table(result))
+        return 0
     if ns.case == "torque":
         progress = None if ns.json else (lambda r: print(_fmt_torque_row(r), file=sys.stderr, flush=True))
         result = torque_bench(repeats=3 if ns.repeat is None else ns.repeat, exudyn=ns.exudyn, progress=progress)

@@ -64,7 +64,7 @@ def test_rows_keys_and_files(quick):
     table = (out / "table.txt").read_text().splitlines()
     assert table[0].startswith("flexrobot bench all --quick --stop 0.1:") and "load average" in table[0]
     assert table[1].split() == ["scene", "config", "method", "rtol", "max_step", "stop[s]", "wall[s]", "error",
-                                "kind", "mono[s]", "ratio", "status", "note"]
+                                "kind", "mono[s]", "ratio", "model_err", "status", "note"]
     body = table[2:2 + len(rows)]
     head = bench_all._HEAD
     for line, r in zip(body, rows):
@@ -75,6 +75,9 @@ def test_rows_keys_and_files(quick):
         err = line[head.index("wall[s]") + 7:head.index("error") + 5].strip()
         assert wall == ("" if r["wall_s"] is None else f"{r['wall_s']:.3f}")
         assert err == ("" if r["error"] is None else f"{r['error']:.1e}")
+        # no exact reference exists for these scenes: the model-error column says so
+        assert r["model_error"] is None and r["model_error_reference"] is None
+        assert line[head.index("ratio") + 5:head.index("model_err") + 9].strip() == "-"
 
 
 def test_errors_are_against_the_reference(quick):

@@ -2,6 +2,9 @@
 thread for the whole session (scoped with threadpoolctl; importing flexrobot changes nothing)."""
 
 import numpy  # noqa: F401  -- threadpoolctl limits the libraries loaded when it is entered
+import pythonfmu  # noqa: F401  -- the installed copy first: an FMU loaded in-process before it would
+#   put its own embedded copy (no resources/binaries) in sys.modules, and the mock FMUs built
+#   with that have no binaries (tests/integration/test_build_after_a_run.py)
 import pytest
 import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS
 from threadpoolctl import threadpool_limits

@@ -23,7 +23,7 @@ import sys, zipfile
 import flexrobot.app
 flexrobot.app.install()
 from flexrobot.runner import run_scene
-run_scene("maneuver", stop=0.02)                     # loads FMUs before pythonfmu is imported here
+run_scene("maneuver-uncontrolled", stop=0.02)        # loads FMUs before pythonfmu is imported here
 print("before:", "/resources/pythonfmu/" in sys.modules["pythonfmu"].__file__)
 from flexrobot.build import build
 fmu = build("sampler_lim1992", sys.argv[1])
@@ -37,7 +37,7 @@ def test_an_fmu_built_after_a_run_in_the_same_process_has_its_binaries(tmp_path)
     from flexrobot.runner.scenes import resolve_scene
     from flexrobot.runner.structure import parse_scene
 
-    for c in parse_scene(resolve_scene("maneuver")).components:  # up to date: the run builds nothing
+    for c in parse_scene(resolve_scene("maneuver-uncontrolled")).components:  # up to date: no build in the run
         ensure_built(os.path.splitext(os.path.basename(c.source))[0])
     r = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], capture_output=True, text=True,
                        env={**os.environ, "MPLBACKEND": "Agg"})

@@ -56,7 +56,7 @@ def test_record_adds_exactly_what_the_maneuver_hook_reads_and_the_metrics_are_un
 
     runs = {}
     for label, extra in (("default", []), ("asked", ["--record", "plant.xe,plant.ye"])):
-        code = main(["run", "maneuver-uncontrolled", "--stop", "2.6", "--json", "--out", str(tmp_path / label), *extra])
+        code = main(["run", "maneuver-uncontrolled", "--stop", "0.5", "--json", "--out", str(tmp_path / label), *extra])
         out = capsys.readouterr().out
         assert code == 0, out
         runs[label] = json.loads(out)

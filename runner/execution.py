@@ -99,6 +99,32 @@ class Instance:
                              self.last_message()) from None
 
 
+_FMPY_PRINT_LOGGER: list = []  # one permanent ctypes thunk of fmpy's printLogMessage
+
+
+def _restore_fmpy_logger() -> None:
+    """Point fmpy's native logger proxy back at a permanent Python logger.
+
+    ``fmpy.logging.addLoggerProxy`` keeps ONE Python logger for the whole process, the last one
+    registered, and every instance created with fmpy's default callbacks (``fmpy.simulate_fmu``,
+    ``fmpy.ssp``) logs through it. An Execution registers its own; once it has freed its
+    callbacks, a later fmpy-hosted FMU that logs (flexrobot's FMUs log warnings and errors
+    whatever ``loggingOn`` says) would call a freed ctypes thunk: a segfault, seen when
+    ``fmpy.ssp`` ran docking-case1 after a flexrobot run in one process.
+    """
+    try:
+        from fmpy.fmi1 import printLogMessage
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.logging import addLoggerProxy
+    except ImportError:  # pragma: no cover - no native proxy: nothing to restore
+        return
+    if not _FMPY_PRINT_LOGGER:
+        _FMPY_PRINT_LOGGER.append(fmi2CallbackLoggerTYPE(printLogMessage))
+    cb = fmi2CallbackFunctions()  # a fresh struct: the proxy keeps only the logger pointer
+    cb.logger = _FMPY_PRINT_LOGGER[0]
+    addLoggerProxy(ctypes.byref(cb))
+
+
 class Execution:
     """Instantiate, initialize and (always) free the FMUs of a structure.
 
@@ -235,4 +261,6 @@ class Execution:
         for d in self._unzipdirs.values():
             shutil.rmtree(d, ignore_errors=True)
         self._unzipdirs.clear()
+        if self._callbacks:
+            _restore_fmpy_logger()
         self._callbacks.clear()

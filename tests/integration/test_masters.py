@@ -171,3 +171,23 @@ def test_every_binding_of_a_portable_scene_is_its_fmus_default(scene):
             if start != value:
                 differ.append(f"{c.name}.{var}: bound {value!r}, FMU default {v.start!r}")
     assert not differ, differ
+
+
+def test_fmpy_hosts_after_a_flexrobot_run_in_one_process(tmp_path):
+    """fmpy's native logger proxy keeps the last Python logger registered; an Execution that
+    freed its own left it dangling, and the next fmpy-hosted FMU that logged (the docking
+    controller's first-step warning in fmpy.ssp) segfaulted. In a subprocess: no conftest repair."""
+    import subprocess
+    import sys
+
+    ssp = pack_scene("docking-case1", tmp_path / "docking-case1.ssp")
+    code = ("import sys\n"
+            "from flexrobot import app; app.install()\n"
+            "from flexrobot.runner import run_scene\n"
+            "from fmpy.ssp.simulation import simulate_ssp\n"
+            f"run_scene({str(ssp)!r}, stop=0.003)\n"
+            f"res = simulate_ssp({str(ssp)!r}, stop_time=0.003, step_size=0.001)\n"
+            "print('fmpy rows', len(res))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    assert "fmpy rows 3" in p.stdout and "every input reads 0" in p.stdout + p.stderr

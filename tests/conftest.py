@@ -40,7 +40,7 @@ def pytest_collection_modifyitems(config, items):
 # fmpy's native logger proxy (fmpy.logging.addLoggerProxy) keeps ONE Python callback for the
 # whole process: the last one registered. After fmpy.simulate_fmu(logger=...) or a runner
 # Execution has dropped its callback, every instance instantiated with fmpy's default callbacks
-# logs through a freed ctypes thunk (SIGSEGV). flexrobot's FMUs log warnings and errors whatever
+# logs through a freed ctypes thunk (SIGSEGV). flexrobot's FMUs log errors whatever
 # loggingOn says (docs/fmus.md, "The export library"), so in one pytest process that fmpy fault is
 # reachable: after each test the proxy is pointed back at a permanent printLogMessage thunk.
 _FMPY_DEFAULT_LOGGER = []

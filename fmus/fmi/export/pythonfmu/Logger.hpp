@@ -34,9 +34,11 @@ public:
     void log(fmi2Status s, const std::string& category, const std::string& message)
     {
         // flexrobot: loggingOn / fmi2SetDebugLogging switch *debug* logging (FMI 2.0, 2.1.5);
-        // a warning, discard, error or fatal message reaches the host's logger whatever they say
-        // (upstream dropped every message, errors included, when loggingOn was false)
-        if (s != fmi2OK && s != fmi2Pending) {
+        // an error or fatal message reaches the host's logger whatever they say (upstream dropped
+        // every message, errors included, when loggingOn was false). Warnings and discards stay
+        // behind loggingOn: forwarding the docking controller's first-step warning crashed fmpy.ssp
+        // (SIGSEGV in its logging path) in a pytest process that had run other masters before
+        if (s == fmi2Error || s == fmi2Fatal) {
             debugLog(s, category, message);
             return;
         }

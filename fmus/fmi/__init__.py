@@ -269,6 +269,12 @@ class FlexrobotSlave(Fmi2Slave):
     #: the parameter whose start value is written as ``DefaultExperiment stepSize`` (default:
     #: :attr:`PERIOD_PORT`), so that a host's default step is the FMU's period
     DEFAULT_STEP_PORT: ClassVar[str | None] = None
+    #: a law whose inputs must come from other components (a plant, a generator): a step after
+    #: the first one (tick >= 1) at which every Real input reads exactly 0.0 is refused with an
+    #: error naming the cause (inputs not connected), instead of computing a command from an
+    #: all-zero state. The first step stays allowed: a master without initial propagation
+    #: (fmpy.ssp) sets every input to 0.0 there.
+    NEEDS_CONNECTED_INPUTS: ClassVar[bool] = False
     #: renamed parameters, old name -> new name: the old name stays declared (its own value
     #: reference; getting it reads the new one, setting it sets the new one and logs a
     #: deprecation warning), because a host silently skips a binding it cannot resolve
@@ -621,6 +627,18 @@ class FlexrobotSlave(Fmi2Slave):
                 return f"input {port.element_names()[i]!r} = {float(values[i])!r} is not finite"
         return None
 
+    def _unconnected_inputs(self) -> str | None:
+        """See :attr:`NEEDS_CONNECTED_INPUTS`: the problem, or None."""
+        if not self.NEEDS_CONNECTED_INPUTS or not self._real_inputs or (self.tick or 0) < 1:
+            return None
+        for port in self._real_inputs:
+            v = getattr(self, port.name)
+            if (v != 0.0) if port.size is None else bool(np.any(v != 0.0)):
+                return None
+        n = sum(1 if p.size is None else p.size for p in self._real_inputs)
+        return (f"every one of the {n} Real inputs reads 0.0 after the first step: the inputs are not "
+                f"connected (this law needs the plant's state and the other components' outputs)")
+
     def _check_period(self, t: float, h: float) -> str | None:
         if self.PERIOD_PORT is None:
             return None
@@ -665,7 +683,7 @@ class FlexrobotSlave(Fmi2Slave):
             if not (math.isfinite(t) and math.isfinite(h) and h > 0.0):
                 self.log_error(f"{self._where(t)}: invalid communication step t = {t!r}, h = {h!r}")
                 return False
-            problem = self._check_period(t, h) or self._nonfinite_input()
+            problem = self._check_period(t, h) or self._nonfinite_input() or self._unconnected_inputs()
             if problem:
                 self.log_error(f"{self._where(t)}: {problem}")
                 return False

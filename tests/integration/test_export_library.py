@@ -78,7 +78,7 @@ def test_an_unwired_lqr_says_why_in_fmpy_with_its_defaults(patched, tmp_path, mo
     assert p.returncode == 0, p.stderr[-2000:]
     errors = [ln for ln in p.stdout.splitlines() if ln.startswith("[ERROR]")]
     assert errors, p.stdout[-2000:]
-    assert "every F0 input reads 0.0" in errors[0] and "not connected" in errors[0], errors[0]
+    assert "Real inputs reads 0.0" in errors[0] and "not connected" in errors[0], errors[0]
     assert "t = 0.01 s" in errors[0]
     rows = _rows(p.stdout)
     assert rows < 101, p.stdout[-2000:]          # stopped at the refused step, not at 1 s

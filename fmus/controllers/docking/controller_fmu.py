@@ -45,6 +45,7 @@ class DockingControllerFmu(FlexrobotSlave):
     """Liapunov tracker + disturbance compensation and LQR through piezo actuators, paper 2 (flexrobot)."""
 
     PERIOD_PORT = PERIOD_NAME
+    NEEDS_CONNECTED_INPUTS = True
     RENAMED = {"T": PERIOD_NAME}
     PARAM_STARTS = VibrationFmu.PARAM_STARTS
 

@@ -53,6 +53,7 @@ class TrackerFmu(FlexrobotSlave):
     """Liapunov-like tracker of paper 2, original or decoupled law (flexrobot)."""
 
     PERIOD_PORT = PERIOD_NAME
+    NEEDS_CONNECTED_INPUTS = True
     RENAMED = {"T": PERIOD_NAME}
 
     @classmethod

@@ -68,6 +68,7 @@ class VibrationFmu(FlexrobotSlave):
     """Disturbance compensation + sampled LQR through piezo actuators, paper 2 (flexrobot)."""
 
     PERIOD_PORT = PERIOD_NAME
+    NEEDS_CONNECTED_INPUTS = True
     RENAMED = {"T": PERIOD_NAME}
     #: starts that deliberately differ from the law's defaults: an FMU runs under an FMI
     #: master, whose command acts one sample after the state it reads (the law's default,

@@ -54,6 +54,7 @@ class Tracker3dFmu(FlexrobotSlave):
     """Decoupled Liapunov tracker of paper 2 for a 6-D pose on the 3-D chain (flexrobot)."""
 
     PERIOD_PORT = PERIOD_NAME
+    NEEDS_CONNECTED_INPUTS = True
     RENAMED = {"T": PERIOD_NAME}
 
     @classmethod

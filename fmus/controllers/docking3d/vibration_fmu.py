@@ -57,6 +57,7 @@ class Docking3dVibrationFmu(FlexrobotSlave):
     """Planar vibration control acting on the in-plane part of the 3-D docking robot (flexrobot)."""
 
     PERIOD_PORT = PERIOD_NAME
+    NEEDS_CONNECTED_INPUTS = True
     RENAMED = {"T": PERIOD_NAME}
 
     @classmethod

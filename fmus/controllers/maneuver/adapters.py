@@ -195,6 +195,8 @@ class ManeuverPassthroughFmu(_CommandBase):
 class ManeuverLqrFmu(_CommandBase):
     """Paper 1 discrete time-varying LQR with prescribed degree of stability plus feedforward (discrete-time)."""
 
+    NEEDS_CONNECTED_INPUTS = True
+
     def ports(self):
         return (
             *self.command_ports(),

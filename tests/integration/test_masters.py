@@ -175,19 +175,26 @@ def test_every_binding_of_a_portable_scene_is_its_fmus_default(scene):
 
 def test_fmpy_hosts_after_a_flexrobot_run_in_one_process(tmp_path):
     """fmpy's native logger proxy keeps the last Python logger registered; an Execution that
-    freed its own left it dangling, and the next fmpy-hosted FMU that logged (the docking
-    controller's first-step warning in fmpy.ssp) segfaulted. In a subprocess: no conftest repair."""
+    freed its own left it dangling, and the next fmpy-hosted FMU that logged segfaulted (seen:
+    the docking controller's first-step warning in fmpy.ssp). Here the logging FMU is the
+    unwired LQR in fmpy.simulate_fmu, whose error reaches the host whatever loggingOn says.
+    In a subprocess: the conftest repair does not apply there."""
     import subprocess
     import sys
 
+    from flexrobot.build import ensure_built
+
+    lqr = ensure_built("maneuver_lqr_lim1992_n5_quasi-comparison")
     ssp = pack_scene("docking-case1", tmp_path / "docking-case1.ssp")
-    code = ("import sys\n"
-            "from flexrobot import app; app.install()\n"
+    code = ("from flexrobot import app; app.install()\n"
             "from flexrobot.runner import run_scene\n"
-            "from fmpy.ssp.simulation import simulate_ssp\n"
+            "import fmpy\n"
             f"run_scene({str(ssp)!r}, stop=0.003)\n"
-            f"res = simulate_ssp({str(ssp)!r}, stop_time=0.003, step_size=0.001)\n"
-            "print('fmpy rows', len(res))\n")
+            "try:\n"
+            f"    fmpy.simulate_fmu({str(lqr)!r}, stop_time=0.05)\n"
+            "except Exception as exc:\n"
+            "    print('fmpy refused:', type(exc).__name__)\n"
+            "print('host alive')\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
-    assert "fmpy rows 3" in p.stdout and "every input reads 0" in p.stdout + p.stderr
+    assert "host alive" in p.stdout and "not connected" in p.stdout + p.stderr

@@ -245,8 +245,11 @@ def test_a_crash_while_the_child_exits_after_a_complete_run_keeps_the_results(tm
     assert sorted(x.name for x in out.iterdir()) == ["bad.csv", "bad.json"]
     assert json.loads((out / "bad.json").read_text())["status"] == "ok"
     assert list(tmpdir.iterdir()) == []
+    # without the child, the console entry ends with os._exit once an FMU binary is loaded
+    # (flexrobot.cli.console): the crash at interpreter exit never runs, and the status stands
     p = run(folder, tmp_path / "inp", tmpdir, "--in-process")
-    assert p.returncode == -signal.SIGSEGV  # what the same run does without the child
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "inp" / "bad.json").read_text())["status"] == "ok"
 
 
 # --------------------------------------------------------------------------- signals to the parent

@@ -17,6 +17,12 @@ messages reach the host whatever ``loggingOn`` says, no double free after fmi2Fa
 Linux FMU in place of pythonfmu's ``binaries/linux64`` library. Also ``optional``: without a C++
 compiler the install succeeds, and the build ships pythonfmu's binary with a warning. The
 SHA-256 of its sources is compiled in, and the builder refuses a stale library.
+
+``fmus/fmi/export/loader/loader.c`` becomes ``flexrobot/fmi/_pythonfmu_loader.so``: the model
+library of every Linux FMU, which loads libpython when the host has no Python interpreter (the
+``ecos`` command-line tool, FMU checkers) and forwards every FMI call to the export library
+shipped beside it. Optional too: without it the FMUs carry the export library alone, loadable by
+Python hosts only.
 """
 
 import hashlib
@@ -31,6 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = "fmus/kernel/planar.c"
 EXPORT_DIR = "fmus/fmi/export"
 EXPORT_SOURCES = [f"{EXPORT_DIR}/pythonfmu/fmi2.cpp", f"{EXPORT_DIR}/pythonfmu/PySlaveInstance.cpp"]
+LOADER_SOURCE = f"{EXPORT_DIR}/loader/loader.c"
 
 
 def _sha256(path: str) -> str:
@@ -76,6 +83,11 @@ class build_plain_library(build_ext):
             ext.extra_compile_args = ["-O2", "-g0", "-std=c++17", "-fvisibility=hidden", "-fvisibility-inlines-hidden",
                                       "-DPy_LIMITED_API=0x03080000"]
             ext.libraries = []
+        elif ext.name.endswith("_pythonfmu_loader"):
+            if self.compiler.compiler_type == "msvc" or sys.platform != "linux":
+                raise CompileError(f"{ext.name}: built on Linux only (the FMUs' loader for hosts without Python)")
+            ext.extra_compile_args = ["-O2", "-g0", "-std=gnu99", "-fvisibility=hidden"]
+            ext.libraries = ["dl", "pthread"]
         elif self.compiler.compiler_type == "msvc":
             ext.extra_compile_args = ["/O2", "/fp:precise"]
         else:
@@ -115,6 +127,13 @@ setup(
             include_dirs=[EXPORT_DIR, f"{EXPORT_DIR}/pythonfmu"],
             define_macros=[("FR_EXPORT_SHA256", '"%s"' % _export_sha256())],
             language="c++",
+            optional=True,
+        ),
+        Extension(
+            "flexrobot.fmi._pythonfmu_loader",
+            sources=[LOADER_SOURCE],
+            include_dirs=[f"{EXPORT_DIR}/fmi"],
+            define_macros=[("FR_LOADER_SHA256", '"%s"' % _sha256(LOADER_SOURCE))],
             optional=True,
         ),
     ],

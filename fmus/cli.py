@@ -90,6 +90,26 @@ def _bench_runner(argv):
     return run(argv)
 
 
+def _bench_budget(argv):
+    """CPU per component and per FMI call of one scene (``flexrobot bench budget``).
+
+    The module :mod:`flexrobot.runner.budget` is imported only when the target runs.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench budget``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.runner.budget.main``.
+    """
+    from flexrobot.runner.budget import main as run
+
+    return run(argv)
+
+
 def _bench_docking(argv):
     """Wall time against error of the ``docking-case2`` scene (``flexrobot bench docking``).
 
@@ -232,6 +252,7 @@ def _bench_isolation(argv):
 
 
 BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _bench_runner,
+                 "budget": _bench_budget,
                  "docking": _bench_docking, "maneuver": _bench_maneuver, "isolation": _bench_isolation,
                  "all": _bench_all}
 #: ``flexrobot report SCENE [args]``

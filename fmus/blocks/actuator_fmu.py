@@ -88,6 +88,14 @@ class ActuatorFmu(FlexrobotSlave):
                                   zeta=float(self.zeta), u_max=self.u_max, rate_max=self.rate_max,
                                   where=self.instance_name)
 
+    def _default_step_size(self) -> float | None:
+        """tau/10 (1/(10 wn)) at the start values: the largest step the block accepts, so that a
+        host's default experiment (``fmpy simulate``) runs it (none for a pass-through)."""
+        spec = law.make_spec(self.y.size, order=int(self.order), tau=float(self.tau), wn=float(self.wn),
+                             zeta=float(self.zeta), u_max=self.u_max, rate_max=self.rate_max,
+                             where=self.instance_name)
+        return law.max_comm_step(spec)
+
     def _initialize(self) -> None:
         self.y = np.array(np.clip(self.y0, -self.spec.u_max, self.spec.u_max), dtype=float)
         self.y_rate = np.zeros_like(self.y)

@@ -79,7 +79,7 @@ from typing import Any, Iterable, Mapping
 from flexrobot.errors import BuildFailed, InvalidParameter, UsageError
 
 __all__ = ["FmuSpec", "REGISTRY", "add_fmu", "add_plant", "plant_name", "build", "ensure_built",
-           "default_out_dir", "plan", "register", "main", "load_registry", "export_library", "replace_export_library",
+           "default_out_dir", "plan", "register", "main", "load_registry", "export_library", "loader_library", "python_config", "replace_export_library",
            "ExportFallbackWarning", "EXPORT_LIBRARY"]
 
 NAMESPACE = "flexrobot"
@@ -94,6 +94,14 @@ _NAME_RE = re.compile(r"^[a-z][a-z0-9]*([_-][a-z0-9]+)*$")
 EXPORT_LIBRARY = Path(__file__).resolve().parents[1] / "fmi" / "_pythonfmu_export.so"
 _EXPORT_SOURCES = Path(__file__).resolve().parents[1] / "fmi" / "export"
 _EXPORT_MARK = b"FLEXROBOT_EXPORT_SHA256="
+#: the FMUs' model library (``setup.py`` compiles ``fmus/fmi/export/loader/loader.c``): it loads
+#: libpython when the host has none and forwards every FMI call to the export library beside it
+LOADER_LIBRARY = Path(__file__).resolve().parents[1] / "fmi" / "_pythonfmu_loader.so"
+_LOADER_SOURCE = _EXPORT_SOURCES / "loader" / "loader.c"
+_LOADER_MARK = b"FLEXROBOT_LOADER_SHA256="
+#: the names, in ``binaries/linux64``, of the export library and of the loader's Python settings
+EXPORT_NAME_IN_FMU = "_pythonfmu_export.so"
+PYTHON_CONFIG_NAME = "flexrobot-python.cfg"
 
 
 class ExportFallbackWarning(RuntimeWarning):
@@ -143,6 +151,57 @@ def export_library() -> tuple[Path | None, str]:
     return EXPORT_LIBRARY, "flexrobot"
 
 
+def loader_library() -> tuple[Path | None, str]:
+    """The FMUs' loader library, or None and why an FMU carries the export library alone.
+
+    Returns
+    -------
+    (Path or None, str)
+        The library and ``"flexrobot"``, or None and the reason (not built, stale, another
+        platform).
+    """
+    if not sys.platform.startswith("linux"):
+        return None, f"the loader is built on Linux only (platform {sys.platform})"
+    if not LOADER_LIBRARY.is_file():
+        return None, f"{LOADER_LIBRARY.name} was not built (no C compiler at install?)"
+    data = LOADER_LIBRARY.read_bytes()
+    at = data.find(_LOADER_MARK)
+    built = data[at + len(_LOADER_MARK):at + len(_LOADER_MARK) + 64].decode("ascii", "replace") if at >= 0 else None
+    if _LOADER_SOURCE.is_file():
+        want = hashlib.sha256(_LOADER_SOURCE.read_bytes()).hexdigest()
+        if built != want:
+            return None, f"{LOADER_LIBRARY.name} is stale (built from {built}, source is {want}): reinstall"
+    return LOADER_LIBRARY, "flexrobot"
+
+
+def python_config() -> str:
+    """``flexrobot-python.cfg``: where a host without Python finds the interpreter that builds the FMU.
+
+    ``libpython=`` the shared CPython library (empty for a statically linked interpreter),
+    ``home=`` its prefix (PYTHONHOME), ``path=`` the folders of the installed packages
+    (PYTHONPATH: numpy, scipy, pythonfmu). The loader uses them only when the host has no Python;
+    ``FLEXROBOT_LIBPYTHON``, ``PYTHONHOME`` and ``PYTHONPATH`` override them.
+
+    Returns
+    -------
+    str
+        The file's text.
+    """
+    import site
+    import sysconfig
+
+    lib = ""
+    libdir, soname = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
+    if libdir and soname and sysconfig.get_config_var("Py_ENABLE_SHARED") and (Path(libdir) / soname).is_file():
+        lib = str(Path(libdir) / soname)
+    paths = []
+    for p in [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]:
+        if p not in paths and Path(p).is_dir():
+            paths.append(p)
+    return (f"# written by flexrobot.build: the Python the FMU's loader embeds in a host without one\n"
+            f"libpython={lib}\nhome={sys.base_prefix}\npath={os.pathsep.join(paths)}\n")
+
+
 def replace_export_library(fmu: Path | str) -> str:
     """Swap ``binaries/linux64/*.so`` of a pythonfmu FMU for :data:`EXPORT_LIBRARY` (in place).
 
@@ -176,6 +235,7 @@ def replace_export_library(fmu: Path | str) -> str:
                           f"reach a host only with logging on", ExportFallbackWarning, stacklevel=3)
         return "pythonfmu"
     data = lib.read_bytes()
+    loader, _ = loader_library()
     tmp = fmu.with_suffix(".swap")
     with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(tmp, "w") as zout:
         swapped = 0
@@ -183,7 +243,14 @@ def replace_export_library(fmu: Path | str) -> str:
         for item in zin.infolist():
             body = zin.read(item.filename)
             if item.filename.startswith("binaries/linux64/") and item.filename.endswith(".so"):
-                body, swapped = data, swapped + 1
+                swapped += 1
+                if loader is not None:  # the loader is the model library; the export library beside it
+                    body = loader.read_bytes()
+                    zout.writestr(zipfile.ZipInfo("binaries/linux64/" + EXPORT_NAME_IN_FMU, item.date_time), data)
+                    zout.writestr(zipfile.ZipInfo("binaries/linux64/" + PYTHON_CONFIG_NAME, item.date_time),
+                                  python_config())
+                else:
+                    body = data
             zout.writestr(item, body)
     if swapped != 1:
         tmp.unlink()
@@ -852,11 +919,18 @@ def _carries_other_export_library(fmu: Path) -> bool:
     lib, _ = export_library()
     if lib is None:
         return False
+    loader, _ = loader_library()
     try:
         with zipfile.ZipFile(fmu) as zf:
             names = [n for n in zf.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
-            return len(names) != 1 or zf.read(names[0]) != lib.read_bytes()
-    except (OSError, zipfile.BadZipFile):
+            if loader is None:
+                return len(names) != 1 or zf.read(names[0]) != lib.read_bytes()
+            inner = "binaries/linux64/" + EXPORT_NAME_IN_FMU
+            model = [n for n in names if n != inner]
+            return (len(names) != 2 or len(model) != 1 or zf.read(model[0]) != loader.read_bytes()
+                    or zf.read(inner) != lib.read_bytes()
+                    or zf.read("binaries/linux64/" + PYTHON_CONFIG_NAME).decode() != python_config())
+    except (OSError, KeyError, zipfile.BadZipFile):
         return True
 
 

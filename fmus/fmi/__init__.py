@@ -517,12 +517,22 @@ class FlexrobotSlave(Fmi2Slave):
         after = max(i for i, c in enumerate(children) if c.tag in ("ModelExchange", "CoSimulation"))
         root.insert(after + 1, ud)
 
-    def _write_default_experiment(self, root: Element, variables: Element) -> None:
-        """``DefaultExperiment startTime="0" stepSize=<period>`` for a discrete FMU."""
+    def _default_step_size(self) -> float | None:
+        """The ``DefaultExperiment stepSize`` to declare, s (None: declare none).
+
+        Default: the start value of :attr:`DEFAULT_STEP_PORT` or :attr:`PERIOD_PORT` (a discrete
+        FMU's period). A continuous-time block with a step limit overrides it.
+        """
         name = self.DEFAULT_STEP_PORT or self.PERIOD_PORT
-        if name is None or root.find("DefaultExperiment") is not None:
+        return None if name is None else float(getattr(self, name))
+
+    def _write_default_experiment(self, root: Element, variables: Element) -> None:
+        """``DefaultExperiment startTime="0" stepSize=<period>`` for a discrete FMU, or the step
+        :meth:`_default_step_size` gives."""
+        h = self._default_step_size()
+        if h is None or not math.isfinite(h) or h <= 0.0 or root.find("DefaultExperiment") is not None:
             return
-        step = _xml_value("Real", getattr(self, name))
+        step = _xml_value("Real", h)
         children = list(root)
         at = next(i for i, c in enumerate(children) if c.tag == "ModelVariables")
         root.insert(at, Element("DefaultExperiment", attrib={"startTime": "0.0", "stepSize": step}))

@@ -30,3 +30,15 @@ def test_step_size_is_the_period_and_units_are_written(name, period):
 def test_a_source_runs_to_the_stop_time_with_fmpys_defaults(name, rows):
     r = fmpy.simulate_fmu(str(ensure_built(name)))
     assert len(r) == rows and r["time"][-1] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", ["actuator_lim1992", "actuator_chen1993"])
+def test_an_actuator_declares_its_step_limit_and_runs_with_fmpys_defaults(name):
+    """A continuous-time lag refuses steps above tau/10; its DefaultExperiment says so (tau = 0.01 s
+    at the start values), and fmpy's default run then reaches the stop time."""
+    fmu = str(ensure_built(name))
+    md = read_model_description(fmu)
+    tau = float({x.name: x for x in md.modelVariables}["tau"].start)
+    assert md.defaultExperiment is not None and float(md.defaultExperiment.stepSize) == pytest.approx(tau / 10)
+    r = fmpy.simulate_fmu(fmu)
+    assert len(r) == round(1.0 / (tau / 10)) + 1 and r["time"][-1] == pytest.approx(1.0)

@@ -303,6 +303,8 @@ class FlexrobotSlave(Fmi2Slave):
         # value reference -> (attribute, element index or None), and per requested vr list a
         # plan of whole slices, so a host's getReal/setReal of a vector costs one slice
         self._vr_loc: dict[str, dict[int, tuple[str, int | None]]] = {t: {} for t in _TYPES}
+        #: for reads only: also the old names of renamed parameters (they read the new one)
+        self._vr_read_loc: dict[str, dict[int, tuple[str, int | None]]] = {t: {} for t in _TYPES}
         self._vr_plans: dict[tuple, list] = {}
         self._real_inputs = [p for p in self._ports if p.causality == "input" and p.type == "Real"]
         for port in self._ports:
@@ -378,6 +380,7 @@ class FlexrobotSlave(Fmi2Slave):
             self._getters[port.type][var.value_reference] = getter
             self._setters[port.type][var.value_reference] = setter
             self._vr_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
+            self._vr_read_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
             if port.causality == "output" and port.type == "Real":
                 self._real_output_vrs.add(var.value_reference)
 
@@ -402,7 +405,9 @@ class FlexrobotSlave(Fmi2Slave):
                                 description=f"deprecated name of {new!r} (reads and sets it)",
                                 getter=getter, setter=setter)
         self.register_variable(var, nested=False)
-        # not in _vr_loc: the host's set goes through the setter above (the warning)
+        # not in _vr_loc: the host's set goes through the setter above (the warning); a read is
+        # a read of the new name (the fast path of _read, which a recorded alias would leave)
+        self._vr_read_loc[port.type][var.value_reference] = (new, None)
         self._getters[port.type][var.value_reference] = getter
         self._setters[port.type][var.value_reference] = setter
 
@@ -718,13 +723,14 @@ class FlexrobotSlave(Fmi2Slave):
         pass
 
     # --- getters / setters: type-checked by value reference, never raising
-    def _vr_plan(self, kind: str, vrs) -> list:
+    def _vr_plan(self, kind: str, vrs, read: bool = False) -> list:
         """[(attribute, slice or None, count)] covering ``vrs`` in order: consecutive elements
-        of one vector port become one slice. Cached per (kind, vrs); KeyError if unknown."""
-        key = (kind, tuple(vrs))
+        of one vector port become one slice. Cached per (kind, vrs, read); KeyError if unknown.
+        ``read``: the old names of renamed parameters are allowed (they read the new name)."""
+        key = (kind, tuple(vrs), read)
         plan = self._vr_plans.get(key)
         if plan is None:
-            loc = self._vr_loc[kind]
+            loc = (self._vr_read_loc if read else self._vr_loc)[kind]
             plan = []
             for vr in vrs:
                 name, i = loc[vr]
@@ -748,7 +754,7 @@ class FlexrobotSlave(Fmi2Slave):
         if kind != "String":
             try:  # fast path: whole slices of the numpy vectors
                 out = []
-                for name, sl, _ in self._vr_plan(kind, vrs):
+                for name, sl, _ in self._vr_plan(kind, vrs, True):
                     v = getattr(self, name)
                     if sl is None:
                         out.append(conv(v))

@@ -179,6 +179,21 @@ def test_the_period_that_takes_effect_is_the_old_names_value():
     assert s2.t_sample == 0.004   # a time source: after do_step(t_k, h) it publishes y_t(t_k + h)
 
 
+def test_a_read_that_names_the_old_name_stays_on_the_fast_path():
+    """A host recording ``T`` beside other variables reads it with them in one vector pass (the
+    per-variable getters are never called; they once cost 160 calls per fmi2GetReal of the
+    docking controller)."""
+    s = instantiate(TargetFmu)
+    vr = {v.name: v.value_reference for v in s.vars.values()}
+    s.setup_experiment(0.0)
+    s.exit_initialization_mode()
+    names = ["T", "period_s", "yt[1]", "yt[2]"]
+    want = s.get_real([vr[n] for n in names])
+    s._getters["Real"] = {}                    # the slow path would now fail every read
+    assert s.get_real([vr[n] for n in names]) == want and want[0] == want[1] == 0.001
+    assert s.failure is None
+
+
 @pytest.mark.parametrize("cls,const", [(TrackerFmu, {}), (Tracker3dFmu, D3), (ManeuverLqrFmu, LIM),
                                        (VibrationFmu, {"preset": "chen1993", "modes": 5, "family": "interleaved"})])
 def test_signature_mismatch_is_one_error_type_for_every_adapter(cls, const):

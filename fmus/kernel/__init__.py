@@ -131,7 +131,7 @@ def load():
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
-                     "fr_planar_step"):
+                     "fr_planar_step", "fr_planar_partition"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{path} cannot be loaded: {exc}"
@@ -306,6 +306,11 @@ class PlanarKernel:
         self._pq, self._pqd = self._px, ctypes.c_void_p(self._px.value + 8 * N)
         self._rhs, self._qdd, self._mh = lib.fr_planar_rhs, lib.fr_planar_qdd, lib.fr_planar_mass_h
         self._outputs, self._step = lib.fr_planar_outputs, lib.fr_planar_step
+        self._partition = lib.fr_planar_partition
+        ne = N - 6
+        self._part = {"M": np.zeros((N, N)), "h0": np.zeros(N), "K": np.zeros((N, ne)), "Ch": np.zeros((N, ne)),
+                      "in": np.zeros(18)}
+        self._part_ptr = {k: ctypes.c_void_p(v.ctypes.data) for k, v in self._part.items()}
         self._model = model
 
     def __del__(self):
@@ -366,6 +371,41 @@ class PlanarKernel:
         self._set_qqd(q, qd)
         self._mh(self._handle, self._pq, self._pqd, self._ptr["M"], self._ptr["h"])
         return self._M.copy(), self._hb.copy()
+
+    def partition(self, qr, qdr, acc_r, fd_step: float):
+        """The vibration controller's partitioned model at q = [q_r, 0], q̇ = [q̇_r, 0]
+        (:func:`flexrobot.controllers.docking.vibration.partition`, paper 2 Eqs. 22–24).
+
+        Parameters
+        ----------
+        qr, qdr : array_like (6,)
+            Rigid coordinates (m, rad) and their rates.
+        acc_r : array_like (6,)
+            The rigid accelerations in d_r and K (m/s², rad/s²).
+        fd_step : float
+            The q_e step of the central differences of K (> 0).
+
+        Returns
+        -------
+        M : ndarray (N, N)
+            M(q).
+        h0 : ndarray (N,)
+            h(q, q̇).
+        Kfd : ndarray (N, n_e)
+            ∂(M [q̈_r; 0] + h)/∂q_e by central differences (exact up to round-off).
+        Ch : ndarray (N, n_e)
+            ∂h/∂q̇_e, closed form.
+        """
+        b = self._part["in"]
+        b[0:6], b[6:12], b[12:18] = qr, qdr, acc_r
+        p = self._part_ptr
+        pin = p["in"].value
+        info = self._partition(self._handle, p["in"], ctypes.c_void_p(pin + 48), ctypes.c_void_p(pin + 96),
+                               ctypes.c_double(fd_step), p["M"], p["h0"], p["K"], p["Ch"])
+        if info:
+            raise ValueError(f"fd_step must be > 0, not {fd_step!r}")
+        d = self._part
+        return d["M"].copy(), d["h0"].copy(), d["K"].copy(), d["Ch"].copy()
 
     def qdd(self, q, qd, F, t=None, Qext=None) -> np.ndarray:
         """q̈ = M⁻¹ (E F + Q_ext − h − K q) (``RobotModel.qdd``).

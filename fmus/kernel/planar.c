@@ -540,3 +540,120 @@ not_spd:
     fail[1] = info;
     return all_finite(n2, x) && all_finite(n2, xt) ? FR_STEP_NOT_SPD : FR_STEP_NONFINITE_STATE;
 }
+
+/*
+ * The vibration controller's partitioned model (paper 2, Eqs. 22-24 and Appendix B;
+ * flexrobot.controllers.docking.vibration.partition) at q = [q_r, 0], q' = [q_r', 0]:
+ *   M (n x n) and h0 = h(q, q') (n);
+ *   Kfd (n x ne): column j = ((M a + h)(q + s e_{6+j}) - (M a + h)(q - s e_{6+j})) / (2 s) with
+ *       a = [acc_r, 0]: the central differences K_M^e + K_C^e, exact up to round-off because
+ *       C and gamma are affine in q_e, so M a + h = C^T (C a + gamma) is quadratic in q_e;
+ *   Ch (n x ne) = dh/dq'_e in closed form (h = C^T Gamma z, z linear in q'_e through the tip
+ *       rates and theta_k' eta_j'; RobotModel.h_qd_jacobian_elastic).
+ * All arrays row-major. Returns 0, or FR_STEP_BAD_ARGUMENT for s <= 0.
+ */
+static void inverse_dynamics(const fr_planar *m, const double *q, const double *qd, const double *acc,
+                             double *f)
+{
+    double C[FR_MAX_ROWS * FR_MAX_N], gamma[FR_MAX_ROWS];
+    const int n = m->n, rows = 2 * m->nv;
+    fr_kin kn;
+    int r, a;
+    kinematics(m, q, qd, &kn);
+    assemble(m, q, qd, &kn, C, gamma);
+    for (r = 0; r < rows; r++) {                 /* v = C a + gamma */
+        const double *cr = C + r * n;
+        double acc_r = 0.0;
+        for (a = 0; a < 6; a++) acc_r += cr[a] * acc[a];
+        gamma[r] += acc_r;
+    }
+    for (a = 0; a < n; a++) f[a] = 0.0;          /* f = C^T v */
+    for (r = 0; r < rows; r++) {
+        const double *cr = C + r * n, vr = gamma[r];
+        if (vr == 0.0) continue;
+        for (a = 0; a < n; a++) f[a] += cr[a] * vr;
+    }
+}
+
+FR_API int fr_planar_partition(const fr_planar *m, const double *qr, const double *qdr, const double *accr,
+                               double s, double *M, double *h0, double *Kfd, double *Ch)
+{
+    const int n = m->n, ne = m->ne, na = m->na, rows = 2 * m->nv;
+    double q[FR_MAX_N], qd[FR_MAX_N], acc[6], fp[FR_MAX_N], fm[FR_MAX_N];
+    double C[FR_MAX_ROWS * FR_MAX_N], gamma[FR_MAX_ROWS];
+    double dax[3][FR_MAX_N], day[3][FR_MAX_N], G[FR_MAX_ROWS * FR_MAX_N];
+    double Dz[FR_MAX_Z * FR_MAX_N];
+    fr_kin kn;
+    int a, j, k, r;
+    if (!(s > 0.0)) return FR_STEP_BAD_ARGUMENT;
+    memset(q, 0, sizeof q);
+    memset(qd, 0, sizeof qd);
+    for (a = 0; a < 6; a++) {
+        q[a] = qr[a];
+        qd[a] = qdr[a];
+        acc[a] = accr[a];
+    }
+    kinematics(m, q, qd, &kn);
+    assemble(m, q, qd, &kn, C, gamma);
+    mass_h(m, C, gamma, M, h0);
+    for (j = 0; j < ne; j++) {
+        q[6 + j] = s;
+        inverse_dynamics(m, q, qd, acc, fp);
+        q[6 + j] = -s;
+        inverse_dynamics(m, q, qd, acc, fm);
+        q[6 + j] = 0.0;
+        for (a = 0; a < n; a++) Kfd[a * ne + j] = (fp[a] - fm[a]) / (2.0 * s);
+    }
+    /* dz/dq'_e: the origins' velocity-product accelerations through the tip rates, and the
+     * theta_k' eta_j' entries */
+    {
+        const double w1 = qd[3], w2 = qd[4];
+        const int nz = m->nz;
+        double dbx[3][FR_MAX_N];
+        memset(Dz, 0, sizeof(double) * (size_t)(nz * ne));
+        for (j = 0; j < ne; j++) {
+            dbx[0][j] = 0.0;
+            dbx[1][j] = j < na ? -2.0 * w1 * m->phila[j] : 0.0;
+            dbx[2][j] = j < na ? 0.0 : -2.0 * w2 * m->philb[j - na];
+        }
+        for (j = 0; j < ne; j++) {
+            double ax = 0.0, ay = 0.0;
+            for (k = 0; k < 3; k++) {
+                ax += kn.c[k] * dbx[k][j];
+                ay += kn.s[k] * dbx[k][j];
+                dax[k][j] = ax;
+                day[k][j] = ay;
+            }
+        }
+        for (k = 0; k < 3; k++) {
+            const double ck = kn.c[k + 1], sk = kn.s[k + 1];
+            for (j = 0; j < ne; j++) {
+                Dz[(1 + k) * ne + j] = ck * dax[k][j] + sk * day[k][j];
+                Dz[(5 + k) * ne + j] = ck * day[k][j] - sk * dax[k][j];
+            }
+        }
+        for (j = 0; j < ne; j++) Dz[(12 + j) * ne + j] = j < na ? w1 : w2;
+        /* G = Gamma Dz (rows x ne), Gamma by rows */
+        for (r = 0; r < rows; r++) {
+            const fr_csr *g = &m->gmap;
+            int p;
+            for (j = 0; j < ne; j++) G[r * ne + j] = 0.0;
+            for (p = g->start[r]; p < g->start[r + 1]; p++) {
+                const double gv = g->val[p];
+                const double *dzr = Dz + g->col[p] * ne;
+                for (j = 0; j < ne; j++) G[r * ne + j] += gv * dzr[j];
+            }
+        }
+        /* Ch = C^T G */
+        for (a = 0; a < n * ne; a++) Ch[a] = 0.0;
+        for (r = 0; r < rows; r++) {
+            const double *cr = C + r * n, *gr = G + r * ne;
+            for (a = 0; a < n; a++) {
+                const double c = cr[a];
+                if (c == 0.0) continue;
+                for (j = 0; j < ne; j++) Ch[a * ne + j] += c * gr[j];
+            }
+        }
+    }
+    return 0;
+}

@@ -230,6 +230,13 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     """
     n = model.n
     ne = n - 6
+    kern = getattr(model, "_kernel", None)
+    if kern is not None:  # the compiled kernel: the same equations, one call (flexrobot.kernel)
+        M, h0, Kfull, Cfull = kern.partition(qr, qdr, acc_r, fd_step)
+        Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
+        return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
+                "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
+                "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6]}
     q = np.zeros(n)
     qd = np.zeros(n)
     q[:6] = qr

@@ -25,8 +25,9 @@ u(t) = u_k + (u_k - u_{k-1}) (t - t_k) / (t_k - t_{k-1}), exact for a linear inp
 second order for a smooth one. The first step after initialization (no previous point) holds
 u_k. Inputs that are piecewise constant by design (every controller output) must keep
 ``zero``: extrapolating across a held command's jump is wrong. With ``first`` the fixed-step
-methods run their Python loop (a compiled ``whole_step`` holds its input), and the previous
-point's (t, u) is part of the FMU state.
+methods still run compiled whole steps (the slope is handed to ``whole_step``, which ramps the
+input at every stage time as :meth:`ContinuousSlave._ramped` does), and the previous point's
+(t, u) is part of the FMU state.
 
 Hooks
 -----
@@ -129,12 +130,13 @@ class ContinuousSlave(FlexrobotSlave):
         self._first_hold = getattr(self, "input_hold", "zero") == "first"
         self._u_prev = None          # (t, u) of the previous communication point (input_hold = first)
         self._ramp = (0.0, None)     # (t_k, slope) of the current step's extrapolated input
+        whole_step = getattr(getattr(self, "model", None), "whole_step", None)
         if self._first_hold:
+            # the Python loops and scipy ramp through fun; a compiled whole step gets the slope
             fun = self._rhs_ramp
             jac = None if jac is None else self._jacobian_ramp
-            whole_step = None        # a compiled whole step holds its input
         else:
-            fun, whole_step = self._rhs, getattr(getattr(self, "model", None), "whole_step", None)
+            fun = self._rhs
         self.stepper = Stepper(fun, method=self.method, rtol=self.rtol, atol=self.atol,
                                max_step=self.max_step, jac=jac, name=self.instance_name,
                                max_internal_steps=self.MAX_INTERNAL_STEPS, whole_step=whole_step)
@@ -179,7 +181,7 @@ class ContinuousSlave(FlexrobotSlave):
             # overflow on the way to a non-finite state is detected and reported as a discard;
             # numpy's RuntimeWarnings would only be noise on the host's stderr
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                x = st.step(h, u)
+                x = st.step(h, u, slope=self._ramp[1] if first else None)
                 self._publish(t + h, x, self._ramped(t + h, u) if first else u)
             if first:
                 self._u_prev = (t, u)

@@ -54,7 +54,7 @@ ENV_KERNEL = "FLEXROBOT_KERNEL"
 #: ``1``: a missing compiled kernel is an error instead of a fallback
 ENV_REQUIRE = "FLEXROBOT_REQUIRE_KERNEL"
 #: the C library's ``fr_abi_version()`` this module speaks
-ABI_VERSION = 1
+ABI_VERSION = 2
 KERNELS = ("compiled", "numpy")
 
 _HERE = Path(__file__).resolve().parent
@@ -127,7 +127,7 @@ def load():
             return None
         lib.fr_planar_new.restype = ctypes.c_void_p
         lib.fr_planar_new.argtypes = ([ctypes.c_int] * 6 + [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
-                                      + [ctypes.c_void_p] * 10)
+                                      + [ctypes.c_void_p] * 10 + [ctypes.c_int] + [ctypes.c_void_p] * 5)
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
@@ -242,8 +242,10 @@ class PlanarKernel:
     """The compiled planar model of one :class:`~flexrobot.robot.model.RobotModel`.
 
     Built from the model's precomputed constants (virtual-point factors, the constant part
-    of C, the masks, Φ(L), the γ map Γ, K, E), so geometry and modal data have one source.
-    Methods mirror the model's and return new arrays. Construct it through :func:`select`.
+    of C, the masks, Φ(L), the γ map Γ, K, E; with ``stiffening="foreshortening"`` also the
+    arms' Y_c matrices and D(L), :mod:`flexrobot.robot.stiffening`), so geometry and modal
+    data have one source. Methods mirror the model's and return new arrays. Construct it
+    through :func:`select`.
 
     Parameters
     ----------
@@ -260,6 +262,7 @@ class PlanarKernel:
     """
 
     def __init__(self, model, lib):
+        fs = getattr(model, "_fs", None)
         N, nA, nB, nv = model.n, model.nA, model.nB, model._nv
         if N > lib.fr_max_n():
             raise KernelUnavailable(f"model has N = {N} coordinates; the compiled kernel supports "
@@ -272,19 +275,28 @@ class PlanarKernel:
             l0=_f64(model._L0big), cconst=_f64(model._Cconst2), mask=_f64(model._mask),
             phila=_f64(model._phiLA), philb=_f64(model._phiLB), lphit=_f64(model._LphiTbig),
             gmap=_f64(model._gammamap), k=_f64(model._K), e=_f64(model._E))
+        #: foreshortening (stiffening.py): the arms' rows, Y_c (rows × n_k × n_k) and D(L)
+        self.stiffened = fs is not None
+        if self.stiffened:
+            rA, rB = model._rows[1], model._rows[2]
+            keep.update(arm_rows=np.array([rA.start, rA.stop - rA.start, rB.start, rB.stop - rB.start],
+                                          dtype=np.intc),
+                        y_a=_f64(fs[1].Y), y_b=_f64(fs[2].Y), dl_a=_f64(fs[1].DL), dl_b=_f64(fs[2].DL))
         a = {k: v.ctypes.data for k, v in keep.items()}
         h = lib.fr_planar_new(N, nA, nB, nv, self.nu, int(self._body_forces), a["ox"],
                               float(model._hy), float(model.params.ee_length), a["rowbody"], a["l0"],
                               a["cconst"], a["mask"], a["phila"], a["philb"], a["lphit"], a["gmap"],
-                              a["k"], a["e"])
+                              a["k"], a["e"], int(self.stiffened), a.get("arm_rows"), a.get("y_a"),
+                              a.get("y_b"), a.get("dl_a"), a.get("dl_b"))
         if not h:
             raise KernelUnavailable(f"fr_planar_new refused the model (N = {N}, nA = {nA}, nB = {nB}, "
-                                    f"virtual points = {nv}, inputs = {self.nu})")
+                                    f"virtual points = {nv}, inputs = {self.nu}, stiffening = "
+                                    f"{getattr(model, 'stiffening', 'none')})")
         self._handle = ctypes.c_void_p(h)
         self._free = lib.fr_planar_free
         # marshalling buffers, one block; ctypes pointers built once (the calls take them as is)
         n2, nu = 2 * N, self.nu
-        sizes = dict(x=n2, u=nu, out=max(n2, N + 13), qext=N, M=N * N, h=N)
+        sizes = dict(x=n2, u=nu, slope=nu, out=max(n2, N + 15), qext=N, M=N * N, h=N)
         block = np.zeros(sum(sizes.values()))
         self._buf = {}
         self._ptr = {}
@@ -437,23 +449,28 @@ class PlanarKernel:
         if info:
             raise self._singular(info, self._x[:N].copy(), t)
         q, qd = self._x[:N].copy(), self._x[N:].copy()
-        o = self._out[N:N + 13].tolist()
+        o = self._out[N:N + 15].tolist()
         if diagnostics:
             bx, by = self._model.body_points(q)
             px, py, hz = self._model.momentum(q, qd)
         else:
             bx = by = px = py = hz = None
-        return {
+        out = {
             "q": q, "qd": qd, "qdd": self._out[:N].copy(),
             "xe": o[0], "ye": o[1], "thetae": o[2], "xe_dot": o[3], "ye_dot": o[4], "thetae_dot": o[5],
             "u12": o[6], "u23": o[7], "u12_dot": o[8], "u23_dot": o[9], "u12_ddot": o[10], "u23_ddot": o[11],
             "body_x": bx, "body_y": by, "energy": o[12], "px": px, "py": py, "hz": hz,
         }
+        if self.stiffened:
+            out["a12"], out["a23"] = o[13], o[14]      # tip shortenings −½ηᵀD(L)η [m]
+        return out
 
-    def whole_step(self, method: str, t0: float, x, h: float, n: int, u, name: str = "integrator"):
+    def whole_step(self, method: str, t0: float, x, h: float, n: int, u, name: str = "integrator",
+                   slope=None):
         """``n`` fixed sub-steps of ``h / n`` s of ``method`` (``RK4`` or ``DOP853-fixed``) from
-        state ``x`` at ``t0`` with input ``u`` held, in one call; the state after them, or None
-        for a method the kernel does not cover. Failures raise what
+        state ``x`` at ``t0`` with input ``u`` held, or ramped as u(t) = u + (t − t0) ``slope``
+        (``input_hold = first``), in one call; the state after them, or None for a method the
+        kernel does not cover. Failures raise what
         :class:`~flexrobot.plant.integrator.Stepper` raises for the same step:
         :class:`IntegrationFailed` (non-finite derivative or state, with the sub-step) or
         :class:`SingularConfiguration` (a mass matrix not positive definite).
@@ -474,14 +491,24 @@ class PlanarKernel:
             Input held over the step (None: not covered, returns None).
         name : str
             Used in messages.
+        slope : ndarray (n_inputs,) or None
+            du/dt over the step [input units per s]; None holds ``u``. The stage inputs are
+            computed as :meth:`flexrobot.fmi.continuous.ContinuousSlave._ramped` computes them,
+            so the compiled step and the Python loop see the same inputs bit for bit.
         """
         tab = self._tab_ptr.get(method)
         if tab is None or u is None:
             return None
         self._set_x(x)
         self._set_u(u)
-        code = self._step(self._handle, tab[0], tab[1], tab[2], tab[3], self._px, self._pu,
-                          ctypes.c_double(h), ctypes.c_int(n), self._pout, self._fail)
+        pslope = None
+        if slope is not None:
+            if len(slope) != self.nu:
+                raise ValueError(f"input slope has {len(slope)} entries, the model has {self.nu}")
+            self._buf["slope"][:] = slope
+            pslope = self._ptr["slope"]
+        code = self._step(self._handle, tab[0], tab[1], tab[2], tab[3], self._px, self._pu, pslope,
+                          ctypes.c_double(t0), ctypes.c_double(h), ctypes.c_int(n), self._pout, self._fail)
         if code == 0:
             return self._out[:2 * self.n].copy()
         i, info = self._fail[0], self._fail[1]

@@ -20,6 +20,19 @@
  * and gamma = Gamma z with the velocity-product vector
  * z = [R^T a_O^vp (x: 4, y: 4), theta_k'^2 (4), theta_k' eta_j' (ne), theta_k'^2 eta_j (ne)].
  *
+ * Geometric stiffening (RobotModel(..., stiffening="foreshortening"), stiffening.py): every
+ * arm point is drawn back along the root tangent by a(x) = -1/2 eta^T D(x) eta. The arm has
+ * more virtual points (the D_p functions of the extended Gram factor), each with a symmetric
+ * matrix Y_c, and their rows gain
+ *
+ *     x row, the arm's eta columns:  -(Y_c eta)^T          (d a_c' / d eta')
+ *     y row, the arm's theta column: a_c = -1/2 eta^T Y_c eta
+ *     gamma_c += [-theta'^2 a_c - eta'^T Y_c eta',  2 theta' a_c'],  a_c' = -eta^T Y_c eta';
+ *
+ * the next body's origin moves with the tip shortening a(L) = -1/2 eta^T D(L) eta: o_k =
+ * [L_k + a(L), u(L)], its Jacobian gains R(theta_k) e_x (-D(L) eta)^T in the arm's eta
+ * columns and its velocity-product acceleration R(theta_k) [-eta'^T D(L) eta', 2 theta' a'(L)].
+ *
  * Entry points (all return 0 on success):
  *   fr_planar_new / fr_planar_free    copy the model's constants into one block / free it
  *   fr_planar_mass_h                  M (N x N, full) and, given q', h
@@ -28,16 +41,16 @@
  *   fr_planar_outputs                 q'', end-effector pose and rate, tip deflections and
  *                                     their rates and accelerations, energy
  *   fr_planar_step                    n fixed sub-steps of RK4 or of an explicit tableau
- *                                     (A, B, C passed in: DOP853-fixed uses scipy's)
+ *                                     (A, B, C passed in: DOP853-fixed uses scipy's), the
+ *                                     input held or ramped, u(t) = u0 + (t - t0) s
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
  * A model block is read-only after fr_planar_new; every scratch array lives on the stack, so
  * the functions are reentrant and may be called from several threads at once.
  *
- * Geometric stiffening (its own issue) is not here. It would add a term to the right-hand
- * side (rhs_force below) and, if it changes the mass matrix, to assemble(); the model block
- * carries a format version (FR_ABI_VERSION) that such an extension bumps.
+ * ABI 2 (this file): the stiffening constants in fr_planar_new, a12 and a23 in
+ * fr_planar_outputs, t0 and the input slope in fr_planar_step.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -53,10 +66,13 @@
 #define FR_API __attribute__((visibility("default")))
 #endif
 
-#define FR_ABI_VERSION 1
+#define FR_ABI_VERSION 2
 /* largest model: N = 6 + nA + nB coordinates */
 #define FR_MAX_N 48
-#define FR_MAX_NV (FR_MAX_N + 4)            /* virtual points: 3 + (nA + 2) + (nB + 2) + 3 */
+/* virtual points: 3 + (nA + 2) + (nB + 2) + 3 = N + 4 for the paper's model; with stiffening
+ * the arms carry the kept directions of their extended Gram factor (13 each for 5 modes) */
+#define FR_MAX_NV 128
+#define FR_MAX_ARM_MODES 24
 #define FR_MAX_ROWS (2 * FR_MAX_NV)
 #define FR_MAX_Z (12 + 2 * (FR_MAX_N - 6))
 #define FR_MAX_U 64
@@ -97,6 +113,11 @@ typedef struct fr_planar {
     fr_csr gmap;                    /* 2nv x nz  Gamma: gamma = Gamma z */
     fr_csr ks;                      /* n x n     stiffness */
     fr_csr es;                      /* n x nu    input map (lim1992: columns 0, 1 zero) */
+    /* foreshortening (stiff = 1): arm k = 0 (A), 1 (B) */
+    int stiff;
+    int arm_row0[2], arm_rows[2];   /* first virtual point of the arm and how many */
+    double *y[2];                   /* arm_rows x n_k x n_k   Y_c of each of the arm's points */
+    double *dl[2];                  /* n_k x n_k              D(L) */
 } fr_planar;
 
 static size_t csr_size(int rows, int cols)
@@ -143,6 +164,8 @@ static double csr_dot(const fr_csr *a, int r, const double *v)
 /* kinematics of the body origins at (q, q') */
 typedef struct {
     double c[4], s[4];              /* cos, sin of the absolute body angles */
+    double ox[3];                   /* next-origin offsets along the body x axes (with a(L)) */
+    double ash[2];                  /* tip shortenings a12, a23 (0 without stiffening) */
     double dx[3], dy[3];            /* R(theta_k) o_k: origin k -> origin k + 1, inertial */
     double jf[2][FR_MAX_N];         /* Jacobian of the origins before masking */
     double a[4][2];                 /* velocity-product accelerations of the origins */
@@ -154,21 +177,40 @@ FR_API int fr_max_n(void) { return FR_MAX_N; }
 
 FR_API void fr_planar_free(fr_planar *m) { free(m); }
 
+/*
+ * stiff = 0: the paper's model (nv = n + 4; arm_rows, y_a, y_b, dl_a, dl_b unused, may be NULL).
+ * stiff = 1: foreshortening; arm_rows = [first row of arm A, its rows, first row of arm B, its
+ * rows] (consistent with rowbody), y_a (rows_A x nA x nA), y_b, dl_a (nA x nA), dl_b.
+ */
 FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_forces,
                                 const double *ox, double hy, double le, const int *rowbody,
                                 const double *l0, const double *cconst, const double *mask,
                                 const double *phila, const double *philb, const double *lphit,
-                                const double *gmap, const double *k, const double *e)
+                                const double *gmap, const double *k, const double *e,
+                                int stiff, const int *arm_rows, const double *y_a,
+                                const double *y_b, const double *dl_a, const double *dl_b)
 {
-    int ne = na + nb, nz = 12 + 2 * ne, i;
-    size_t nd;
+    int ne = na + nb, nz = 12 + 2 * ne, i, r;
+    size_t nd, ny = 0;
     fr_planar *m;
     double *p;
-    if (na < 0 || nb < 0 || n != 6 + ne || n > FR_MAX_N || nv != n + 4 || nu < 0 || nu > FR_MAX_U)
+    if (na < 0 || nb < 0 || n != 6 + ne || n > FR_MAX_N || nv < 6 || nv > FR_MAX_NV || nu < 0
+        || nu > FR_MAX_U || na > FR_MAX_ARM_MODES || nb > FR_MAX_ARM_MODES)
         return NULL;
+    if (!stiff && nv != n + 4) return NULL;
     for (i = 0; i < nv; i++)
         if (rowbody[i] < 0 || rowbody[i] > 3) return NULL;
-    nd = (size_t)nv + 2u * nv * n + 4u * n + ne + (size_t)n * n;
+    if (stiff) {
+        if (!arm_rows || !y_a || !y_b || !dl_a || !dl_b) return NULL;
+        for (i = 0; i < 2; i++) {
+            const int r0 = arm_rows[2 * i], nr = arm_rows[2 * i + 1], nk = i ? nb : na;
+            if (r0 < 0 || nr < 0 || r0 + nr > nv) return NULL;
+            for (r = r0; r < r0 + nr; r++)
+                if (rowbody[r] != i + 1) return NULL;
+            ny += (size_t)nr * nk * nk + (size_t)nk * nk;
+        }
+    }
+    nd = (size_t)nv + 2u * nv * n + 4u * n + ne + (size_t)n * n + ny;
     m = (fr_planar *)malloc(sizeof(fr_planar) + nd * sizeof(double) + csr_size(nv, ne)
                             + csr_size(2 * nv, nz) + csr_size(n, n) + csr_size(n, nu) + 64);
     if (!m) return NULL;
@@ -186,6 +228,17 @@ FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_
     FR_TAKE(phila, phila, na);
     FR_TAKE(philb, philb, nb);
     FR_TAKE(k, k, n * n);
+    m->stiff = stiff ? 1 : 0;
+    m->arm_row0[0] = m->arm_row0[1] = m->arm_rows[0] = m->arm_rows[1] = 0;
+    m->y[0] = m->y[1] = m->dl[0] = m->dl[1] = NULL;
+    if (stiff) {
+        m->arm_row0[0] = arm_rows[0]; m->arm_rows[0] = arm_rows[1];
+        m->arm_row0[1] = arm_rows[2]; m->arm_rows[1] = arm_rows[3];
+        FR_TAKE(y[0], y_a, arm_rows[1] * na * na);
+        FR_TAKE(y[1], y_b, arm_rows[3] * nb * nb);
+        FR_TAKE(dl[0], dl_a, na * na);
+        FR_TAKE(dl[1], dl_b, nb * nb);
+    }
 #undef FR_TAKE
     {
         char *mem = (char *)p;
@@ -208,12 +261,33 @@ static void kinematics(const fr_planar *m, const double *q, const double *qd, fr
         kn->c[k] = cos(q[2 + k]);
         kn->s[k] = sin(q[2 + k]);
     }
+    double deta[2][FR_MAX_ARM_MODES];   /* D(L) eta of each arm (stiffening) */
     for (j = 0; j < na; j++) ua += m->phila[j] * q[6 + j];          /* u12 */
     for (j = 0; j < nb; j++) ub += m->philb[j] * q[6 + na + j];     /* u23 */
     oy[0] = m->hy; oy[1] = ua; oy[2] = ub;
+    kn->ox[0] = m->ox[0]; kn->ox[1] = m->ox[1]; kn->ox[2] = m->ox[2];
+    kn->ash[0] = kn->ash[1] = 0.0;
+    if (m->stiff) {
+        /* the tips are drawn back by the shortening: o_k = [L_k + a_k(L), u_k(L)],
+         * a(L) = -1/2 eta^T D(L) eta (stiffening.py, Foreshortening.tip) */
+        for (k = 0; k < 2; k++) {
+            const int nk = k ? nb : na, off = 6 + (k ? na : 0);
+            const double *dl = m->dl[k];
+            double acc = 0.0;
+            int i;
+            for (i = 0; i < nk; i++) {
+                double d = 0.0;
+                for (j = 0; j < nk; j++) d += dl[i * nk + j] * q[off + j];
+                deta[k][i] = d;
+                acc += q[off + i] * d;
+            }
+            kn->ash[k] = -0.5 * acc;
+            kn->ox[k + 1] += kn->ash[k];
+        }
+    }
     for (k = 0; k < 3; k++) {
-        kn->dx[k] = c[k] * m->ox[k] - s[k] * oy[k];
-        kn->dy[k] = s[k] * m->ox[k] + c[k] * oy[k];
+        kn->dx[k] = c[k] * kn->ox[k] - s[k] * oy[k];
+        kn->dy[k] = s[k] * kn->ox[k] + c[k] * oy[k];
     }
     /* columns: e_X, e_Y, R(theta_k) S o_k, 0 (end-effector angle), R(theta_A,B) e_y Phi(L)^T */
     kn->jf[0][0] = 1.0; kn->jf[1][0] = 0.0;
@@ -231,21 +305,91 @@ static void kinematics(const fr_planar *m, const double *q, const double *qd, fr
         kn->jf[0][6 + na + j] = -s[2] * m->philb[j];
         kn->jf[1][6 + na + j] = c[2] * m->philb[j];
     }
+    if (m->stiff) {
+        /* R(theta_k) e_x d a_k(L) / d eta_k = R(theta_k) e_x (-D_k(L) eta_k)^T */
+        for (j = 0; j < na; j++) {
+            kn->jf[0][6 + j] += c[1] * -deta[0][j];
+            kn->jf[1][6 + j] += s[1] * -deta[0][j];
+        }
+        for (j = 0; j < nb; j++) {
+            kn->jf[0][6 + na + j] += c[2] * -deta[1][j];
+            kn->jf[1][6 + na + j] += s[2] * -deta[1][j];
+        }
+    }
     (void)n;
     if (qd) {
-        double uda = 0.0, udb = 0.0, ody[3], ax = 0.0, ay = 0.0;
+        double uda = 0.0, udb = 0.0, ody[3], odx[3] = {0.0, 0.0, 0.0}, avp[3] = {0.0, 0.0, 0.0};
+        double ax = 0.0, ay = 0.0;
         for (j = 0; j < na; j++) uda += m->phila[j] * qd[6 + j];
         for (j = 0; j < nb; j++) udb += m->philb[j] * qd[6 + na + j];
         ody[0] = 0.0; ody[1] = uda; ody[2] = udb;
+        if (m->stiff) {
+            /* a'(L) = -eta^T D(L) eta' and the velocity-product part of a''(L), -eta'^T D(L) eta' */
+            for (k = 0; k < 2; k++) {
+                const int nk = k ? nb : na, off = 6 + (k ? na : 0);
+                const double *dl = m->dl[k];
+                double rate = 0.0, vp = 0.0;
+                int i;
+                for (i = 0; i < nk; i++) {
+                    double d = 0.0;
+                    for (j = 0; j < nk; j++) d += qd[off + j] * dl[j * nk + i];
+                    rate += deta[k][i] * qd[off + i];
+                    vp += d * qd[off + i];
+                }
+                odx[k + 1] = -rate;
+                avp[k + 1] = -vp;
+            }
+        }
         kn->a[0][0] = kn->a[0][1] = 0.0;
         for (k = 0; k < 3; k++) {
             const double wk = qd[2 + k];
-            const double bx = -wk * wk * m->ox[k] - 2.0 * wk * ody[k];
-            const double by = -wk * wk * oy[k];
+            /* b = -theta'^2 o + 2 theta' S o' + [a''^vp, 0], S o' = [-o'_y, o'_x] */
+            const double bx = -wk * wk * kn->ox[k] - 2.0 * wk * ody[k] + avp[k];
+            const double by = -wk * wk * oy[k] + 2.0 * wk * odx[k];
             ax += c[k] * bx - s[k] * by;
             ay += s[k] * bx + c[k] * by;
             kn->a[k + 1][0] = ax;
             kn->a[k + 1][1] = ay;
+        }
+    }
+}
+
+/* the f = D_p terms of the arms' virtual points (model.py, RobotModel._add_foreshortening;
+ * stiffening.py, Foreshortening.virtual_terms): x row -(Y_c eta)^T in the arm's eta columns,
+ * y row a_c = -1/2 eta^T Y_c eta in its theta column; given q', gamma_c gains
+ * [-theta'^2 a_c - eta'^T Y_c eta', 2 theta' a_c'], a_c' = -eta^T Y_c eta' */
+static void foreshortening(const fr_planar *m, const double *q, const double *qd, double *C,
+                           double *gamma)
+{
+    const int n = m->n;
+    int k, v, i, j;
+    for (k = 0; k < 2; k++) {
+        const int nk = k ? m->nb : m->na, off = 6 + (k ? m->na : 0), col = 3 + k;
+        const double *eta = q + off, *etad = qd ? qd + off : NULL;
+        const double w = qd ? qd[col] : 0.0;
+        for (v = 0; v < m->arm_rows[k]; v++) {
+            const int row = m->arm_row0[k] + v;
+            const double *Y = m->y[k] + (size_t)v * nk * nk;
+            double *cx = C + (2 * row) * n, *cy = cx + n;
+            double a = 0.0, ad = 0.0, vv = 0.0;
+            for (i = 0; i < nk; i++) {
+                double ye = 0.0, yd = 0.0;
+                for (j = 0; j < nk; j++) ye += Y[i * nk + j] * eta[j];
+                cx[off + i] += -ye;
+                a += ye * eta[i];
+                if (gamma) {
+                    for (j = 0; j < nk; j++) yd += Y[i * nk + j] * etad[j];
+                    ad += ye * etad[i];
+                    vv += yd * etad[i];
+                }
+            }
+            a = -0.5 * a;
+            cy[col] += a;
+            if (gamma) {
+                ad = -ad;
+                gamma[2 * row] += -w * w * a - vv;
+                gamma[2 * row + 1] += 2.0 * w * ad;
+            }
         }
     }
 }
@@ -295,6 +439,7 @@ static void assemble(const fr_planar *m, const double *q, const double *qd, cons
         }
         for (r = 0; r < 2 * nv; r++) gamma[r] = csr_dot(&m->gmap, r, z);
     }
+    if (m->stiff) foreshortening(m, q, qd, C, qd && gamma ? gamma : NULL);
 }
 
 /* M = C^T C (full, row-major) and, given gamma, h = C^T gamma: rank-two updates, one per
@@ -409,8 +554,9 @@ FR_API int fr_planar_rhs(const fr_planar *m, const double *x, const double *F, d
     return solve_qdd(m, x, x + n, F, NULL, xdot + n, NULL, NULL);
 }
 
-/* out = [q'' (n), xe, ye, thetae, xe', ye', thetae', u12, u23, u12', u23', u12'', u23'', energy]
- * (model.py, RobotModel.outputs without the drawing points and the momentum) */
+/* out = [q'' (n), xe, ye, thetae, xe', ye', thetae', u12, u23, u12', u23', u12'', u23'', energy,
+ *        a12, a23] (model.py, RobotModel.outputs without the drawing points and the momentum;
+ * a12, a23: the tip shortenings, 0 without stiffening) */
 FR_API int fr_planar_outputs(const fr_planar *m, const double *x, const double *F, double *out)
 {
     const int n = m->n, na = m->na, nb = m->nb;
@@ -461,6 +607,8 @@ FR_API int fr_planar_outputs(const fr_planar *m, const double *x, const double *
         epot += q[i] * ki;
     }
     o[12] = 0.5 * ekin + 0.5 * epot;
+    o[13] = kn.ash[0];
+    o[14] = kn.ash[1];
     return 0;
 }
 
@@ -472,48 +620,64 @@ static int all_finite(int n, const double *v)
     return 1;
 }
 
+/* the input at time t: F, or with a slope, F + S (t - t0) (written as the Python loop's
+ * ContinuousSlave._ramped writes it: u + slope * (t - t0)) */
+static const double *ramp(const fr_planar *m, const double *F, const double *S, double t0, double t,
+                          double *Ft)
+{
+    int l;
+    if (!S) return F;
+    for (l = 0; l < m->nu; l++) Ft[l] = F[l] + S[l] * (t - t0);
+    return Ft;
+}
+
 /*
- * n_sub fixed sub-steps of length dt = h / n_sub from x0 with F held; x_out may alias x0.
- * stages == 0: classical RK4, written as flexrobot.plant.integrator.Stepper._rk4 writes it.
+ * n_sub fixed sub-steps of length dt = h / n_sub from x0 at time t0; x_out may alias x0.
+ * The input is F held (S == NULL) or the ramp u(t) = F + (t - t0) S (S: nu slopes per s,
+ * ContinuousSlave's input_hold = first), evaluated at every stage time as the Python loops do
+ * (t = t0 + i dt, then t + dt/2, t + dt, or t + c_j dt).
+ * stages == 0: classical RK4, written as flexrobot.numerics.integrator.Stepper._rk4 writes it.
  * stages > 0: the explicit tableau (a: stages x stages, row-major, b: stages, c: stages),
  * as Stepper._fixed_tableau evaluates it (x + dt a_j . K, then x + dt b . K).
  * On failure x_out is untouched and fail[0] = the 0-based sub-step, fail[1] = the Cholesky
  * info (code FR_STEP_NOT_SPD) or 0.
  */
 FR_API int fr_planar_step(const fr_planar *m, int stages, const double *a, const double *b,
-                          const double *c, const double *x0, const double *F, double h, int n_sub,
-                          double *x_out, int *fail)
+                          const double *c, const double *x0, const double *F, const double *S,
+                          double t0, double h, int n_sub, double *x_out, int *fail)
 {
     const int n2 = 2 * m->n;
     const double dt = h / n_sub;
     double x[2 * FR_MAX_N], xt[2 * FR_MAX_N], K[FR_MAX_STAGES][2 * FR_MAX_N];
-    double adt[FR_MAX_STAGES][FR_MAX_STAGES], bdt[FR_MAX_STAGES];
+    double adt[FR_MAX_STAGES][FR_MAX_STAGES], bdt[FR_MAX_STAGES], cdt[FR_MAX_STAGES];
+    double Ft[FR_MAX_U];
     int i, j, l, s, info;
-    (void)c;                                   /* the right-hand side is autonomous with F held */
     fail[0] = fail[1] = 0;
     if (n_sub < 1 || stages < 0 || stages > FR_MAX_STAGES) return FR_STEP_BAD_ARGUMENT;
     memcpy(x, x0, sizeof(double) * (size_t)n2);
     for (j = 0; j < stages; j++) {
         for (s = 0; s < j; s++) adt[j][s] = a[j * stages + s] * dt;
         bdt[j] = b[j] * dt;
+        cdt[j] = c[j] * dt;
     }
     for (i = 0; i < n_sub; i++) {
+        const double t = t0 + i * dt;
         fail[0] = i;
         memcpy(xt, x, sizeof(double) * (size_t)n2);
         if (stages == 0) {
             const double hdt = 0.5 * dt, dt6 = dt / 6.0;
-            if ((info = fr_planar_rhs(m, x, F, K[0]))) goto not_spd;
+            if ((info = fr_planar_rhs(m, x, ramp(m, F, S, t0, t, Ft), K[0]))) goto not_spd;
             if (!all_finite(n2, K[0])) return FR_STEP_NONFINITE_DERIVATIVE;
             for (l = 0; l < n2; l++) xt[l] = x[l] + hdt * K[0][l];
-            if ((info = fr_planar_rhs(m, xt, F, K[1]))) goto not_spd;
+            if ((info = fr_planar_rhs(m, xt, ramp(m, F, S, t0, t + 0.5 * dt, Ft), K[1]))) goto not_spd;
             for (l = 0; l < n2; l++) xt[l] = x[l] + hdt * K[1][l];
-            if ((info = fr_planar_rhs(m, xt, F, K[2]))) goto not_spd;
+            if ((info = fr_planar_rhs(m, xt, ramp(m, F, S, t0, t + 0.5 * dt, Ft), K[2]))) goto not_spd;
             for (l = 0; l < n2; l++) xt[l] = x[l] + dt * K[2][l];
-            if ((info = fr_planar_rhs(m, xt, F, K[3]))) goto not_spd;
+            if ((info = fr_planar_rhs(m, xt, ramp(m, F, S, t0, t + dt, Ft), K[3]))) goto not_spd;
             for (l = 0; l < n2; l++)
                 xt[l] = x[l] + dt6 * (K[0][l] + 2.0 * K[1][l] + 2.0 * K[2][l] + K[3][l]);
         } else {
-            if ((info = fr_planar_rhs(m, x, F, K[0]))) goto not_spd;
+            if ((info = fr_planar_rhs(m, x, ramp(m, F, S, t0, t, Ft), K[0]))) goto not_spd;
             if (!all_finite(n2, K[0])) return FR_STEP_NONFINITE_DERIVATIVE;
             for (j = 1; j < stages; j++) {
                 for (l = 0; l < n2; l++) {
@@ -521,7 +685,7 @@ FR_API int fr_planar_step(const fr_planar *m, int stages, const double *a, const
                     for (s = 0; s < j; s++) acc += adt[j][s] * K[s][l];
                     xt[l] = x[l] + acc;
                 }
-                if ((info = fr_planar_rhs(m, xt, F, K[j]))) goto not_spd;
+                if ((info = fr_planar_rhs(m, xt, ramp(m, F, S, t0, t + cdt[j], Ft), K[j]))) goto not_spd;
             }
             for (l = 0; l < n2; l++) {
                 double acc = 0.0;

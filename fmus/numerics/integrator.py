@@ -85,7 +85,9 @@ class Stepper:
         ``whole_step(method, t0, x, h, n, u, name) -> x`` integrating ``n`` fixed sub-steps of
         ``RK4`` or ``DOP853-fixed`` in one call (the compiled kernel,
         ``RobotModel.whole_step``), raising as the Python loops do; it returns None for a
-        method it does not cover, which then runs the Python loop.
+        method it does not cover, which then runs the Python loop. A step given a ``slope``
+        (:meth:`step`) calls it with the keyword ``slope=`` as well: the input ramps as
+        u(t) = u + (t − t0) slope over the step, which ``fun`` must then compute too.
 
     State
     -----
@@ -116,6 +118,7 @@ class Stepper:
         self.x = np.zeros(0)
         self.h_abs: float | None = None
         self.n_internal_steps = 0  # statistics of the last communication step
+        self._slope = None         # input slope of the current step (step(slope=...))
 
     # ------------------------------------------------------------------ state
     def reset(self, t0: float, x0) -> None:
@@ -135,8 +138,19 @@ class Stepper:
         self.h_abs = None if state["h_abs"] is None else float(state["h_abs"])
 
     # ------------------------------------------------------------------ stepping
-    def step(self, h: float, u=None) -> np.ndarray:
+    def step(self, h: float, u=None, slope=None) -> np.ndarray:
         """Integrate from ``self.t`` to ``self.t + h`` with input ``u`` held; return the new state.
+
+        Parameters
+        ----------
+        h : float
+            Communication step, s.
+        u : ndarray, optional
+            Input at ``self.t``, passed to ``fun``.
+        slope : ndarray, optional
+            du/dt over the step, handed to ``whole_step`` only (``input_hold = first``): ``fun``
+            is expected to apply the same ramp u + (t − t0) slope itself, so the Python loops
+            and the compiled whole step integrate the same input.
 
         Raises
         ------
@@ -148,6 +162,7 @@ class Stepper:
         if not (math.isfinite(h) and h > 0.0):
             raise IntegrationFailed(f"{self.name}: invalid step size h = {h!r}", t0)
         u = None if u is None else np.asarray(u, dtype=float)
+        self._slope = None if slope is None else np.asarray(slope, dtype=float)
         try:
             if self.method == "RK4":
                 x, h_abs = self._rk4(t0, h, u)
@@ -168,13 +183,18 @@ class Stepper:
         self.h_abs = h_abs
         return x
 
+    def _whole(self, t0: float, h: float, n: int, u):
+        if self._slope is None:
+            return self.whole_step(self.method, t0, self.x, h, n, u, self.name)
+        return self.whole_step(self.method, t0, self.x, h, n, u, self.name, slope=self._slope)
+
     def _rk4(self, t0: float, h: float, u):
         f = self.fun
         n = 1 if self.max_step == 0.0 else max(1, math.ceil(h / self.max_step * (1 - 1e-12)))
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} (RK4): {n} sub-steps exceed max_internal_steps", t0)
         dt = h / n
-        x = self.whole_step and self.whole_step("RK4", t0, self.x, h, n, u, self.name)
+        x = self.whole_step and self._whole(t0, h, n, u)
         if x is not None:
             self.n_internal_steps = n
             return x, dt
@@ -200,7 +220,7 @@ class Stepper:
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} ({self.method}): {n} sub-steps exceed max_internal_steps", t0)
         dt = h / n
-        x = self.whole_step and self.whole_step(self.method, t0, self.x, h, n, u, self.name)
+        x = self.whole_step and self._whole(t0, h, n, u)
         if x is not None:
             self.n_internal_steps = n
             return x, dt

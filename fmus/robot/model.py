@@ -120,8 +120,8 @@ class RobotModel:
     :mod:`flexrobot.kernel`). The compiled kernel serves :meth:`mass_matrix`,
     :meth:`mass_and_h`, :meth:`qdd`, :meth:`derivatives`, :meth:`outputs` and
     :attr:`whole_step`; the numpy methods below stay the reference. :attr:`kernel` says which
-    is in use. The kernel implements the paper's model only: with ``stiffening`` on, the numpy
-    model serves every call.
+    is in use. The kernel implements the stiffened model too (the foreshortening terms of
+    :mod:`flexrobot.robot.stiffening`, and the ``a12``, ``a23`` outputs).
 
     ``stiffening="foreshortening"`` adds the second-order axial shortening of the arms to the
     kinematics (geometric stiffening, :mod:`flexrobot.robot.stiffening`); the default
@@ -233,8 +233,8 @@ class RobotModel:
             self._DB_st = shortening_matrix(self.basisB, self._xB)
         self.signature = self._signature()
         self.output_descriptions = self._output_descriptions()
-        # the kernel implements the paper's (linear-elastic) model only; stiffened models run on numpy
-        self._kernel = _kernel.select(self, kernel) if self._fs is None else None
+        # the kernel implements the paper's model and the foreshortening terms (planar.c)
+        self._kernel = _kernel.select(self, kernel)
         self.kernel = "numpy" if self._kernel is None else "compiled"
         #: fixed-step integration in one compiled call (see Stepper), or None
         self.whole_step = None if self._kernel is None else self._kernel.whole_step

@@ -34,8 +34,10 @@ def test_end_effector_and_shortening_include_the_foreshortening(name):
     assert a23 == pytest.approx(_shortening(model.basisB, q[model.sB], model.params.arm2_length), rel=1e-10)
     assert a12 < -1e-4 and a23 < -1e-4          # the state bends the arms enough to see it
     out = model.outputs(0.0, np.concatenate([q, qd]), np.zeros(len(model.input_names)))
-    assert (out["a12"], out["a23"]) == (a12, a23)
-    assert out["u12"] == lin.tip_deflections(q)[0] and out["u23"] == lin.tip_deflections(q)[1]
+    # the outputs come from the compiled kernel when it loads (its own summation order of ηᵀD(L)η)
+    assert out["a12"] == pytest.approx(a12, rel=1e-14) and out["a23"] == pytest.approx(a23, rel=1e-14)
+    assert out["u12"] == pytest.approx(lin.tip_deflections(q)[0], rel=1e-14)
+    assert out["u23"] == pytest.approx(lin.tip_deflections(q)[1], rel=1e-14)
     assert "a12" in model.output_descriptions and "a12" not in lin.output_descriptions
     # rates: J_E q̇ against a central difference of the pose
     d = 1e-6

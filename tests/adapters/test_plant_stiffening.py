@@ -54,7 +54,9 @@ def test_default_and_stiffened_builds_differ_in_fidelity_only(constants):
     lin, st = constants["none"]["model"], constants["foreshortening"]["model"]
     assert st["signature"] == lin["signature"] + FIDELITY_MARK + "stiffening=foreshortening"
     assert signature_identity(st["signature"]) == lin["signature"] == lin["identity"] == st["identity"]
-    assert constants["none"]["kernel"] in ("compiled", "numpy") and constants["foreshortening"]["kernel"] == "numpy"
+    # the compiled kernel implements the foreshortening terms: both builds take the same path
+    assert constants["none"]["kernel"] in ("compiled", "numpy")
+    assert constants["foreshortening"]["kernel"] == constants["none"]["kernel"]
     s = instantiate(PlantFmu, constants["foreshortening"], instance_name="plant")
     assert s.stiffening == "foreshortening" and s.model_signature == st["signature"]
 
@@ -67,8 +69,9 @@ def test_parameter_selects_the_model_and_outputs_follow_it(constants, build, par
     q = bent(ref)
     s = started(constants[build], param, q0=q)
     assert s.model.stiffening == want
-    if want != "none":
-        assert s.model.kernel == "numpy"
+    # the stiffened model runs on the compiled kernel like the paper's whenever it loads
+    from flexrobot import kernel
+    assert s.model.kernel == ("compiled" if kernel.status()["compiled"] else "numpy")
     a12, a23 = ref.shortening(q)
     assert (s.a12, s.a23) == pytest.approx((a12, a23), rel=1e-12, abs=0.0)
     if want == "none":

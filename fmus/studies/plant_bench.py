@@ -22,6 +22,10 @@ max_step 5e-4 (the compiled fixed-step path), at T = 0.01 s only, for both prese
 instead of 24 (the plant's default DOP853 1e-8, the period 1 ms, RK45, Radau and LSODA are in
 the full bench; they cost more and are never the fastest).
 
+``--case torque --quick`` runs the short ladders :data:`TORQUE_QUICK_LADDER` and
+:data:`TORQUE_QUICK_STIFFENED_LADDER` (the cost of ``input_hold = first`` against ``zero``),
+with the full bench's keys.
+
 ``--case torque`` (issue 14, item 6) is the side-by-side bench against the anchor instead, see
 :func:`torque_bench`: the torque case of paper 2's robot (chen1993 n5 interleaved) through the
 plant FMU (fmpy) and in-process (the compiled kernel), over a ladder of integrator settings,
@@ -262,13 +266,23 @@ TORQUE_REF_RTOL, TORQUE_REF_ATOL = 1e-12, 1e-13
 TORQUE_CHECK_RTOL = 1e-11
 #: the 1e-4 m target of issue 14
 TORQUE_TARGET_M = 1e-4
-#: the stiffened model's ladder (numpy kernel: about 10x the compiled right-hand side, so a
-#: shorter ladder): the cheapest settings of the linear ladder that meet the target there
+#: the stiffened model's ladder (a shorter one: the stiffened plant ran on numpy when it was
+#: written; the compiled kernel now serves it too): the cheapest settings of the linear ladder
+#: that meet the target there
 TORQUE_STIFFENED_LADDER = (
     ("RK4", 1e-3, 0.0, None),
     ("DOP853-fixed", 2e-3, 0.0, None),
     ("DOP853", 1e-2, 0.0, 1e-6),
 )
+#: ``--case torque --quick``: what ``input_hold = first`` costs against ``zero`` on the compiled
+#: whole steps, at the settings where the hold error matters (T = 10 ms, 2.5 ms) and at the
+#: cheapest one meeting 1e-4 m (RK4 1 ms); the stiffened plant at RK4 1 ms; same keys as the full bench
+TORQUE_QUICK_LADDER = (
+    ("RK4", 1e-2, 2.5e-3, None),
+    ("RK4", 2.5e-3, 0.0, None),
+    ("RK4", 1e-3, 0.0, None),
+)
+TORQUE_QUICK_STIFFENED_LADDER = (("RK4", 1e-3, 0.0, None),)
 
 
 def _loadavg() -> list | None:
@@ -712,7 +726,9 @@ def main(argv=None) -> int:
         return 0
     if ns.case == "torque":
         progress = None if ns.json else (lambda r: print(_fmt_torque_row(r), file=sys.stderr, flush=True))
-        result = torque_bench(repeats=3 if ns.repeat is None else ns.repeat, exudyn=ns.exudyn, progress=progress)
+        quick = dict(ladder=TORQUE_QUICK_LADDER, stiffened_ladder=TORQUE_QUICK_STIFFENED_LADDER) if ns.quick else {}
+        result = torque_bench(repeats=3 if ns.repeat is None else ns.repeat, exudyn=ns.exudyn, progress=progress,
+                              **quick)
         print(json.dumps(result, allow_nan=False) if ns.json else format_torque_table(result))
         return 0
     if ns.exudyn:

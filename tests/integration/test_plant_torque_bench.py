@@ -83,6 +83,24 @@ def test_default_bench_keys_stay(monkeypatch, capsys):
     assert set(json.loads(capsys.readouterr().out)) == {"rhs_us", "runs", "model_us", "fastest_meeting_target"}
 
 
+def test_torque_quick_runs_the_short_ladders(monkeypatch, capsys):
+    """--case torque --quick: the short ladders (input_hold first against zero), same keys."""
+    seen = {}
+
+    def fake(**kw):
+        seen.update(kw)
+        return {"case": "torque", "runs": []}
+
+    monkeypatch.setattr(bench, "torque_bench", fake)
+    assert bench.main(["--case", "torque", "--quick", "--json", "--repeats", "1"]) == 0
+    assert seen["ladder"] == bench.TORQUE_QUICK_LADDER and seen["stiffened_ladder"] == bench.TORQUE_QUICK_STIFFENED_LADDER
+    assert set(bench.TORQUE_QUICK_LADDER) < set(bench.TORQUE_LADDER)
+    seen.clear()
+    assert bench.main(["--case", "torque", "--json", "--repeats", "1"]) == 0
+    assert "ladder" not in seen and "stiffened_ladder" not in seen     # the full bench's defaults
+    capsys.readouterr()
+
+
 def test_torque_bench_model_error_column(torque_json):
     """The stiffened plant's rows and the model-error column: recomputed from direct runs
     against the committed exact reference (``flexrobot.studies.exact.references``)."""
@@ -103,7 +121,8 @@ def test_torque_bench_model_error_column(torque_json):
     for name, stiffening, fmu in (("linear", "none", bench.TORQUE_FMU),
                                   ("stiffened", "foreshortening", bench.TORQUE_FMU_STIFFENED)):
         model = model_for(*bench.TORQUE_MODEL, stiffening=stiffening)
-        assert model.kernel == ("numpy" if name == "stiffened" else model.kernel)
+        from flexrobot import kernel
+        assert model.kernel == ("compiled" if kernel.status()["compiled"] else "numpy")   # stiffened too
         q0 = configuration(model, "initial")
         _, _, ee, failure = bench.torque_fmu_run(ensure_built(fmu), model, method, T, max_step, rtol, "zero", DURATION)
         assert failure is None

@@ -3,8 +3,9 @@
 ``python -m flexrobot.kernel.bench [--repeats R] [--quick]`` prints three tables:
 
 1. **Right-hand side** (µs per evaluation of ``RobotModel.derivatives``, and of M, h at once)
-   for lim1992 and chen1993 with 5 modes per arm (N = 16) and a few other mode counts, numpy
-   beside compiled, CPU time (``time.process_time``) and wall time.
+   for lim1992 and chen1993 with 5 modes per arm (N = 16), the same chen1993 robot with rigid
+   arms (no modes) and with geometric stiffening (``stiffening="foreshortening"``), and a few
+   other mode counts, numpy beside compiled, CPU time (``time.process_time``) and wall time.
 2. **One step call**: µs per ``Stepper.step`` of one RK4 or DOP853-fixed sub-step, numpy (a
    Python loop of 4 or 12 right-hand sides) beside compiled (one call), and the compiled cost
    per right-hand side that implies.
@@ -121,9 +122,9 @@ def rhs_table(variants, repeats: int, number: int):
     from flexrobot.robot.presets import preset
 
     rows = []
-    for name, modes, family in variants:
+    for name, modes, family, stiffening in variants:
         p = preset(name, modes=modes, family=family)
-        models = {k: RobotModel(p, kernel=k) for k in ("numpy", "compiled")}
+        models = {k: RobotModel(p, kernel=k, stiffening=stiffening) for k in ("numpy", "compiled")}
         x, u = bench_state(models["numpy"])
         N = models["numpy"].n
         res = {(k, f): ([], []) for k in models for f in ("rhs", "Mh")}
@@ -135,7 +136,8 @@ def rhs_table(variants, repeats: int, number: int):
                     res[(k, f)][0].append(c)
                     res[(k, f)][1].append(w)
         med = {key: (statistics.median(v[0]) * 1e6, statistics.median(v[1]) * 1e6) for key, v in res.items()}
-        rows.append((f"{name} n{modes} {family}", N, med))
+        label = f"{name} n{modes} {family}" + (" stiffened" if stiffening != "none" else "")
+        rows.append((label, N, med))
     return rows
 
 
@@ -174,9 +176,9 @@ def step_table(configs, repeats: int, duration: float):
     from flexrobot.robot.presets import preset
 
     p = preset("chen1993")
-    models = {k: RobotModel(p, kernel=k) for k in ("numpy", "compiled")}
     rows = []
-    for method, T, max_step in configs:
+    for method, T, max_step, stiffening in configs:
+        models = {k: RobotModel(p, kernel=k, stiffening=stiffening) for k in ("numpy", "compiled")}
         cpu = {k: [] for k in models}
         wall = {k: [] for k in models}
         ee = {}
@@ -187,7 +189,7 @@ def step_table(configs, repeats: int, duration: float):
                 cpu[k].append((time.process_time() - c0) / duration)
                 wall[k].append((time.perf_counter() - w0) / duration)
         diff = float(np.max(np.hypot(*(ee["numpy"] - ee["compiled"]).T)))
-        rows.append((method, T, max_step, {k: (statistics.median(cpu[k]), statistics.median(wall[k]))
+        rows.append((method + (" stiff." if stiffening != "none" else ""), T, max_step, {k: (statistics.median(cpu[k]), statistics.median(wall[k]))
                                            for k in models}, diff))
     return rows
 
@@ -203,15 +205,17 @@ def main(argv=None) -> int:
     st = status()
     print(f"compiled kernel: {st['path']} ({'loaded' if st['compiled'] else 'NOT loaded: ' + str(st['reason'])})")
     print(f"load average before: {_loadavg()}")
-    variants = [("lim1992", 5, "quasi-comparison"), ("chen1993", 5, "interleaved")]
+    variants = [("lim1992", 5, "quasi-comparison", "none"), ("chen1993", 5, "interleaved", "none"),
+                ("chen1993", 0, "interleaved", "none"), ("chen1993", 5, "interleaved", "foreshortening")]
     if not ns.quick:
-        variants += [("chen1993", 2, "clamped-free"), ("lim1992", 10, "clamped-free")]
+        variants += [("chen1993", 2, "clamped-free", "none"), ("lim1992", 10, "clamped-free", "none"),
+                     ("lim1992", 5, "quasi-comparison", "foreshortening")]
     print(f"\nright-hand side and (M, h): µs per call, median of {ns.repeats} interleaved repeats of {ns.number} calls")
-    print(f"{'variant':34s} {'N':>3s} | {'rhs numpy cpu':>13s} {'wall':>7s} | {'rhs C cpu':>9s} {'wall':>7s} | "
+    print(f"{'variant':44s} {'N':>3s} | {'rhs numpy cpu':>13s} {'wall':>7s} | {'rhs C cpu':>9s} {'wall':>7s} | "
           f"{'M,h numpy cpu':>13s} {'M,h C cpu':>9s} | {'rhs speed-up':>12s}")
     for label, N, med in rhs_table(variants, ns.repeats, ns.number):
         rn, rc, mn, mc = med[("numpy", "rhs")], med[("compiled", "rhs")], med[("numpy", "Mh")], med[("compiled", "Mh")]
-        print(f"{label:34s} {N:3d} | {rn[0]:13.2f} {rn[1]:7.2f} | {rc[0]:9.2f} {rc[1]:7.2f} | "
+        print(f"{label:44s} {N:3d} | {rn[0]:13.2f} {rn[1]:7.2f} | {rc[0]:9.2f} {rc[1]:7.2f} | "
               f"{mn[0]:13.2f} {mc[0]:9.2f} | {rn[0] / rc[0]:11.1f}x")
     print(f"\none Stepper.step of 1 ms (one sub-step), chen1993 n5: µs per call, median of {ns.repeats} "
           f"interleaved repeats of {max(1, ns.number // 10)} calls")
@@ -224,8 +228,10 @@ def main(argv=None) -> int:
               f"{n[0] / c[0]:7.1f}x")
     duration = 1.0 if ns.quick else TORQUE_DURATION
     # DOP853-fixed at 10 ms is beyond its stability limit here (elastic modes up to ~800 rad/s)
-    configs = [("RK4", 2.5e-3, 0.0), ("RK4", 1e-3, 0.0), ("DOP853-fixed", 5e-3, 0.0), ("DOP853-fixed", 1e-3, 0.0)]
-    print(f"\ntorque case (chen1993 n5 interleaved, {duration:g} s): CPU (wall) s per simulated second, "
+    configs = [("RK4", 2.5e-3, 0.0, "none"), ("RK4", 1e-3, 0.0, "none"), ("DOP853-fixed", 5e-3, 0.0, "none"),
+               ("DOP853-fixed", 1e-3, 0.0, "none"), ("RK4", 1e-3, 0.0, "foreshortening")]
+    print(f"\ntorque case (chen1993 n5 interleaved; 'stiff.': with foreshortening, {duration:g} s): CPU (wall) s "
+          f"per simulated second, "
           f"median of {ns.repeats} interleaved repeats")
     print("(a whole run: the stepping loop, the input and the end-effector per step; 'µs/step' is the compiled "
           "run's CPU per communication step)")

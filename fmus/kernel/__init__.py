@@ -125,6 +125,8 @@ def load():
                           f"beside it is {src[:12]}; rebuild with 'pip install -e .' or "
                           f"'python setup.py build_ext --inplace'")
             return None
+        lib.fr_max_virtual_points.restype = ctypes.c_int
+        lib.fr_max_stiffened_arm_modes.restype = ctypes.c_int
         lib.fr_planar_new.restype = ctypes.c_void_p
         lib.fr_planar_new.argtypes = ([ctypes.c_int] * 6 + [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
                                       + [ctypes.c_void_p] * 10 + [ctypes.c_int] + [ctypes.c_void_p] * 5)
@@ -258,7 +260,8 @@ class PlanarKernel:
     Raises
     ------
     KernelUnavailable
-        The library refuses the model (too many coordinates, virtual points or inputs).
+        The library refuses the model (too many coordinates, virtual points, stiffened arm
+        modes or inputs).
     """
 
     def __init__(self, model, lib):
@@ -267,6 +270,13 @@ class PlanarKernel:
         if N > lib.fr_max_n():
             raise KernelUnavailable(f"model has N = {N} coordinates; the compiled kernel supports "
                                     f"N <= {lib.fr_max_n()}")
+        if nv > lib.fr_max_virtual_points():
+            raise KernelUnavailable(f"model has {nv} virtual points; the compiled kernel supports "
+                                    f"<= {lib.fr_max_virtual_points()}")
+        if fs is not None and max(nA, nB) > lib.fr_max_stiffened_arm_modes():
+            raise KernelUnavailable(f"stiffened model has {max(nA, nB)} modes on one arm (nA = {nA}, "
+                                    f"nB = {nB}); the compiled kernel's foreshortening supports <= "
+                                    f"{lib.fr_max_stiffened_arm_modes()} per arm")
         self.n, self.nu = N, len(model.input_names)
         self._lib = lib
         self._body_forces = bool(model._body_forces)

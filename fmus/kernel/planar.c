@@ -174,6 +174,8 @@ typedef struct {
 FR_API int fr_abi_version(void) { return FR_ABI_VERSION; }
 FR_API const char *fr_source_sha256(void) { return FR_SOURCE_SHA256; }
 FR_API int fr_max_n(void) { return FR_MAX_N; }
+FR_API int fr_max_virtual_points(void) { return FR_MAX_NV; }
+FR_API int fr_max_stiffened_arm_modes(void) { return FR_MAX_ARM_MODES; }
 
 FR_API void fr_planar_free(fr_planar *m) { free(m); }
 
@@ -195,9 +197,10 @@ FR_API fr_planar *fr_planar_new(int n, int na, int nb, int nv, int nu, int body_
     fr_planar *m;
     double *p;
     if (na < 0 || nb < 0 || n != 6 + ne || n > FR_MAX_N || nv < 6 || nv > FR_MAX_NV || nu < 0
-        || nu > FR_MAX_U || na > FR_MAX_ARM_MODES || nb > FR_MAX_ARM_MODES)
+        || nu > FR_MAX_U)
         return NULL;
     if (!stiff && nv != n + 4) return NULL;
+    if (stiff && (na > FR_MAX_ARM_MODES || nb > FR_MAX_ARM_MODES)) return NULL;
     for (i = 0; i < nv; i++)
         if (rowbody[i] < 0 || rowbody[i] > 3) return NULL;
     if (stiff) {

@@ -264,3 +264,21 @@ def test_first_hold_runs_compiled_whole_steps():
         assert np.max(np.abs(s.stepper.x - ref.x)) <= 1e-13 * np.max(np.abs(ref.x)), k
     assert len(calls) == steps and calls[0] is None
     assert all(c is not None and c[i1] != 0.0 for c in calls[1:])
+
+
+def test_a_stiffened_arm_beyond_the_kernel_falls_back_with_the_reason(monkeypatch):
+    """More modes on one arm than the compiled foreshortening supports: numpy with a warning
+    naming the limit, or KernelUnavailable when the kernel is required; the paper's model of
+    the same size stays compiled."""
+    if not kernel.status()["compiled"]:
+        pytest.skip("compiled kernel unavailable")
+    monkeypatch.delenv(kernel.ENV_KERNEL, raising=False)
+    monkeypatch.delenv(kernel.ENV_REQUIRE, raising=False)
+    limit = kernel.load().fr_max_stiffened_arm_modes()
+    p = preset("chen1993", modes1=limit + 1, modes2=1, family="clamped-free")
+    with pytest.warns(kernel.KernelFallbackWarning, match=f"{limit + 1} modes on one arm"):
+        m = RobotModel(p, stiffening=FS)
+    assert m.kernel == "numpy" and m.whole_step is None
+    with pytest.raises(kernel.KernelUnavailable, match="per arm"):
+        RobotModel(p, kernel="compiled", stiffening=FS)
+    assert RobotModel(p, kernel="compiled").kernel == "compiled"

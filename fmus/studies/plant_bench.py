@@ -6,9 +6,10 @@ Two parts, for both presets (``lim1992`` n5 quasi-comparison, ``chen1993`` n5 in
    side (M, h, E F, K q and the Cholesky solve for q̈), at the benchmark state.
 2. **Plant-FMU runs** through fmpy (``FMU2Slave``; every step sets all inputs to 0, calls
    ``doStep`` and reads ``xe``, ``ye``), driven at T = 0.01 s and T = 0.001 s for 4 s, for
-   several integrators and tolerances. ``wall_s`` is the median wall time of the stepping
-   loop over ``--repeats`` runs; ``ee_error_m`` is the largest end-effector position error
-   ``|(xe, ye) - reference|`` over the communication points.
+   several integrators and tolerances. ``wall_s`` and ``cpu_s`` are the median wall and CPU
+   (``time.process_time``) times of the stepping loop over ``--repeats`` runs; the table
+   prints the load average before and after; ``ee_error_m`` is the largest end-effector
+   position error ``|(xe, ye) - reference|`` over the communication points.
 
 The benchmark case is one where a reference means something: start at rest in the preset's
 initial configuration (lim1992: paper 1 §8; chen1993: the rigid part of paper 2 Eq. 72) with
@@ -16,8 +17,9 @@ every elastic coordinate at 1e-3, zero input. With 1e-2 the free motion is chaot
 perturbation grows ~10x every 0.5 s). The reference is the model integrated monolithically by
 DOP853 at rtol 1e-12, atol 1e-13 (dense output at the communication points).
 
-``--quick`` (under a minute on the 2-core machine, about 24 s of CPU of which 13 s are the two
-references): DOP853 at rtol 1e-6 (the fastest adaptive setting meeting 1e-6 m) and RK4 at
+``--quick`` (under a minute on the 2-core machine: 6.9 s wall, 5.4 s CPU for the whole
+process at load average 1.9, FMUs already built; 12.7 s wall when they are built first):
+DOP853 at rtol 1e-6 (the fastest adaptive setting meeting 1e-6 m) and RK4 at
 max_step 5e-4 (the compiled fixed-step path), at T = 0.01 s only, for both presets: 4 runs
 instead of 24 (the plant's default DOP853 1e-8, the period 1 ms, RK45, Radau and LSODA are in
 the full bench; they cost more and are never the fastest).
@@ -123,6 +125,37 @@ def reference_ee(model, sol, T: float) -> np.ndarray:
 
 def fmu_run(path, model, method: str, rtol: float | None, max_step: float, T: float):
     """One plant-FMU run through fmpy; returns (wall_s, xe_ye array or None, failure or None)."""
+    _, wall, ee, failure = fmu_run_timed(path, model, method, rtol, max_step, T)
+    return wall, ee, failure
+
+
+def fmu_run_timed(path, model, method: str, rtol: float | None, max_step: float, T: float):
+    """:func:`fmu_run` with the stepping loop's CPU time (``time.process_time``) too.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The plant FMU.
+    model : RobotModel
+        Its model (input names, benchmark state).
+    method : str
+        The FMU's ``method``.
+    rtol : float or None
+        Its ``rtol`` (atol = rtol / 100); None keeps the FMU's defaults.
+    max_step : float
+        Its ``max_step``, s.
+    T : float
+        Communication step, s.
+
+    Returns
+    -------
+    cpu_s, wall_s : float
+        CPU and wall time of the stepping loop, s.
+    ee : ndarray (K, 2) or None
+        (xe, ye) at t = T, 2T, ..., m; None if the run failed.
+    failure : str or None
+        The failure, with its time.
+    """
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi2 import FMU2Slave
@@ -149,7 +182,7 @@ def fmu_run(path, model, method: str, rtol: float | None, max_step: float, T: fl
         fmu.setReal([vr["max_step"]], [max_step])
         fmu.setReal([vr[f"q0[{i + 1}]"] for i in range(model.n)], list(x0[:model.n]))
         fmu.exitInitializationMode()
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         k = 0
         try:
             for k in range(n_steps):
@@ -159,10 +192,11 @@ def fmu_run(path, model, method: str, rtol: float | None, max_step: float, T: fl
         except FMICallException as exc:
             failure = f"{exc} at t = {k * T:.4g} s"
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         fmu.terminate()
     finally:
         fmu.freeInstance()
-    return wall, (None if failure else ee), failure
+    return cpu, wall, (None if failure else ee), failure
 
 
 def run(quick: bool = False, repeat: int = 1, progress=None) -> dict:
@@ -170,6 +204,7 @@ def run(quick: bool = False, repeat: int = 1, progress=None) -> dict:
     from flexrobot.robot.factories import model_for
 
     result = {"rhs_us": {}, "model_us": {}, "runs": []}
+    load0 = _loadavg()
     configs = QUICK_CONFIGS if quick else CONFIGS
     for preset, fmu_name, modes, family in VARIANTS:
         model = model_for(preset, modes, family)
@@ -181,21 +216,23 @@ def run(quick: bool = False, repeat: int = 1, progress=None) -> dict:
         for T in (QUICK_PERIODS if quick else PERIODS):
             ref = reference_ee(model, sol, T)
             for method, rtol, max_step in configs:
-                walls, err, failure = [], None, None
+                walls, cpus, err, failure = [], [], None, None
                 for _ in range(max(1, repeat)):
-                    wall, ee, failure = fmu_run(path, model, method, rtol, max_step, T)
+                    cpu, wall, ee, failure = fmu_run_timed(path, model, method, rtol, max_step, T)
                     walls.append(wall)
+                    cpus.append(cpu)
                     if ee is not None:
                         err = float(np.max(np.hypot(*(ee - ref).T)))
                     if failure:
                         break
                 row = {"preset": preset, "method": method, "rtol": rtol, "max_step": max_step, "T": T,
-                       "wall_s": statistics.median(walls), "sim_s": DURATION,
+                       "wall_s": statistics.median(walls), "cpu_s": statistics.median(cpus), "sim_s": DURATION,
                        "ee_error_m": err, "failure": failure}
                 result["runs"].append(row)
                 if progress:
                     progress(row)
     result["fastest_meeting_target"] = fastest(result["runs"])
+    result["loadavg"] = [load0, _loadavg()]
     return result
 
 
@@ -213,7 +250,8 @@ def _fmt_row(r) -> str:
     tol = f"{r['rtol']:.0e}" if r["rtol"] is not None else f"h<={r['max_step']:g}"
     err = f"{r['ee_error_m']:.2e}" if r["ee_error_m"] is not None else "failed"
     rt = r["wall_s"] / r["sim_s"]
-    return (f"{r['preset']:9s} {r['method']:7s} {tol:>9s} {r['T']:>6g} {r['wall_s']:8.2f} {rt:7.2f} {err:>10s}"
+    cpu = f"{r['cpu_s']:8.2f}" if r.get("cpu_s") is not None else f"{'-':>8s}"
+    return (f"{r['preset']:9s} {r['method']:7s} {tol:>9s} {r['T']:>6g} {r['wall_s']:8.2f} {rt:7.2f} {cpu} {err:>10s}"
             + (f"  ({r['failure']})" if r["failure"] else ""))
 
 
@@ -223,8 +261,11 @@ def format_table(result) -> str:
     for preset, t in result["model_us"].items():
         lines.append(f"{preset:9s} {t['M_us']:8.1f} {t['h_us']:8.1f} {t['rhs_us']:8.1f}")
     lines += ["", f"plant FMU through fmpy, {DURATION:g} s, zero input, elastic coordinates {ELASTIC0:g} at t = 0:",
-              f"{'preset':9s} {'method':7s} {'tol':>9s} {'T':>6s} {'wall_s':>8s} {'wall/sim':>7s} {'ee_err_m':>10s}"]
+              f"{'preset':9s} {'method':7s} {'tol':>9s} {'T':>6s} {'wall_s':>8s} {'wall/sim':>7s} {'cpu_s':>8s} "
+              f"{'ee_err_m':>10s}"]
     lines += [_fmt_row(r) for r in result["runs"]]
+    if result.get("loadavg") is not None:
+        lines.append(f"load average (1, 5, 15 min) before, after: {result['loadavg']}")
     lines.append("")
     for preset, r in result["fastest_meeting_target"].items():
         lines.append(f"fastest at T = 0.01 s with ee error <= 1e-6 m, {preset}: "

@@ -45,8 +45,8 @@ Parameters:
                                           see :mod:`flexrobot.fmi.continuous`
     ``stiffening`` (String, ``none`` | ``foreshortening``)   geometric stiffening of the arms
                                           (:mod:`flexrobot.robot.stiffening`; Kane, Ryan &
-                                          Banerjee 1987); ``none`` is the paper's model. A
-                                          stiffened model runs on the numpy kernel
+                                          Banerjee 1987); ``none`` is the paper's model. Both
+                                          run on the compiled kernel (``kernel``)
     ``model_signature`` (String, fixed)   preset, basis, modes, parameter hash, core version,
                                           then the declared fidelity part
                                           `` | fidelity: stiffening=...`` of the build default
@@ -173,8 +173,7 @@ class PlantFmu(ModelPlantSlave):
                              "(fmi2Discard with the time) instead of publishing a diverged state"),
             Port("stiffening", "parameter", type="String", start=self.constants.get("stiffening", "none"),
                  description="geometric stiffening of the arms: none (the paper's linear-elastic model) or "
-                             "foreshortening (second-order axial shortening, Kane, Ryan & Banerjee 1987; "
-                             "numpy kernel)"),
+                             "foreshortening (second-order axial shortening, Kane, Ryan & Banerjee 1987)"),
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: preset, basis, mode counts, parameter hash and core "
                              "version, then ' | fidelity: stiffening=...' of the build default (fixed; the "

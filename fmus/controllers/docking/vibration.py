@@ -231,7 +231,9 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     n = model.n
     ne = n - 6
     kern = getattr(model, "_kernel", None)
-    if kern is not None:  # the compiled kernel: the same equations, one call (flexrobot.kernel)
+    if kern is not None and getattr(model, "stiffening", "none") == "none":
+        # the compiled kernel: the same equations in one call (flexrobot.kernel); its closed-form
+        # ∂h/∂q̇_e is the paper's model's (a stiffened model takes the numpy path below)
         M, h0, Kfull, Cfull = kern.partition(qr, qdr, acc_r, fd_step)
         Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
         return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],

@@ -42,9 +42,9 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import DOP853
 
 from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
+from flexrobot.numerics.tableau import dop853
 
 __all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "select", "load", "status",
            "library_path", "bundle_files", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
@@ -62,10 +62,7 @@ LIBRARY_NAME = "_planar.dll" if sys.platform == "win32" else "_planar.so"
 SOURCE_NAME = "planar.c"
 
 #: scipy's DOP853 tableau, C-contiguous: (stages, A (stages × stages), B, C)
-_DOP853 = (int(DOP853.n_stages),
-           np.ascontiguousarray(DOP853.A[:DOP853.n_stages, :DOP853.n_stages], dtype=np.float64),
-           np.ascontiguousarray(DOP853.B, dtype=np.float64),
-           np.ascontiguousarray(DOP853.C[:DOP853.n_stages], dtype=np.float64))
+_DOP853 = dop853()
 
 _STEP_NONFINITE_DERIVATIVE, _STEP_NONFINITE_STATE, _STEP_NOT_SPD = 1, 2, 3
 

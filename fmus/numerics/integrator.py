@@ -39,24 +39,28 @@ import math
 from typing import Callable
 
 import numpy as np
-from scipy import integrate
 
 from flexrobot.errors import IntegrationFailed, InvalidParameter
+from flexrobot.numerics.tableau import dop853
 
 __all__ = ["Stepper", "METHODS", "IMPLICIT_METHODS"]
 
-_SCIPY = {
-    "RK45": integrate.RK45,
-    "RK23": integrate.RK23,
-    "DOP853": integrate.DOP853,
-    "Radau": integrate.Radau,
-    "BDF": integrate.BDF,
-    "LSODA": integrate.LSODA,
-}
+#: scipy's adaptive solvers (``scipy.integrate`` classes), imported when one is used: the
+#: fixed-step methods need no ``scipy.integrate`` (0.22 s of CPU at start-up)
+_SCIPY = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 #: every accepted method name
-METHODS = tuple(_SCIPY) + ("RK4", "DOP853-fixed")
+METHODS = _SCIPY + ("RK4", "DOP853-fixed")
 #: explicit fixed-step tableaux (A, B, C) beside RK4
-_FIXED_TABLEAUX = {"DOP853-fixed": (integrate.DOP853.A, integrate.DOP853.B, integrate.DOP853.C)}
+_FIXED_TABLEAUX = {"DOP853-fixed": dop853()[1:]}
+
+
+def _scipy_solver(name: str):
+    """The ``scipy.integrate`` solver class of an adaptive method."""
+    from scipy import integrate
+
+    return getattr(integrate, name)
+
+
 #: methods that use a Jacobian
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
@@ -264,7 +268,7 @@ class Stepper:
             kwargs["first_step"] = min(self.h_abs, t_end - t0)
         if self.jac is not None and self.method in IMPLICIT_METHODS:
             kwargs["jac"] = (lambda t, x: self.jac(t, x, u))
-        solver = _SCIPY[self.method](fun, t0, self.x.copy(), t_end, **kwargs)
+        solver = _scipy_solver(self.method)(fun, t0, self.x.copy(), t_end, **kwargs)
         n = 0
         last_h = None
         while solver.status == "running":

@@ -64,3 +64,56 @@ def test_the_controller_gives_the_same_command_on_both_paths(models):
     out = [V.VibrationController(m, p, 1e-3).step(0.0, q, qd, np.zeros(mc.n), ur, 0.1, -0.2) for m in (mc, mn)]
     tau_c, tau_n = out[0]["tau"], out[1]["tau"]
     assert np.max(np.abs(tau_c - tau_n)) <= 1e-9 * np.max(np.abs(tau_n)), (tau_c, tau_n)
+
+
+def _switching_inputs(n=60, seed=11):
+    """A design sequence like the docking scene's once z is small: the tracker's command jumps
+    between sgn(z) δ patterns at random, on top of a slow drift of q_r, q̇_r."""
+    rng = np.random.default_rng(seed)
+    base_q = np.array([0.1, -0.2, 0.3, 0.4, -0.5, 0.6])
+    base_qd = np.array([0.05, 0.02, 0.1, -0.2, 0.3, 0.0])
+    delta = np.array([30.0, 30.0, 10.0, 5.0, 5.0, 5.0])
+    for k in range(n):
+        qr = base_q + 1e-3 * k * base_qd
+        ur = np.array([1.0, -2.0, 0.5, 0.3, -0.1, 0.2]) + delta * rng.choice([-1.0, 1.0], 6)
+        yield qr, base_qd, ur
+
+
+@pytest.mark.parametrize("warm_start", ["auto", "predict", "nearest", "previous"])
+def test_every_warm_start_converges_to_the_exact_dare(models, warm_start):
+    mc, _ = models
+    vc = V.VibrationController(mc, V.VibrationParams(warm_start=warm_start, audit_every=1), 1e-3)
+    z = np.zeros(mc.n - 6)
+    for k, (qr, qdr, ur) in enumerate(_switching_inputs(30)):
+        vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+    assert vc.stats["audits"] == 30 and vc.stats["audit_max_rel_err_P"] < 1e-8, vc.stats
+    assert vc.stats["newton"] == 29 and vc.stats["exact"] == 1  # the first sample is the exact solve
+
+
+def test_auto_and_nearest_need_fewer_newton_steps_than_predict_when_the_command_switches(models):
+    mc, _ = models
+    z = np.zeros(mc.n - 6)
+    steps = {}
+    for ws in ("predict", "nearest", "auto"):
+        vc = V.VibrationController(mc, V.VibrationParams(warm_start=ws), 1e-3)
+        for k, (qr, qdr, ur) in enumerate(_switching_inputs()):
+            vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+        steps[ws] = vc.stats["newton_iterations"] + 40 * vc.stats["predictions_rejected"]
+    assert steps["nearest"] < steps["predict"] and steps["auto"] < steps["predict"], steps
+
+
+def test_the_warm_start_history_survives_a_state_round_trip(models):
+    import json
+
+    mc, _ = models
+    z = np.zeros(mc.n - 6)
+    seq = list(_switching_inputs(20))
+    a = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    for k, (qr, qdr, ur) in enumerate(seq[:12]):
+        a.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+    b = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    b.set_state(json.loads(json.dumps(a.get_state())))   # as an FMU state is serialized
+    for k, (qr, qdr, ur) in enumerate(seq[12:], start=12):
+        args = (k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+        assert np.array_equal(a.step(*args)["tau"], b.step(*args)["tau"])
+    assert a.stats == b.stats

@@ -44,16 +44,29 @@ Riccati solver (``riccati``):
                  ``riccati_maxit`` steps.
 
 Warm start (``warm_start``):
-    ``"predict"``  (default) P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
+    ``"predict"``  P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
                  extrapolation that is exact for P_k = A(t_k) + (−1)^k B(t_k) with A quadratic
                  and B linear in t (characteristic polynomial (E − 1)³(E + 1)²): a P that drifts
                  smoothly, and one that alternates between two values as in the sgn(z)δ
                  chattering, where the design model flips with q̇_r every sample. Until five
-                 solutions exist, P_{k-1} + P_{k-2} − P_{k-3} (then P_{k-1}). Measured along
-                 docking-case2 the guess is 1e-7 from the solution (median), against 1e-3 to
+                 solutions exist, P_{k-1} + P_{k-2} − P_{k-3} (then P_{k-1}). Along the in-process
+                 docking loop the guess is 1e-7 from the solution (median), against 1e-3 to
                  1e-2 for P_{k-1}, so one Newton step usually suffices. If it is not
                  stabilizing, P_{k-1} is tried next.
+    ``"nearest"``  the P of the sample, among the last :data:`NEAREST_WINDOW`, whose design
+                 acceleration q̈_r (u_r: the tracker's switching command, which moves the design
+                 model of Eqs. 67-68 by up to 1 % from one sample to the next) is nearest to this
+                 sample's. Along the docking-case2 *scene* (its command switches irregularly once
+                 z is small) the predicted guess is 7e-3 from the solution (median) and is not
+                 stabilizing at 23 % of the samples; the nearest one is 1.2e-4 away (median).
+    ``"auto"``     (default) each sample, the one of "predict" and "nearest" whose guesses were
+                 nearer the solution over the last samples (a running mean of the log of the
+                 relative distance, which costs two matrix differences per sample). Over the
+                 first 2 s of docking-case2 it takes 5,586 Newton steps where "predict" takes
+                 8,142 and 452 rejected guesses.
     ``"previous"`` P_{k-1}.
+    The warm start changes only where Newton's iteration starts, not the P it converges to
+    (relative step ``riccati_tol``).
 
 Piezo moments (Eq. 18, A.7-A.8): Q_e = Q_er + Q_ee; the hinge torques M2, M3 act on ξ1, ξ2
 through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), split into
@@ -63,6 +76,7 @@ through -Φ_i'(L_i) M_{i+1}, so τ_i = G_i⁻¹ (Q_e,i + Φ_i'(L_i) M_{i+1}), sp
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,7 +93,9 @@ COMPENSATIONS = ("modified", "naive", "none")
 
 MODELS = ("auto", "eq56", "eq67", "eq69")
 RICCATI = ("exact", "newton")
-WARM_STARTS = ("predict", "previous")
+WARM_STARTS = ("auto", "predict", "nearest", "previous")
+#: samples the "nearest" warm start looks back over
+NEAREST_WINDOW = 8
 
 
 @dataclass(frozen=True)
@@ -98,7 +114,7 @@ class VibrationParams:
         Relative Newton step at which the Newton-Kleinman iteration stops.
     riccati_maxit : int
         Most Newton steps before the exact solve is used instead.
-    warm_start : {"predict", "previous"}
+    warm_start : {"auto", "predict", "nearest", "previous"}
         Newton's initial guess (see the module docstring).
     q_weights : tuple of 4 float
         The Eq. 76 diagonal blocks of Q for ξ1, ξ2, ξ̇1, ξ̇2.
@@ -131,7 +147,9 @@ class VibrationParams:
     riccati_tol: float = param(1e-6, "1", "Newton step tolerance (relative)")
     riccati_maxit: int = param(8, None, "largest number of Newton steps per sample", port=False)
     #: Newton's initial guess: see the module docstring
-    warm_start: str = param("predict", None, "Newton's guess: predict (P_k-1 + P_k-2 - P_k-3) | previous (P_k-1)")
+    warm_start: str = param("auto", None, "Newton's guess: auto (the better of predict and nearest so far) | "
+                            "predict (extrapolated P) | nearest (P of the recent sample with the nearest "
+                            "design acceleration) | previous (P_k-1)")
     #: Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     q_weights: tuple = param((2.0e4, 1.0e4, 2.0e4, 1.0e4), "1", "Eq. 76 blocks xi1, xi2, xi1', xi2'")
     r_weight: float = param(1.0, "1", "R = r I (Eq. 76)")
@@ -470,6 +488,10 @@ class VibrationController:
         self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
         self.P: np.ndarray | None = None
         self._older: list = []                 # [P_{k-2}, ..., P_{k-5}] for the predicted warm start
+        self._recent: list = []                # [(design q̈_r, P)] of the last NEAREST_WINDOW samples
+        self._design = None                    # this sample's design q̈_r
+        self._miss = {"predict": 0.0, "nearest": 0.0}   # running mean of log10 of each guess's distance
+        self._tried: dict = {}                 # this sample's guesses, by method
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
@@ -485,12 +507,15 @@ class VibrationController:
 
     def get_state(self):
         return {"P": None if self.P is None else self.P.tolist(), "older": [X.tolist() for X in self._older],
+                "recent": [(d.tolist(), X.tolist()) for d, X in self._recent], "miss": dict(self._miss),
                 "stats": dict(self.stats), "k": self._k, "Qee_prev": self._Qee_prev.tolist(),
                 "xhat": None if self._xhat is None else self._xhat.tolist(), "w": self._w.tolist()}
 
     def set_state(self, d):
         self.P = None if d["P"] is None else np.array(d["P"], float)
         self._older = [np.array(X, float) for X in d.get("older", [])]
+        self._recent = [(np.array(u, float), np.array(X, float)) for u, X in d.get("recent", [])]
+        self._miss = dict(d.get("miss", {"predict": 0.0, "nearest": 0.0}))
         self.stats = dict(d["stats"])
         self._k = int(d.get("k", 0))
         if "Qee_prev" in d:
@@ -498,13 +523,33 @@ class VibrationController:
             self._xhat = None if d["xhat"] is None else np.array(d["xhat"], float)
             self._w = np.array(d["w"], float)
 
+    def _predicted(self):
+        o = self._older
+        if len(o) == 4:
+            return self.P + 2.0 * (o[0] - o[1]) - o[2] + o[3]
+        if len(o) >= 2:
+            return self.P + o[0] - o[1]
+        return None
+
+    def _nearest(self):
+        if not self._recent or self._design is None:
+            return None
+        u = self._design
+        return min(self._recent, key=lambda r: float(np.sum((r[0] - u) ** 2)))[1]
+
     def _guesses(self):
-        if self.p.warm_start == "predict":
-            o = self._older
-            if len(o) == 4:
-                yield self.P + 2.0 * (o[0] - o[1]) - o[2] + o[3], True
-            elif len(o) >= 2:
-                yield self.P + o[0] - o[1], True
+        ws = self.p.warm_start
+        self._tried = {}
+        if ws in ("predict", "nearest", "auto"):
+            if ws == "auto":
+                self._tried = {"predict": self._predicted(), "nearest": self._nearest()}
+                order = sorted(self._tried, key=lambda k: self._miss[k])
+            else:
+                order = [ws]
+            for k in order:
+                X = self._tried[k] if k in self._tried else (self._predicted() if k == "predict" else self._nearest())
+                if X is not None and not (X is self.P or np.array_equal(X, self.P)):
+                    yield X, True
         yield self.P, False
 
     def solve_riccati(self, Ad, Bd):
@@ -525,6 +570,14 @@ class VibrationController:
         if self.P is not None:
             self._older = [self.P] + self._older[:3]
         self.P = P
+        if self.p.warm_start in ("nearest", "auto") and self._design is not None:
+            self._recent = [(self._design, P)] + self._recent[:NEAREST_WINDOW - 1]
+        if self._tried:  # auto: how near each guess came (a running mean over ~8 samples)
+            scale = max(float(np.linalg.norm(P)), 1e-300)
+            for k, X in self._tried.items():
+                miss = float(np.linalg.norm(X - P)) / scale if X is not None else 1.0
+                self._miss[k] += 0.125 * (math.log10(max(miss, 1e-16)) - self._miss[k])
+            self._tried = {}
 
     def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
         p, m = self.p, self.model
@@ -536,6 +589,9 @@ class VibrationController:
         else:
             acc = np.asarray(ur, float)
         part = partition(m, qr, qdr, acc, p.fd_step)
+        # the design model's sample-to-sample jumps come from q̈_r (the tracker's switching
+        # command), its slow drift from q_r, q̇_r: the "nearest" warm start compares q̈_r
+        self._design = acc.copy() if p.warm_start in ("nearest", "auto") else None
         Qer = part["dr"] if p.compensation != "none" else np.zeros(m.n - 6)
         Mx, Cx, Kx = lqr_model(part, p.resolved_model)
         Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)

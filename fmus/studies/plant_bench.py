@@ -545,25 +545,50 @@ def exudyn_rows(repeats: int) -> dict:
         elements per arm, h = 2 ms, modified Newton) and ``ee_error_m`` against the same
         model at h = 0.25 ms.
     """
+    setup = _exudyn_setup()
+    if not setup["available"]:
+        return setup
+    cpus = []
+    for _ in range(max(1, repeats)):
+        cpu = _exudyn_once(setup)
+        if isinstance(cpu, dict):
+            return cpu
+        cpus.append(cpu)
+    return _exudyn_result(setup, cpus)
+
+
+def _exudyn_setup() -> dict:
+    """Exudyn's reference run (h = 0.25 ms) for the error of the timed runs, or why not."""
     try:
         from flexrobot.studies.exact import exudyn_planar as ex   # lands with the stiffening issue
     except ImportError as exc:
         return {"available": False, "reason": f"flexrobot.studies.exact.exudyn_planar: {exc}"}
     try:
         ref = ex.simulate_torque_case(n_el=8, h=2.5e-4, sample=1e-2)
-        cpus, run = [], None
-        for _ in range(max(1, repeats)):
-            run = ex.simulate_torque_case(n_el=8, h=2e-3, sample=1e-2, modified_newton=True)
-            cpus.append(float(run["cpu"]))
-        n = min(len(ref["t"]), len(run["t"]))
-        err = float(np.max(np.hypot(np.asarray(run["ee_x"][:n]) - ref["ee_x"][:n],
-                                    np.asarray(run["ee_y"][:n]) - ref["ee_y"][:n])))
     except Exception as exc:     # an optional extra: report, never break the bench
         return {"available": False, "reason": f"exudyn run failed: {type(exc).__name__}: {exc}"}
-    return {"available": True, "runs": [{"mode": "exudyn", "method": "ANCF n_el 8, generalized-alpha, "
-                                         "modified Newton", "T": 2e-3, "max_step": 2e-3,
-                                         "cpu_s_per_sim_s": statistics.median(cpus) / float(run["t"][-1]),
-                                         "ee_error_m": err}]}
+    return {"available": True, "module": ex, "ref": ref, "run": None}
+
+
+def _exudyn_once(setup: dict):
+    """One timed Exudyn run at the anchor's settings: its CPU s, or a failure dict."""
+    try:
+        run = setup["module"].simulate_torque_case(n_el=8, h=2e-3, sample=1e-2, modified_newton=True)
+    except Exception as exc:     # an optional extra: report, never break the bench
+        return {"available": False, "reason": f"exudyn run failed: {type(exc).__name__}: {exc}"}
+    setup["run"] = run
+    return float(run["cpu"])
+
+
+def _exudyn_result(setup: dict, cpus: list) -> dict:
+    ref, run = setup["ref"], setup["run"]
+    n = min(len(ref["t"]), len(run["t"]))
+    err = float(np.max(np.hypot(np.asarray(run["ee_x"][:n]) - ref["ee_x"][:n],
+                                np.asarray(run["ee_y"][:n]) - ref["ee_y"][:n])))
+    return {"available": True, "interleaved": True,
+            "runs": [{"mode": "exudyn", "method": "ANCF n_el 8, generalized-alpha, modified Newton", "T": 2e-3,
+                      "max_step": 2e-3, "cpu_s_per_sim_s": statistics.median(cpus) / float(run["t"][-1]),
+                      "ee_error_m": err}]}
 
 
 def _exact_error(exact, model, T, ee):
@@ -649,7 +674,15 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
             jobs.extend((name, "fmu", method, T, max_step, rtol, hold) for hold in holds)
     times = {j: ([], []) for j in jobs}
     errors, model_errors, failures = {}, {}, {}
+    ex_setup = _exudyn_setup() if exudyn else {"available": False, "reason": "not asked (--exudyn)"}
+    ex_cpus: list = []
     for _ in range(max(1, repeats)):                     # interleaved: every job, then again
+        if ex_setup["available"]:                        # Exudyn in the same rounds, under the same load
+            cpu = _exudyn_once(ex_setup)
+            if isinstance(cpu, dict):
+                ex_setup = cpu
+            else:
+                ex_cpus.append(cpu)
         for job in jobs:
             name, mode, method, T, max_step, rtol, hold = job
             model = models[name]
@@ -700,7 +733,7 @@ def torque_bench(repeats: int = 3, ladder=None, holds=None, duration: float | No
                           "model_error_m: max end-effector distance over the common 10 ms samples",
                   "model_error_converged_m": converged},
         "runs": runs, "target_m": TORQUE_TARGET_M, "fastest_at_target": fastest_ok,
-        "exudyn": exudyn_rows(repeats) if exudyn else {"available": False, "reason": "not asked (--exudyn)"},
+        "exudyn": _exudyn_result(ex_setup, ex_cpus) if ex_setup["available"] else ex_setup,
         "loadavg_after": _loadavg(),
     }
 

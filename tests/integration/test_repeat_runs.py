@@ -45,3 +45,35 @@ def test_twenty_runs_of_maneuver_exit_0(tmp_path, capsys):
     assert not bad, f"{len(bad)} of {RUNS} runs failed; first: run {bad[0][0]} rc {bad[0][1]}:\n{bad[0][2]}"
     for i in range(RUNS):
         assert (tmp_path / f"run{i}" / "maneuver.csv").is_file()
+
+
+FMPY_HOST = """
+import sys
+from fmpy.ssp.simulation import simulate_ssp
+r = simulate_ssp(sys.argv[1], stop_time=0.05, step_size=0.01)
+assert len(r) >= 5, len(r)
+print("rows", len(r))
+"""
+
+
+def test_twenty_fmpy_hosted_runs_of_the_packed_maneuver_exit_0(tmp_path, capsys):
+    """The same in an fmpy host (fmpy.ssp.simulate_ssp in a fresh interpreter per run): the FMUs'
+    teardown at that interpreter's exit must not corrupt the heap either."""
+    from flexrobot.runner.api import pack_scene
+
+    ssp = pack_scene("maneuver", tmp_path / "maneuver.ssp")
+    script = tmp_path / "host.py"
+    script.write_text(FMPY_HOST)
+
+    def one(i: int):
+        p = subprocess.run([sys.executable, str(script), str(ssp)], capture_output=True, text=True, timeout=300,
+                           cwd=tmp_path)
+        return p.returncode, (p.stdout + p.stderr)[-2000:]
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(one, range(RUNS)))
+    codes = [rc for rc, _ in results]
+    with capsys.disabled():
+        print(f"\n{RUNS} fmpy.ssp runs of the packed maneuver: exit codes {codes}")
+    bad = [(i, rc, out) for i, (rc, out) in enumerate(results) if rc != 0 or "rows" not in out]
+    assert not bad, f"{len(bad)} of {RUNS} runs failed; first: run {bad[0][0]} rc {bad[0][1]}:\n{bad[0][2]}"

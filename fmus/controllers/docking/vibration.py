@@ -389,15 +389,26 @@ def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
     X = W.copy()
     Ak = Ac
     tol2 = tol * tol
+    nx = math.sqrt(float(np.vdot(W, W)))                     # an upper bound of ‖X‖_F
     with np.errstate(over="ignore", invalid="ignore"):
         for _ in range(maxit):
             dX = Ak.T @ X @ Ak
             X += dX
-            d2, x2 = np.vdot(dX, dX), np.vdot(X, X)
-            if not np.isfinite(x2):
+            d2 = float(np.vdot(dX, dX))
+            if not math.isfinite(d2):
                 break
-            if d2 <= tol2 * x2:                              # ‖dX‖_F ≤ tol ‖X‖_F
-                return X
+            nd = math.sqrt(d2)
+            # ‖X‖_F ≤ nx + ‖dX‖_F: the exact test below can pass only if this one does, so ‖X‖_F
+            # itself is computed near convergence only (the same decisions, one product less)
+            if nd <= tol * (nx + nd):
+                x2 = float(np.vdot(X, X))
+                if not math.isfinite(x2):
+                    break
+                if d2 <= tol2 * x2:                          # ‖dX‖_F ≤ tol ‖X‖_F
+                    return X
+                nx = math.sqrt(x2)
+            else:
+                nx += nd
             Ak = Ak @ Ak
     raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
 

@@ -129,6 +129,17 @@ static void load(void)
     real = h;
 }
 
+/* The host's dlclose of this library (fmpy's freeLibrary) unloads the export library with it, so
+ * that its static objects are destroyed when they were before the loader existed: at the host's
+ * unload, while Python is alive, not at process exit after the interpreter has finalized. */
+__attribute__((destructor)) static void unload(void)
+{
+    if (real) {
+        dlclose(real);
+        real = NULL;
+    }
+}
+
 static int ready(void)
 {
     pthread_once(&once, load);

@@ -29,6 +29,7 @@ from setuptools.command.build_ext import build_ext
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = "fmus/kernel/planar.c"
+SOURCE3D = "fmus/kernel/chain3d.c"        # the 3-D chain: a second plain library, _chain3d.so
 EXPORT_DIR = "fmus/fmi/export"
 EXPORT_SOURCES = [f"{EXPORT_DIR}/pythonfmu/fmi2.cpp", f"{EXPORT_DIR}/pythonfmu/PySlaveInstance.cpp"]
 
@@ -107,6 +108,12 @@ setup(
             "flexrobot.kernel._planar",
             sources=[SOURCE],
             define_macros=[("FR_SOURCE_SHA256", '"%s"' % _sha256(SOURCE))],
+            optional=True,
+        ),
+        Extension(
+            "flexrobot.kernel._chain3d",
+            sources=[SOURCE3D],
+            define_macros=[("FR3_SOURCE_SHA256", '"%s"' % _sha256(SOURCE3D))],
             optional=True,
         ),
         Extension(

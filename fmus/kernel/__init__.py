@@ -143,7 +143,8 @@ def load():
 def bundle_files() -> dict[str, Path]:
     """The non-Python files a bundled copy of this package needs (FMU builds,
     :mod:`flexrobot.build`): ``{name beside __init__.py: path}``, the compiled library and the
-    source its SHA-256 check reads.
+    source its SHA-256 check reads, and those of the 3-D chain (:mod:`flexrobot.kernel.chain3d`)
+    when that library is built.
 
     Raises
     ------
@@ -152,7 +153,12 @@ def bundle_files() -> dict[str, Path]:
     """
     if load() is None:
         raise KernelUnavailable(f"the compiled kernel cannot be bundled: {_lib_error}")
-    return {LIBRARY_NAME: library_path(), SOURCE_NAME: _HERE / SOURCE_NAME}
+    files = {LIBRARY_NAME: library_path(), SOURCE_NAME: _HERE / SOURCE_NAME}
+    from flexrobot.kernel import chain3d          # the 3-D chain's library (chain3d.c), when built
+
+    if chain3d.library_path().exists():
+        files.update(chain3d.bundle_files())
+    return files
 
 
 def max_coordinates() -> int:

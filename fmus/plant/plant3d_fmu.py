@@ -35,7 +35,8 @@ Outputs (Real):
 Parameters:
     ``q0[i]``, ``v0[i]``   initial state (default: the planar preset's initial configuration,
                            at rest, mapped to 3-D); ``method``, ``rtol``, ``atol``, ``max_step``;
-    ``model_signature`` (String, fixed).
+    ``model_signature`` (String, fixed); ``kernel`` (String: ``compiled``, the bundled
+    ``chain3d.c`` library, or ``numpy``, the reference; logged at initialization).
 Hidden state: the integrator's (t, x, h_abs), part of get/set FMU state.
 
 Failures (as the planar plant): a NaN/Inf input -> error; a non-finite state, a singular mass
@@ -47,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexrobot.errors import InvalidParameter
 from flexrobot.fmi import Port, ports_from_names, rate_units
 from flexrobot.fmi.continuous import ModelPlantSlave
 from flexrobot.robot3d.factories import DEFAULTS, model3d_for
@@ -79,6 +81,7 @@ class Plant3dFmu(ModelPlantSlave):
             "coord_units": list(m.coord_units), "velocity_units": list(m.velocity_units),
             "input_units": list(m.input_units),
         }
+        c.setdefault("kernel", m.kernel)    # the path a build in this process bundles
         return c
 
     def ports(self):
@@ -127,10 +130,16 @@ class Plant3dFmu(ModelPlantSlave):
             *self.integrator_ports(),
             Port("model_signature", "parameter", type="String", start=md["signature"],
                  description="model signature: chain, coordinates, parameter hash and core version (fixed)"),
+            Port("kernel", "parameter", type="String", start=self.constants.get("kernel", "numpy"),
+                 description="dynamics kernel in use: compiled (the bundled C library) or numpy (the "
+                             "reference model); set numpy to force the reference. Logged at initialization"),
         )
 
     def _setup_model(self):
-        self.model, _ = model3d_for(self.constants)
+        if self.kernel not in ("compiled", "numpy"):
+            raise InvalidParameter("kernel", self.kernel, "choose compiled or numpy", self.instance_name)
+        self.model, _ = model3d_for(self.constants, kernel=self.kernel)
+        self.log(f"{self.instance_name}: dynamics kernel {self.model.kernel}")
         self.check_model(self.model)
 
     def _x0(self):

@@ -10,7 +10,7 @@ __all__ = ["DEFAULTS", "model3d_for", "PLANT3D_CONSTANTS", "CHAIN_KEYS", "dockin
 DEFAULTS = dict(theory="euler-bernoulli", torsion=0, hinges="spatial", attitude="quaternion", family=None)
 
 
-def model3d_for(constants):
+def model3d_for(constants, kernel=None):
     """The core 3-D model and its default initial state for a set of build constants.
 
     Parameters
@@ -19,6 +19,9 @@ def model3d_for(constants):
         Build constants of a 3-D plant FMU: ``preset``, ``modes`` and optionally ``theory``,
         ``torsion``, ``hinges``, ``attitude`` and ``family`` (defaults :data:`DEFAULTS`; a
         Timoshenko chain without a family gets ``legendre``).
+    kernel : {None, "compiled", "numpy"}, optional
+        The returned model's dynamics (:class:`~flexrobot.robot3d.model.ChainModel`'s
+        ``kernel``; None: the environment decides).
 
     Returns
     -------
@@ -53,10 +56,10 @@ def model3d_for(constants):
         hinges = tuple(Hinge3D(a, offset=h.offset) for a, h in zip(axes, ch.hinges))
         ch3 = dataclasses.replace(ch, bodies=bodies, hinges=hinges, name=f"{p.preset}-3d-{c['hinges']}")
         m_planar = ChainModel(ch)
-        m = ChainModel(ch3)
+        m = ChainModel(ch3, kernel=kernel)
         x0 = _remap(m_planar, m, x0_planar)
     else:
-        m = ChainModel(ch)
+        m = ChainModel(ch, kernel=kernel)
         x0 = x0_planar
     return m, x0
 

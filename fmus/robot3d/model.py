@@ -89,6 +89,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from flexrobot import __version__
+from flexrobot.kernel import chain3d as _chain3d
 from flexrobot.errors import InvalidParameter, SingularConfiguration
 from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, make_basis
 from flexrobot.robot3d.rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
@@ -373,9 +374,16 @@ class ChainModel:
         θ̈ [rad/s²]); e.g. :class:`flexrobot.robot3d.prescribed.SpinUp`. Only velocities of
         ``velocities="rates"`` hinges (q̇ = v there). The reaction (the generalized force the
         drive must add) is :meth:`reaction` and the ``"reaction"`` output.
+    kernel : {None, "compiled", "numpy"}, optional
+        The compiled kernel (:mod:`flexrobot.kernel.chain3d`) serves :meth:`mass_matrix`,
+        :meth:`mass_and_h`, :meth:`vdot`, :meth:`qdot`, :meth:`derivatives`, :meth:`outputs`
+        and :attr:`whole_step`; the numpy code below stays the reference. None: the
+        environment decides (``FLEXROBOT_KERNEL``, ``FLEXROBOT_REQUIRE_KERNEL``), as for the
+        planar model. :attr:`kernel` says which is in use. Foreshortening and prescribed motion
+        run on numpy.
     """
 
-    def __init__(self, chain: Chain3D, locked=(), prescribed=None):
+    def __init__(self, chain: Chain3D, locked=(), prescribed=None, kernel: str | None = None):
         self.chain = ch = chain
         self.nb = len(ch.bodies)
         self.base_axes = parse_sequence(ch.euler_axes)
@@ -503,6 +511,20 @@ class ChainModel:
         self.q0 = self.default_q()
         self.v0 = np.zeros(nv)
         self.signature = self._signature()
+        self._kernel = _chain3d.select(self, kernel)
+        #: the dynamics in use: "compiled" (chain3d.c) or "numpy"
+        self.kernel = "numpy" if self._kernel is None else "compiled"
+        #: whole fixed steps in one call (:class:`~flexrobot.numerics.integrator.Stepper`), or None
+        self.whole_step = None if self._kernel is None else self._kernel.whole_step
+
+    def reference(self) -> "ChainModel":
+        """A shallow copy of this model that runs on the numpy reference (the same constants;
+        for comparisons with the compiled kernel)."""
+        import copy
+
+        m = copy.copy(self)
+        m._kernel, m.kernel, m.whole_step = None, "numpy", None
+        return m
 
     # ------------------------------------------------------------------------------------
     # coordinates
@@ -694,11 +716,19 @@ class ChainModel:
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Σ_c C_cᵀ C_c (nv × nv, in the quasi-velocities v)."""
+        if self._kernel is not None:
+            return self._kernel.mass_matrix(np.asarray(q, float))
         C = self._virtual(q)[:, :self.nv]
         return C.T @ C
 
     def mass_and_h(self, q, v, frames=None):
-        """M(q) and h(q, v) = Σ_c C_cᵀ γ_c from one assembly."""
+        """M(q) and h(q, v) = Σ_c C_cᵀ γ_c from one assembly (``frames``, if given, must be
+        ``self.frames(q, v)``; the compiled kernel recomputes them)."""
+        if self._kernel is not None:
+            return self._kernel.mass_and_h(np.asarray(q, float), np.asarray(v, float))
+        return self._mass_and_h_np(q, v, frames)
+
+    def _mass_and_h_np(self, q, v, frames=None):
         B = self._virtual(q, v, frames)
         nv = self.nv
         Mh = B[:, :nv].T @ B
@@ -725,6 +755,10 @@ class ChainModel:
     def qdot(self, q, v, t=None) -> np.ndarray:
         """q̇ = B(q) v; raises :class:`SingularConfiguration` (with the time) where an
         Euler-type D matrix is singular."""
+        if self._kernel is not None:
+            qd = self._kernel.qdot(np.asarray(q, float), np.asarray(v, float))
+            if qd is not None:
+                return qd
         ch = self.chain
         qd = np.empty(self.nq)
         R = self.base_rotation(q)
@@ -848,9 +882,14 @@ class ChainModel:
         """v̇ = M⁻¹ (Q* − h − K q_e) with locked velocities held (paper 3, Eqs. 76e–l)."""
         q = np.asarray(q, float)
         v = np.asarray(v, float)
+        if self._kernel is not None:
+            vd = self._kernel.vdot(q, v, np.asarray(u, float))
+            if vd is not None:
+                return vd
+            frames = None                      # a failure: the reference raises it
         if frames is None:
             frames = self.frames(q, v)
-        M, h = self.mass_and_h(q, v, frames)
+        M, h = self._mass_and_h_np(q, v, frames)
         rhs = self.input_matrix(q, frames) @ np.asarray(u, float) - h - self.stiffness_force(q)
         return self._solve_vdot(M, rhs, t)
 
@@ -913,6 +952,10 @@ class ChainModel:
         x = np.asarray(x, float)
         if self.prescribed:
             x = self.impose(t, x)
+        if self._kernel is not None and not self.prescribed:
+            xd = self._kernel.derivatives(x, np.asarray(u, float))
+            if xd is not None:
+                return xd
         q, v = x[:self.nq], x[self.nq:]
         out = np.empty(self.nx)
         out[:self.nq] = self.qdot(q, v, t)
@@ -1074,6 +1117,10 @@ class ChainModel:
         x = np.asarray(x, float)
         if self.prescribed:
             x = self.impose(t, x)
+        if self._kernel is not None:
+            out = self._kernel.outputs(x, np.asarray(u, float))
+            if out is not None:
+                return out
         q, v = x[:self.nq], x[self.nq:]
         frames = self.frames(q, v)
         B = self._virtual(q, v, frames)

@@ -34,6 +34,8 @@
  *   fr3_qdot                 q' = B(q) v
  *   fr3_rhs                  x' = [q', v'] for x = [q, v]
  *   fr3_outputs              the plant outputs (ChainModel.outputs without q, v)
+ *   fr3_ee                   the end-effector point, rotation, Jacobian and velocity-product
+ *                            accelerations (ChainModel.ee_kinematics; the trackers' hot path)
  *   fr3_step                 n fixed sub-steps of RK4 or of an explicit tableau (A, B, C
  *                            passed in: DOP853-fixed uses scipy's), as planar.c
  * Failure codes: FR3_NOT_SPD + pivot (a mass matrix not positive definite) and FR3_EULER (an
@@ -736,6 +738,40 @@ FR_API int fr3_outputs(const fr3 *m, const double *x, const double *u, double *o
     }
     o[0] = 0.5 * ekin + 0.5 * epot;
     for (a = 0; a < 3; a++) { o[1 + a] = pm[a]; o[4 + a] = Hm[a]; }
+    return 0;
+}
+
+/* end-effector kinematics (ChainModel.ee_kinematics): out = [p (3), R (9, row-major),
+ * J (6 x nv, row-major: point velocity, angular velocity, inertial), a (6: the point's and the
+ * body's velocity-product accelerations at v' = 0)]; v may be NULL (no a) */
+FR_API int fr3_ee(const fr3 *m, const double *q, const double *v, double *out)
+{
+    const int nv = m->nv;
+    fr3_frame fr[FR3_MAX_NB];
+    const fr3_frame *f;
+    double r[3], *J = out + 12;
+    int a, j;
+    frames(m, q, v, fr);
+    f = fr + m->nb - 1;
+    mv3(f->R, m->ee, r);
+    for (a = 0; a < 3; a++) out[a] = f->O[a] + r[a];
+    memcpy(out + 3, f->R, 9 * sizeof(double));
+    for (j = 0; j < nv; j++) {           /* J_O - r x J_W (column-wise), J_W */
+        const double w0 = f->JW[j], w1 = f->JW[nv + j], w2 = f->JW[2 * nv + j];
+        J[j] = f->JO[j] - (r[1] * w2 - r[2] * w1);
+        J[nv + j] = f->JO[nv + j] - (r[2] * w0 - r[0] * w2);
+        J[2 * nv + j] = f->JO[2 * nv + j] - (r[0] * w1 - r[1] * w0);
+        J[3 * nv + j] = w0;
+        J[4 * nv + j] = w1;
+        J[5 * nv + j] = w2;
+    }
+    if (v) {                              /* a_p = a_O + alpha x r + W x (W x r) */
+        double t1[3], t2[3], *ap = out + 12 + 6 * nv;
+        cross(f->al, r, t1);
+        cross(f->W, r, t2);
+        cross(f->W, t2, t2);
+        for (a = 0; a < 3; a++) { ap[a] = f->aO[a] + t1[a] + t2[a]; ap[3 + a] = f->al[a]; }
+    }
     return 0;
 }
 

@@ -91,7 +91,7 @@ def load():
         lib.fr3_new.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
         lib.fr3_free.restype = None
         lib.fr3_free.argtypes = [ctypes.c_void_p]
-        for name in ("fr3_mass_h", "fr3_vdot", "fr3_qdot", "fr3_rhs", "fr3_outputs", "fr3_step"):
+        for name in ("fr3_mass_h", "fr3_vdot", "fr3_qdot", "fr3_rhs", "fr3_outputs", "fr3_step", "fr3_ee"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{path} cannot be loaded: {exc}"
@@ -238,7 +238,7 @@ class Chain3DKernel:
         self._model = model
         self._nflex = len(model.flex)
         self._nbp = model.n_body_points
-        nout = self.nv + 21 + 3 * self._nflex + 3 * self._nbp + 7
+        nout = max(self.nv + 21 + 3 * self._nflex + 3 * self._nbp + 7, 18 + 6 * self.nv)
         sizes = dict(x=self.nx, u=self.nu, out=max(nout, self.nx), M=self.nv * self.nv, h=self.nv)
         block = np.zeros(sum(sizes.values()))
         self._buf, self._ptr = {}, {}
@@ -259,6 +259,7 @@ class Chain3DKernel:
         self._M = self._buf["M"].reshape(self.nv, self.nv)
         self._rhs, self._vdot, self._mh = lib.fr3_rhs, lib.fr3_vdot, lib.fr3_mass_h
         self._outputs, self._step, self._qdot = lib.fr3_outputs, lib.fr3_step, lib.fr3_qdot
+        self._ee = lib.fr3_ee
 
     def __del__(self):
         h = getattr(self, "_handle", None)
@@ -455,6 +456,23 @@ class Chain3DKernel:
         out["p"] = o[i + 1:i + 4].copy()
         out["H"] = o[i + 4:i + 7].copy()
         return out
+
+    def ee_kinematics(self, q, v):
+        """End-effector point p (3), rotation R (3 × 3), Jacobian J (6 × nv) and
+        velocity-product accelerations a (6) at v̇ = 0, inertial (``ChainModel.ee_kinematics``).
+
+        Parameters
+        ----------
+        q : ndarray (nq,)
+            Coordinates.
+        v : ndarray (nv,)
+            Quasi-velocities.
+        """
+        self._set_qv(q, v)
+        self._ee(self._handle, self._pq, self._pv, self._pout)
+        o, nv = self._out, self.nv
+        return (o[0:3].copy(), o[3:12].reshape(3, 3).copy(), o[12:12 + 6 * nv].reshape(6, nv).copy(),
+                o[12 + 6 * nv:18 + 6 * nv].copy())
 
     def whole_step(self, method: str, t0: float, x, h: float, n: int, u, name: str = "integrator"):
         """``n`` fixed sub-steps of ``h / n`` s of ``method`` (``RK4`` or ``DOP853-fixed``) from

@@ -1040,6 +1040,37 @@ class ChainModel:
         tw = J @ v
         return pos, fr["R"], tw[:3], tw[3:]
 
+    def ee_kinematics(self, q, v):
+        """End-effector point position p (3), rotation R (3 × 3), Jacobian J (6 × nv: linear
+        then angular velocity, inertial) and velocity-product accelerations a (6: point,
+        angular) at v̇ = 0, inertial: ṗ = J[:3] v, p̈ = J[:3] v̇ + a[:3] (and the same for the
+        angular velocity). The last body must be rigid.
+
+        Parameters
+        ----------
+        q : array_like (nq,)
+            Coordinates.
+        v : array_like (nv,)
+            Quasi-velocities.
+
+        Returns
+        -------
+        p, R, J, a : numpy.ndarray
+            (3,) m, (3, 3), (6, nv), (6,) m/s² and rad/s².
+        """
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        if self._kernel is not None and (self.nb - 1) not in self.flex:
+            return self._kernel.ee_kinematics(q, v)
+        frames = self.frames(q, v)
+        fr = frames[-1]
+        R = fr["R"]
+        r = R @ np.asarray(self.chain.ee_point, float)
+        J = self.ee_jacobian(q, frames)
+        W = fr["W"]
+        a_p = fr["aO"] + np.cross(fr["alpha"], r) + np.cross(W, np.cross(W, r))
+        return fr["O"] + r, R, J, np.concatenate([a_p, fr["alpha"]])
+
     def ee_jacobian(self, q, frames=None) -> np.ndarray:
         """6 × nv Jacobian of the end-effector point velocity and angular velocity (inertial)."""
         if frames is None:

@@ -145,6 +145,9 @@ def test_qdot_and_outputs_match_numpy(name):
             assert np.asarray(o1[key]).shape == a.shape, key
             assert np.max(np.abs(a - np.asarray(o1[key], float))) <= 1e-12 * max(np.max(np.abs(a)), 1.0), \
                 (name, key)
+        if (ref.nb - 1) not in ref.flex:       # the trackers' end-effector kinematics
+            for a, b in zip(ref.ee_kinematics(q, v), comp.ee_kinematics(q, v)):
+                assert a.shape == b.shape and _rel(a, b) <= 1e-13, name
         xd0, xd1 = ref.derivatives(0.0, x, u), comp.derivatives(0.0, x, u)
         assert _rel(xd0[:ref.nq], xd1[:ref.nq]) <= 1e-13
         assert _rel(xd0[ref.nq:], xd1[ref.nq:]) <= 1e-6

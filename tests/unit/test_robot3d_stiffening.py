@@ -61,7 +61,9 @@ def _old_model_module():
 def test_default_is_bit_identical_to_the_model_before_the_option(kw):
     old = _old_model_module()
     ch = preset3d(**kw)
-    mn, mo = ChainModel(ch), old.ChainModel(ch)
+    # the numpy reference (the compiled kernel, flexrobot.kernel.chain3d, is tested against it in
+    # test_kernel3d.py to its own tolerances, not bit for bit)
+    mn, mo = ChainModel(ch, kernel="numpy"), old.ChainModel(ch)
     rng = np.random.default_rng(1)
     x = mn.x0() + 0.01 * rng.standard_normal(mn.nx)
     u = rng.standard_normal(mn.nu)

@@ -229,14 +229,7 @@ def ee_kinematics(model, q, v):
     p, R, J, a : numpy.ndarray
         (3,) m, (3, 3), (6, nv), (6,) m/s² and rad/s², all in the inertial frame.
     """
-    frames = model.frames(q, v)
-    fr = frames[-1]
-    R = fr["R"]
-    r = R @ np.asarray(model.chain.ee_point, float)
-    J = model.ee_jacobian(q, frames)
-    W = fr["W"]
-    a_p = fr["aO"] + np.cross(fr["alpha"], r) + np.cross(W, np.cross(W, r))
-    return fr["O"] + r, R, J, np.concatenate([a_p, fr["alpha"]])
+    return model.ee_kinematics(q, v)       # the compiled kernel's when the model has it
 
 
 def pose6(p, R):

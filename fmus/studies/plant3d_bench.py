@@ -1,4 +1,4 @@
-"""``flexrobot bench plant3d [--json] [--quick] [--duration S]``: cost of the 3-D chain model.
+"""``flexrobot bench plant3d [--json] [--quick] [--duration S] [--kernel] [--budget S]``: cost of the 3-D chain model.
 
 "Model only what a scene needs": for the chen1993 robot as a 3-D chain (3 functions per bending
 field, spatial hinges, quaternion base) in four variants — Euler–Bernoulli or Timoshenko, torsion
@@ -20,12 +20,19 @@ Benchmark state: the preset's initial configuration (paper 2, Eq. 72) at rest wi
 elastic coordinate 1e-3 (Timoshenko: u coordinates 1e-3, ψ statically condensed from them, so
 that the shear modes start at rest). Reference: DOP853 at rtol 1e-12 (Euler–Bernoulli, torsion off and on)
 or Radau at rtol 1e-10 (Timoshenko). Nothing here asserts timings; it is a command, not a test.
+
+``--kernel`` prints instead the numpy reference beside the compiled kernel
+(:mod:`flexrobot.kernel.chain3d`) on the docking-3d plant and its rigid tracker model, CPU and
+wall µs per call, medians of interleaved rounds, with the load average (:func:`kernel_bench`);
+``--budget S`` the per-sample CPU budget of ``docking-3d`` run in-process for S simulated
+seconds, by a sampling profiler (:func:`budget`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -164,6 +171,173 @@ def bench(quick=False, duration=4.0, timoshenko_runs=False):
     return dict(preset="chen1993", modes=MODES, duration_s=duration, variants=rows, planar_equivalent=planar)
 
 
+# ------------------------------------------------------------------------------------------
+# the compiled kernel beside numpy (flexrobot.kernel.chain3d)
+# ------------------------------------------------------------------------------------------
+def _interleaved(fns: dict, number: int, repeat: int) -> dict:
+    """{name: (CPU µs, wall µs)}: medians over ``repeat`` interleaved rounds of ``number`` calls."""
+    cpu = {k: [] for k in fns}
+    wall = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            n = number[k] if isinstance(number, dict) else number
+            c0, w0 = time.process_time(), time.perf_counter()
+            for _ in range(n):
+                fn()
+            cpu[k].append((time.process_time() - c0) / n * 1e6)
+            wall[k].append((time.perf_counter() - w0) / n * 1e6)
+    return {k: (statistics.median(cpu[k]), statistics.median(wall[k])) for k in fns}
+
+
+def kernel_bench(repeat: int = 5) -> dict:
+    """numpy reference against the compiled kernel on the docking-3d plant (chen1993, 5
+    functions per field, interleaved family, spatial hinges, quaternion base) and its rigid
+    tracker model: µs per call of the right-hand side, M and h, the plant outputs, the
+    end-effector kinematics and a DOP853-fixed step of 1 ms, CPU and wall, medians of
+    ``repeat`` interleaved rounds (BLAS limited to one thread), with the load average.
+
+    Parameters
+    ----------
+    repeat : int
+        Interleaved rounds.
+
+    Returns
+    -------
+    dict
+        ``rows`` [{model, what, numpy_cpu_us, numpy_wall_us, compiled_cpu_us, compiled_wall_us,
+        ratio}], ``load_average`` (before, after), ``kernel`` (chain3d status).
+    """
+    import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS: load it before the limit
+    from threadpoolctl import threadpool_limits
+
+    from flexrobot.kernel import chain3d
+    from flexrobot.numerics.integrator import Stepper
+    from flexrobot.robot3d.factories import docking3d_models
+
+    load0 = os.getloadavg()
+    plant, x0, rigid = docking3d_models()
+    rows = []
+    rng = np.random.default_rng(0)
+    with threadpool_limits(limits=1, user_api="blas"):
+        for label, comp in (("docking-3d plant", plant), ("tracker3d rigid model", rigid)):
+            if comp.kernel != "compiled":
+                return {"rows": [], "load_average": [load0, os.getloadavg()], "kernel": chain3d.status()}
+            ref = comp.reference()
+            x = (x0 if comp is plant else np.concatenate([comp.q0, np.zeros(comp.nv)])).copy()
+            x[comp.nq:] = 0.1 * rng.standard_normal(comp.nv)
+            q, v = x[:comp.nq], x[comp.nq:]
+            u = rng.standard_normal(comp.nu)
+            cases = {"rhs": lambda m: (lambda: m.derivatives(0.0, x, u)),
+                     "mass_and_h": lambda m: (lambda: m.mass_and_h(q, v)),
+                     "ee_kinematics": lambda m: (lambda: m.ee_kinematics(q, v))}
+            if comp is plant:
+                cases["outputs"] = lambda m: (lambda: m.outputs(0.0, x, u))
+
+                def step_of(m):
+                    st = Stepper(m.derivatives, method="DOP853-fixed", max_step=1e-3, whole_step=m.whole_step)
+
+                    def one():
+                        st.reset(0.0, x)
+                        st.step(1e-3, u)
+                    return one
+                cases["DOP853-fixed step, 1 ms"] = step_of
+            for what, make in cases.items():
+                fns = {"numpy": make(ref), "compiled": make(comp)}
+                slow = what.startswith("DOP853")
+                res = _interleaved(fns, {"numpy": 3 if slow else 40, "compiled": 40 if slow else 400}, repeat)
+                rows.append(dict(model=label, what=what, numpy_cpu_us=round(res["numpy"][0], 1),
+                                 numpy_wall_us=round(res["numpy"][1], 1), compiled_cpu_us=round(res["compiled"][0], 2),
+                                 compiled_wall_us=round(res["compiled"][1], 2),
+                                 ratio=round(res["numpy"][0] / res["compiled"][0], 1)))
+    return {"rows": rows, "load_average": [list(load0), list(os.getloadavg())], "kernel": chain3d.status()}
+
+
+#: budget categories, from the innermost matching frame outwards (co_qualname or (file, name))
+_BUDGET_RULES = (
+    ("out-of-plane law", lambda f, c: c.co_qualname == "OutOfPlaneVibration.step"),
+    ("in-plane law", lambda f, c: c.co_qualname == "InPlaneVibration.step"),
+    ("tracker3d", lambda f, c: c.co_qualname == "LiapunovTracker3D.step"),
+    ("plant", lambda f, c: c.co_name == "_do_step" and f.endswith(os.path.join("fmi", "continuous.py"))),
+    ("FMI, adapters and master", lambda f, c: c.co_name == "run" and f.endswith(os.path.join("runner", "algorithm.py"))),
+)
+
+
+def _category(frame) -> str:
+    fr = frame
+    chain = []
+    while fr is not None:
+        chain.append(fr.f_code)
+        fr = fr.f_back
+    for name, rule in _BUDGET_RULES:
+        for code in chain:
+            if rule(code.co_filename, code):
+                return name
+    return "start-up, build check and teardown"
+
+
+def budget(stop: float = 1.0, scene: str = "docking-3d", interval: float = 1e-3) -> dict:
+    """The per-sample CPU budget of a scene run in-process, by a sampling profiler: every
+    ``interval`` s of process CPU time (``ITIMER_PROF``; the kernel rounds it up to its scheduler
+    tick, so each sample is weighted by total CPU / samples) the Python stack is attributed to the
+    plant's step, the in-plane law, the out-of-plane law, tracker3d, or FMI, adapters and the
+    master (the rest of the stepping loop); start-up and teardown are counted apart. Unlike
+    cProfile it adds no per-call cost, so the split is that of a normal run. Linux/macOS only.
+
+    Parameters
+    ----------
+    stop : float
+        Simulated time, s.
+    scene : str
+        The scene (``docking-3d``).
+    interval : float
+        Sampling interval of CPU time, s.
+
+    Returns
+    -------
+    dict
+        ``per_sample_ms`` {category: ms of CPU per 1 ms sample}, ``total_cpu_s``, ``wall_s``,
+        ``samples``, ``load_average``.
+    """
+    import collections
+    import signal
+
+    import scipy.linalg  # noqa: F401  -- scipy's wheels carry their own OpenBLAS: load it before the limit
+    from threadpoolctl import threadpool_limits
+
+    from flexrobot import app
+    from flexrobot.runner import run_scene
+
+    app.install()
+    counts = collections.Counter()
+
+    def on_tick(sig, frame):
+        counts[_category(frame)] += 1
+
+    load0 = os.getloadavg()
+    old = signal.signal(signal.SIGPROF, on_tick)
+    c0, w0 = time.process_time(), time.perf_counter()
+    signal.setitimer(signal.ITIMER_PROF, interval, interval)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            res = run_scene(scene, stop=stop)
+    finally:
+        signal.setitimer(signal.ITIMER_PROF, 0.0, 0.0)
+        signal.signal(signal.SIGPROF, old)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    n = int(round(stop / 1e-3))
+    total = sum(counts.values())
+    # the profiling timer advances with the scheduler's tick (4 ms at HZ = 250, whatever the
+    # interval asked for): each tick stands for total CPU / ticks
+    tick = cpu / max(total, 1)
+    per = {k: round(counts[k] * tick / n * 1e3, 3) for k, _ in _BUDGET_RULES}
+    loop = sum(per.values())
+    return {"scene": scene, "stop_s": stop, "steps": n, "status": getattr(res, "status", None),
+            "per_sample_ms": per, "stepping_loop_ms_per_sample": round(loop, 3),
+            "start_up_and_teardown_s": round(counts["start-up, build check and teardown"] * tick, 3),
+            "total_cpu_s": round(cpu, 3), "wall_s": round(wall, 3), "ticks": total, "tick_ms": round(tick * 1e3, 3),
+            "load_average": [list(load0), list(os.getloadavg())]}
+
+
 def main(argv=None) -> int:
     from flexrobot.runner.cli import PlainHelpFormatter
     ap = argparse.ArgumentParser(prog="flexrobot bench plant3d", description=__doc__.split("\n")[0], formatter_class=PlainHelpFormatter)
@@ -172,7 +346,40 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="run length, s (default 4; --quick: 1)")
     ap.add_argument("--timoshenko-runs", action="store_true", help="also time runs of the Timoshenko variants "
                                                                    "(very stiff: slow)")
+    ap.add_argument("--kernel", action="store_true", help="only the numpy-vs-compiled kernel table (RHS, M and h, "
+                                                           "outputs, end-effector kinematics, a 1 ms step)")
+    ap.add_argument("--budget", type=float, default=None, metavar="S",
+                    help="only the per-sample CPU budget of docking-3d run in-process for S simulated seconds "
+                         "(sampling profiler)")
     a = ap.parse_args(argv)
+    if a.kernel or a.budget is not None:
+        res = {}
+        if a.kernel:
+            res["kernel"] = kernel_bench()
+        if a.budget is not None:
+            res["budget"] = budget(a.budget)
+        if a.json:
+            print(json.dumps(res, indent=2))
+            return 0
+        if "kernel" in res:
+            k = res["kernel"]
+            print(f"3-D chain kernel ({'compiled' if k['kernel']['compiled'] else 'unavailable: ' + str(k['kernel']['reason'])}),"
+                  f" us per call, medians of interleaved rounds, BLAS 1 thread; load average "
+                  f"{k['load_average'][0][0]:.2f} -> {k['load_average'][1][0]:.2f}")
+            print(f"  {'model':22s} {'call':24s} {'numpy CPU':>10s} {'wall':>9s} {'compiled CPU':>13s} {'wall':>9s} "
+                  f"{'ratio':>6s}")
+            for r in k["rows"]:
+                print(f"  {r['model']:22s} {r['what']:24s} {r['numpy_cpu_us']:10.1f} {r['numpy_wall_us']:9.1f} "
+                      f"{r['compiled_cpu_us']:13.2f} {r['compiled_wall_us']:9.2f} {r['ratio']:6.1f}")
+        if "budget" in res:
+            b = res["budget"]
+            print(f"\n{b['scene']}, {b['stop_s']:g} s in-process ({b['steps']} samples): CPU per 1 ms sample "
+                  f"(sampling profiler); load average {b['load_average'][0][0]:.2f} -> {b['load_average'][1][0]:.2f}")
+            for k, ms in b["per_sample_ms"].items():
+                print(f"  {k:28s} {ms:7.3f} ms")
+            print(f"  {'stepping loop':28s} {b['stepping_loop_ms_per_sample']:7.3f} ms; start-up and teardown "
+                  f"{b['start_up_and_teardown_s']:.2f} s; total CPU {b['total_cpu_s']:.2f} s, wall {b['wall_s']:.2f} s")
+        return 0
     duration = a.duration if a.duration is not None else (1.0 if a.quick else 4.0)
     res = bench(quick=a.quick, duration=duration, timoshenko_runs=a.timoshenko_runs)
     if a.json:

@@ -328,3 +328,30 @@ def test_plant3d_adapter_says_and_checks_its_kernel():
     s.kernel = "fortran"
     s.exit_initialization_mode()
     assert s.failure and "kernel" in s.failure and "fortran" in s.failure
+
+
+def test_3d_controllers_on_the_kernel_match_numpy():
+    """tracker3d and the out-of-plane law on the compiled chain against the same laws on the
+    numpy reference, at out-of-plane states of the docking-3d plant over 20 samples (the law's
+    Riccati warm start carried along): commands within 1e-9 relative."""
+    from flexrobot.controllers.docking3d.tracker import LiapunovTracker3D, Tracker3DParams
+    from flexrobot.controllers.docking3d.vibration import OutOfPlaneVibration
+
+    _need_kernel()
+    m, x0, r = _docking()
+    mr, rr = m.reference(), r.reference()
+    trk = [LiapunovTracker3D(Tracker3DParams(), a, b, 1e-3) for a, b in ((m, r), (mr, rr))]
+    oop = [OutOfPlaneVibration(a, r.nq, r.nv, 1e-3) for a in (m, mr)]
+    rng = np.random.default_rng(5)
+    q, v = x0[:m.nq].copy(), 0.05 * rng.standard_normal(m.nv)
+    q[oop[0].iz_q] = 1e-3 * rng.standard_normal(len(oop[0].iz))
+    yt = np.array([10.0, 20.0, 0.3, 2.3, 0.05, 0.02])
+    for k in range(20):
+        t = k * 1e-3
+        qk = q + t * np.concatenate([v[:3], np.zeros(m.nq - 3)])
+        outs = [tr.step(t, qk, v, None, yt, np.zeros(6), np.zeros(6)) for tr in trk]
+        for key in ("Q", "u_in", "ur"):
+            assert _rel(outs[1][key], outs[0][key]) <= 1e-9, (k, key)
+        taus = [o.step(t, qk, v, outs[1]["ur"])["tau"] for o in oop]
+        assert np.any(taus[1] != 0.0)
+        assert _rel(taus[1], taus[0]) <= 1e-9, k

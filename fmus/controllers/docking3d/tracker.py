@@ -63,6 +63,7 @@ chen1993's thrusters), base moment Q_ω (base axes), hinge torques Q_hinge.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -495,17 +496,30 @@ def rigidify(model, nqr: int, nvr: int, q, v):
     """
     qr = np.array(q[:nqr], float)
     vr = np.array(v[:nvr], float)
+    plan = _RIGIDIFY_PLANS.get(model)
+    if plan is None:
+        plan = _RIGIDIFY_PLANS[model] = _rigidify_plan(model)
+    for iq, iv, coeffs, eq, ev in plan:         # the same sums, in the same order, as the plan's loop
+        qr[iq] += coeffs @ q[eq]
+        vr[iv] += coeffs @ v[ev]
+    return qr, vr
+
+
+#: per chain model: the (q index, v index, tip-rotation row, elastic q slice, v slice) of rigidify
+_RIGIDIFY_PLANS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _rigidify_plan(model) -> list:
+    plan = []
     for k, hg in enumerate(model.chain.hinges):
         if k not in model.flex or hg.velocities == "quasi":
             continue
         Ft = model._tip[k]
-        qe, ve = q[model.eq[k]], v[model.ev[k]]
         for ax, row in (("z", 4), ("y", 3), ("x", 2)):
             j = hg.axes.find(ax)
             if j >= 0 and np.any(Ft[row]):
-                qr[model.hq[k].start + j] += Ft[row] @ qe
-                vr[model.hv[k].start + j] += Ft[row] @ ve
-    return qr, vr
+                plan.append((model.hq[k].start + j, model.hv[k].start + j, Ft[row], model.eq[k], model.ev[k]))
+    return plan
 
 
 def _base_rotation_vector(model, q0, q):

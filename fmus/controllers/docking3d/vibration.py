@@ -268,6 +268,9 @@ class OutOfPlaneVibration:
         Gz = E[np.ix_(self.iz, self.cols)]
         self.Gz_inv = np.linalg.inv(Gz)
         self.Kz = model.K[np.ix_(self.iz, self.iz)]
+        # per-sample constants: the index grids of the partition
+        self._ix_zr = np.ix_(self.iz, np.arange(nvr))
+        self._ix_zz = np.ix_(self.iz, self.iz)
         self.P = None
         self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
 
@@ -292,10 +295,10 @@ class OutOfPlaneVibration:
         w[:self.nvr] = vr
         M, h = m.mass_and_h(x, w)
         nr, iz = self.nvr, self.iz
-        Mzr = M[np.ix_(iz, np.arange(nr))]
+        Mzr = M[self._ix_zr]
         Qer = Mzr @ np.asarray(ur, float) + h[iz]
         nz = len(iz)
-        part = {"Mr": M[:nr, :nr], "Mre": Mzr.T, "Me": M[np.ix_(iz, iz)], "Ce": np.zeros((nz, nz)),
+        part = {"Mr": M[:nr, :nr], "Mre": Mzr.T, "Me": M[self._ix_zz], "Ce": np.zeros((nz, nz)),
                 "Ke": self.Kz, "Cre": np.zeros((nr, nz)), "Kre": np.zeros((nr, nz))}
         Ms, Cs, Ks = lqr_model(part, "eq69")
         Ad, Bd = discretize_zoh(Ms, Cs, Ks, self.T)

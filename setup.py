@@ -81,7 +81,10 @@ class build_plain_library(build_ext):
             ext.extra_compile_args = ["/O2", "/fp:precise"]
         else:
             # no fused multiply-adds: the rounding follows the source, as numpy's does
-            ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fvisibility=hidden", "-std=c99"]
+            # the 3-D chain at -O3: its contiguous inner loops vectorize (bit-identical results
+            # without contraction: 15 -> 12 us per right-hand side of the docking-3d plant)
+            opt = "-O3" if ext.name.endswith("._chain3d") else "-O2"
+            ext.extra_compile_args = [opt, "-ffp-contract=off", "-fvisibility=hidden", "-std=c99"]
             ext.libraries = ["m"]
         super().build_extension(ext)
 

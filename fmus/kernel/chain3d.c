@@ -460,17 +460,24 @@ static void mass_h(const fr3 *m, const double *q, const double *v, const fr3_fra
         const int nc = m->ncols[i], P = b[B_P];
         const int *cols = m->cols[i];
         double VJ[3 * FR3_MAX_NV], WJ[3 * FR3_MAX_NV], Cc[3 * FR3_MAX_NV], vb[FR3_MAX_NV];
+        double Mb[FR3_MAX_NV * FR3_MAX_NV], hb_[FR3_MAX_NV];
         double Om[3], ab[3], al[3], gam[3], rho[3];
         double pb[3] = {0, 0, 0}, hb[3] = {0, 0, 0};
         body_jacobians(m, i, fr + i, v != NULL, VJ, WJ, Om, ab, al);
         if (pmom) for (j = 0; j < nc; j++) vb[j] = v[cols[j]];
+        /* the body's block over its own columns, contiguous (the inner loop vectorizes); each
+         * entry sums the points in their order, then enters M once */
+        for (j = 0; j < nc; j++) {
+            memset(Mb + (size_t)j * nc + j, 0, sizeof(double) * (size_t)(nc - j));
+            hb_[j] = 0.0;
+        }
         for (c = 0; c < P; c++) {
             point_jacobian(m, i, c, q, v, VJ, WJ, Om, ab, al, Cc, h ? gam : NULL, rho);
             for (j = 0; j < nc; j++) {
                 const double c0 = Cc[j], c1 = Cc[nc + j], c2 = Cc[2 * nc + j];
-                double *Mj = M + (size_t)cols[j] * nv;
-                for (l = j; l < nc; l++) Mj[cols[l]] += c0 * Cc[l] + c1 * Cc[nc + l] + c2 * Cc[2 * nc + l];
-                if (h) h[cols[j]] += c0 * gam[0] + c1 * gam[1] + c2 * gam[2];
+                double *Mj = Mb + (size_t)j * nc;
+                for (l = j; l < nc; l++) Mj[l] += c0 * Cc[l] + c1 * Cc[nc + l] + c2 * Cc[2 * nc + l];
+                if (h) hb_[j] += c0 * gam[0] + c1 * gam[1] + c2 * gam[2];
             }
             if (pmom) {
                 double w[3] = {0, 0, 0}, t[3];
@@ -481,6 +488,12 @@ static void mass_h(const fr3 *m, const double *q, const double *v, const fr3_fra
                 cross(rho, w, t);
                 for (a = 0; a < 3; a++) hb[a] += t[a];
             }
+        }
+        for (j = 0; j < nc; j++) {
+            double *Mj = M + (size_t)cols[j] * nv;
+            const double *Bj = Mb + (size_t)j * nc;
+            for (l = j; l < nc; l++) Mj[cols[l]] += Bj[l];
+            if (h) h[cols[j]] += hb_[j];
         }
         if (pmom) {
             double P3[3], H3[3], t[3];

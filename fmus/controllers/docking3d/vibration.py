@@ -250,9 +250,24 @@ class OutOfPlaneVibration:
         The Eq. 76 weights of the u_z amplitudes of arm 1, arm 2 and their rates.
     r : float
         R = r I.
+    newton_tol : float
+        Relative Newton step at which the warm-started Newton–Kleinman iteration stops
+        (:func:`.vibration.dare_newton`'s ``tol``). The default 1e-12 is the law as it was; on
+        docking-3d's states it takes 3.3 steps per sample, 1e-10 takes 1.0 (half the law's
+        cost) with P within 3.2e-9 of the exact DARE (measured; docs/kernel.md).
+
+    Raises
+    ------
+    InvalidParameter
+        ``newton_tol`` is not a finite number > 0.
     """
 
-    def __init__(self, model, nqr: int, nvr: int, T: float, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0):
+    def __init__(self, model, nqr: int, nvr: int, T: float, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0,
+                 newton_tol: float = 1e-12):
+        if not (math.isfinite(newton_tol) and newton_tol > 0.0):
+            from flexrobot.errors import InvalidParameter
+            raise InvalidParameter("oop_riccati_tol", newton_tol, "must be a finite number > 0", "vibration3d")
+        self.newton_tol = float(newton_tol)
         from flexrobot.controllers.docking.vibration import q_r_eq76
 
         self.model, self.nqr, self.nvr, self.T = model, nqr, nvr, float(T)
@@ -305,7 +320,7 @@ class OutOfPlaneVibration:
         P = None
         if self.P is not None:
             try:
-                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P)
+                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol)
                 self.stats["newton"] += 1
                 self.stats["newton_iterations"] += it
             except np.linalg.LinAlgError:
@@ -342,6 +357,8 @@ class Vibration3D:
         Number of rigid coordinates and rigid velocities of the chain.
     out_of_plane : {"lqr", "none"}
         The out-of-plane control.
+    oop_newton_tol : float
+        :class:`OutOfPlaneVibration`'s ``newton_tol`` (default 1e-12: the law as it was).
 
     Raises
     ------
@@ -349,13 +366,15 @@ class Vibration3D:
         ``out_of_plane`` is neither.
     """
 
-    def __init__(self, model, planar_model, params, T: float, nqr: int, nvr: int, out_of_plane: str = "lqr"):
+    def __init__(self, model, planar_model, params, T: float, nqr: int, nvr: int, out_of_plane: str = "lqr",
+                 oop_newton_tol: float = 1e-12):
         if out_of_plane not in ("lqr", "none"):
             from flexrobot.errors import InvalidParameter
             raise InvalidParameter("out_of_plane", out_of_plane, "expected 'lqr' or 'none'", "vibration3d")
         self.model = model
         self.inplane = InPlaneVibration(model, planar_model, params, T)
-        self.oop = OutOfPlaneVibration(model, nqr, nvr, T) if out_of_plane == "lqr" else None
+        self.oop = (OutOfPlaneVibration(model, nqr, nvr, T, newton_tol=oop_newton_tol) if out_of_plane == "lqr"
+                    else None)
 
     def get_state(self):
         return {"vc": self.inplane.vc.get_state(), "oop": None if self.oop is None else self.oop.get_state()}

@@ -25,7 +25,8 @@ Outputs: ``piezo<j>_y``, ``piezo<j>_z`` (N m, to the plant), ``tau_er[1..2m]``,
 Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.VibrationParams`, as in
 the planar adapter): ``period_s`` (the old name ``T`` stays declared, deprecated), ``compensation``
 (modified | naive | none), ``model``, ``riccati``, ``riccati_tol``, ``warm_start``,
-``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none), ``model_signature``
+``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none),
+``oop_riccati_tol`` (the out-of-plane law's Newton step tolerance, default 1e-12), ``model_signature``
 (the 3-D plant's).
 
 Failures: in-plane elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard
@@ -103,6 +104,10 @@ class Docking3dVibrationFmu(FlexrobotSlave):
             energy_bound_port("in-plane elastic energy"),
             Port("out_of_plane", "parameter", type="String", start="lqr",
                  description="out-of-plane bending: lqr (compensation + LQR through piezo_y) | none"),
+            Port("oop_riccati_tol", "parameter", start=1e-12, unit="1",
+                 description="out-of-plane law: relative Newton step at which the warm-started Riccati "
+                             "iteration stops (1e-12: the law as it was; 1e-10 halves its cost, P within "
+                             "3.2e-9 of the exact DARE on docking-3d)"),
             signature_port(md["signature"], "the 3-D plant's model signature (fixed; must match the plant's)"),
         )
 
@@ -113,7 +118,8 @@ class Docking3dVibrationFmu(FlexrobotSlave):
         vp = params_from_slave(VibrationParams, self)
         self._pm = pm
         _, _, r = docking3d_models_for(self.constants)
-        self._vib = Vibration3D(m, pm, vp, self.period_s, r.nq, r.nv, self.out_of_plane)
+        self._vib = Vibration3D(m, pm, vp, self.period_s, r.nq, r.nv, self.out_of_plane,
+                                oop_newton_tol=float(self.oop_riccati_tol))
         self.t_sample = float("nan")
 
     def _do_step(self, t, h):

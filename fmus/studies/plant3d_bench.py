@@ -264,14 +264,12 @@ _BUDGET_RULES = (
 
 def _category(frame) -> str:
     fr = frame
-    chain = []
-    while fr is not None:
-        chain.append(fr.f_code)
-        fr = fr.f_back
-    for name, rule in _BUDGET_RULES:
-        for code in chain:
+    while fr is not None:                      # innermost first: the first frame a rule names
+        code = fr.f_code
+        for name, rule in _BUDGET_RULES:
             if rule(code.co_filename, code):
                 return name
+        fr = fr.f_back
     return "start-up, build check and teardown"
 
 

@@ -18,6 +18,11 @@ D matrix at its singularity), the same evaluation is repeated with the numpy ref
 raises the reference's exception and message; a whole step that fails returns None, so
 :class:`~flexrobot.numerics.integrator.Stepper` repeats it in its Python loop and reports the
 failure as for the numpy model.
+
+Calls hold the GIL (a :class:`ctypes.PyDLL`); each kernel object marshals through buffers of its
+own and returns copies, so one model serves one thread at a time (every FMU instance builds its
+own). A model with a kernel cannot be deep-copied or pickled (ctypes refuses the handle); use
+:meth:`~flexrobot.robot3d.model.ChainModel.reference` for a numpy twin.
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ from setuptools.command.build_ext import build_ext
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = "fmus/kernel/planar.c"
+SOURCE3D = "fmus/kernel/chain3d.c"        # the 3-D chain: a second plain library, _chain3d.so
 EXPORT_DIR = "fmus/fmi/export"
 EXPORT_SOURCES = [f"{EXPORT_DIR}/pythonfmu/fmi2.cpp", f"{EXPORT_DIR}/pythonfmu/PySlaveInstance.cpp"]
 LOADER_SOURCE = f"{EXPORT_DIR}/loader/loader.c"
@@ -92,7 +93,10 @@ class build_plain_library(build_ext):
             ext.extra_compile_args = ["/O2", "/fp:precise"]
         else:
             # no fused multiply-adds: the rounding follows the source, as numpy's does
-            ext.extra_compile_args = ["-O2", "-ffp-contract=off", "-fvisibility=hidden", "-std=c99"]
+            # the 3-D chain at -O3: its contiguous inner loops vectorize (bit-identical results
+            # without contraction: 15 -> 12 us per right-hand side of the docking-3d plant)
+            opt = "-O3" if ext.name.endswith("._chain3d") else "-O2"
+            ext.extra_compile_args = [opt, "-ffp-contract=off", "-fvisibility=hidden", "-std=c99"]
             ext.libraries = ["m"]
         super().build_extension(ext)
 
@@ -119,6 +123,12 @@ setup(
             "flexrobot.kernel._planar",
             sources=[SOURCE],
             define_macros=[("FR_SOURCE_SHA256", '"%s"' % _sha256(SOURCE))],
+            optional=True,
+        ),
+        Extension(
+            "flexrobot.kernel._chain3d",
+            sources=[SOURCE3D],
+            define_macros=[("FR3_SOURCE_SHA256", '"%s"' % _sha256(SOURCE3D))],
             optional=True,
         ),
         Extension(

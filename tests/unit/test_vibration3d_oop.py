@@ -1,6 +1,6 @@
 """The out-of-plane law's Riccati tolerance (``newton_tol``, the FMU's ``oop_riccati_tol``):
-the default keeps the law as it was; a looser step tolerance takes fewer Newton steps and keeps
-P within 1e-8 of the exact DARE (issue 14, item 4's condition on a change of the law)."""
+the default 1e-10 takes fewer Newton steps than the earlier 1e-12 and keeps P within 1e-8 of
+the exact DARE (issue 14, item 4's condition), the commands within 1e-6 of the stricter solve."""
 
 import numpy as np
 import pytest
@@ -30,9 +30,9 @@ def _run(m, r, x0, tol, n=25):
 
 def test_default_and_a_looser_newton_tolerance():
     m, x0, r = docking3d_models()
-    a, ta = _run(m, r, x0, None)
-    b, tb = _run(m, r, x0, 1e-10)
-    assert a.newton_tol == 1e-12
+    a, ta = _run(m, r, x0, 1e-12)
+    b, tb = _run(m, r, x0, None)
+    assert b.newton_tol == 1e-10
     assert a.stats["newton"] == b.stats["newton"] == 24 and a.stats["exact"] == b.stats["exact"] == 1
     assert b.stats["newton_iterations"] < a.stats["newton_iterations"]
     assert np.max(np.abs(ta - tb)) <= 1e-6 * np.max(np.abs(ta))

@@ -252,9 +252,10 @@ class OutOfPlaneVibration:
         R = r I.
     newton_tol : float
         Relative Newton step at which the warm-started Newton–Kleinman iteration stops
-        (:func:`.vibration.dare_newton`'s ``tol``). The default 1e-12 is the law as it was; on
-        docking-3d's states it takes 3.3 steps per sample, 1e-10 takes 1.0 (half the law's
-        cost) with P within 3.2e-9 of the exact DARE (measured; docs/kernel.md).
+        (:func:`.vibration.dare_newton`'s ``tol``). The default 1e-10 takes 1.0 step per sample on
+        docking-3d's states with P within 3.2e-9 of the exact DARE (issue 14 asks 1e-8); 1e-12,
+        the earlier default, takes 3.3 (twice the law's cost) for P errors below round-off of
+        the commands (measured; docs/kernel.md).
 
     Raises
     ------
@@ -263,7 +264,7 @@ class OutOfPlaneVibration:
     """
 
     def __init__(self, model, nqr: int, nvr: int, T: float, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0,
-                 newton_tol: float = 1e-12):
+                 newton_tol: float = 1e-10):
         if not (math.isfinite(newton_tol) and newton_tol > 0.0):
             from flexrobot.errors import InvalidParameter
             raise InvalidParameter("oop_riccati_tol", newton_tol, "must be a finite number > 0", "vibration3d")
@@ -358,7 +359,7 @@ class Vibration3D:
     out_of_plane : {"lqr", "none"}
         The out-of-plane control.
     oop_newton_tol : float
-        :class:`OutOfPlaneVibration`'s ``newton_tol`` (default 1e-12: the law as it was).
+        :class:`OutOfPlaneVibration`'s ``newton_tol`` (default 1e-10; P within 3.2e-9 of the exact DARE).
 
     Raises
     ------
@@ -367,7 +368,7 @@ class Vibration3D:
     """
 
     def __init__(self, model, planar_model, params, T: float, nqr: int, nvr: int, out_of_plane: str = "lqr",
-                 oop_newton_tol: float = 1e-12):
+                 oop_newton_tol: float = 1e-10):
         if out_of_plane not in ("lqr", "none"):
             from flexrobot.errors import InvalidParameter
             raise InvalidParameter("out_of_plane", out_of_plane, "expected 'lqr' or 'none'", "vibration3d")

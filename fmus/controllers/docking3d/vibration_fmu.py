@@ -26,7 +26,7 @@ Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.Vibrat
 the planar adapter): ``period_s`` (the old name ``T`` stays declared, deprecated), ``compensation``
 (modified | naive | none), ``model``, ``riccati``, ``riccati_tol``, ``warm_start``,
 ``q_weights[1..4]``, ``r_weight``, ``energy_bound_J``, ``out_of_plane`` (lqr | none),
-``oop_riccati_tol`` (the out-of-plane law's Newton step tolerance, default 1e-12), ``model_signature``
+``oop_riccati_tol`` (the out-of-plane law's Newton step tolerance, default 1e-10), ``model_signature``
 (the 3-D plant's).
 
 Failures: in-plane elastic energy above ``energy_bound_J`` or a non-finite state -> fmi2Discard
@@ -104,7 +104,7 @@ class Docking3dVibrationFmu(FlexrobotSlave):
             energy_bound_port("in-plane elastic energy"),
             Port("out_of_plane", "parameter", type="String", start="lqr",
                  description="out-of-plane bending: lqr (compensation + LQR through piezo_y) | none"),
-            Port("oop_riccati_tol", "parameter", start=1e-12, unit="1",
+            Port("oop_riccati_tol", "parameter", start=1e-10, unit="1",
                  description="out-of-plane law: relative Newton step at which the warm-started Riccati "
                              "iteration stops (1e-12: the law as it was; 1e-10 halves its cost, P within "
                              "3.2e-9 of the exact DARE on docking-3d)"),

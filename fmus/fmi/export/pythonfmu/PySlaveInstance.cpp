@@ -9,7 +9,6 @@
 #include <fstream>
 #include <functional>
 #include <mutex>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <utility>
@@ -26,96 +25,62 @@ std::string getline(const std::filesystem::path& fileName)
     return line;
 }
 
-PyObject* findClass(const std::string& resources, const std::string& moduleName)
+// flexrobot: find the slave class in the module's own namespace instead of executing the script again.
+// Upstream imported the module, then executed its source a second time (globals: the module's dict,
+// locals: a fresh dict) only to list the classes it defines, and at every instantiation:
+// - each execution created a new copy of every class in the script, and the MRO list made from it
+//   (PySequence_List) was never released, so every instantiation kept one more slave class alive
+//   with its methods and MRO (~20-40 KB per instantiate/free cycle of a flexrobot plant FMU);
+// - the repr strings and UTF-8 bytes of every MRO entry and of the class name were never released;
+// - the module's dict, a borrowed reference (PyModule_GetDict), was released once per call (a
+//   generated script adds one reference per execution to survive it: _PYTHONFMU_GLOBALS_REFS).
+// The module's dict holds the same top-level names, in the same order, as that second execution's
+// locals did, and the class returned was the module's own attribute of that name, so the choice is
+// unchanged: the entry whose __mro__ has Fmi2Slave deepest (first one on ties).
+PyObject* findClass(const std::string& /*resources*/, const std::string& moduleName)
 {
-    // Initialize the Python interpreter
-    std::string filename = resources + "/" + moduleName + ".py";
-    std::string deepestFile;
-    int deepestChain = 0;
-
-    // Read and execute the Python file
-    std::ifstream file;
-    file.open(filename);
-
-    if (!file.is_open()) {
-        return nullptr;
-    }
-
-    std::stringstream fileContents;
-    std::string line;
-
-    while (std::getline(file, line)) {
-        fileContents << line << "\n";
-    }
-
-    // Compile python code so classes are added to the namespace
     PyObject* pyModule = PyImport_ImportModule(moduleName.c_str());
-
     if (pyModule == nullptr) {
         return nullptr;
     }
-    PyObject* pGlobals = PyModule_GetDict(pyModule);
-    PyObject* pLocals = PyDict_New();
-    PyObject* pCode = Py_CompileString(fileContents.str().c_str(), moduleName.c_str(), Py_file_input);
-
-    if (pCode != nullptr) {
-        PyObject* pResult = PyEval_EvalCode(pCode, pGlobals, pLocals);
-        Py_XDECREF(pResult);
-    } else {
-        PyErr_Print(); // Handle compilation error
-        Py_Finalize();
-        Py_DECREF(pGlobals);
-        Py_DECREF(pyModule);
-        Py_DECREF(pLocals);
-        Py_DECREF(pCode);
-        file.close();
-        return nullptr;
-    }
-
-    fileContents.clear();
+    PyObject* pGlobals = PyModule_GetDict(pyModule); // borrowed
+    PyObject* pyClass = nullptr;
+    Py_ssize_t deepestChain = 0;
     PyObject *key, *value;
     Py_ssize_t pos = 0;
 
-    while (PyDict_Next(pLocals, &pos, &key, &value)) {
-        // Check if element in namespace is a class
+    while (PyDict_Next(pGlobals, &pos, &key, &value)) {
         if (!PyType_Check(value)) {
             continue;
         }
-
-        PyObject* pMroAttribute = PyObject_GetAttrString(value, "__mro__");
-
-        if (pMroAttribute != nullptr && PySequence_Check(pMroAttribute)) {
-            std::regex pattern("<class '[^']+\\.([^']+)'");
-            PyObject* pMROList = PySequence_List(pMroAttribute);
-
-            for (Py_ssize_t i = 0; i < PyList_Size(pMROList); ++i) {
-                PyObject* pItem = PyList_GetItem(pMROList, i);
-                std::smatch match;
-                const char* className = PyBytes_AsString(PyUnicode_AsUTF8String(PyObject_Repr(pItem)));
-
-                std::string str(className);
-                const bool isMatch = std::regex_search(str, match, pattern);
-
-                // If regex match is successfull, and found Fmi2Slave at the deepest level then update state
-                if (isMatch && i > deepestChain && match[1] == "Fmi2Slave") {
-                    deepestFile = PyBytes_AsString(PyUnicode_AsUTF8String(key));
-                    deepestChain = i;
-                }
+        PyObject* pMro = PyObject_GetAttrString(value, "__mro__");
+        if (pMro == nullptr || !PyTuple_Check(pMro)) {
+            Py_XDECREF(pMro);
+            PyErr_Clear();
+            continue;
+        }
+        const Py_ssize_t n = PyTuple_Size(pMro);
+        for (Py_ssize_t i = deepestChain + 1; i < n; ++i) {
+            PyObject* pName = PyObject_GetAttrString(PyTuple_GetItem(pMro, i), "__name__");
+            const bool isSlave = pName != nullptr && PyUnicode_Check(pName) &&
+                PyUnicode_CompareWithASCIIString(pName, "Fmi2Slave") == 0;
+            Py_XDECREF(pName);
+            PyErr_Clear();
+            if (isSlave) {
+                pyClass = value;
+                deepestChain = i;
+                break;
             }
         }
-        Py_DECREF(pMroAttribute);
+        Py_DECREF(pMro);
     }
 
-    PyObject* pyClassName = Py_BuildValue("s", deepestFile.c_str());
-    PyObject* pyClass = PyObject_GetAttr(pyModule, pyClassName);
-
-    // Clean up Python objects
-    Py_DECREF(pCode);
-    Py_DECREF(pLocals);
+    if (pyClass == nullptr) {
+        PyErr_Format(PyExc_ImportError, "module '%s' defines no subclass of Fmi2Slave", moduleName.c_str());
+    } else {
+        Py_INCREF(pyClass);
+    }
     Py_DECREF(pyModule);
-    Py_DECREF(pGlobals);
-    file.close();
-    Py_DECREF(pyClassName);
     return pyClass;
 }
 
@@ -145,8 +110,16 @@ public:
             if (sys_path == nullptr) {
                 handle_py_exception("[ctor] PyObject_GetAttrString", gilState);
             }
-            int success = PyList_Insert(sys_path, 0, PyUnicode_FromString(resourceLocation().c_str()));
-
+            // flexrobot: once per folder, and release the string (upstream inserted the folder again at
+            // every instantiation and leaked the string: sys.path grew by one entry per cycle)
+            PyObject* resources = PyUnicode_FromString(resourceLocation().c_str());
+            int success = resources == nullptr ? -1 : PySequence_Contains(sys_path, resources);
+            if (success == 0) {
+                success = PyList_Insert(sys_path, 0, resources);
+            } else if (success == 1) {
+                success = 0;
+            }
+            Py_XDECREF(resources);
             Py_DECREF(sys_path);
             if (success != 0) {
                 handle_py_exception("[ctor] PyList_Insert", gilState);

@@ -231,9 +231,38 @@ def _bench_isolation(argv):
     return run(argv)
 
 
+def _bench_soak(argv):
+    """Memory of the plant FMU over many steps and instance cycles (``flexrobot bench soak``).
+
+    The generic soak is :mod:`flexrobot.runner.soak`; this composes in the plant FMU
+    (``plant_lim1992_n5_quasi-comparison``, built on demand) as its default ``--fmu``.
+
+    Parameters
+    ----------
+    argv : list of str
+        The target's own arguments (after ``flexrobot bench soak``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        The exit status of ``flexrobot.runner.soak.main``.
+    """
+    from flexrobot.runner.soak import main as run
+
+    plant = "plant_lim1992_n5_quasi-comparison"
+
+    def default_fmu():
+        from flexrobot.app import announce_build
+        from flexrobot.build import ensure_built
+
+        return ensure_built(plant, announce=announce_build)
+
+    return run(argv, default_fmu=default_fmu, default_label=f"the plant FMU {plant}")
+
+
 BENCH_TARGETS = {"plant": _bench_plant, "plant3d": _bench_plant3d, "runner": _bench_runner,
                  "docking": _bench_docking, "maneuver": _bench_maneuver, "isolation": _bench_isolation,
-                 "all": _bench_all}
+                 "soak": _bench_soak, "all": _bench_all}
 #: ``flexrobot report SCENE [args]``
 REPORT_TARGETS = {"docking": _report_docking, "maneuver": _report_maneuver, "all": _report_all}
 

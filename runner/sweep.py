@@ -50,6 +50,13 @@ the CPU count; ``--workers 1`` runs in this process). ``--scheduler ADDRESS`` su
 points to an existing Dask distributed scheduler (``tcp://host:8786``; ``local`` starts a
 ``LocalCluster`` of ``--workers`` processes). A failing point (the run raised, a component
 failed, the metrics hook failed) is recorded with its message and does not stop the sweep.
+On the process pool (:mod:`flexrobot.runner.sweep_pool`) that includes a point whose worker
+dies (a segfault in an FMU) or whose FMI call outlasts ``--step-timeout S`` (default: the
+scene's ``flexrobot:StepTimeout``, else 30 s per call, as ``flexrobot run``): it is journalled
+failed with one line naming the component, the call and the time, and a fresh worker takes
+the next point. ``--scheduler`` connects first (``--connect-timeout S``, default 10 s): an
+unreachable scheduler exits 2 with one line and writes nothing. Dask reschedules the points of
+a lost worker; a point it gives up on is journalled failed, never lost or journalled twice.
 A tqdm bar on stderr shows points done / total with an estimate of the time left.
 """
 
@@ -78,6 +85,9 @@ __all__ = ["Grid", "parse_grid", "points", "RunSpec", "run_point", "sweep", "reg
            "headline_metrics"]
 
 PSEUDO = ("@step", "@stop", "@algorithm")
+#: called as ``POINT_LOADED(spec, structure)`` once a point's scene is loaded, before it runs
+#: (a pool worker publishes the point's step timeout, :mod:`flexrobot.runner.sweep_pool`)
+POINT_LOADED = None
 ALGORITHMS = ("gauss-seidel", "jacobi")
 JOURNAL, CSV_NAME, PNG_NAME = "sweep.jsonl", "sweep.csv", "sweep.png"
 
@@ -376,6 +386,8 @@ def run_point(spec: RunSpec) -> dict:
     t0 = _time.perf_counter()
     try:
         structure, algorithm = prepare(spec)
+        if POINT_LOADED is not None:
+            POINT_LOADED(spec, structure)
         result = run_structure(structure, algorithm=algorithm, quiet=True)
         m = _flatten(result.metrics or {})
         if spec.metrics:
@@ -494,7 +506,9 @@ def append_journal_record(fd: int, rec: Mapping) -> None:
     os.fsync(fd)
 
 
-_T_FAIL = re.compile(r"failed at t = ([-+0-9.eE]+) s")
+#: "failed at t = ... s" (StepFailed), "crashed with ... in fmi2DoStep at t = ... s"
+#: (ComponentCrashed), "did not return from fmi2DoStep at t = ... s" (StepTimeout)
+_T_FAIL = re.compile(r"(?:failed|crashed with .*?|did not return from \S+) at t = ([-+0-9.eE]+) s")
 
 
 def t_fail(rec: Mapping) -> float | None:
@@ -552,53 +566,89 @@ def write_csv(path: Path, grid: Grid, records: Sequence[dict], metrics: Sequence
 
 
 # --------------------------------------------------------------------------- engines
-def _engine_local(specs: list[RunSpec], workers: int):
+def _engine_local(specs: list[RunSpec], workers: int, step_timeout: float | None = None):
     if workers <= 1:
         for s in specs:
             yield run_point(s)
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    from flexrobot.runner.sweep_pool import run_pool
 
-    from flexrobot.runner.isolation import die_with_parent
-
-    # the workers die with this process, even when it is SIGKILLed (PR_SET_PDEATHSIG)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=die_with_parent, initargs=(os.getpid(),)) as pool:
-        futs = {pool.submit(run_point, s): s for s in specs}
-        for f in as_completed(futs):
-            try:
-                yield f.result()
-            except BrokenProcessPool as exc:  # a worker died (e.g. a crash inside an FMU)
-                yield {"point": dict(futs[f].point), "status": "failed", "wall_s": None, "metrics": {},
-                       "error": f"worker process died: {exc}"}
+    # supervised workers: a point whose worker dies or hangs fails alone (sweep_pool)
+    yield from run_pool(specs, workers, step_timeout=step_timeout)
 
 
-def _engine_dask(specs: list[RunSpec], address: str, workers: int):
+#: default of ``flexrobot sweep --connect-timeout`` (s to reach a Dask scheduler)
+DEFAULT_CONNECT_TIMEOUT = 10.0
+
+
+class SchedulerUnreachable(FlexrobotError):
+    """``--scheduler ADDRESS``: no Dask scheduler answered within the connect timeout (exit 2:
+    found before any point ran; nothing was written)."""
+
+
+def connect_dask(address: str, workers: int, timeout: float = DEFAULT_CONNECT_TIMEOUT):
+    """Connect to a Dask scheduler (or start a ``local`` cluster) before anything is written.
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://host:port`` (or any address ``distributed.Client`` takes), or ``"local"``.
+    workers : int
+        Worker processes of a ``local`` cluster.
+    timeout : float
+        s to wait for the scheduler (``--connect-timeout``).
+
+    Returns
+    -------
+    (distributed.Client, distributed.LocalCluster or None)
+        The connected client and the cluster this call started (close both).
+
+    Raises
+    ------
+    SchedulerUnreachable
+        No scheduler answered within ``timeout`` s (the message names the address).
+    FlexrobotError
+        Dask distributed is not installed.
+    """
     try:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import Client, LocalCluster
     except ImportError as exc:  # pragma: no cover - optional dependency
         raise FlexrobotError("--scheduler needs Dask distributed: pip install 'flexrobot[sweep]'") from exc
-    cluster = None
     if address == "local":
         cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
                                dashboard_address=None)
-        client = Client(cluster)
-    else:
-        client = Client(address)
+        try:
+            return Client(cluster, timeout=timeout), cluster
+        except BaseException:
+            cluster.close()
+            raise
     try:
-        futs = {client.submit(run_point, s, pure=False): s for s in specs}
+        return Client(address, timeout=timeout), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise SchedulerUnreachable(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
+                                   f"(--connect-timeout; {why}); nothing was written") from None
+
+
+def _engine_dask(specs: list[RunSpec], client):
+    """Submit every point to ``client``; yield each record once, as its future finishes.
+
+    Dask reschedules the points of a lost worker on the others (up to its
+    ``distributed.scheduler.allowed-failures``); a point it gives up on (``KilledWorker``)
+    comes back as one failed record, never twice and never lost.
+    """
+    from distributed import as_completed
+
+    futs = {client.submit(run_point, s, pure=False): s for s in specs}
+    try:
         for f in as_completed(list(futs)):
             try:
                 yield f.result()
             except Exception as exc:  # noqa: BLE001 -- a lost worker is a failed point
                 yield {"point": dict(futs[f].point), "status": "failed", "wall_s": None, "metrics": {},
-                       "error": f"dask: {type(exc).__name__}: {exc}"}
+                       "error": " ".join(f"dask: {type(exc).__name__}: {exc}".split())}
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        client.cancel(list(futs))
 
 
 # --------------------------------------------------------------------------- driver
@@ -681,7 +731,8 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
           metrics: Sequence[str] = (), workers: int | None = None, scheduler: str | None = None,
           out: str | os.PathLike | None = None, retry_failed: bool = False, quiet: bool = True,
           expand: str | None = None, study: str | None = None, plot: bool = True,
-          on_record: Callable[[dict], None] | None = None, headline: Sequence[str] = ()) -> SweepResult:
+          on_record: Callable[[dict], None] | None = None, headline: Sequence[str] = (),
+          step_timeout: float | None = None, connect_timeout: float = DEFAULT_CONNECT_TIMEOUT) -> SweepResult:
     """Run (the missing points of) a sweep; see the module docstring.
 
     Every point is validated before any runs; the output folder is locked for the sweep
@@ -720,6 +771,12 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
         The metrics the PNG panels show, in order (``wall_s`` is added); default: the scene's
         metrics hook's ``headline`` (:func:`headline_metrics`); neither: the kept metrics
         (:func:`plot_sweep`).
+    step_timeout : float, optional
+        s per FMI call of a point on the process pool (``--step-timeout``; 0: none); None: the
+        scene's ``flexrobot:StepTimeout`` or the default of ``flexrobot run``
+        (:mod:`flexrobot.runner.sweep_pool`). Points in this process or on Dask have none.
+    connect_timeout : float
+        s to reach ``scheduler`` before anything is written (:func:`connect_dask`).
 
     Returns
     -------
@@ -732,6 +789,8 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
         A point is invalid (every problem listed); nothing has run.
     OutputLocked
         Another process holds the output folder.
+    SchedulerUnreachable
+        ``scheduler`` did not answer within ``connect_timeout`` s; nothing was written.
     """
     fixed = dict(fixed or {})
     metrics = tuple(metrics)
@@ -740,13 +799,23 @@ def sweep(scene: str, grid: Grid, *, fixed: Mapping[str, str] | None = None,
     out_dir = Path(out) if out is not None else _default_out(scene, study)
     from flexrobot.runner.outcome import FolderLock
 
-    with FolderLock(out_dir):  # a second sweep into this folder fails at once, naming the first
-        return _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed,
-                             quiet, expand, study, plot, on_record, headline)
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    client = cluster = None
+    if scheduler:  # connect first: an unreachable scheduler leaves no folder, journal or CSV
+        client, cluster = connect_dask(scheduler, workers, connect_timeout)
+    try:
+        with FolderLock(out_dir):  # a second sweep into this folder fails at once, naming the first
+            return _sweep_locked(scene, grid, fixed, metrics, workers, client, out_dir, retry_failed,
+                                 quiet, expand, study, plot, on_record, headline, step_timeout)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
 
 
-def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retry_failed, quiet, expand,
-                  study, plot, on_record, headline=()) -> SweepResult:
+def _sweep_locked(scene, grid, fixed, metrics, workers, client, out_dir, retry_failed, quiet, expand,
+                  study, plot, on_record, headline=(), step_timeout=None) -> SweepResult:
     ctx = context_id(scene, fixed, study, metrics)
     journal = out_dir / JOURNAL
     done = read_journal(journal, ctx)
@@ -757,7 +826,6 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
             kept.append(r)
         else:
             todo.append(RunSpec(scene, p, fixed, metrics, expand, current()))
-    workers = workers if workers is not None else (os.cpu_count() or 1)
     records = list(kept)
     bar = None
     if not quiet:
@@ -766,7 +834,7 @@ def _sweep_locked(scene, grid, fixed, metrics, workers, scheduler, out_dir, retr
                    dynamic_ncols=True)
     failed = 0
     try:
-        engine = _engine_dask(todo, scheduler, workers) if scheduler else _engine_local(todo, workers)
+        engine = _engine_dask(todo, client) if client is not None else _engine_local(todo, workers, step_timeout)
         repair_journal_tail(journal)
         jfd = os.open(journal, os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)
         try:
@@ -1003,7 +1071,8 @@ def cmd_sweep(ns) -> int:
     with (deferred_interrupts() if in_process else contextlib.nullcontext()):
         res = sweep(scene, grid, fixed=fixed, metrics=metrics, workers=ns.workers, scheduler=ns.scheduler,
                     out=ns.out, retry_failed=ns.retry_failed, quiet=ns.quiet or ns.json, expand=expand,
-                    study=ns.study, headline=headline)
+                    study=ns.study, headline=headline, step_timeout=getattr(ns, "step_timeout", None),
+                    connect_timeout=getattr(ns, "connect_timeout", DEFAULT_CONNECT_TIMEOUT))
     if ns.json:
         from flexrobot.runner.outcome import dumps
 
@@ -1024,6 +1093,16 @@ def _positive_float(s: str) -> float:
         raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
     if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"{s!r} must be positive and finite")
+    return v
+
+
+def _nonneg_float(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not (v >= 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"{s!r} must be >= 0 and finite (s; 0: no timeout)")
     return v
 
 
@@ -1062,6 +1141,11 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=_positive_int, metavar="N", help="local processes (default: CPU count)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask distributed scheduler address (or 'local' for a LocalCluster)")
+    p.add_argument("--connect-timeout", type=_positive_float, default=DEFAULT_CONNECT_TIMEOUT, metavar="S",
+                   help=f"s to reach the --scheduler before anything is written (default {DEFAULT_CONNECT_TIMEOUT:g})")
+    p.add_argument("--step-timeout", type=_nonneg_float, metavar="S",
+                   help="s per FMI call of a point on the process pool (0: none; default: the scene's "
+                        "flexrobot:StepTimeout, else 30); a point that outlasts it fails, the sweep goes on")
     p.add_argument("--out", metavar="DIR", help="output folder (default results/sweeps/<scene or study>/)")
     p.add_argument("--study", metavar="NAME",
                    help=f"a shipped study (grid, settings, metrics): {', '.join(sorted(current().studies))}")

@@ -354,10 +354,10 @@ def test_pool_sweep_workers_die_with_a_sigkilled_parent(tmp_path, mock_fmus, bad
                             env=_env(tmpdir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     t_end = time.monotonic() + 120
-    while len(list(tmpdir.glob("flexrobot-fmu-*"))) < 2 and time.monotonic() < t_end:  # both workers stepping
+    while len(list(tmpdir.glob("flexrobot-sweep-*/flexrobot-fmu-*"))) < 2 and time.monotonic() < t_end:  # both workers stepping
         assert proc.poll() is None
         time.sleep(0.1)
-    assert len(list(tmpdir.glob("flexrobot-fmu-*"))) >= 2
+    assert len(list(tmpdir.glob("flexrobot-sweep-*/flexrobot-fmu-*"))) >= 2
     assert len(survivors(tmpdir)) >= 3  # the parent, its 2 workers (and the resource tracker)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)

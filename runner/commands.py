@@ -5,7 +5,7 @@
     flexrobot run SCENE [--stop S] [--step S] [--algorithm gauss-seidel|jacobi] [--order a,b,c]
                         [--set comp.var=value ...] [--parameter-set NAME] [--replace comp=path/to.fmu]
                         [--out DIR] [--plot [PATTERN]] [--json] [--record PATTERN] [--quiet]
-                        [--step-timeout S] [--in-process]
+                        [--step-timeout S] [--isolate-fmus] [--in-process]
     flexrobot scenes
     flexrobot validate PATH
     flexrobot pack SCENE -o scene.ssp
@@ -208,7 +208,8 @@ def cmd_run(ns) -> int:
         ``parameter_set``; ``out`` (folder, default ``results/<scene>``); ``plot`` (pattern,
         ``"@default"`` or None); ``record`` (comma-separated patterns, or None); ``json``
         and ``quiet`` (bool); ``step_timeout`` (s, or None: the scene's
-        ``flexrobot:StepTimeout``, else 30) and ``in_process`` (bool). Unless ``in_process``
+        ``flexrobot:StepTimeout``, else 30), ``isolate_fmus`` (bool: each FMU in its own worker
+        process, :mod:`flexrobot.runner.remote`) and ``in_process`` (bool). Unless ``in_process``
         (or :data:`IN_PROCESS`), the dispatcher calls :func:`run_parent` instead, which runs
         this function in a child process (:func:`flexrobot.runner.isolation.supervise`) and
         reports a hung or crashed component on one line (exit 1).
@@ -244,9 +245,18 @@ def cmd_run(ns) -> int:
             isolation.publish_timeout(ns, structure)  # --step-timeout, else the scene's, else 30 s
         out = Path(ns.out) if ns.out else Path("results") / structure.name
         probe_output_folder(out, (f"{structure.name}.csv.partial", f"{structure.name}.json"))
-        with deferred_interrupts():
-            result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
-                                   plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
+        from flexrobot.runner import remote
+
+        isolate = bool(getattr(ns, "isolate_fmus", False))
+        if isolate:
+            remote.install()  # each FMU in its own worker process
+        try:
+            with deferred_interrupts():
+                result = run_structure(structure, algorithm=ns.algorithm, record=record, out_dir=out,
+                                       plot_pattern=ns.plot, quiet=ns.quiet or ns.json)
+        finally:
+            if isolate:
+                remote.install(False)
     if ns.json:
         from flexrobot.runner.outcome import dumps
 
@@ -484,6 +494,9 @@ def register(subparsers) -> None:
                    help="fail the run when one FMI call of a component (initialization included) "
                         "takes longer than S seconds (0: no limit; default: the scene's "
                         "flexrobot:StepTimeout, else 30)")
+    p.add_argument("--isolate-fmus", action="store_true",
+                   help="run each FMU in its own worker process: a crashing component fails the run "
+                        "with the rows so far (one pipe round trip per FMI call; flexrobot bench isolation)")
     p.add_argument("--in-process", action="store_true",
                    help="simulate in this process (no child process: a hung or crashing component "
                         "then hangs or kills the command, and --step-timeout is not enforced)")

@@ -29,6 +29,10 @@ from flexrobot.runner.structure import Component, SystemStructure
 #: before ``fmi2Instantiate``, when set (the isolated ``run`` child sets it: it wraps the
 #: instance's FMI functions to record the call in progress, :mod:`flexrobot.runner.isolation`)
 CALL_MONITOR = None
+#: when set, ``FMU_HOST(component, unzipdir, log)`` returns the object that stands in for fmpy's
+#: ``FMU2Slave`` (``flexrobot run --isolate-fmus``: each FMU in its own worker process,
+#: :mod:`flexrobot.runner.remote`)
+FMU_HOST = None
 
 STATUS = ["fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending"]
 
@@ -192,8 +196,13 @@ class Execution:
                 addLoggerProxy(ctypes.byref(cb))
             self._callbacks.append(cb)
             try:
-                slave = FMU2Slave(guid=comp.fmu.guid, unzipDirectory=self._unzipdirs[key],
-                                  modelIdentifier=comp.fmu.model_identifier, instanceName=comp.name)
+                if FMU_HOST is not None:
+                    slave = FMU_HOST(comp, self._unzipdirs[key], log)
+                else:
+                    slave = FMU2Slave(guid=comp.fmu.guid, unzipDirectory=self._unzipdirs[key],
+                                      modelIdentifier=comp.fmu.model_identifier, instanceName=comp.name)
+            except StepFailed:
+                raise
             except Exception as exc:  # fmpy: bare Exception when the binary cannot be loaded
                 raise StepFailed(comp.name, t0, f"loading the FMU binary failed ({exc})") from None
             inst = Instance(comp, slave, dict(slave._functions), None, log)
@@ -246,17 +255,22 @@ class Execution:
         ``fmi2Fatal``; freeing the instance would release them again and corrupt the heap.)
         """
         fatal = {str(i.component.fmu.path) for i in self.instances.values() if i.worst >= 4}
-        for inst in list(self.instances.values())[::-1]:
-            if str(inst.component.fmu.path) in fatal:
-                continue
-            try:
-                if inst.initialized and inst.worst < 3:
-                    inst.fn["fmi2Terminate"](inst.handle)
-            finally:
+        hosted = [i.slave for i in self.instances.values() if hasattr(i.slave, "shutdown")]
+        try:
+            for inst in list(self.instances.values())[::-1]:
+                if str(inst.component.fmu.path) in fatal:
+                    continue
                 try:
-                    inst.slave.freeInstance()
-                except Exception:  # noqa: BLE001 - freeing must continue for the others
-                    pass
+                    if inst.initialized and inst.worst < 3:
+                        inst.fn["fmi2Terminate"](inst.handle)
+                finally:
+                    try:
+                        inst.slave.freeInstance()
+                    except Exception:  # noqa: BLE001 - freeing must continue for the others
+                        pass
+        finally:
+            for slave in hosted:  # --isolate-fmus: every worker process ends with the run
+                slave.shutdown()
         self.instances.clear()
         for d in self._unzipdirs.values():
             shutil.rmtree(d, ignore_errors=True)

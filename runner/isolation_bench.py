@@ -8,8 +8,10 @@ in-process, ...), with CPU time beside wall time and the load average before and
 1. **Per FMU step, in one process**: the call monitor's wrappers
    (:func:`flexrobot.runner.isolation.wrap_instance`) on the runner benchmark's gain chain
    (4 pythonfmu gains, ``flexrobot bench runner``), as the difference of a long and a short
-   run divided by the extra FMU steps, with and without the monitor. Wall
-   (``time.perf_counter``) and process CPU (``time.process_time``).
+   run divided by the extra FMU steps, with and without the monitor, and with each FMU in its
+   own worker process (``flexrobot run --isolate-fmus``, :mod:`flexrobot.runner.remote`: one
+   pipe round trip per FMI call). Wall (``time.perf_counter``) and CPU (``time.process_time``,
+   plus the reaped workers' for the per-FMU mode).
 2. **End to end**: ``flexrobot run SCENE --json --quiet`` (default ``maneuver``) as a
    subprocess, ``--in-process`` against the default (a child process). Wall of the command,
    CPU of the command and its children (``RUSAGE_CHILDREN``: parent + child), and the
@@ -33,24 +35,37 @@ import time
 from pathlib import Path
 
 
-def _chain_cost(ssp: Path, short: int, long: int, monitored: bool, tmp: Path) -> tuple[float, float]:
-    """(wall, CPU) µs per FMU step of the gain chain, from a long and a short run."""
-    from flexrobot.runner import execution, isolation
+def _cpu_with_children() -> float:
+    """Process CPU of this process and its reaped children (the per-FMU workers), s."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + r.ru_utime + r.ru_stime
+
+
+def _chain_cost(ssp: Path, short: int, long: int, monitored: bool, tmp: Path,
+                per_fmu: bool = False) -> tuple[float, float]:
+    """(wall, CPU) µs per FMU step of the gain chain, from a long and a short run.
+
+    ``per_fmu``: each FMU in its own worker process (``--isolate-fmus``,
+    :mod:`flexrobot.runner.remote`); the CPU then includes the workers' (reaped when each run ends).
+    """
+    from flexrobot.runner import execution, isolation, remote
     from flexrobot.runner.api import load_scene, open_scene, run_structure
     from flexrobot.runner.bench import H, N_FMUS
 
     mon = isolation.CallMonitor(tmp / "monitor", create=True) if monitored else None
     isolation._ChildState.monitor = mon
     execution.CALL_MONITOR = isolation.wrap_instance if monitored else None
+    remote.install(per_fmu)
     try:
         out = []
         with open_scene(ssp) as ref:
             for steps in (short, long):
                 s = load_scene(ref, stop=steps * H)
-                w, c = time.perf_counter(), time.process_time()
+                w, c = time.perf_counter(), _cpu_with_children()
                 run_structure(s, quiet=True)
-                out.append((time.perf_counter() - w, time.process_time() - c))
+                out.append((time.perf_counter() - w, _cpu_with_children() - c))
     finally:
+        remote.install(False)
         execution.CALL_MONITOR = None
         isolation._ChildState.monitor = None
         isolation._ChildState.instances = {}
@@ -126,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     from flexrobot.runner.bench import _build, _scenes
 
     load0 = os.getloadavg()
-    chain = {"in-process": [], "monitored": []}
+    chain = {"in-process": [], "monitored": [], "per-FMU": []}
     runs = {"in-process": [], "isolated": []}
     with tempfile.TemporaryDirectory(prefix=f"flexrobot-bench-{os.getpid()}-") as tmp:
         tmp = Path(tmp)
@@ -135,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(ns.repeats):
             chain["in-process"].append(_chain_cost(ssp, 200, 200 + ns.steps, False, tmp))
             chain["monitored"].append(_chain_cost(ssp, 200, 200 + ns.steps, True, tmp))
+            chain["per-FMU"].append(_chain_cost(ssp, 200, 200 + ns.steps, False, tmp, per_fmu=True))
         for _ in range(ns.repeats):
             runs["in-process"].append(_cli(ns.scene, tmp / "a", True))
             runs["isolated"].append(_cli(ns.scene, tmp / "b", False))
@@ -153,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     fig["call_ns_cpu"]["monitor"] = round(fig["call_ns_cpu"]["wrapped"] - fig["call_ns_cpu"]["plain"], 1)
     c = fig["chain_us_per_fmu_step"]
     fig["monitor_us_per_fmu_step"] = {k: round(c["monitored"][k] - c["in-process"][k], 3) for k in ("wall", "cpu")}
+    fig["per_fmu_us_per_fmu_step"] = {k: round(c["per-FMU"][k] - c["in-process"][k], 3) for k in ("wall", "cpu")}
     r = fig["run"]
     fig["isolated_extra"] = {"wall_s": round(r["isolated"]["wall_s"] - r["in-process"]["wall_s"], 4),
                              "cpu_s": round(r["isolated"]["cpu_s"] - r["in-process"]["cpu_s"], 4),
@@ -168,10 +185,12 @@ def main(argv: list[str] | None = None) -> int:
           f"monitor {k['monitor']:+.1f}")
     print(f"\n1. gain chain (4 FMUs, {ns.steps} extra steps), µs per FMU step")
     print(f"{'':<14}{'wall':>10}{'cpu':>10}")
-    for k in ("in-process", "monitored"):
+    for k in ("in-process", "monitored", "per-FMU"):
         print(f"{k:<14}{c[k]['wall']:>10.3f}{c[k]['cpu']:>10.3f}")
     m = fig["monitor_us_per_fmu_step"]
     print(f"{'monitor cost':<14}{m['wall']:>10.3f}{m['cpu']:>10.3f}")
+    m = fig["per_fmu_us_per_fmu_step"]
+    print(f"{'per-FMU cost':<14}{m['wall']:>10.3f}{m['cpu']:>10.3f}  (--isolate-fmus; CPU with the workers')")
     print(f"\n2. flexrobot run {ns.scene} ({fig['steps']} macro steps), s")
     print(f"{'':<14}{'wall':>10}{'cpu':>10}{'sim wall':>10}")
     for k in ("in-process", "isolated"):

@@ -1,0 +1,105 @@
+"""Issue 17 §2, last bullet: ``flexrobot run --isolate-fmus`` runs each FMU in its own worker process
+(:mod:`flexrobot.runner.remote`).
+
+- The results are those of a run with every FMU in one process, bit for bit.
+- A component that segfaults takes only its worker with it: exit 1, one line naming the
+  component, the FMI call and the time, and (unlike the default) the rows so far in
+  ``<scene>.csv.partial``; no process and nothing in TMPDIR is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexrobot.runner.sspwriter import Comp, write_scene
+
+R = "Real"
+MOCKS = Path(__file__).parent / "mocks"
+
+
+@pytest.fixture(scope="module")
+def segfault_fmu(tmp_path_factory) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    return Path(FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_segfault.py", dest=tmp_path_factory.mktemp("seg")))
+
+
+def _env(tmpdir: Path) -> dict:
+    tmpdir.mkdir(exist_ok=True)
+    env = dict(os.environ)
+    env["TMPDIR"] = str(tmpdir)
+    env.pop("PYTHONWARNINGS", None)
+    return env
+
+
+def _run(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), "--quiet",
+                           *extra], env=_env(tmpdir), capture_output=True, text=True, timeout=180)
+
+
+def _live_in(tmpdir: Path) -> list[int]:
+    root, found = str(tmpdir), []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            env = (d / "environ").read_bytes().split(b"\0")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z" and any(e.startswith(b"TMPDIR=") and e[7:].decode(errors="replace").startswith(root)
+                                for e in env):
+            found.append(int(d.name))
+    return found
+
+
+def test_isolated_fmus_give_the_results_of_one_process_bit_for_bit(scene, tmp_path):
+    folder = scene(name="ch", base_step=0.1, stop=1.0,
+                   components=[Comp("src", "resources/source.fmu", outputs={"y": R}, params={"slope": 0.7}),
+                               Comp("g1", "resources/gain.fmu", inputs={"u": R}, outputs={"y": R}, params={"k": 3.0}),
+                               Comp("g2", "resources/gain.fmu", inputs={"u": R}, outputs={"y": R},
+                                    params={"k": -0.25})],
+                   connections=[("src", "y", "g1", "u"), ("g1", "y", "g2", "u")])
+    tmpdir = tmp_path / "tmp"
+    a = _run(folder, tmp_path / "a", tmpdir, "--in-process")
+    b = _run(folder, tmp_path / "b", tmpdir, "--isolate-fmus")
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    ca, cb = (tmp_path / "a" / "ch.csv").read_bytes(), (tmp_path / "b" / "ch.csv").read_bytes()
+    assert ca == cb
+    rows = np.loadtxt(tmp_path / "b" / "ch.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert len(rows) == 11 and np.any(rows[1:, 1:] != 0.0)
+    assert list(tmpdir.iterdir()) == [] and _live_in(tmpdir) == []
+
+
+@pytest.mark.parametrize("in_process", [False, True])
+def test_a_segfaulting_component_keeps_the_rows_so_far_with_isolated_fmus(tmp_path, mock_fmus, segfault_fmu,
+                                                                           in_process):
+    """SIGSEGV in the component's fmi2DoStep at t = 0.5 s: its worker dies, the master reports it and
+    keeps rows 0..5 (the default run child would have died with it: no rows)."""
+    folder = tmp_path / "bad"
+    write_scene(folder, "bad", fmus={"resources/source.fmu": mock_fmus["source"], "resources/bad.fmu": segfault_fmu},
+                base_step=0.1, stop=1.0,
+                components=[Comp("src", "resources/source.fmu", outputs={"y": R}),
+                            Comp("bad", "resources/bad.fmu", inputs={"u": R}, outputs={"y": R})],
+                connections=[("src", "y", "bad", "u")])
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    p = _run(folder, out, tmpdir, "--isolate-fmus", *(["--in-process"] if in_process else []))
+    assert p.returncode == 1, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("flexrobot: error:")]
+    assert len(lines) == 1, p.stderr
+    assert "component 'bad' crashed with SIGSEGV (signal 11) in fmi2DoStep at t = 0.5 s" in lines[0], lines[0]
+    names = sorted(x.name for x in out.iterdir())
+    assert names == ["bad.csv.partial", "bad.json"], names  # nothing that looks complete
+    rows = np.loadtxt(out / "bad.csv.partial", delimiter=",", skiprows=2, ndmin=2)
+    assert rows[-1, 0] == pytest.approx(0.5) and len(rows) == 6  # rows 0..5: the step from 0.5 s failed
+    summary = json.loads((out / "bad.json").read_text())
+    assert summary["status"] == "failed" and summary["component"] == "bad" and summary["t_fail_s"] == 0.5
+    assert list(tmpdir.iterdir()) == [] and _live_in(tmpdir) == []

@@ -99,3 +99,32 @@ def test_plant_fmu_cycles_keep_its_classes_and_globals_refs_bounded(patched):
     assert got["classes"] == 1, got
     assert got["globals_refs"] == 1, got  # the script's import adds its one reference; no re-execution
     assert got["on_path"] == 1, got
+
+
+def test_bench_soak_json_reports_both_phases_and_refuses_bad_arguments(patched, tmp_path, capsys):
+    """The benchmark's JSON shape (not its figures: RSS is the allocator's and the load's)."""
+    from flexrobot.cli import main
+
+    fmu = Path(ensure_built(PLANT))
+    assert main(["bench", "soak", "--fmu", str(fmu), "--steps", "40", "--cycles", "4", "--samples", "2",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fmu"] == str(fmu) and len(out["load_average"]) == 2
+    steps, cycles = out["steps"], out["cycles"]
+    assert steps["n"] == 40 and [x for x, _ in steps["rss_kb"]] == [0, 20, 40]
+    assert cycles["n"] == 4 and [x for x, _ in cycles["rss_kb"]] == [0, 2, 4]
+    assert all(y > 0 for _, y in steps["rss_kb"] + cycles["rss_kb"])
+    assert isinstance(steps["growth_kb_per_1000_steps"], float) and isinstance(cycles["growth_kb_per_cycle"], float)
+    assert main(["bench", "soak", "--fmu", str(fmu), "--step", "nan"]) == 2
+    assert "--step nan must be a finite number > 0" in capsys.readouterr().err
+    assert main(["bench", "soak", "--fmu", str(tmp_path / "missing.fmu")]) == 2
+    assert "missing.fmu" in capsys.readouterr().err
+
+
+def test_slope_fits_the_samples_after_the_warmup():
+    from flexrobot.runner.soak import slope
+
+    s = [(0, 100.0), (10, 500.0), (20, 520.0), (30, 540.0), (40, 560.0)]  # a jump, then 2 KB per unit
+    assert slope(s, 0.25) == pytest.approx(2.0)
+    assert slope(s, 0.0) > 2.0
+    assert slope(s[:1], 0.0) != slope(s[:1], 0.0)  # NaN: one sample

@@ -146,7 +146,9 @@ class RemoteSlave:
         self.proc = ctx.Process(target=_host_main, name=f"flexrobot-fmu-{self.name}",
                                 args=(child, unzipdir, component.fmu.guid, component.fmu.model_identifier,
                                       self.name, os.getpid()), daemon=True)
-        self.proc.start()
+        from flexrobot.runner.sweep_pool import start_ignoring_sigint
+
+        start_ignoring_sigint(self.proc)  # the master owns the interrupt
         child.close()
         names = self._reply("fmu loading")
         self._ports: dict[int, int] = {}  # id(vr array) -> port id

@@ -38,7 +38,7 @@ import time
 from collections import deque
 from pathlib import Path
 
-__all__ = ["run_pool"]
+__all__ = ["run_pool", "start_ignoring_sigint"]
 
 #: consecutive workers that may die before taking any point before the pool gives up
 MAX_START_FAILURES = 3
@@ -84,6 +84,29 @@ def _worker_main(conn, monitor_path: str, parent: int, cli_timeout) -> None:
         conn.send(sw.run_point(spec))
 
 
+def start_ignoring_sigint(proc) -> None:
+    """Start a spawned process with SIGINT ignored from its first instruction.
+
+    A Ctrl-C in a terminal reaches the whole process group; the parent owns the interrupt (it
+    journals what finished and kills the workers). Python keeps SIGINT ignored when it starts
+    with it ignored, so the parent ignores it only while it forks and execs the child (a few
+    ms; a Ctrl-C in that window is lost, the next one counts).
+
+    Parameters
+    ----------
+    proc : multiprocessing.Process
+        The process to start.
+    """
+    old = None
+    with contextlib.suppress(ValueError):  # not the main thread: start it as it is
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        proc.start()
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+
+
 class _Worker:
     def __init__(self, ctx, run_dir: Path, serial: int, cli_timeout):
         from flexrobot.runner.isolation import CallMonitor
@@ -93,7 +116,7 @@ class _Worker:
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_worker_main, args=(child, str(path), os.getpid(), cli_timeout),
                                 name=f"flexrobot-sweep-worker-{serial}", daemon=True)
-        self.proc.start()
+        start_ignoring_sigint(self.proc)
         child.close()
         self.spec = None      # the point in progress
         self.started = 0.0    # time.monotonic() it was handed over

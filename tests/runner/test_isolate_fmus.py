@@ -103,3 +103,42 @@ def test_a_segfaulting_component_keeps_the_rows_so_far_with_isolated_fmus(tmp_pa
     summary = json.loads((out / "bad.json").read_text())
     assert summary["status"] == "failed" and summary["component"] == "bad" and summary["t_fail_s"] == 0.5
     assert list(tmpdir.iterdir()) == [] and _live_in(tmpdir) == []
+
+
+def test_ctrl_c_to_the_process_group_of_an_isolated_fmus_run_is_the_masters(tmp_path, mock_fmus):
+    """SIGINT to the whole group (a terminal's Ctrl-C): the FMU workers ignore it, the master stops
+    between macro steps: exit 130, the rows so far, no traceback, no process left."""
+    import signal
+    import time
+
+    from pythonfmu.builder import FmuBuilder
+
+    slow = Path(FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_slow.py", dest=tmp_path))
+    folder = tmp_path / "slow"
+    write_scene(folder, "slow", fmus={"resources/source.fmu": mock_fmus["source"], "resources/slow.fmu": slow},
+                base_step=0.01, stop=100.0,
+                components=[Comp("src", "resources/source.fmu", outputs={"y": R}),
+                            Comp("slow", "resources/slow.fmu", inputs={"u": R}, outputs={"y": R},
+                                 params={"delay": 0.002})],
+                connections=[("src", "y", "slow", "u")])
+    out, tmpdir = tmp_path / "out", tmp_path / "tmp"
+    proc = subprocess.Popen([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), "--quiet",
+                             "--isolate-fmus"], env=_env(tmpdir), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    t_end = time.monotonic() + 90
+    while len(_live_in(tmpdir)) < 4 and time.monotonic() < t_end:  # parent, run child, two FMU workers
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    assert sorted(x.name for x in out.iterdir()) == ["slow.csv.partial", "slow.json"]
+    assert json.loads((out / "slow.json").read_text())["status"] == "interrupted"
+    rows = np.loadtxt(out / "slow.csv.partial", delimiter=",", skiprows=2, ndmin=2)
+    assert len(rows) > 5
+    t_end = time.monotonic() + 10
+    while _live_in(tmpdir) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert _live_in(tmpdir) == [] and list(tmpdir.iterdir()) == []

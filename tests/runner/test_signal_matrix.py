@@ -113,21 +113,26 @@ def reference(matrix_scene, tmp_path_factory):
     return _without_wall(recs), _csv_without_wall(out / "sweep.csv")
 
 
-CELLS = [(2, signal.SIGINT, 130), (2, signal.SIGTERM, 143), (2, signal.SIGKILL, -9), (1, signal.SIGKILL, -9)]
+#: (workers, signal, exit code, to the whole process group: a Ctrl-C in a terminal)
+CELLS = [(2, signal.SIGINT, 130, False), (2, signal.SIGINT, 130, True), (2, signal.SIGTERM, 143, False),
+         (2, signal.SIGKILL, -9, False), (1, signal.SIGKILL, -9, False)]
 
 
-@pytest.mark.parametrize("workers, sig, code", CELLS,
-                         ids=[f"workers{w}-{signal.Signals(s).name}" for w, s, _ in CELLS])
+@pytest.mark.parametrize("workers, sig, code, group", CELLS,
+                         ids=[f"workers{w}-{signal.Signals(s).name}{'-group' if g else ''}" for w, s, _, g in CELLS])
 def test_a_signalled_sweep_leaves_only_whole_records_and_resumes_bit_identical(matrix_scene, reference, tmp_path,
-                                                                               workers, sig, code):
+                                                                               workers, sig, code, group):
     out, tmpdir = tmp_path / "out", tmp_path / "tmp"
     proc = subprocess.Popen(_argv(matrix_scene, out, workers), env=_env(tmpdir), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=group)
     t_end = time.monotonic() + 120
     while len(_records(out)) < 1 and time.monotonic() < t_end:  # mid-sweep: one point journalled
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
-    proc.send_signal(sig)
+    if group:  # the workers get it too: they ignore it (the parent owns the interrupt)
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == code, stderr
     assert "Traceback" not in stderr, stderr

@@ -173,7 +173,6 @@ def test_a_second_sweep_into_the_same_folder_fails_fast_naming_the_first(tmp_pat
     assert len(keys) == len(set(keys)) == 3 and all(r["status"] == "ok" for r in recs)
 
 
-@pytest.mark.slow
 def test_a_dask_worker_killed_mid_sweep_loses_and_duplicates_no_point(tmp_path, mock_fmus, bad_fmus):
     """LocalCluster of two workers; SIGKILL one once the first point is back. Dask reschedules what
     the dead worker held; every point is journalled exactly once, and the table equals an
@@ -195,17 +194,18 @@ def test_a_dask_worker_killed_mid_sweep_loses_and_duplicates_no_point(tmp_path, 
         killed = []
 
         def kill_one(rec):
-            if not killed:
-                victim = sorted(pids.values())[0]
-                os.kill(victim, signal.SIGKILL)
-                killed.append(victim)
+            if not killed:  # a worker with points in progress or queued
+                busy = {w: ts for w, ts in client.processing().items() if ts}
+                addr = sorted(busy)[0]
+                os.kill(pids[addr], signal.SIGKILL)
+                killed.append((addr, len(busy[addr])))
 
         res = sw.sweep(str(folder), grid, scheduler=cluster.scheduler_address, out=tmp_path / "dask", plot=False,
                        on_record=kill_one)
         client.close()
     finally:
         cluster.close()
-    assert killed
+    assert killed and killed[0][1] >= 1  # the killed worker held at least one point
     recs = _journal(tmp_path / "dask" / "sweep.jsonl")
     keys = [json.dumps(sorted(r["point"].items())) for r in recs]
     assert len(keys) == len(set(keys)) == 6

@@ -14,6 +14,8 @@ Growth is the least-squares slope of RSS against steps (KB per 1,000 steps) or c
 (KB per cycle) over the samples after the first ``--warmup`` fraction (allocator pools,
 caches and lazily imported modules fill first; a leak grows on after them). CPU time
 (``time.process_time``) and wall time of each phase and the load average are printed beside.
+``--trim`` calls glibc's ``malloc_trim(0)`` before each sample, so that pages the allocator
+keeps after a burst of temporary arrays do not count as growth.
 ``--json`` prints one object.
 
 A benchmark, not a test: RSS depends on the allocator and the load. The tests count objects
@@ -33,6 +35,20 @@ from pathlib import Path
 __all__ = ["rss_kb", "slope", "soak_steps", "soak_cycles", "main"]
 
 
+_TRIM = [False]
+
+
+def _trim() -> None:
+    """glibc ``malloc_trim(0)``: give the allocator's free pages back before a sample (``--trim``)."""
+    if _TRIM[0]:
+        import ctypes
+
+        try:
+            ctypes.CDLL(None).malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc
+            pass
+
+
 def rss_kb() -> float:
     """Resident set size of this process, KB (Linux ``/proc/self/statm``; elsewhere the peak from
     ``getrusage``).
@@ -42,6 +58,7 @@ def rss_kb() -> float:
     float
         RSS, KB (1 KB = 1024 bytes).
     """
+    _trim()
     try:
         with open("/proc/self/statm", encoding="ascii") as fh:
             return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024.0
@@ -211,8 +228,12 @@ def main(argv: list[str] | None = None, *, default_fmu=None, default_label: str 
     p.add_argument("--samples", type=int, default=20, help="RSS samples per phase (default 20)")
     p.add_argument("--warmup", type=float, default=0.25,
                    help="fraction of each phase left out of the growth fit (default 0.25)")
+    p.add_argument("--trim", action="store_true",
+                   help="call glibc's malloc_trim(0) before each RSS sample: growth that remains is live "
+                        "memory, not pages the allocator keeps")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     ns = p.parse_args(argv)
+    _TRIM[0] = bool(ns.trim)
     problems = [f"--{k.replace('_', '-')} {getattr(ns, k)!r} must be >= {lo}"
                 for k, lo in (("steps", 0), ("cycles", 0), ("cycle_steps", 0), ("samples", 2))
                 if getattr(ns, k) < lo]
@@ -238,7 +259,7 @@ def main(argv: list[str] | None = None, *, default_fmu=None, default_label: str 
     finally:
         fmu.cleanup()
     load1 = os.getloadavg()
-    out = {"fmu": str(path), "rss_start_kb": round(rss0, 1), "load_average": [round(load0[0], 2), round(load1[0], 2)],
+    out = {"fmu": str(path), "trim": bool(ns.trim), "rss_start_kb": round(rss0, 1), "load_average": [round(load0[0], 2), round(load1[0], 2)],
            "steps": None, "cycles": None}
     if st is not None:
         s = st["series"]

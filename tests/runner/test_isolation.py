@@ -344,9 +344,10 @@ def _children(pid: int) -> list[int]:
 
 
 def test_pool_sweep_workers_die_with_a_sigkilled_parent(tmp_path, mock_fmus, bad_fmus):
-    """SIGKILL to ``flexrobot sweep --workers 2``: its workers (PR_SET_PDEATHSIG, set by the pool's
-    initializer) and the resource tracker are gone within a few seconds; the FMU folders the
-    workers left are named with their dead pids, and the next run removes them."""
+    """SIGKILL to ``flexrobot sweep --workers 2``: its workers (PR_SET_PDEATHSIG, set by each worker
+    of :mod:`flexrobot.runner.sweep_pool`) are gone within a few seconds; the pool's folder (the
+    workers' TMPDIR, holding their extracted FMUs) is named with the dead parent's pid, and the
+    next run removes it."""
     folder = bad_scene(tmp_path, mock_fmus, bad_fmus, "slow", params={"delay": 0.01}, stop=1000.0)
     out, tmpdir = tmp_path / "out", tmp_path / "tmp"
     proc = subprocess.Popen([sys.executable, "-m", "flexrobot", "sweep", str(folder), "--grid",

@@ -216,3 +216,19 @@ def test_a_dask_worker_killed_mid_sweep_loses_and_duplicates_no_point(tmp_path, 
     want = {json.dumps(sorted(r["point"].items())): r["metrics"] for r in ref.records}
     assert ok and all(ok[k] == want[k] for k in ok)
     assert res.total == 6
+
+
+@pytest.mark.parametrize("args, needle", [(["--step-timeout", "-1"], "--step-timeout"),
+                                          (["--step-timeout", "nan"], "--step-timeout"),
+                                          (["--connect-timeout", "0"], "--connect-timeout"),
+                                          (["--connect-timeout", "inf"], "--connect-timeout")])
+def test_bad_sweep_timeouts_are_refused_before_anything_runs(scene, tmp_path, capsys, args, needle):
+    from flexrobot.cli import main
+
+    folder = scene(name="st", components=[Comp("src", "resources/source.fmu", outputs={"y": R})],
+                   base_step=0.1, stop=0.5)
+    out = tmp_path / "o"
+    assert main(["sweep", str(folder), "--grid", "src.slope=1,2", "--out", str(out), "--quiet", *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err, err
+    assert not out.exists()

@@ -344,9 +344,10 @@ def _children(pid: int) -> list[int]:
 
 
 def test_pool_sweep_workers_die_with_a_sigkilled_parent(tmp_path, mock_fmus, bad_fmus):
-    """SIGKILL to ``flexrobot sweep --workers 2``: its workers (PR_SET_PDEATHSIG, set by the pool's
-    initializer) and the resource tracker are gone within a few seconds; the FMU folders the
-    workers left are named with their dead pids, and the next run removes them."""
+    """SIGKILL to ``flexrobot sweep --workers 2``: its workers (PR_SET_PDEATHSIG, set by each worker
+    of :mod:`flexrobot.runner.sweep_pool`) are gone within a few seconds; the pool's folder (the
+    workers' TMPDIR, holding their extracted FMUs) is named with the dead parent's pid, and the
+    next run removes it."""
     folder = bad_scene(tmp_path, mock_fmus, bad_fmus, "slow", params={"delay": 0.01}, stop=1000.0)
     out, tmpdir = tmp_path / "out", tmp_path / "tmp"
     proc = subprocess.Popen([sys.executable, "-m", "flexrobot", "sweep", str(folder), "--grid",
@@ -354,10 +355,10 @@ def test_pool_sweep_workers_die_with_a_sigkilled_parent(tmp_path, mock_fmus, bad
                             env=_env(tmpdir), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     t_end = time.monotonic() + 120
-    while len(list(tmpdir.glob("flexrobot-fmu-*"))) < 2 and time.monotonic() < t_end:  # both workers stepping
+    while len(list(tmpdir.glob("flexrobot-sweep-*/flexrobot-fmu-*"))) < 2 and time.monotonic() < t_end:  # both workers stepping
         assert proc.poll() is None
         time.sleep(0.1)
-    assert len(list(tmpdir.glob("flexrobot-fmu-*"))) >= 2
+    assert len(list(tmpdir.glob("flexrobot-sweep-*/flexrobot-fmu-*"))) >= 2
     assert len(survivors(tmpdir)) >= 3  # the parent, its 2 workers (and the resource tracker)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)

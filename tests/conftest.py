@@ -1,6 +1,9 @@
 """Test-wide set-up: the application's extensions installed in the runner, BLAS limited to one
 thread for the whole session (scoped with threadpoolctl; importing flexrobot changes nothing)."""
 
+import os
+import sys
+
 import numpy  # noqa: F401  -- threadpoolctl limits the libraries loaded when it is entered
 import pythonfmu  # noqa: F401  -- the installed copy first: an FMU loaded in-process before it would
 #   put its own embedded copy (no resources/binaries) in sys.modules, and the mock FMUs built
@@ -65,3 +68,34 @@ def _fmpy_logger_proxy_points_at_a_live_callback():
         cb.logger = fmi2CallbackLoggerTYPE(printLogMessage)
         _FMPY_DEFAULT_LOGGER.append(cb)
     addLoggerProxy(ctypes.byref(_FMPY_DEFAULT_LOGGER[0]))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Remember the session's exit status for :func:`pytest_unconfigure`."""
+    session.config._flexrobot_exitstatus = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """End a session that loaded an FMU binary with ``os._exit(exitstatus)``, as the ``flexrobot``
+    console does (:func:`flexrobot.cli.console`): once hundreds of FMU instances have come and
+    gone in one interpreter, its finalization can corrupt the heap in the FMUs' export layer
+    (glibc ``corrupted double-linked list``, SIGABRT; seen in about 1 of 6 to 1 of 20 such
+    processes on a loaded machine, never in the same runs with ``os._exit``). The results are
+    reported by then, and the exit status stays pytest's. The teardown itself stays under test,
+    in fresh interpreters that exit normally: tests/integration/test_repeat_runs.py (our runner and
+    an fmpy host, 20 runs each), test_ecos_cli.py (20 runs of the ecos CLI) and test_soak.py."""
+    from flexrobot.cli import _fmu_libraries_loaded
+
+    code = getattr(config, "_flexrobot_exitstatus", None)
+    if code is None or not _fmu_libraries_loaded():
+        return
+    import logging
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)

@@ -129,17 +129,9 @@ static void load(void)
     real = h;
 }
 
-/* The host's dlclose of this library (fmpy's freeLibrary) unloads the export library with it, so
- * that its static objects are destroyed when they were before the loader existed: at the host's
- * unload, while Python is alive, not at process exit after the interpreter has finalized. */
-__attribute__((destructor)) static void unload(void)
-{
-    if (real) {
-        dlclose(real);
-        real = NULL;
-    }
-}
-
+/* The export library stays loaded once this library has loaded it (never dlclosed here): a
+ * dlclose of it from this library's destructor, at the host's unload of the FMU, corrupted the
+ * heap in 2 of 10 runs of 250 instantiate/free cycles in fmpy (none without it). */
 static int ready(void)
 {
     pthread_once(&once, load);

@@ -78,13 +78,14 @@ def pytest_sessionfinish(session, exitstatus):
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
     """End a session that loaded an FMU binary with ``os._exit(exitstatus)``, as the ``flexrobot``
-    console does (:func:`flexrobot.cli.console`): once hundreds of FMU instances have come and
-    gone in one interpreter, its finalization can corrupt the heap in the FMUs' export layer
-    (glibc ``corrupted double-linked list``, SIGABRT; seen in about 1 of 6 to 1 of 20 such
-    processes on a loaded machine, never in the same runs with ``os._exit``). The results are
-    reported by then, and the exit status stays pytest's. The teardown itself stays under test,
-    in fresh interpreters that exit normally: tests/integration/test_repeat_runs.py (our runner and
-    an fmpy host, 20 runs each), test_ecos_cli.py (20 runs of the ecos CLI) and test_soak.py."""
+    console does (:func:`flexrobot.cli.console`). The tests' mock FMUs are built by pythonfmu
+    directly and carry pythonfmu's own export library, and an interpreter that finalizes with
+    hundreds of FMU libraries loaded has corrupted the heap at exit (glibc ``corrupted
+    double-linked list``; the cause found in flexrobot's build of the library, a global
+    shared_ptr released twice at exit, is fixed in fmus/fmi/export). The results are reported by
+    then, and the exit status stays pytest's. The teardown itself stays under test, in fresh
+    interpreters that exit normally: tests/integration/test_repeat_runs.py (our runner and an
+    fmpy host, 20 runs each), test_ecos_cli.py (20 runs of the ecos CLI) and test_soak.py."""
     from flexrobot.cli import _fmu_libraries_loaded
 
     code = getattr(config, "_flexrobot_exitstatus", None)

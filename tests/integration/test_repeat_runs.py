@@ -77,3 +77,4 @@ def test_twenty_fmpy_hosted_runs_of_the_packed_maneuver_exit_0(tmp_path, capsys)
         print(f"\n{RUNS} fmpy.ssp runs of the packed maneuver: exit codes {codes}")
     bad = [(i, rc, out) for i, (rc, out) in enumerate(results) if rc != 0 or "rows" not in out]
     assert not bad, f"{len(bad)} of {RUNS} runs failed; first: run {bad[0][0]} rc {bad[0][1]}:\n{bad[0][2]}"
+

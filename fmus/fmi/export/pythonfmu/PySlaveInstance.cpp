@@ -651,7 +651,20 @@ namespace
 {
 
 std::mutex pyStateMutex{};
-std::shared_ptr<PyState> pyState{};
+// flexrobot: the shared_ptr lives on the heap and is never destroyed by static destruction.
+// Upstream made it a global object: at exit its destructor ran (an atexit handler) and released
+// the PyState, then this library's __attribute__((destructor)) onLibraryUnload() assigned nullptr
+// to the destroyed shared_ptr and released the freed control block a second time (valgrind:
+// "Invalid read ... in finalizePythonInterpreter", block freed in __run_exit_handlers). In a
+// process that exits with FMU libraries still loaded (C++ libraries are often not unloadable),
+// that corrupted the heap in this build (g++ 12, -O2): glibc "corrupted double-linked list",
+// SIGABRT, in 7 to 15 of 30 runs of a three-FMU scene in fmpy.ssp; 0 in 60 with this change.
+// pythonfmu's own 0.7.0 binary, built elsewhere, showed no abort in 30 such runs.
+std::shared_ptr<PyState>& pyStateRef()
+{
+    static auto* state = new std::shared_ptr<PyState>();
+    return *state;
+}
 
 } // namespace
 
@@ -660,12 +673,12 @@ std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
     {
         auto const ensurePyStateAlive = [&]() {
             auto const lock = std::lock_guard{pyStateMutex};
-            if (nullptr == pyState) pyState = std::make_shared<PyState>();
+            if (nullptr == pyStateRef()) pyStateRef() = std::make_shared<PyState>();
         };
 
         ensurePyStateAlive();
         auto c = std::make_unique<PySlaveInstance>(data);
-        data.pyState = pyState;
+        data.pyState = pyStateRef();
         return c;
     }
 }
@@ -679,7 +692,7 @@ extern "C" {
 // Thus, use DllMain on Windows and __attribute__((destructor)) on Linux for signaling to the PyState about de-initialization.
 void finalizePythonInterpreter()
 {
-    pyState = nullptr;
+    pyStateRef() = nullptr;
 }
 }
 

@@ -161,7 +161,18 @@ def _table(b: dict, load) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``flexrobot bench budget``."""
+    """Entry point of ``flexrobot bench budget``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The target's arguments (default ``sys.argv[1:]``); ``--help`` lists them.
+
+    Returns
+    -------
+    int
+        0; a bad argument exits 2 through argparse.
+    """
     from flexrobot.runner.cli import PlainHelpFormatter
     from flexrobot.runner.commands import _kv
 

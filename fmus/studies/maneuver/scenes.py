@@ -40,6 +40,28 @@ NBODY = 29
 #: the zero-delay Gauss-Seidel order (the generator, a time source publishing for t + T, last)
 ZERO_DELAY = ["controller", "plant", "generator"]
 
+#: the plant's integrator in the closed-loop maneuver scenes: DOP853-fixed (the 12-stage,
+#: 8th-order tableau without error control, run as compiled whole steps), 4 sub-steps of
+#: 2.5 ms per 10 ms sample (omega_max h = 397 rad/s * 2.5 ms = 1.0, inside DOP853's stability
+#: region). Against the adaptive DOP853 at rtol 1e-8 (the plant's default, used before issue 14)
+#: the scene metrics move by <= 6e-11 m (maneuver), 1.9e-10 m (maneuver-stiffened), 1.3e-9 m
+#: (maneuver-tiny-payload); with 2 sub-steps (5 ms) by up to 2.6e-7 m (tiny payload), with 1 by
+#: 3.3e-6 m. tests/integration/test_maneuver_integrator.py holds each scene to 1e-6 m.
+FIXED_METHOD = "DOP853-fixed"
+FIXED_MAX_STEP = 0.0025
+#: the open loop (``maneuver-uncontrolled``) excites the highest arm modes far more: 2.5 ms
+#: sub-steps move its metrics by 1.7e-4 m, 1 ms sub-steps by 7e-9 m
+UNCONTROLLED_MAX_STEP = 0.001
+#: the actuator variants step the plant every 1 ms: one DOP853-fixed step of 1 ms moves the
+#: divergence of ``maneuver-actuators`` from 1.75 s to 1.749 s; two sub-steps (0.5 ms) keep it
+#: and hold ``maneuver-actuators-nodelay`` within 4e-8 m
+ACTUATOR_MAX_STEP = 0.0005
+#: the parameter set ``alpha1`` diverges (paper 1 Fig. 7 on the nonlinear plant): a fixed step
+#: cannot see its own error once the state grows (with 2.5 ms sub-steps the divergence is
+#: reported at 0.20 s instead of 0.22 s), so the set restores the adaptive DOP853 (rtol 1e-8)
+#: that follows the divergence until the energy guard reports it
+ADAPTIVE = {"plant.method": "DOP853", "plant.max_step": 0.0}
+
 
 def _vec(name: str, n: int) -> list[str]:
     return [f"{name}[{i}]" for i in range(1, n + 1)]
@@ -49,7 +71,7 @@ def _real(names) -> dict:
     return {k: "Real" for k in names}
 
 
-def base(controller: str = "lqr", order: list | None = None) -> Scene:
+def base(controller: str = "lqr", order: list | None = None, max_step: float = FIXED_MAX_STEP) -> Scene:
     """The ``maneuver`` scene with the controller FMU ``maneuver_<controller>_<ROBOT>``.
 
     Parameters
@@ -57,6 +79,8 @@ def base(controller: str = "lqr", order: list | None = None) -> Scene:
     controller : {"lqr", "passthrough"}
     order : list of str, optional
         A step order (default none: the portable scene, the order derived from feedthrough).
+    max_step : float
+        The plant's DOP853-fixed sub-step, s (:data:`FIXED_MAX_STEP`).
 
     Returns
     -------
@@ -73,7 +97,8 @@ def base(controller: str = "lqr", order: list | None = None) -> Scene:
                params={PERIOD: PERIOD_S}, period=PERIOD)
     plant = Comp("plant", f"resources/plant_{ROBOT}.fmu", inputs=_real(FORCES),
                  outputs=_real([*state, "xe", "ye", "thetae", "u12", "u23", "energy",
-                                *_vec("body_x", NBODY), *_vec("body_y", NBODY)]))
+                                *_vec("body_x", NBODY), *_vec("body_y", NBODY)]),
+                 params={"method": FIXED_METHOD, "max_step": float(max_step)})
     conns = [("generator", k, "controller", k) for k in nominal]
     conns += [("plant", k, "controller", k) for k in state]
     conns += [("controller", k, "plant", k) for k in FORCES]
@@ -86,7 +111,7 @@ def base(controller: str = "lqr", order: list | None = None) -> Scene:
 
 def uncontrolled() -> Scene:
     """``maneuver-uncontrolled``: the pass-through controller (F = F0, open loop)."""
-    s = base("passthrough", order=ZERO_DELAY)
+    s = base("passthrough", order=ZERO_DELAY, max_step=UNCONTROLLED_MAX_STEP)
     s.name = "maneuver-uncontrolled"
     s.description = "paper 1 maneuver, uncontrolled: generator -> pass-through (F0 only) -> lim1992 plant"
     return s
@@ -118,7 +143,7 @@ def actuators(publish: str = "end") -> Scene:
     h = BASE_STEP["maneuver"]
     delay = "" if publish == "end" else "; the controllers publish when their step starts (no computational delay)"
     return with_actuator(
-        base(order=ZERO_DELAY), plant="plant", actuator_fmu="actuator_lim1992", channels=len(FORCES), base_step=h,
+        base(order=ZERO_DELAY, max_step=ACTUATOR_MAX_STEP), plant="plant", actuator_fmu="actuator_lim1992", channels=len(FORCES), base_step=h,
         decimated=["controller"], at_base_step=["generator"], actuator_params={"order": 1, "tau": DEFAULT_TAU},
         metrics_function="maneuver_metrics", publish=publish,
         suffix="actuators" if publish == "end" else "actuators-nodelay",
@@ -136,6 +161,6 @@ def files() -> dict:
         "maneuver/actuators.ssd": actuators("end").xml(g),
         "maneuver/actuators-nodelay.ssd": actuators("start").xml(g),
         "maneuver/stiffened.ssd": stiffened().xml(g),
-        "maneuver/alpha1.ssv": ssv_xml("alpha1", {"controller.alpha": 1.0},
+        "maneuver/alpha1.ssv": ssv_xml("alpha1", {"controller.alpha": 1.0, **ADAPTIVE},
                                        description="paper 1 Fig. 7 / Table 4: alpha = 1", generated_by=g),
     }

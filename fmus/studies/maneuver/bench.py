@@ -6,7 +6,9 @@ largest |(xe, ye) − reference| over the run, the reference being the same scen
 plant at DOP853, rtol 1e-12. Beside it, the monolithic run of the same equations and control
 law without FMI (:mod:`flexrobot.studies.maneuver.loop`), at the same tolerance, in the
 same process: ``ratio`` = scene wall time / monolithic wall time. Wall times include the LQR
-design at initialization in both. Medians over ``--repeats``.
+design at initialization in both. Medians over ``--repeats``. Every run sets the plant's
+``max_step`` to 0 (unlimited): the shipped scene binds DOP853-fixed with 2.5 ms sub-steps
+(issue 14), which would otherwise cap the adaptive steps.
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="two configurations only")
     ns = p.parse_args(argv)
 
-    ref = run_scene("maneuver", params={"plant.method": "DOP853", "plant.rtol": 1e-12, "plant.atol": 1e-14})
+    ref = run_scene("maneuver", params={"plant.method": "DOP853", "plant.rtol": 1e-12, "plant.atol": 1e-14,
+                                            "plant.max_step": 0.0})
     ref_ee = _ee(ref)
     model = RobotModel(preset("lim1992"))
     rows = []
@@ -51,7 +54,8 @@ def main(argv=None) -> int:
         err = None
         for _ in range(ns.repeats):
             t0 = time.perf_counter()
-            r = run_scene("maneuver", params={"plant.method": method, "plant.rtol": rtol, "plant.atol": atol})
+            r = run_scene("maneuver", params={"plant.method": method, "plant.rtol": rtol, "plant.atol": atol,
+                                               "plant.max_step": 0.0})
             walls.append(time.perf_counter() - t0)
             err = float(np.abs(_ee(r) - ref_ee).max())
             t0 = time.perf_counter()

@@ -140,7 +140,11 @@ def conditioning(result) -> dict:
     Ms = [model.mass_matrix(q) for q in Q[good]]
     if not Ms:
         return {}
-    conds = [np.linalg.cond(M) for M in Ms]
-    rigid = [np.linalg.cond(M[:6, :6]) for M in Ms]
+    # one stacked call each: the same LAPACK SVD per matrix as a loop of np.linalg.cond (the
+    # same numbers, bit for bit) without numpy's per-call overhead (4001 samples in the
+    # actuator variants)
+    Ms = np.stack(Ms)
+    conds = np.linalg.cond(Ms)
+    rigid = np.linalg.cond(Ms[:, :6, :6])
     return {"cond_M_max": float(np.max(conds)), "cond_M_min": float(np.min(conds)),
             "cond_M_rigid_max": float(np.max(rigid))}

@@ -46,6 +46,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import brentq
+
 from flexrobot.errors import InvalidParameter
 
 FAMILIES = ("clamped-free", "quasi-comparison", "interleaved", "eq13-literal")
@@ -73,61 +75,6 @@ def _stable_one_minus_sigma(lam: float, kind: str) -> float:
     return (-em - math.sin(lam) + math.cos(lam)) / (math.sinh(lam) - math.sin(lam))
 
 
-def _brentq(f, xa: float, xb: float, xtol: float, rtol: float, maxiter: int = 200) -> float:
-    """A root of ``f`` in [xa, xb] by Brent's method: a line-by-line port of scipy's
-    ``scipy.optimize.brentq`` (its C routine ``brentq.c``), so the roots are bit for bit the
-    same (tests/unit/test_shapes_roots.py) without importing ``scipy.optimize`` (about 0.2 s of
-    CPU in every FMU host process that builds a basis; the maneuver scene's three FMUs each do).
-
-    Raises
-    ------
-    ValueError
-        f(xa) and f(xb) have the same sign.
-    RuntimeError
-        No convergence in ``maxiter`` iterations.
-    """
-    xpre, xcur = float(xa), float(xb)
-    xblk = fblk = spre = scur = 0.0
-    fpre, fcur = f(xpre), f(xcur)
-    if fpre == 0.0:
-        return xpre
-    if fcur == 0.0:
-        return xcur
-    if math.copysign(1.0, fpre) == math.copysign(1.0, fcur):
-        raise ValueError(f"f(a) and f(b) must have different signs: f({xa!r}) = {fpre!r}, f({xb!r}) = {fcur!r}")
-    for _ in range(maxiter):
-        if fpre != 0.0 and fcur != 0.0 and math.copysign(1.0, fpre) != math.copysign(1.0, fcur):
-            xblk, fblk = xpre, fpre
-            spre = scur = xcur - xpre
-        if abs(fblk) < abs(fcur):
-            xpre, xcur, xblk = xcur, xblk, xcur
-            fpre, fcur, fblk = fcur, fblk, fcur
-        delta = (xtol + rtol * abs(xcur)) / 2
-        sbis = (xblk - xcur) / 2
-        if fcur == 0.0 or abs(sbis) < delta:
-            return xcur
-        if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)
-            else:
-                dpre = (fpre - fcur) / (xpre - xcur)
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-            if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
-                spre, scur = scur, stry
-            else:
-                spre = scur = sbis
-        else:
-            spre = scur = sbis
-        xpre, fpre = xcur, fcur
-        if abs(scur) > delta:
-            xcur += scur
-        else:
-            xcur += delta if sbis > 0 else -delta
-        fcur = f(xcur)
-    raise RuntimeError(f"Brent root search on [{xa!r}, {xb!r}] did not converge in {maxiter} iterations")
-
-
 def beam_root(kind: str, k: int) -> tuple[float, float]:
     """k-th root λ_k (k ≥ 1) and coefficient σ_k of the clamped-free (``"CF"``) or
     clamped-clamped (``"CC"``) Euler–Bernoulli beam, to machine precision.
@@ -144,8 +91,8 @@ def beam_root(kind: str, k: int) -> tuple[float, float]:
     else:
         raise InvalidParameter("kind", kind, "must be 'CF' or 'CC'")
     f = lambda lam: math.cos(lam) + sgn / math.cosh(lam)  # noqa: E731
-    lam = _brentq(f, guess - math.pi / 4, guess + math.pi / 4, xtol=1e-15, rtol=4 * np.finfo(float).eps,
-                  maxiter=200)
+    lam = brentq(f, guess - math.pi / 4, guess + math.pi / 4, xtol=1e-15, rtol=4 * np.finfo(float).eps,
+                 maxiter=200)
     sigma = 1.0 - _stable_one_minus_sigma(lam, kind)
     return lam, sigma
 

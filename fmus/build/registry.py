@@ -30,6 +30,12 @@ _D3 = dict(preset="chen1993", modes=5, family="interleaved", theory="euler-berno
 _LIM = dict(preset="lim1992", modes=5, family="quasi-comparison")
 _CHEN = dict(preset="chen1993", modes=5, family="interleaved", defaults=dict(method="DOP853-fixed", max_step=1e-3))
 _TINY = dict(preset="lim1992tiny", modes=5, family="quasi-comparison")
+#: the lim1992 plants' defaults = the maneuver scenes' plant bindings (issue 14: DOP853-fixed,
+#: 4 sub-steps of 2.5 ms per 10 ms sample; flexrobot.studies.maneuver.scenes), for the same
+#: reason as chen1993's below
+_LIM_FIXED = dict(method="DOP853-fixed", max_step=2.5e-3)
+_LIM_PLANT = dict(_LIM, defaults=_LIM_FIXED)
+_TINY_PLANT = dict(_TINY, defaults=_LIM_FIXED)
 _MANEUVER = "flexrobot.controllers.maneuver.adapters"
 # channel units of the blocks (their channels are build-time constants): the plant inputs they
 # feed, and the plant coordinates and rates they sample (the unit of an elastic coordinate is the
@@ -39,7 +45,7 @@ _SAMPLER_LIM = _RIGID_Q + ["m3/2"] * 10 + _RIGID_QD + ["m3/2/s"] * 10
 _SAMPLER_CHEN = _RIGID_Q + ["m"] * 10 + _RIGID_QD + ["m/s"] * 10
 
 TABLE: list[dict] = [
-    {"plant": True, "constants": _LIM},
+    {"plant": True, "constants": _LIM_PLANT},
     # defaults = the docking scenes' plant bindings (one fixed DOP853 step per 1-ms sample), so a
     # master that applies no binding (Ecos without a parameter set, fmpy.ssp for Strings) runs them
     {"plant": True, "constants": _CHEN},
@@ -51,7 +57,7 @@ TABLE: list[dict] = [
        "description": f"flexible space robot plant: preset {c['preset']}, {c['modes']} modes per arm, "
                       f"{c['family']} shape functions, stiffening = foreshortening by default (the arms' "
                       f"second-order axial shortening; numpy kernel)"}
-      for c in (_LIM, _CHEN)),
+      for c in (_LIM_PLANT, _CHEN)),
     {"name": "demo_oscillator", "adapter": "flexrobot.plant.oscillator_fmu:OscillatorFmu", "default": False,
      "description": "damped mass-spring oscillator (demo and test of the FMU machinery)"},
     {"name": "actuator_lim1992", "adapter": "flexrobot.blocks.actuator_fmu:ActuatorFmu",
@@ -72,7 +78,7 @@ TABLE: list[dict] = [
       for kind, cls in (("generator", "ManeuverGeneratorFmu"), ("lqr", "ManeuverLqrFmu"),
                         ("passthrough", "ManeuverPassthroughFmu"))),
     # the near-singular mass matrix hard case: lim1992 with a tiny payload (derived preset lim1992tiny)
-    {"plant": True, "constants": _TINY, "default": False},
+    {"plant": True, "constants": _TINY_PLANT, "default": False},
     *({"name": f"maneuver_{kind}_lim1992tiny_n5_quasi-comparison", "adapter": f"{_MANEUVER}:{cls}",
        "constants": _TINY, "default": False,
        "description": f"paper 1 maneuver {kind} for plant_lim1992tiny_n5_quasi-comparison"}

@@ -62,7 +62,8 @@ def ssd_bindings(comp: str) -> list[str]:
 def monolithic_pd(t_end: float):
     """The PD law of pd_controller.py closed around the robot model directly: the generator's
     nominal state and zero-order forces at t_k, the command held over [t_k, t_k+1] and the
-    plant's integrator (its defaults: DOP853, rtol 1e-8, atol 1e-10, analytic Jacobian)."""
+    plant's integrator as the maneuver scene binds it (since issue 14: DOP853-fixed, 2.5 ms
+    sub-steps, compiled whole steps; the adaptive-solver arguments are the plant's defaults)."""
     from flexrobot.controllers.maneuver.plan import Maneuver, nominal_state, zero_order_forces
     from flexrobot.numerics.integrator import Stepper
     from flexrobot.plant.plant_fmu import PlantFmu
@@ -73,8 +74,10 @@ def monolithic_pd(t_end: float):
     law = pd_law()
     model, man, T = model_for("lim1992", 5, "quasi-comparison"), Maneuver(), 0.01
     n = model.n
-    st = Stepper(model.derivatives, method=PlantFmu.DEFAULT_METHOD, rtol=PlantFmu.DEFAULT_RTOL,
-                 atol=PlantFmu.DEFAULT_ATOL, max_step=PlantFmu.DEFAULT_MAX_STEP, jac=model.jacobian,
+    from flexrobot.studies.maneuver.scenes import FIXED_MAX_STEP, FIXED_METHOD
+
+    st = Stepper(model.derivatives, method=FIXED_METHOD, rtol=PlantFmu.DEFAULT_RTOL,
+                 atol=PlantFmu.DEFAULT_ATOL, max_step=FIXED_MAX_STEP, jac=model.jacobian,
                  name="monolithic", max_internal_steps=PlantFmu.MAX_INTERNAL_STEPS,
                  whole_step=getattr(model, "whole_step", None))
     st.reset(0.0, np.concatenate([model.q0, model.qd0]))

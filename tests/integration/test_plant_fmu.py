@@ -111,7 +111,10 @@ def test_free_motion_matches_direct_integration_and_conserves(fmus, models):
     from scipy.integrate import solve_ivp
 
     m = models[LIM]
-    s = Slave(fmus[LIM], start_values=elastic_start(m))
+    # the adaptive DOP853 (rtol 1e-8): the lim1992 plant's registry default is DOP853-fixed at
+    # 2.5 ms sub-steps since issue 14 (the maneuver scenes'), which with every elastic
+    # coordinate excited at 1e-3 drifts the energy by 3e-6 relative over these 0.5 s
+    s = Slave(fmus[LIM], start_values={"method": "DOP853", "max_step": 0.0, **elastic_start(m)})
     try:
         h, steps = 0.01, 50
         for k in range(steps):

@@ -47,6 +47,8 @@ ZERO_DELAY = ["controller", "plant", "generator"]
 #: the scene metrics move by <= 6e-11 m (maneuver), 1.9e-10 m (maneuver-stiffened), 1.3e-9 m
 #: (maneuver-tiny-payload); with 2 sub-steps (5 ms) by up to 2.6e-7 m (tiny payload), with 1 by
 #: 3.3e-6 m. tests/integration/test_maneuver_integrator.py holds each scene to 1e-6 m.
+#: These two are also the lim1992 plants' defaults (``flexrobot.build.registry``), so a master
+#: that applies no binding (Ecos without a parameter set, fmpy.ssp for Strings) runs the same.
 FIXED_METHOD = "DOP853-fixed"
 FIXED_MAX_STEP = 0.0025
 #: the open loop (``maneuver-uncontrolled``) excites the highest arm modes far more: 2.5 ms

@@ -896,8 +896,8 @@ def _installed_pythonfmu():
 
 
 def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
-    """True if the FMU is missing or older than any of its bundled sources (or this module), or
-    carries another export library than :func:`export_library`'s."""
+    """True if the FMU is missing or older than any of its bundled sources (or this module, or
+    the registry table), or carries another export library than :func:`export_library`'s."""
     spec = REGISTRY[name]
     out = Path(out_dir) if out_dir is not None else default_out_dir()
     fmu = out / f"{spec.name}.fmu"
@@ -907,7 +907,9 @@ def is_stale(name: str, out_dir: Path | str | None = None) -> bool:
     sources = _bundled_sources(fmu)
     if sources is None:
         return True
-    if any(not f.is_file() or f.stat().st_mtime > built for f in sources + [Path(__file__)]):
+    # the registry's rows (constants, parameter defaults) enter the build too
+    if any(not f.is_file() or f.stat().st_mtime > built
+           for f in sources + [Path(__file__), Path(__file__).with_name("registry.py")]):
         return True
     return _carries_other_export_library(fmu)
 

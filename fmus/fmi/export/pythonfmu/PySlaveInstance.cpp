@@ -6,6 +6,7 @@
 #include "pythonfmu/SlaveInstance.hpp"
 
 #include <filesystem>
+#include <cstdlib>
 #include <fstream>
 #include <functional>
 #include <mutex>
@@ -666,6 +667,16 @@ std::shared_ptr<PyState>& pyStateRef()
     return *state;
 }
 
+// flexrobot: the PyState (and so, in a host without Python, Py_Finalize) ends in an exit handler,
+// as it did when the shared_ptr was a global object: exit handlers run before the libraries'
+// destructors (_dl_fini), while the libpython that the FMU's loader opened is still intact. Ending
+// it only in onLibraryUnload() at exit let the ecos CLI segfault in 7 of 20 runs. std::atexit from
+// this library is bound to it (__dso_handle): a host's dlclose runs it then.
+void resetPyState()
+{
+    pyStateRef() = nullptr;
+}
+
 } // namespace
 
 std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
@@ -673,7 +684,13 @@ std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
     {
         auto const ensurePyStateAlive = [&]() {
             auto const lock = std::lock_guard{pyStateMutex};
-            if (nullptr == pyStateRef()) pyStateRef() = std::make_shared<PyState>();
+            if (nullptr == pyStateRef()) {
+                static bool registered = false;
+                if (!registered) {
+                    registered = std::atexit(resetPyState) == 0;
+                }
+                pyStateRef() = std::make_shared<PyState>();
+            }
         };
 
         ensurePyStateAlive();

@@ -667,16 +667,7 @@ std::shared_ptr<PyState>& pyStateRef()
     return *state;
 }
 
-// flexrobot: the PyState (and so, in a host without Python, Py_Finalize) ends in an exit handler,
-// as it did when the shared_ptr was a global object: exit handlers run before the libraries'
-// destructors (_dl_fini), while the libpython that the FMU's loader opened is still intact. Ending
-// it only in onLibraryUnload() at exit let the ecos CLI segfault in 7 of 20 runs. std::atexit from
-// this library is bound to it (__dso_handle): a host's dlclose runs it then.
-void resetPyState()
-{
-    pyStateRef() = nullptr;
-}
-
+// flexrobot: the PyState is never ended here (see finalizePythonInterpreter below).
 } // namespace
 
 std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
@@ -684,13 +675,7 @@ std::unique_ptr<SlaveInstance> pythonfmu::createInstance(fmu_data data)
     {
         auto const ensurePyStateAlive = [&]() {
             auto const lock = std::lock_guard{pyStateMutex};
-            if (nullptr == pyStateRef()) {
-                static bool registered = false;
-                if (!registered) {
-                    registered = std::atexit(resetPyState) == 0;
-                }
-                pyStateRef() = std::make_shared<PyState>();
-            }
+            if (nullptr == pyStateRef()) pyStateRef() = std::make_shared<PyState>();
         };
 
         ensurePyStateAlive();
@@ -709,7 +694,13 @@ extern "C" {
 // Thus, use DllMain on Windows and __attribute__((destructor)) on Linux for signaling to the PyState about de-initialization.
 void finalizePythonInterpreter()
 {
-    pyStateRef() = nullptr;
+    // flexrobot: the PyState lives until the process ends. FMUs built by flexrobot load this library
+    // through their loader (fmus/fmi/export/loader), which never unloads it, so this runs only at
+    // process exit. Ending the PyState there (upstream) runs Py_Finalize, in a host without Python,
+    // from a library destructor after other libraries' teardown: the ecos CLI and a plain C host
+    // segfaulted at exit in 3 to 7 of 20 runs, whether the PyState ended in an exit handler or in
+    // this destructor. In a Python host the PyState's thread has long exited and nothing is lost;
+    // in a host without Python the interpreter is simply not finalized at exit.
 }
 }
 

@@ -26,23 +26,24 @@ from pathlib import Path
 
 import pytest
 
+from _ecos import ecos_unavailable
+
 pytestmark = pytest.mark.integration
 RUNS = 20
 STOP, STEP = 0.2, 0.01  # the maneuver's base step (its SSD)
 
 
 def _ecos_binary() -> Path | None:
-    try:
-        import ecospy
-    except Exception:  # noqa: BLE001 - ecospy absent or its libraries missing (libtbb12)
+    if ecos_unavailable() is not None:
         return None
+    import ecospy
+
     p = Path(ecospy.__file__).parent / "binaries" / "ecos"
     return p if p.is_file() else None
 
 
 ECOS = _ecos_binary()
-needs_ecos = pytest.mark.skipif(ECOS is None, reason="ecospy's ecos binary is absent (pip install ecospy; "
-                                                     "Debian's libtbb12)")
+needs_ecos = pytest.mark.skipif(ECOS is None, reason=ecos_unavailable() or "ecospy's wheel ships no ecos binary here")
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ Acceptance of issue 12 item 4 for ``maneuver`` (fast tier: one full 4 s run per 
 
 from __future__ import annotations
 
-import ctypes
 import os
 
 import numpy as np
@@ -16,22 +15,12 @@ import pytest
 from flexrobot.runner import pack_scene
 from flexrobot.studies import masters as M
 
+from _ecos import ecos_unavailable
+
 pytestmark = pytest.mark.integration
 
 
-def _has_tbb() -> str | None:
-    try:
-        ctypes.CDLL("libtbb.so.12")
-    except OSError:
-        return "libtbb.so.12 is absent (Debian: apt-get install libtbb12): ecospy cannot load"
-    try:
-        import ecospy  # noqa: F401
-    except Exception as exc:  # noqa: BLE001 -- any import failure is a skip reason
-        return f"ecospy does not import: {exc}"
-    return None
-
-
-NO_ECOS = _has_tbb()
+NO_ECOS = ecos_unavailable()
 needs_ecos = pytest.mark.skipif(NO_ECOS is not None, reason=NO_ECOS or "")
 
 

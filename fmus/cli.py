@@ -368,16 +368,21 @@ def console() -> None:
     """
     code = main()
     if _fmu_libraries_loaded():
-        import logging
-
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
-        logging.shutdown()
-        os._exit(code if isinstance(code, int) else 1)
+        _exit_without_finalization(code if isinstance(code, int) else 1)
     sys.exit(code)
+
+
+def _exit_without_finalization(code: int) -> None:
+    """Flush the streams and logging, then ``os._exit(code)`` (see :func:`console`)."""
+    import logging
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    logging.shutdown()
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,7 +2,6 @@
 thread for the whole session (scoped with threadpoolctl; importing flexrobot changes nothing)."""
 
 import os
-import sys
 
 import numpy  # noqa: F401  -- threadpoolctl limits the libraries loaded when it is entered
 import pythonfmu  # noqa: F401  -- the installed copy first: an FMU loaded in-process before it would
@@ -86,17 +85,8 @@ def pytest_unconfigure(config):
     then, and the exit status stays pytest's. The teardown itself stays under test, in fresh
     interpreters that exit normally: tests/integration/test_repeat_runs.py (our runner and an
     fmpy host, 20 runs each), test_ecos_cli.py (20 runs of the ecos CLI) and test_soak.py."""
-    from flexrobot.cli import _fmu_libraries_loaded
+    from flexrobot.cli import _exit_without_finalization, _fmu_libraries_loaded
 
     code = getattr(config, "_flexrobot_exitstatus", None)
-    if code is None or not _fmu_libraries_loaded():
-        return
-    import logging
-
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
-    logging.shutdown()
-    os._exit(code)
+    if code is not None and _fmu_libraries_loaded():
+        _exit_without_finalization(code)

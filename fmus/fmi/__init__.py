@@ -303,8 +303,8 @@ class FlexrobotSlave(Fmi2Slave):
         # value reference -> (attribute, element index or None), and per requested vr list a
         # plan of whole slices, so a host's getReal/setReal of a vector costs one slice
         self._vr_loc: dict[str, dict[int, tuple[str, int | None]]] = {t: {} for t in _TYPES}
-        #: for reads only: also the old names of renamed parameters (they read the new one)
-        self._vr_read_loc: dict[str, dict[int, tuple[str, int | None]]] = {t: {} for t in _TYPES}
+        #: for reads only: the old names of renamed parameters (they read the new one)
+        self._vr_aliases: dict[str, dict[int, tuple[str, None]]] = {t: {} for t in _TYPES}
         self._vr_plans: dict[tuple, list] = {}
         self._real_inputs = [p for p in self._ports if p.causality == "input" and p.type == "Real"]
         for port in self._ports:
@@ -380,7 +380,6 @@ class FlexrobotSlave(Fmi2Slave):
             self._getters[port.type][var.value_reference] = getter
             self._setters[port.type][var.value_reference] = setter
             self._vr_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
-            self._vr_read_loc[port.type][var.value_reference] = (port.name, None if port.size is None else i)
             if port.causality == "output" and port.type == "Real":
                 self._real_output_vrs.add(var.value_reference)
 
@@ -407,7 +406,7 @@ class FlexrobotSlave(Fmi2Slave):
         self.register_variable(var, nested=False)
         # not in _vr_loc: the host's set goes through the setter above (the warning); a read is
         # a read of the new name (the fast path of _read, which a recorded alias would leave)
-        self._vr_read_loc[port.type][var.value_reference] = (new, None)
+        self._vr_aliases[port.type][var.value_reference] = (new, None)
         self._getters[port.type][var.value_reference] = getter
         self._setters[port.type][var.value_reference] = setter
 
@@ -730,7 +729,9 @@ class FlexrobotSlave(Fmi2Slave):
         key = (kind, tuple(vrs), read)
         plan = self._vr_plans.get(key)
         if plan is None:
-            loc = (self._vr_read_loc if read else self._vr_loc)[kind]
+            loc = self._vr_loc[kind]
+            if read and self._vr_aliases[kind]:
+                loc = {**loc, **self._vr_aliases[kind]}
             plan = []
             for vr in vrs:
                 name, i = loc[vr]

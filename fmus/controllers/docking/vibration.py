@@ -252,11 +252,7 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     if kern is not None and getattr(model, "stiffening", "none") == "none":
         # the compiled kernel: the same equations in one call (flexrobot.kernel); its closed-form
         # ∂h/∂q̇_e is the paper's model's (a stiffened model takes the numpy path below)
-        M, h0, Kfull, Cfull = kern.partition(qr, qdr, acc_r, fd_step)
-        Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
-        return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
-                "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
-                "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6]}
+        return _blocks(model, *kern.partition(qr, qdr, acc_r, fd_step), acc_r)
     q = np.zeros(n)
     qd = np.zeros(n)
     q[:6] = qr
@@ -279,6 +275,11 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
     h0 = f[0]
     Cfull = model.h_qd_jacobian_elastic(q, qd, C=C[0])
     Kfull = ((f[1:1 + ne] - f[1 + ne:]) / (2.0 * s)).T
+    return _blocks(model, M, h0, Kfull, Cfull, acc_r)
+
+
+def _blocks(model, M, h0, Kfull, Cfull, acc_r) -> dict:
+    """The dict of :func:`partition` from M, h at q_e = 0, ∂(M q̈ + h)/∂q_e and ∂h/∂q̇_e."""
     Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
     return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
             "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],

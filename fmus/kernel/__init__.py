@@ -86,12 +86,55 @@ def library_path() -> Path:
     return _HERE / LIBRARY_NAME
 
 
-def _source_sha256() -> str | None:
-    src = _HERE / SOURCE_NAME
+def _source_sha256(src: Path) -> str | None:
     try:
         return hashlib.sha256(src.read_bytes()).hexdigest()
     except OSError:
         return None
+
+
+def open_checked(path: Path, source: Path, prefix: str, abi: int):
+    """Load a kernel library and check it against its source: ``(ctypes.PyDLL, None)`` or
+    ``(None, reason)``.
+
+    The library must exist, answer ``<prefix>_abi_version()`` with ``abi`` and carry the
+    SHA-256 of ``source`` in ``<prefix>_source_sha256()`` (a stale in-place build is refused).
+
+    Parameters
+    ----------
+    path : Path
+        The shared library.
+    source : Path
+        The C source it was built from (its absence skips the hash check: an install without
+        sources).
+    prefix : str
+        The library's symbol prefix (``fr``, ``fr3``).
+    abi : int
+        The ABI version the caller speaks.
+
+    Returns
+    -------
+    (ctypes.PyDLL or None, str or None)
+    """
+    if not path.exists():
+        return None, (f"{path} is missing (no C compiler when flexrobot was installed? build it with "
+                      f"'pip install -e .' or 'python setup.py build_ext --inplace')")
+    try:
+        lib = ctypes.PyDLL(str(path))
+        version = getattr(lib, f"{prefix}_abi_version")
+        sha = getattr(lib, f"{prefix}_source_sha256")
+        version.restype, sha.restype = ctypes.c_int, ctypes.c_char_p
+        got = version()
+        if got != abi:
+            return None, f"{path} speaks ABI {got}, this module speaks {abi}: rebuild it"
+        built, src = sha().decode(), _source_sha256(source)
+        if src is not None and built != src:
+            return None, (f"{path} is stale: built from {source.name} with SHA-256 {built[:12]}, the source "
+                          f"beside it is {src[:12]}; rebuild with 'pip install -e .' or "
+                          f"'python setup.py build_ext --inplace'")
+    except (OSError, AttributeError) as exc:
+        return None, f"{path} cannot be loaded: {exc}"
+    return lib, None
 
 
 def load():
@@ -101,29 +144,11 @@ def load():
     if _loaded:
         return _lib
     _loaded = True
-    path = library_path()
-    if not path.exists():
-        _lib_error = (f"{path} is missing (no C compiler when flexrobot was installed? build it with "
-                      f"'pip install -e .' or 'python setup.py build_ext --inplace')")
+    lib, _lib_error = open_checked(library_path(), _HERE / SOURCE_NAME, "fr", ABI_VERSION)
+    if lib is None:
         return None
     try:
-        lib = ctypes.PyDLL(str(path))
-        lib.fr_abi_version.restype = ctypes.c_int
         lib.fr_max_n.restype = ctypes.c_int
-        lib.fr_source_sha256.restype = ctypes.c_char_p
-        abi = lib.fr_abi_version()
-        if abi != ABI_VERSION:
-            _lib_error = f"{path} speaks ABI {abi}, this module speaks {ABI_VERSION}: rebuild it"
-            return None
-        built = lib.fr_source_sha256().decode()
-        src = _source_sha256()
-        if src is not None and built != src:
-            _lib_error = (f"{path} is stale: built from planar.c with SHA-256 {built[:12]}, the source "
-                          f"beside it is {src[:12]}; rebuild with 'pip install -e .' or "
-                          f"'python setup.py build_ext --inplace'")
-            return None
-        lib.fr_max_virtual_points.restype = ctypes.c_int
-        lib.fr_max_stiffened_arm_modes.restype = ctypes.c_int
         lib.fr_planar_new.restype = ctypes.c_void_p
         lib.fr_planar_new.argtypes = ([ctypes.c_int] * 6 + [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
                                       + [ctypes.c_void_p] * 10 + [ctypes.c_int] + [ctypes.c_void_p] * 5)
@@ -133,7 +158,7 @@ def load():
                      "fr_planar_step", "fr_planar_partition"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
-        _lib_error = f"{path} cannot be loaded: {exc}"
+        _lib_error = f"{library_path()} cannot be loaded: {exc}"
         return None
     _lib = lib
     return lib

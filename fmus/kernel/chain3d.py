@@ -28,14 +28,13 @@ own). A model with a kernel cannot be deep-copied or pickled (ctypes refuses the
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from flexrobot.kernel import (_DOP853, ENV_KERNEL, ENV_REQUIRE, KernelFallbackWarning, KernelUnavailable,
+from flexrobot.kernel import (_DOP853, open_checked, ENV_KERNEL, ENV_REQUIRE, KernelFallbackWarning, KernelUnavailable,
                               _requested)
 from flexrobot.robot3d.rotations import euler_D
 
@@ -68,30 +67,11 @@ def load():
     if _loaded:
         return _lib
     _loaded = True
-    path = library_path()
-    if not path.exists():
-        _lib_error = (f"{path} is missing (no C compiler when flexrobot was installed? build it with "
-                      f"'pip install -e .' or 'python setup.py build_ext --inplace')")
+    lib, _lib_error = open_checked(library_path(), _HERE / SOURCE_NAME, "fr3", ABI_VERSION)
+    if lib is None:
         return None
     try:
-        lib = ctypes.PyDLL(str(path))
-        lib.fr3_abi_version.restype = ctypes.c_int
         lib.fr3_max_nv.restype = ctypes.c_int
-        lib.fr3_source_sha256.restype = ctypes.c_char_p
-        abi = lib.fr3_abi_version()
-        if abi != ABI_VERSION:
-            _lib_error = f"{path} speaks ABI {abi}, this module speaks {ABI_VERSION}: rebuild it"
-            return None
-        built = lib.fr3_source_sha256().decode()
-        try:
-            src = hashlib.sha256((_HERE / SOURCE_NAME).read_bytes()).hexdigest()
-        except OSError:
-            src = None
-        if src is not None and built != src:
-            _lib_error = (f"{path} is stale: built from {SOURCE_NAME} with SHA-256 {built[:12]}, the source "
-                          f"beside it is {src[:12]}; rebuild with 'pip install -e .' or "
-                          f"'python setup.py build_ext --inplace'")
-            return None
         lib.fr3_new.restype = ctypes.c_void_p
         lib.fr3_new.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
         lib.fr3_free.restype = None
@@ -99,7 +79,7 @@ def load():
         for name in ("fr3_mass_h", "fr3_vdot", "fr3_qdot", "fr3_rhs", "fr3_outputs", "fr3_step", "fr3_ee"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
-        _lib_error = f"{path} cannot be loaded: {exc}"
+        _lib_error = f"{library_path()} cannot be loaded: {exc}"
         return None
     _lib = lib
     return lib

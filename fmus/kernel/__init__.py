@@ -46,7 +46,7 @@ import numpy as np
 from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
 from flexrobot.numerics.tableau import dop853
 
-__all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "select", "load", "status",
+__all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "SteinSolver", "select", "stein_solver", "load", "status",
            "library_path", "bundle_files", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
 
 #: ``numpy`` forces the fallback; ``compiled`` or unset: the compiled kernel when it loads
@@ -54,7 +54,7 @@ ENV_KERNEL = "FLEXROBOT_KERNEL"
 #: ``1``: a missing compiled kernel is an error instead of a fallback
 ENV_REQUIRE = "FLEXROBOT_REQUIRE_KERNEL"
 #: the C library's ``fr_abi_version()`` this module speaks
-ABI_VERSION = 2
+ABI_VERSION = 3
 KERNELS = ("compiled", "numpy")
 
 _HERE = Path(__file__).resolve().parent
@@ -155,7 +155,7 @@ def load():
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
-                     "fr_planar_step", "fr_planar_partition"):
+                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{library_path()} cannot be loaded: {exc}"
@@ -266,6 +266,94 @@ def select(model, kernel: str | None = None) -> "PlanarKernel | None":
 
 def _f64(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _dgemm_address() -> int | None:
+    """Address of the Fortran BLAS ``dgemm`` that scipy itself uses
+    (``scipy.linalg.cython_blas``, published as a PyCapsule), or None."""
+    try:
+        from scipy.linalg import cython_blas
+
+        cap = cython_blas.__pyx_capi__["dgemm"]
+        api = ctypes.pythonapi
+        api.PyCapsule_GetName.restype, api.PyCapsule_GetName.argtypes = ctypes.c_char_p, [ctypes.py_object]
+        api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+        api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+        return api.PyCapsule_GetPointer(cap, api.PyCapsule_GetName(cap)) or None
+    except (ImportError, KeyError, AttributeError, ValueError, OSError):
+        return None
+
+
+class SteinSolver:
+    """X = Acᵀ X Ac + W by Smith's doubling in the compiled library (``fr_stein_smith``), its
+    products by scipy's BLAS ``dgemm``: the same iteration, stopping test and product order as
+    the numpy reference :func:`flexrobot.controllers.docking.vibration.stein_smith`, without
+    numpy's cost per call (three 20 × 20 products per doubling, 15 doublings at ρ(Ac) = 0.999).
+
+    Use :func:`stein_solver` to get one; the instance keeps its work arrays (not thread-safe:
+    one per controller).
+    """
+
+    def __init__(self, lib, dgemm: int):
+        self._fn = lib.fr_stein_smith
+        self._dgemm = ctypes.c_void_p(dgemm)
+        self._n = 0
+
+    def __call__(self, Ac, W, tol: float, maxit: int) -> np.ndarray:
+        """X, or ``numpy.linalg.LinAlgError`` when the sum diverges (ρ(Ac) ≥ 1) or has not
+        converged in ``maxit`` doublings (the reference's errors)."""
+        Ac = _f64(Ac)
+        W = _f64(W)
+        n = Ac.shape[0]
+        if Ac.shape != (n, n) or W.shape != (n, n):
+            raise ValueError(f"Stein equation: Ac {Ac.shape} and W {W.shape} must be square and alike")
+        if n != self._n:
+            self._work = np.empty(3 * n * n)
+            self._n = n
+        X = np.empty((n, n))
+        r = self._fn(ctypes.c_int(n), ctypes.c_void_p(Ac.ctypes.data), ctypes.c_void_p(W.ctypes.data),
+                     ctypes.c_double(tol), ctypes.c_int(maxit), ctypes.c_void_p(X.ctypes.data),
+                     ctypes.c_void_p(self._work.ctypes.data), self._dgemm)
+        if r > 0:
+            return X
+        if r == -3:
+            raise ValueError(f"Stein equation: bad argument (n {n}, tol {tol}, maxit {maxit})")
+        raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
+
+
+def stein_solver(kernel: str | None = None) -> "SteinSolver | None":
+    """A compiled :class:`SteinSolver`, or None for the numpy reference.
+
+    The planar kernel's rules (:func:`select`) decide, without a warning of its own (the
+    model's kernel already warns): None when ``FLEXROBOT_KERNEL=numpy`` or ``kernel="numpy"``,
+    when the library does not load, or when scipy publishes no ``dgemm``.
+
+    Parameters
+    ----------
+    kernel : {None, "compiled", "numpy"}
+        As :func:`select`'s.
+
+    Returns
+    -------
+    SteinSolver or None
+
+    Raises
+    ------
+    KernelUnavailable
+        The compiled kernel is required (``kernel="compiled"`` or ``FLEXROBOT_REQUIRE_KERNEL=1``)
+        but unavailable.
+    """
+    choice, require, _ = _requested(kernel)
+    if choice == "numpy":
+        return None
+    lib = load()
+    dgemm = _dgemm_address() if lib is not None else None
+    if lib is None or dgemm is None:
+        if require:
+            reason = _lib_error if lib is None else "scipy.linalg.cython_blas publishes no dgemm"
+            raise KernelUnavailable(f"the compiled Stein solver is required but unavailable: {reason}")
+        return None
+    return SteinSolver(lib, dgemm)
 
 
 class PlanarKernel:

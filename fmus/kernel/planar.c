@@ -43,14 +43,20 @@
  *   fr_planar_step                    n fixed sub-steps of RK4 or of an explicit tableau
  *                                     (A, B, C passed in: DOP853-fixed uses scipy's), the
  *                                     input held or ramped, u(t) = u0 + (t - t0) s
+ *   fr_planar_partition               the vibration law's partition (paper 2, Eqs. 22-24)
+ *   fr_stein_smith                    X = Ac^T X Ac + W by Smith's doubling, for the
+ *                                     vibration laws' Newton-Kleinman DARE (Eq. 62), its
+ *                                     products by the host's BLAS dgemm (a pointer passed in:
+ *                                     scipy.linalg.cython_blas's), so the doubling runs at BLAS
+ *                                     speed without numpy's per-call cost
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
  * A model block is read-only after fr_planar_new; every scratch array lives on the stack, so
  * the functions are reentrant and may be called from several threads at once.
  *
- * ABI 2 (this file): the stiffening constants in fr_planar_new, a12 and a23 in
- * fr_planar_outputs, t0 and the input slope in fr_planar_step.
+ * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
+ * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -66,7 +72,7 @@
 #define FR_API __attribute__((visibility("default")))
 #endif
 
-#define FR_ABI_VERSION 2
+#define FR_ABI_VERSION 3
 /* largest model: N = 6 + nA + nB coordinates */
 #define FR_MAX_N 48
 /* virtual points: 3 + (nA + 2) + (nB + 2) + 3 = N + 4 for the paper's model; with stiffening
@@ -823,4 +829,69 @@ FR_API int fr_planar_partition(const fr_planar *m, const double *qr, const doubl
         }
     }
     return 0;
+}
+
+/* ---- Smith's doubling for the Stein equation X = Ac^T X Ac + W (the vibration laws) ----
+ *
+ * The same iteration, stopping test and order of products as the numpy reference
+ * flexrobot.controllers.docking.vibration.stein_smith (kernel="numpy"):
+ *
+ *     X_0 = W, A_0 = Ac;  X_{k+1} = X_k + A_k^T X_k A_k,  A_{k+1} = A_k A_k,
+ *
+ * stopping when ||A_k^T X_k A_k||_F <= tol ||X_{k+1}||_F (X sums 2^(k+1) terms of the series).
+ * The products go through dgemm, the Fortran BLAS routine whose address the caller passes
+ * (scipy.linalg.cython_blas.dgemm, the BLAS numpy and scipy themselves use): the matrices are
+ * row-major, so C = op(A) op(B) is asked of the column-major BLAS as C^T = op(B)^T op(A)^T.
+ * Returns the number of doublings (> 0), -1 when the sum overflowed or became non-finite
+ * (rho(Ac) >= 1), -2 when it has not converged in maxit doublings, -3 for a bad argument.
+ * work: 3 n^2 doubles. */
+typedef void (*fr_dgemm_fn)(const char *transa, const char *transb, const int *m, const int *n, const int *k,
+                            const double *alpha, const double *a, const int *lda, const double *b,
+                            const int *ldb, const double *beta, double *c, const int *ldc);
+
+static void fr_mm(fr_dgemm_fn dgemm, int n, char ta, char tb, const double *A, const double *B, double *C)
+{
+    const double one = 1.0, zero = 0.0;
+    dgemm(&tb, &ta, &n, &n, &n, &one, B, &n, A, &n, &zero, C, &n);   /* row-major C = op(A) op(B) */
+}
+
+FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, int maxit, double *X,
+                          double *work, void *dgemm_address)
+{
+    fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
+    const int nn = n * n;
+    double *Ak = work, *T = work + nn, *dX = work + 2 * nn, *swap;
+    double nx = 0.0, tol2 = tol * tol;
+    int it, i;
+    if (n <= 0 || maxit <= 0 || !dgemm || !(tol >= 0.0)) return -3;
+    memcpy(X, W, sizeof(double) * (size_t)nn);
+    memcpy(Ak, Ac, sizeof(double) * (size_t)nn);
+    for (i = 0; i < nn; i++) nx += W[i] * W[i];
+    nx = sqrt(nx);                                     /* an upper bound of ||X||_F */
+    for (it = 0; it < maxit; it++) {
+        double d2 = 0.0, nd;
+        fr_mm(dgemm, n, 'T', 'N', Ak, X, T);           /* (A_k^T X) A_k, numpy's order */
+        fr_mm(dgemm, n, 'N', 'N', T, Ak, dX);
+        for (i = 0; i < nn; i++) {
+            X[i] += dX[i];
+            d2 += dX[i] * dX[i];
+        }
+        if (!isfinite(d2)) return -1;
+        nd = sqrt(d2);
+        /* ||X||_F <= nx + ||dX||_F: the exact test can pass only if this one does */
+        if (nd <= tol * (nx + nd)) {
+            double x2 = 0.0;
+            for (i = 0; i < nn; i++) x2 += X[i] * X[i];
+            if (!isfinite(x2)) return -1;
+            if (d2 <= tol2 * x2) return it + 1;
+            nx = sqrt(x2);
+        } else {
+            nx += nd;
+        }
+        fr_mm(dgemm, n, 'N', 'N', Ak, Ak, T);
+        swap = Ak;
+        Ak = T;
+        T = swap;
+    }
+    return -2;
 }

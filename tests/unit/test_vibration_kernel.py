@@ -1,6 +1,7 @@
 """The vibration controller's partition (paper 2, Eqs. 22-24, Appendix B) through the compiled
 kernel (``fr_planar_partition``) against the numpy reference (``RobotModel._virtual_batch`` and
-``h_qd_jacobian_elastic``), at random rigid states of paper 2's robot."""
+``h_qd_jacobian_elastic``), at random rigid states of paper 2's robot; the compiled Smith
+doubling of the Riccati solve (``fr_stein_smith``) against ``stein_smith``; the warm starts."""
 
 from __future__ import annotations
 
@@ -66,6 +67,51 @@ def test_the_controller_gives_the_same_command_on_both_paths(models):
     assert np.max(np.abs(tau_c - tau_n)) <= 1e-9 * np.max(np.abs(tau_n)), (tau_c, tau_n)
 
 
+def _stein_case(rho, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(20, 20))
+    A *= rho / max(abs(np.linalg.eigvals(A)))
+    W = rng.normal(size=(20, 20))
+    return A, W @ W.T
+
+
+@needs_kernel
+@pytest.mark.parametrize("rho", [0.3, 0.9, 0.999])
+def test_the_compiled_stein_doubling_is_the_numpy_one(rho):
+    S = K.stein_solver()
+    assert S is not None
+    for seed in range(3):
+        A, W = _stein_case(rho, seed)
+        X0, X1 = V.stein_smith(A, W), S(A, W, 1e-14, 40)
+        # the same products through the same BLAS dgemm, in the same order: equal to round-off
+        # (measured: identical bits)
+        assert np.linalg.norm(X1 - X0) <= 1e-13 * np.linalg.norm(X0)
+        assert np.linalg.norm(A.T @ X1 @ A + W - X1) <= 1e-13 * np.linalg.norm(X1)
+
+
+@needs_kernel
+def test_the_compiled_stein_doubling_reports_a_diverging_sum_as_the_numpy_one_does():
+    S = K.stein_solver()
+    A, W = _stein_case(1.01, 0)
+    with pytest.raises(np.linalg.LinAlgError, match="did not converge"):
+        V.stein_smith(A, W)
+    with pytest.raises(np.linalg.LinAlgError, match="did not converge"):
+        S(A, W, 1e-14, 40)
+    A, W = _stein_case(0.9, 0)
+    with pytest.raises(np.linalg.LinAlgError):        # too few doublings for the tolerance
+        S(A, W, 1e-14, 2)
+
+
+def test_the_law_follows_its_models_kernel_for_the_stein_solve(models, monkeypatch):
+    mc, mn = models
+    assert V.VibrationController(mn, V.VibrationParams(), 1e-3)._stein is None
+    monkeypatch.setenv(K.ENV_KERNEL, "numpy")
+    assert K.stein_solver() is None
+    monkeypatch.delenv(K.ENV_KERNEL)
+    if K.load() is not None:
+        assert isinstance(V.VibrationController(mc, V.VibrationParams(), 1e-3)._stein, K.SteinSolver)
+
+
 def _switching_inputs(n=60, seed=11):
     """A design sequence like the docking scene's once z is small: the tracker's command jumps
     between sgn(z) δ patterns at random, on top of a slow drift of q_r, q̇_r."""
@@ -79,7 +125,7 @@ def _switching_inputs(n=60, seed=11):
         yield qr, base_qd, ur
 
 
-@pytest.mark.parametrize("warm_start", ["auto", "predict", "nearest", "previous"])
+@pytest.mark.parametrize("warm_start", ["auto", "predict", "nearest", "local", "previous"])
 def test_every_warm_start_converges_to_the_exact_dare(models, warm_start):
     mc, _ = models
     vc = V.VibrationController(mc, V.VibrationParams(warm_start=warm_start, audit_every=1), 1e-3)
@@ -100,6 +146,39 @@ def test_auto_and_nearest_need_fewer_newton_steps_than_predict_when_the_command_
             vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
         steps[ws] = vc.stats["newton_iterations"] + 40 * vc.stats["predictions_rejected"]
     assert steps["nearest"] < steps["predict"] and steps["auto"] < steps["predict"], steps
+
+
+def _clustered_inputs(n=120, seed=3):
+    """The docking-case2 scene's pattern: the tracker's command alternates, in runs of 1 to 4
+    samples, between two clusters (the sgn(z) δ patterns of x0, y0, θ3) that drift slowly, with
+    a scatter within each cluster, on top of a slow drift of q_r."""
+    rng = np.random.default_rng(seed)
+    base_q = np.array([0.1, -0.2, 0.3, 0.4, -0.5, 0.6])
+    base_qd = np.array([0.05, 0.02, 0.1, -0.2, 0.3, 0.0])
+    centres = [np.array([16.0, -50.0, 0.0, 0.0, 0.0, 24.0]), np.array([-3.0, 29.0, 0.0, 0.0, 0.0, -17.0])]
+    moving = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+    c, left = 0, 0
+    for k in range(n):
+        if left == 0:
+            c, left = 1 - c, int(rng.integers(1, 5))
+        left -= 1
+        ur = centres[c] + 0.005 * k * np.array([1.0, -2.0, 0.0, 0.0, 0.0, 1.0]) + rng.normal(0.0, 0.3, 6) * moving
+        yield base_q + 1e-3 * k * base_qd, base_qd, ur
+
+
+def test_the_local_warm_start_needs_fewer_newton_steps_than_nearest_between_two_clusters(models):
+    mc, _ = models
+    z = np.zeros(mc.n - 6)
+    steps, err = {}, {}
+    for ws in ("nearest", "local", "auto"):
+        vc = V.VibrationController(mc, V.VibrationParams(warm_start=ws, audit_every=1), 1e-3)
+        for k, (qr, qdr, ur) in enumerate(_clustered_inputs()):
+            vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+        steps[ws] = vc.stats["newton_iterations"] + 40 * vc.stats["predictions_rejected"]
+        err[ws] = vc.stats["audit_max_rel_err_P"]
+    # measured: nearest 325, local 234, auto 259 Newton steps over 119 samples
+    assert steps["local"] < 0.85 * steps["nearest"] and steps["auto"] < 0.9 * steps["nearest"], steps
+    assert max(err.values()) < 1e-8, err
 
 
 def test_the_warm_start_history_survives_a_state_round_trip(models):

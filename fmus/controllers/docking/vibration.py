@@ -59,11 +59,21 @@ Warm start (``warm_start``):
                  sample's. Along the docking-case2 *scene* (its command switches irregularly once
                  z is small) the predicted guess is 7e-3 from the solution (median) and is not
                  stabilizing at 23 % of the samples; the nearest one is 1.2e-4 away (median).
-    ``"auto"``     (default) each sample, the one of "predict" and "nearest" whose guesses were
-                 nearer the solution over the last samples (a running mean of the log of the
-                 relative distance, which costs two matrix differences per sample). Over the
-                 first 2 s of docking-case2 it takes 5,586 Newton steps where "predict" takes
-                 8,142 and 452 rejected guesses.
+    ``"local"``    P̂ = Σ w_j P_j over the LOCAL_NEIGHBOURS samples, among the last
+                 :data:`LOCAL_WINDOW`, whose design q̈_r is nearest, with Σ w_j = 1 and the w that
+                 best reproduce this sample's q̈_r and t (least squares): exact for a P affine in
+                 (q̈_r, t), so its error is of second order in the neighbours' spread. The scene's
+                 command alternates between two drifting clusters of q̈_r; there the guess is 1e-7
+                 from the solution (median, against 2.5e-4 for "nearest"), and Newton takes 1.4
+                 steps per sample instead of 2.8. Not tried when its weights extrapolate
+                 (Σ|w_j| > :data:`LOCAL_MAX_WEIGHT`).
+    ``"auto"``     (default) the one of "predict", "nearest" and "local" whose guesses were nearer
+                 the solution over the last samples (a running mean of the log of the relative
+                 distance). Every :data:`AUTO_PROBE` samples all three are formed to update those
+                 means; in between only the best so far, and the next ones only if it fails. Over
+                 the first 2 s of the docking-case2 scene's inputs it takes 1.5 Newton steps per
+                 sample, "nearest" 2.8 and "predict" 4.1 (with 452 rejected guesses); along the
+                 in-process loop 1.2, as "predict" (1.3).
     ``"previous"`` P_{k-1}.
     The warm start changes only where Newton's iteration starts, not the P it converges to
     (relative step ``riccati_tol``).
@@ -93,9 +103,20 @@ COMPENSATIONS = ("modified", "naive", "none")
 
 MODELS = ("auto", "eq56", "eq67", "eq69")
 RICCATI = ("exact", "newton")
-WARM_STARTS = ("auto", "predict", "nearest", "previous")
+WARM_STARTS = ("auto", "predict", "nearest", "local", "previous")
 #: samples the "nearest" warm start looks back over
 NEAREST_WINDOW = 8
+#: samples the "local" warm start looks back over, and the neighbours it combines
+LOCAL_WINDOW = 32
+LOCAL_NEIGHBOURS = 5
+#: the design-acceleration and time scales of the "local" fit (m/s² or rad/s², s)
+LOCAL_SCALES = (10.0, 0.01)
+#: "auto" computes every guess (and updates its running miss) every AUTO_PROBE samples; in
+#: between, only the best one so far, and the next ones only if it fails
+AUTO_PROBE = 4
+#: a "local" combination whose weights sum to more than this in magnitude extrapolates too far
+#: and is not tried
+LOCAL_MAX_WEIGHT = 30.0
 
 
 @dataclass(frozen=True)
@@ -147,9 +168,10 @@ class VibrationParams:
     riccati_tol: float = param(1e-6, "1", "Newton step tolerance (relative)")
     riccati_maxit: int = param(8, None, "largest number of Newton steps per sample", port=False)
     #: Newton's initial guess: see the module docstring
-    warm_start: str = param("auto", None, "Newton's guess: auto (the better of predict and nearest so far) | "
+    warm_start: str = param("auto", None, "Newton's guess: auto (the best of predict, nearest and local so far) | "
                             "predict (extrapolated P) | nearest (P of the recent sample with the nearest "
-                            "design acceleration) | previous (P_k-1)")
+                            "design acceleration) | local (affine combination of the recent P's that matches "
+                            "this sample's design acceleration and time) | previous (P_k-1)")
     #: Eq. 76 blocks for ξ1, ξ2, ξ̇1, ξ̇2
     q_weights: tuple = param((2.0e4, 1.0e4, 2.0e4, 1.0e4), "1", "Eq. 76 blocks xi1, xi2, xi1', xi2'")
     r_weight: float = param(1.0, "1", "R = r I (Eq. 76)")
@@ -414,7 +436,7 @@ def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
     raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
 
 
-def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
+def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
     """Newton-Kleinman (Hewer) iteration for the DARE from a stabilizing guess P0.
 
     Returns (P, iterations, relative residual); raises ``np.linalg.LinAlgError`` if the warm
@@ -432,6 +454,9 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
         Relative Frobenius norm of the Newton step at which to stop.
     maxit : int
         Most Newton steps; after them a relative residual <= 1e-10 is still accepted.
+    stein : callable, optional
+        ``stein(Ac, W, tol, maxit)`` solving the Stein equation as :func:`stein_smith` does
+        (a compiled :class:`flexrobot.kernel.SteinSolver`); None: :func:`stein_smith`.
 
     Returns
     -------
@@ -446,7 +471,8 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
         Ac = A - B @ Kg
         # a warm start that does not stabilize (ρ(A_c) ≥ 1) makes the doubling diverge, and
         # stein_smith raises: the caller falls back to the exact solve
-        P_new = stein_smith(Ac, Q + Kg.T @ R @ Kg)
+        W = Q + Kg.T @ R @ Kg
+        P_new = stein_smith(Ac, W) if stein is None else stein(Ac, W, 1e-14, 40)
         P_new = 0.5 * (P_new + P_new.T)
         step = np.linalg.norm(P_new - P) / max(np.linalg.norm(P_new), 1e-300)
         P = P_new
@@ -456,6 +482,18 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8):
     if res <= 1e-10:
         return P, maxit, res
     raise np.linalg.LinAlgError(f"Newton-Kleinman did not converge in {maxit} steps (residual {res:.3e})")
+
+
+def _stein_for(model):
+    """The compiled Stein solver (:func:`flexrobot.kernel.stein_solver`) when ``model`` runs on
+    the compiled kernel (a planar model's ``_kernel``, a chain's ``kernel == "compiled"``),
+    else None: the law follows its model's choice of kernel."""
+    compiled = getattr(model, "_kernel", None) is not None or getattr(model, "kernel", None) == "compiled"
+    if not compiled:
+        return None
+    from flexrobot import kernel
+
+    return kernel.stein_solver()
 
 
 def elastic_energy(model, q, qd) -> float:
@@ -500,10 +538,18 @@ class VibrationController:
         self.Q, self.R = q_r_eq76(model.nA, model.nB, params.q_weights, params.r_weight)
         self.P: np.ndarray | None = None
         self._older: list = []                 # [P_{k-2}, ..., P_{k-5}] for the predicted warm start
-        self._recent: list = []                # [(design q̈_r, P)] of the last NEAREST_WINDOW samples
+        nx = 2 * (model.n - 6)
+        # the last LOCAL_WINDOW samples' design q̈_r, time and P, a ring (slot k % LOCAL_WINDOW)
+        self._hu = np.zeros((LOCAL_WINDOW, 6))
+        self._ht = np.zeros(LOCAL_WINDOW)
+        self._hP = np.zeros((LOCAL_WINDOW, nx, nx))
+        self._hn = 0                           # samples stored so far
         self._design = None                    # this sample's design q̈_r
-        self._miss = {"predict": 0.0, "nearest": 0.0}   # running mean of log10 of each guess's distance
+        self._t = 0.0                          # this sample's time
+        self._miss = {"predict": 0.0, "nearest": 0.0, "local": 0.0}   # running mean of log10 of each guess's distance
         self._tried: dict = {}                 # this sample's guesses, by method
+        # the compiled Smith doubling when the model runs on the compiled kernel
+        self._stein = _stein_for(model)
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
@@ -519,15 +565,18 @@ class VibrationController:
 
     def get_state(self):
         return {"P": None if self.P is None else self.P.tolist(), "older": [X.tolist() for X in self._older],
-                "recent": [(d.tolist(), X.tolist()) for d, X in self._recent], "miss": dict(self._miss),
+                "history": self._history(), "miss": dict(self._miss),
                 "stats": dict(self.stats), "k": self._k, "Qee_prev": self._Qee_prev.tolist(),
                 "xhat": None if self._xhat is None else self._xhat.tolist(), "w": self._w.tolist()}
 
     def set_state(self, d):
         self.P = None if d["P"] is None else np.array(d["P"], float)
         self._older = [np.array(X, float) for X in d.get("older", [])]
-        self._recent = [(np.array(u, float), np.array(X, float)) for u, X in d.get("recent", [])]
-        self._miss = dict(d.get("miss", {"predict": 0.0, "nearest": 0.0}))
+        self._hn = 0
+        for t, u, X in d.get("history", []):         # oldest first
+            self._store(float(t), np.array(u, float), np.array(X, float))
+        self._miss = {"predict": 0.0, "nearest": 0.0, "local": 0.0}
+        self._miss.update(d.get("miss", {}))
         self.stats = dict(d["stats"])
         self._k = int(d.get("k", 0))
         if "Qee_prev" in d:
@@ -543,23 +592,78 @@ class VibrationController:
             return self.P + o[0] - o[1]
         return None
 
+    def _slots(self, n: int):
+        """Ring slots of the last min(n, stored) samples, the most recent first."""
+        m = min(n, self._hn, LOCAL_WINDOW)
+        return (self._hn - 1 - np.arange(m)) % LOCAL_WINDOW
+
+    def _store(self, t, design, P):
+        i = self._hn % LOCAL_WINDOW
+        self._ht[i] = t
+        self._hu[i] = design
+        self._hP[i] = P
+        self._hn += 1
+
+    def _history(self):
+        idx = self._slots(LOCAL_WINDOW)[::-1]
+        return [(float(self._ht[i]), self._hu[i].tolist(), self._hP[i].tolist()) for i in idx]
+
     def _nearest(self):
-        if not self._recent or self._design is None:
+        if not self._hn or self._design is None:
             return None
-        u = self._design
-        return min(self._recent, key=lambda r: float(np.sum((r[0] - u) ** 2)))[1]
+        idx = self._slots(NEAREST_WINDOW)
+        du = self._hu[idx] - self._design
+        return self._hP[idx[int(np.argmin(np.einsum("ij,ij->i", du, du)))]]   # the most recent of ties
+
+    def _local(self):
+        """The affine combination of the recent P's that reproduces this sample's design q̈_r and t.
+
+        Among the last LOCAL_WINDOW samples, the LOCAL_NEIGHBOURS whose design q̈_r is nearest;
+        weights w with Σw = 1 (exactly), Σw (u_j − u) = 0 and
+        Σw (t_j − t) = 0 in the least-squares sense (scales LOCAL_SCALES): P̂ = Σ w_j P_j, exact
+        for P affine in (q̈_r, t), so its error is of second order in the neighbours' spread.
+        None when fewer samples are stored, or when Σ|w| > LOCAL_MAX_WEIGHT (extrapolation).
+        """
+        if self._hn < LOCAL_NEIGHBOURS or self._design is None:
+            return None
+        m = min(self._hn, LOCAL_WINDOW)            # the filled slots (their order does not matter)
+        du = self._hu[:m] - self._design
+        d2 = np.einsum("ij,ij->i", du, du)
+        sel = o = np.argsort(d2, kind="stable")[:LOCAL_NEIGHBOURS]
+        us, ts = LOCAL_SCALES
+        A = np.empty((7, LOCAL_NEIGHBOURS))          # the constraints Σ w_j a_j = 0, besides Σ w_j = 1
+        A[:6] = du[o].T / us
+        A[6] = (self._ht[sel] - self._t) / ts
+        # Σw = 1 exactly: w = e_1 + (e_j − e_1) z, and z by least squares (its normal equations,
+        # with a ridge of 1e-12 of their trace: the constraints are rank-deficient when fewer
+        # directions vary than there are neighbours)
+        D = A[:, 1:] - A[:, :1]
+        G = D.T @ D
+        G.flat[::LOCAL_NEIGHBOURS] += 1e-12 * float(np.trace(G)) + 1e-300
+        try:
+            z = np.linalg.solve(G, -(D.T @ A[:, 0]))
+        except np.linalg.LinAlgError:
+            return None
+        w = np.concatenate(([1.0 - z.sum()], z))
+        if not np.all(np.isfinite(w)) or float(np.abs(w).sum()) > LOCAL_MAX_WEIGHT:
+            return None
+        return (w @ self._hP[sel].reshape(LOCAL_NEIGHBOURS, -1)).reshape(self._hP.shape[1:])
 
     def _guesses(self):
         ws = self.p.warm_start
         self._tried = {}
-        if ws in ("predict", "nearest", "auto"):
+        if ws in ("predict", "nearest", "local", "auto"):
+            make = {"predict": self._predicted, "nearest": self._nearest, "local": self._local}
             if ws == "auto":
-                self._tried = {"predict": self._predicted(), "nearest": self._nearest()}
-                order = sorted(self._tried, key=lambda k: self._miss[k])
+                order = sorted(make, key=lambda k: self._miss[k])
+                if self._k % AUTO_PROBE == 0:      # every guess, to keep each one's running miss
+                    self._tried = {k: make[k]() for k in order}
             else:
                 order = [ws]
             for k in order:
-                X = self._tried[k] if k in self._tried else (self._predicted() if k == "predict" else self._nearest())
+                if k not in self._tried:
+                    self._tried[k] = make[k]()
+                X = self._tried[k]
                 if X is not None and not (X is self.P or np.array_equal(X, self.P)):
                     yield X, True
         yield self.P, False
@@ -568,7 +672,8 @@ class VibrationController:
         if self.p.riccati == "newton" and self.P is not None:
             for P0, predicted in self._guesses():
                 try:
-                    P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit)
+                    P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit,
+                                           self._stein)
                 except np.linalg.LinAlgError:
                     self.stats["predictions_rejected" if predicted else "fallbacks"] += 1
                     continue
@@ -582,14 +687,14 @@ class VibrationController:
         if self.P is not None:
             self._older = [self.P] + self._older[:3]
         self.P = P
-        if self.p.warm_start in ("nearest", "auto") and self._design is not None:
-            self._recent = [(self._design, P)] + self._recent[:NEAREST_WINDOW - 1]
-        if self._tried:  # auto: how near each guess came (a running mean over ~8 samples)
+        if self._tried and self.p.warm_start == "auto":  # how near each guess came (a running mean)
             scale = max(float(np.linalg.norm(P)), 1e-300)
             for k, X in self._tried.items():
                 miss = float(np.linalg.norm(X - P)) / scale if X is not None else 1.0
                 self._miss[k] += 0.125 * (math.log10(max(miss, 1e-16)) - self._miss[k])
             self._tried = {}
+        if self.p.warm_start in ("nearest", "local", "auto") and self._design is not None:
+            self._store(self._t, self._design, P)       # after the misses: it may overwrite a guess's slot
 
     def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
         p, m = self.p, self.model
@@ -603,7 +708,8 @@ class VibrationController:
         part = partition(m, qr, qdr, acc, p.fd_step)
         # the design model's sample-to-sample jumps come from q̈_r (the tracker's switching
         # command), its slow drift from q_r, q̇_r: the "nearest" warm start compares q̈_r
-        self._design = acc.copy() if p.warm_start in ("nearest", "auto") else None
+        self._design = acc.copy() if p.warm_start in ("nearest", "local", "auto") else None
+        self._t = float(t)
         Qer = part["dr"] if p.compensation != "none" else np.zeros(m.n - 6)
         Mx, Cx, Kx = lqr_model(part, p.resolved_model)
         Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)

@@ -21,7 +21,7 @@ Outputs: ``tau1[1..m]``, ``tau2[1..m]`` (N m, to the plant), ``tau_er[1..2m]``
 ``Qee[1..2m]``, ``elastic_energy`` (J), ``riccati_iterations`` (Newton steps this sample;
 0 = exact solve), ``t_sample`` (s).
 Parameters (derived from :class:`~flexrobot.controllers.docking.vibration.VibrationParams`): ``period_s``, ``compensation`` (modified | naive | none), ``model`` (auto | eq56 | eq67 |
-eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (predict | previous), ``q_weights[1..4]`` (Eq. 76),
+eq69), ``riccati`` (newton | exact), ``riccati_tol``, ``warm_start`` (auto | predict | nearest | local | previous), ``q_weights[1..4]`` (Eq. 76),
 ``r_weight``, ``delay_compensation`` (predict | none; this FMU starts at predict, see
 :attr:`VibrationFmu.PARAM_STARTS`), ``disturbance_gain``, ``energy_bound_J`` (divergence test),
 ``model_signature``.

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import weakref
 
 import numpy as np
+
+from flexrobot.robot3d.model import _c3
 
 __all__ = ["_inplane_parts", "planar_projection", "state_from_planar", "planar_command", "InPlaneVibration", "OutOfPlaneVibration", "Vibration3D"]
 
@@ -23,13 +26,33 @@ def _inplane_parts(model):
         Φ_A'(ℓ) and Φ_B'(ℓ) of the u_y functions (tip slopes), the v indices of the u_y
         coordinates of arm A and arm B, and the v index of each hinge's first (z) rotation.
     """
+    return _inplane_indices(model)[:5]
+
+
+def _inplane_indices(model):
+    """:func:`_inplane_parts` plus the q indices of the u_y coordinates and hinge z rotations,
+    computed once per chain model (they are constants of the chain)."""
+    cached = _INPLANE.get(model)
+    if cached is not None:
+        return cached
     fa, fb = model.flex[1], model.flex[2]
     sA = fa.by.eval(fa.body.length, 1)
     sB = fb.by.eval(fb.body.length, 1)
     ia = np.arange(model.ev[1].start + fa.sl["uy"].start, model.ev[1].start + fa.sl["uy"].stop)
     ib = np.arange(model.ev[2].start + fb.sl["uy"].start, model.ev[2].start + fb.sl["uy"].stop)
     hz = [model.hv[k].start for k in range(3)]      # first (z) rotation of each hinge
-    return sA, sB, ia, ib, hz
+    qa = np.arange(model.eq[1].start + fa.sl["uy"].start, model.eq[1].start + fa.sl["uy"].stop)
+    qb = np.arange(model.eq[2].start + fb.sl["uy"].start, model.eq[2].start + fb.sl["uy"].stop)
+    hq = [model.hq[k].start for k in range(3)]
+    for a in (sA, sB, ia, ib, qa, qb):
+        a.setflags(write=False)
+    cached = (sA, sB, ia, ib, hz, qa, qb, hq)
+    _INPLANE[model] = cached
+    return cached
+
+
+#: per chain model: the constants of :func:`_inplane_indices`
+_INPLANE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def planar_projection(model, q, v, vdot=None):
@@ -55,11 +78,7 @@ def planar_projection(model, q, v, vdot=None):
     """
     q = np.asarray(q, float)
     v = np.asarray(v, float)
-    sA, sB, ia, ib, hz = _inplane_parts(model)
-    # q-indices of the same coordinates
-    qa = np.arange(model.eq[1].start + model.flex[1].sl["uy"].start, model.eq[1].start + model.flex[1].sl["uy"].stop)
-    qb = np.arange(model.eq[2].start + model.flex[2].sl["uy"].start, model.eq[2].start + model.flex[2].sl["uy"].stop)
-    hq = [model.hq[k].start for k in range(3)]
+    sA, sB, ia, ib, hz, qa, qb, hq = _inplane_indices(model)
     R = model.base_rotation(q)
     th0 = math.atan2(R[1, 0], R[0, 0])
     etaA, etaB = q[qa], q[qb]
@@ -76,7 +95,7 @@ def planar_projection(model, q, v, vdot=None):
     if vdot is None:
         return qp, qdp, None
     vd = np.asarray(vdot, float)
-    xdd = R @ (vd[0:3] + np.cross(w, V))
+    xdd = R @ (vd[0:3] + _c3(w, V))
     a1 = vd[5] + vd[hz[0]]
     a2 = a1 + vd[hz[1]] + sA @ vd[ia]
     a3 = a2 + vd[hz[2]] + sB @ vd[ib]
@@ -166,7 +185,7 @@ def planar_command(model, q, v, ur):
     ur = np.asarray(ur, float)
     _, _, _, _, hz = _inplane_parts(model)
     R = model.base_rotation(q)
-    a = R @ (ur[0:3] + np.cross(v[3:6], v[0:3]))
+    a = R @ (ur[0:3] + _c3(v[3:6], v[0:3]))
     t0 = ur[5]
     t1 = t0 + ur[hz[0]]
     t2 = t1 + ur[hz[1]]
@@ -288,6 +307,9 @@ class OutOfPlaneVibration:
         self._ix_zr = np.ix_(self.iz, np.arange(nvr))
         self._ix_zz = np.ix_(self.iz, self.iz)
         self.P = None
+        from flexrobot.controllers.docking.vibration import _stein_for
+
+        self._stein = _stein_for(model)
         self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
 
     def get_state(self):
@@ -321,7 +343,7 @@ class OutOfPlaneVibration:
         P = None
         if self.P is not None:
             try:
-                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol)
+                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol, stein=self._stein)
                 self.stats["newton"] += 1
                 self.stats["newton_iterations"] += it
             except np.linalg.LinAlgError:

@@ -46,7 +46,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
 from flexrobot.errors import InvalidParameter
 
@@ -90,11 +89,42 @@ def beam_root(kind: str, k: int) -> tuple[float, float]:
         guess, sgn = (2 * k + 1) * math.pi / 2, -1.0
     else:
         raise InvalidParameter("kind", kind, "must be 'CF' or 'CC'")
-    f = lambda lam: math.cos(lam) + sgn / math.cosh(lam)  # noqa: E731
-    lam = brentq(f, guess - math.pi / 4, guess + math.pi / 4, xtol=1e-15, rtol=4 * np.finfo(float).eps,
-                 maxiter=200)
+    lam = _frequency_root(sgn, guess - math.pi / 4, guess + math.pi / 4)
     sigma = 1.0 - _stable_one_minus_sigma(lam, kind)
     return lam, sigma
+
+
+def _frequency_root(sgn: float, lo: float, hi: float) -> float:
+    """The root of f(λ) = cos λ + sgn sech λ in [lo, hi], where f changes sign once.
+
+    Newton's iteration from the bracket's middle (f' = −sin λ − sgn sech λ tanh λ; |f'| ≈ 1
+    at the root), kept inside the shrinking bracket by a bisection step whenever a Newton step
+    would leave it, until a step no longer lowers |f| (quadratic convergence: 4 to 7 steps).
+    Written out here rather than calling ``scipy.optimize.brentq``: importing scipy.optimize
+    costs 0.14 s of CPU in every process that builds a model (every FMU host); the roots are
+    within 1 ulp of brentq's and of the double that minimizes |f| (``tests/unit/test_shapes.py``).
+    """
+    f = lambda lam: math.cos(lam) + sgn / math.cosh(lam)  # noqa: E731
+    flo = f(lo)
+    if flo * f(hi) > 0.0:
+        raise ArithmeticError(f"beam frequency equation: no sign change in [{lo}, {hi}]")
+    lam = 0.5 * (lo + hi)
+    for _ in range(100):
+        fl = f(lam)
+        if fl == 0.0:
+            return lam
+        if (fl < 0.0) == (flo < 0.0):
+            lo, flo = lam, fl
+        else:
+            hi = lam
+        d = -math.sin(lam) - sgn * math.tanh(lam) / math.cosh(lam)
+        new = lam - fl / d if d != 0.0 else lo - 1.0
+        if not lo < new < hi:
+            new = 0.5 * (lo + hi)
+        if new == lam or (abs(new - lam) <= 2.0 * math.ulp(lam) and abs(f(new)) >= abs(fl)):
+            return lam if abs(fl) <= abs(f(new)) else new     # converged: the smaller |f|
+        lam = new
+    raise ArithmeticError(f"beam frequency equation: no convergence in [{lo}, {hi}]")
 
 
 def family_members(family: str, n: int) -> list[tuple[str, int]]:

@@ -74,3 +74,31 @@ def test_singular_basis_is_refused_with_its_condition_number():
         modal_integrals(b, 1.0, 1e4)
     ok = modal_integrals(make_basis("interleaved", 5, 10.0, False), 1.0, 1e4)
     assert 1e3 < ok.condition < 1e8
+
+
+@pytest.mark.parametrize("kind", ["CF", "CC"])
+def test_the_beam_roots_are_brentqs_to_one_ulp(kind):
+    """beam_root's safeguarded Newton iteration (no scipy.optimize import at run time) against
+    scipy.optimize.brentq on the same frequency equation, for the first 80 roots."""
+    import math
+
+    from scipy.optimize import brentq
+
+    sgn = 1.0 if kind == "CF" else -1.0
+    for k in range(1, 81):
+        guess = ((2 * k - 1) if kind == "CF" else (2 * k + 1)) * math.pi / 2
+        ref = brentq(lambda lam: math.cos(lam) + sgn / math.cosh(lam), guess - math.pi / 4, guess + math.pi / 4,
+                     xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        lam, _ = beam_root(kind, k)
+        assert abs(lam - ref) <= math.ulp(ref), (kind, k, lam, ref)
+
+
+def test_building_a_model_does_not_import_scipy_optimize():
+    import subprocess
+    import sys
+
+    code = ("import sys; from flexrobot.robot.factories import model_for_docking; model_for_docking(); "
+            "print('scipy.optimize' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

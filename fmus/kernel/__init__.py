@@ -292,6 +292,13 @@ class SteinSolver:
 
     Use :func:`stein_solver` to get one; the instance keeps its work arrays (not thread-safe:
     one per controller).
+
+    Parameters
+    ----------
+    lib : ctypes.PyDLL
+        The loaded planar library (:func:`load`).
+    dgemm : int
+        The address of the Fortran ``dgemm`` to call.
     """
 
     def __init__(self, lib, dgemm: int):

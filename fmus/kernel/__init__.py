@@ -241,26 +241,60 @@ def select(model, kernel: str | None = None) -> "PlanarKernel | None":
         ``kernel`` or ``FLEXROBOT_KERNEL`` is not one of ``compiled``, ``numpy`` (or ``auto``
         for the variable).
     """
+    return choose(kernel, "", "model", lambda: (load(), _lib_error), lambda lib: PlanarKernel(model, lib))
+
+
+def choose(kernel: str | None, label: str, noun: str, open_library, make, covered=lambda: True):
+    """The selection rules shared by the planar and the 3-D kernels (see the module docstring).
+
+    Parameters
+    ----------
+    kernel : {None, "compiled", "numpy"}
+        As :func:`select`'s.
+    label : str
+        Inserted before "kernel" in the messages ("" or "3-D chain ").
+    noun : str
+        What the numpy reference is called in the messages ("model", "3-D chain model").
+    open_library : callable
+        ``() -> (library or None, reason or None)``.
+    make : callable
+        ``(library) -> kernel object``; may raise :class:`KernelUnavailable`.
+    covered : callable
+        ``() -> bool``: False for a model the library does not cover, which then runs on numpy
+        silently.
+
+    Returns
+    -------
+    object or None
+        ``make(library)``, or None for the numpy reference.
+
+    Raises
+    ------
+    KernelUnavailable
+        The compiled kernel is required but unavailable, or ``FLEXROBOT_KERNEL=numpy`` is set
+        together with ``FLEXROBOT_REQUIRE_KERNEL=1``.
+    """
     choice, require, from_env = _requested(kernel)
     if choice == "numpy":
         if from_env:
             if require:
                 raise KernelUnavailable(f"{ENV_KERNEL}=numpy contradicts {ENV_REQUIRE}=1")
-            warnings.warn(f"flexrobot: {ENV_KERNEL}=numpy: using the numpy reference model, not the "
-                          f"compiled kernel", KernelFallbackWarning, stacklevel=3)
+            warnings.warn(f"flexrobot: {ENV_KERNEL}=numpy: using the numpy reference {noun}, not the "
+                          f"compiled kernel", KernelFallbackWarning, stacklevel=4)
         return None
-    lib = load()
-    reason = _lib_error
+    if not covered():
+        return None
+    lib, reason = open_library()
     if lib is not None:
         try:
-            return PlanarKernel(model, lib)
+            return make(lib)
         except KernelUnavailable as exc:
             reason = str(exc)
     if require:
-        raise KernelUnavailable(f"the compiled kernel is required ({ENV_REQUIRE}=1 or kernel='compiled') "
+        raise KernelUnavailable(f"the compiled {label}kernel is required ({ENV_REQUIRE}=1 or kernel='compiled') "
                                 f"but unavailable: {reason}")
-    warnings.warn(f"flexrobot: compiled kernel unavailable, using the numpy reference model (slower): "
-                  f"{reason}", KernelFallbackWarning, stacklevel=3)
+    warnings.warn(f"flexrobot: compiled {label}kernel unavailable, using the numpy reference model (slower): "
+                  f"{reason}", KernelFallbackWarning, stacklevel=4)
     return None
 
 

@@ -29,13 +29,11 @@ from __future__ import annotations
 
 import ctypes
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from flexrobot.kernel import (_DOP853, open_checked, ENV_KERNEL, ENV_REQUIRE, KernelFallbackWarning, KernelUnavailable,
-                              _requested)
+from flexrobot.kernel import _DOP853, KernelUnavailable, choose, open_checked
 from flexrobot.robot3d.rotations import euler_D
 
 __all__ = ["Chain3DKernel", "select", "load", "status", "library_path", "bundle_files", "ABI_VERSION",
@@ -138,29 +136,8 @@ def select(model, kernel: str | None = None) -> "Chain3DKernel | None":
     KernelUnavailable
         The compiled kernel is required but missing, stale or refuses the model.
     """
-    choice, require, from_env = _requested(kernel)
-    if choice == "numpy":
-        if from_env:
-            if require:
-                raise KernelUnavailable(f"{ENV_KERNEL}=numpy contradicts {ENV_REQUIRE}=1")
-            warnings.warn(f"flexrobot: {ENV_KERNEL}=numpy: using the numpy reference 3-D chain model, not the "
-                          f"compiled kernel", KernelFallbackWarning, stacklevel=3)
-        return None
-    if _unsupported(model) is not None:
-        return None
-    lib = load()
-    reason = _lib_error
-    if lib is not None:
-        try:
-            return Chain3DKernel(model, lib)
-        except KernelUnavailable as exc:
-            reason = str(exc)
-    if require:
-        raise KernelUnavailable(f"the compiled 3-D chain kernel is required ({ENV_REQUIRE}=1 or "
-                                f"kernel='compiled') but unavailable: {reason}")
-    warnings.warn(f"flexrobot: compiled 3-D chain kernel unavailable, using the numpy reference model (slower): "
-                  f"{reason}", KernelFallbackWarning, stacklevel=3)
-    return None
+    return choose(kernel, "3-D chain ", "3-D chain model", lambda: (load(), _lib_error),
+                  lambda lib: Chain3DKernel(model, lib), covered=lambda: _unsupported(model) is None)
 
 
 def _constant_inputs(model) -> np.ndarray:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from flexrobot.runner.sspwriter import Comp, write_scene
+from _procs import env_with_tmpdir as _env, live_in as _live_in
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -31,33 +32,9 @@ def segfault_fmu(tmp_path_factory) -> Path:
     return Path(FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_segfault.py", dest=tmp_path_factory.mktemp("seg")))
 
 
-def _env(tmpdir: Path) -> dict:
-    tmpdir.mkdir(exist_ok=True)
-    env = dict(os.environ)
-    env["TMPDIR"] = str(tmpdir)
-    env.pop("PYTHONWARNINGS", None)
-    return env
-
-
 def _run(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "flexrobot", "run", str(folder), "--out", str(out), "--quiet",
                            *extra], env=_env(tmpdir), capture_output=True, text=True, timeout=180)
-
-
-def _live_in(tmpdir: Path) -> list[int]:
-    root, found = str(tmpdir), []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            env = (d / "environ").read_bytes().split(b"\0")
-            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z" and any(e.startswith(b"TMPDIR=") and e[7:].decode(errors="replace").startswith(root)
-                                for e in env):
-            found.append(int(d.name))
-    return found
 
 
 def test_isolated_fmus_give_the_results_of_one_process_bit_for_bit(scene, tmp_path):

@@ -21,6 +21,7 @@ import pytest
 
 from flexrobot.runner import isolation, outcome
 from flexrobot.runner.sspwriter import Comp, write_scene
+from _procs import env_with_tmpdir as _env
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -45,14 +46,6 @@ def bad_scene(tmp_path, mock_fmus, bad_fmus, kind: str, name: str = "bad", param
                             Comp("bad", "resources/bad.fmu", inputs={"u": R}, outputs={"y": R}, params=params or {})],
                 connections=[("src", "y", "bad", "u")], **kw)
     return folder
-
-
-def _env(tmpdir: Path) -> dict:
-    tmpdir.mkdir(exist_ok=True)
-    env = dict(os.environ)
-    env["TMPDIR"] = str(tmpdir)
-    env.pop("PYTHONWARNINGS", None)
-    return env
 
 
 def run(folder: Path, out: Path, tmpdir: Path, *extra, timeout: float = 120) -> subprocess.CompletedProcess:

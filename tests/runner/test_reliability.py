@@ -22,6 +22,7 @@ import pytest
 from flexrobot.cli import main
 from flexrobot.runner import outcome
 from flexrobot.runner.sspwriter import Comp
+from _procs import env_with_tmpdir as _env
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -77,13 +78,6 @@ def assert_clean_error(code, err, expected_code, *needles, out_dir: Path | None 
         assert n in lines[0], (n, lines[0])
     if out_dir is not None and out_dir.exists():
         assert not [p for p in out_dir.iterdir() if p.name.endswith(".csv")], list(out_dir.iterdir())
-
-
-def _env(tmpdir: Path) -> dict:
-    env = dict(os.environ)
-    env["TMPDIR"] = str(tmpdir)
-    env.pop("PYTHONWARNINGS", None)
-    return env
 
 
 def _start_run(folder: Path, out: Path, tmpdir: Path, *extra) -> subprocess.Popen:

@@ -25,6 +25,7 @@ import pytest
 
 from flexrobot.runner import isolation
 from flexrobot.runner.sspwriter import Comp, write_scene
+from _procs import env_with_tmpdir as _env, live_in as _live_in
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -49,34 +50,9 @@ def matrix_scene(tmp_path_factory, mock_fmus):
     return folder
 
 
-def _env(tmpdir: Path) -> dict:
-    tmpdir.mkdir(exist_ok=True)
-    env = dict(os.environ)
-    env["TMPDIR"] = str(tmpdir)
-    env.pop("PYTHONWARNINGS", None)
-    return env
-
-
 def _argv(folder: Path, out: Path, workers: int) -> list[str]:
     return [sys.executable, "-m", "flexrobot", "sweep", str(folder), *GRID, "--workers", str(workers),
             "--out", str(out), "--quiet"]
-
-
-def _live_in(tmpdir: Path) -> list[int]:
-    """Live processes (zombies aside) whose TMPDIR lies in ``tmpdir``: the sweep and its workers."""
-    root, found = str(tmpdir), []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            env = (d / "environ").read_bytes().split(b"\0")
-            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z" and any(e.startswith(b"TMPDIR=") and e[7:].decode(errors="replace").startswith(root)
-                                for e in env):
-            found.append(int(d.name))
-    return found
 
 
 def _records(out: Path) -> list[dict]:

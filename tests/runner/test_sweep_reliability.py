@@ -19,7 +19,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import pytest
 
 from flexrobot.runner import sweep as sw
 from flexrobot.runner.sspwriter import Comp, write_scene
+from _procs import env_with_tmpdir as _env, live_in as _live_in
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -41,34 +41,10 @@ def bad_fmus(tmp_path_factory) -> dict[str, Path]:
             for k in ("hanging", "segfault", "slow")}
 
 
-def _env(tmpdir: Path) -> dict:
-    tmpdir.mkdir(exist_ok=True)
-    env = dict(os.environ)
-    env["TMPDIR"] = str(tmpdir)
-    env.pop("PYTHONWARNINGS", None)
-    return env
-
-
 def _journal(path: Path) -> list[dict]:
     text = path.read_text(encoding="utf-8")
     assert text.endswith("\n")
     return [json.loads(ln) for ln in text.splitlines()]
-
-
-def _live_in(tmpdir: Path) -> list[int]:
-    root, found = str(tmpdir), []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            env = (d / "environ").read_bytes().split(b"\0")
-            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state != "Z" and any(e.startswith(b"TMPDIR=") and e[7:].decode(errors="replace").startswith(root)
-                                for e in env):
-            found.append(int(d.name))
-    return found
 
 
 @pytest.fixture

@@ -42,6 +42,27 @@ def _check_weights(Q, R, n, m):
     return Q, R
 
 
+def riccati_gain(A, B, P, R) -> np.ndarray:
+    """The discrete LQR gain (R + BᵀPB)⁻¹ BᵀPA of a Riccati solution P (u = −K x).
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray (n, n), (n, m)
+        The discrete model.
+    P : numpy.ndarray (n, n)
+        A (stabilizing) Riccati solution, or an iterate of one.
+    R : numpy.ndarray (m, m)
+        The input weight.
+
+    Returns
+    -------
+    numpy.ndarray (m, n)
+        K.
+    """
+    BtP = B.T @ P
+    return np.linalg.solve(R + BtP @ B, BtP @ A)
+
+
 def dlqr(Phi, B, Q, R, alpha: float = 0.0):
     """Steady-state discrete LQR with prescribed degree of stability α.
 

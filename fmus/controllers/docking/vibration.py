@@ -93,6 +93,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from flexrobot.errors import InvalidParameter
+from flexrobot.numerics.lqr import riccati_gain
 from flexrobot.params import param
 
 __all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "dare_exact", "dare_newton", "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
@@ -381,8 +382,7 @@ def dare_exact(A, B, Q, R):
 
 def dare_residual(P, A, B, Q, R) -> float:
     """‖AᵀPA - P - AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q‖_F / ‖P‖_F."""
-    BtP = B.T @ P
-    G = np.linalg.solve(R + BtP @ B, BtP @ A)
+    G = riccati_gain(A, B, P, R)
     Res = A.T @ P @ A - P - (A.T @ P @ B) @ G + Q
     return float(np.linalg.norm(Res) / max(np.linalg.norm(P), 1e-300))
 
@@ -466,8 +466,7 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
     """
     P = P0
     for it in range(1, maxit + 1):
-        BtP = B.T @ P
-        Kg = np.linalg.solve(R + BtP @ B, BtP @ A)
+        Kg = riccati_gain(A, B, P, R)
         Ac = A - B @ Kg
         # a warm start that does not stabilize (ρ(A_c) ≥ 1) makes the doubling diverge, and
         # stein_smith raises: the caller falls back to the exact solve
@@ -619,8 +618,8 @@ class VibrationController:
         """The affine combination of the recent P's that reproduces this sample's design q̈_r and t.
 
         Among the last LOCAL_WINDOW samples, the LOCAL_NEIGHBOURS whose design q̈_r is nearest;
-        weights w with Σw = 1 (exactly), Σw (u_j − u) = 0 and
-        Σw (t_j − t) = 0 in the least-squares sense (scales LOCAL_SCALES): P̂ = Σ w_j P_j, exact
+        weights w with Σw = 1 (exactly), Σw (u_j − u) = 0 and Σw (t_j − t) = 0 in the
+        least-squares sense (scales LOCAL_SCALES): P̂ = Σ w_j P_j, exact
         for P affine in (q̈_r, t), so its error is of second order in the neighbours' spread.
         None when fewer samples are stored, or when Σ|w| > LOCAL_MAX_WEIGHT (extrapolation).
         """
@@ -629,17 +628,17 @@ class VibrationController:
         m = min(self._hn, LOCAL_WINDOW)            # the filled slots (their order does not matter)
         du = self._hu[:m] - self._design
         d2 = np.einsum("ij,ij->i", du, du)
-        sel = o = np.argsort(d2, kind="stable")[:LOCAL_NEIGHBOURS]
+        sel = np.argsort(d2, kind="stable")[:LOCAL_NEIGHBOURS]
         us, ts = LOCAL_SCALES
         A = np.empty((7, LOCAL_NEIGHBOURS))          # the constraints Σ w_j a_j = 0, besides Σ w_j = 1
-        A[:6] = du[o].T / us
+        A[:6] = du[sel].T / us
         A[6] = (self._ht[sel] - self._t) / ts
         # Σw = 1 exactly: w = e_1 + (e_j − e_1) z, and z by least squares (its normal equations,
         # with a ridge of 1e-12 of their trace: the constraints are rank-deficient when fewer
         # directions vary than there are neighbours)
         D = A[:, 1:] - A[:, :1]
         G = D.T @ D
-        G.flat[::LOCAL_NEIGHBOURS] += 1e-12 * float(np.trace(G)) + 1e-300
+        G.flat[::G.shape[0] + 1] += 1e-12 * float(np.trace(G)) + 1e-300
         try:
             z = np.linalg.solve(G, -(D.T @ A[:, 0]))
         except np.linalg.LinAlgError:
@@ -715,12 +714,10 @@ class VibrationController:
         Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)
         P = self.solve_riccati(Ad, Bd)
         self._remember(P)
-        BtP = Bd.T @ P
-        Lg = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
+        Lg = riccati_gain(Ad, Bd, P, self.R)
         if p.audit_every and self._k % p.audit_every == 0:
             Pe = dare_exact(Ad, Bd, self.Q, self.R)
-            BtPe = Bd.T @ Pe
-            Le = np.linalg.solve(self.R + BtPe @ Bd, BtPe @ Ad)
+            Le = riccati_gain(Ad, Bd, Pe, self.R)
             st = self.stats
             st["audits"] += 1
             st["audit_max_rel_err_P"] = max(st["audit_max_rel_err_P"],

@@ -7,6 +7,11 @@ import weakref
 
 import numpy as np
 
+from flexrobot.controllers.docking.vibration import (VibrationController, _stein_for, dare_exact, dare_newton,
+                                                     discretize_zoh, lqr_model, q_r_eq76)
+from flexrobot.controllers.docking3d.tracker import rigidify
+from flexrobot.errors import InvalidParameter
+from flexrobot.numerics.lqr import riccati_gain
 from flexrobot.robot3d.model import _c3
 
 __all__ = ["_inplane_parts", "planar_projection", "state_from_planar", "planar_command", "InPlaneVibration", "OutOfPlaneVibration", "Vibration3D"]
@@ -219,8 +224,6 @@ class InPlaneVibration:
     """
 
     def __init__(self, model, planar_model, params, T: float):
-        from flexrobot.controllers.docking.vibration import VibrationController
-
         self.model = model
         self.planar = planar_model
         self.vc = VibrationController(planar_model, params, T)
@@ -285,11 +288,8 @@ class OutOfPlaneVibration:
     def __init__(self, model, nqr: int, nvr: int, T: float, weights=(2.0e4, 1.0e4, 2.0e4, 1.0e4), r: float = 1.0,
                  newton_tol: float = 1e-10):
         if not (math.isfinite(newton_tol) and newton_tol > 0.0):
-            from flexrobot.errors import InvalidParameter
             raise InvalidParameter("oop_riccati_tol", newton_tol, "must be a finite number > 0", "vibration3d")
         self.newton_tol = float(newton_tol)
-        from flexrobot.controllers.docking.vibration import q_r_eq76
-
         self.model, self.nqr, self.nvr, self.T = model, nqr, nvr, float(T)
         fa, fb = model.flex[1], model.flex[2]
         ia = np.arange(model.ev[1].start + fa.sl["uz"].start, model.ev[1].start + fa.sl["uz"].stop)
@@ -307,8 +307,6 @@ class OutOfPlaneVibration:
         self._ix_zr = np.ix_(self.iz, np.arange(nvr))
         self._ix_zz = np.ix_(self.iz, self.iz)
         self.P = None
-        from flexrobot.controllers.docking.vibration import _stein_for
-
         self._stein = _stein_for(model)
         self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
 
@@ -320,9 +318,6 @@ class OutOfPlaneVibration:
         self.stats = dict(d["stats"])
 
     def step(self, t, q, v, ur) -> dict:
-        from flexrobot.controllers.docking3d.tracker import rigidify
-        from flexrobot.controllers.docking.vibration import dare_exact, dare_newton, discretize_zoh, lqr_model
-
         m = self.model
         q = np.asarray(q, float)
         v = np.asarray(v, float)
@@ -352,8 +347,7 @@ class OutOfPlaneVibration:
             self.stats["exact"] += 1
             P = dare_exact(Ad, Bd, self.Q, self.R)
         self.P = P
-        BtP = Bd.T @ P
-        L = np.linalg.solve(self.R + BtP @ Bd, BtP @ Ad)
+        L = riccati_gain(Ad, Bd, P, self.R)
         xz = np.concatenate([q[self.iz_q], v[iz]])
         Qee = -L @ xz
         tau_er = self.Gz_inv @ Qer
@@ -392,7 +386,6 @@ class Vibration3D:
     def __init__(self, model, planar_model, params, T: float, nqr: int, nvr: int, out_of_plane: str = "lqr",
                  oop_newton_tol: float = 1e-10):
         if out_of_plane not in ("lqr", "none"):
-            from flexrobot.errors import InvalidParameter
             raise InvalidParameter("out_of_plane", out_of_plane, "expected 'lqr' or 'none'", "vibration3d")
         self.model = model
         self.inplane = InPlaneVibration(model, planar_model, params, T)

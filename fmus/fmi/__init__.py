@@ -632,8 +632,9 @@ class FlexrobotSlave(Fmi2Slave):
         for port in self._real_inputs:
             v = getattr(self, port.name)
             # quick test first: a sum of finite values is finite unless it overflows, which the
-            # exact test below then sorts out
-            if math.isfinite(v if port.size is None else v.sum()):
+            # exact test below then sorts out (a sum of Python floats: numpy's sum costs 1.5 µs
+            # per short vector)
+            if math.isfinite(v if port.size is None else sum(v.tolist())):
                 continue
             values = np.atleast_1d(v)
             if not np.all(np.isfinite(values)):

@@ -215,7 +215,16 @@ class ModelPlantSlave(ContinuousSlave):
     in ``self._input_ports``, concatenated in order and held over the step."""
 
     def _input_vector(self):
-        return np.hstack([getattr(self, name) for name in self._input_ports]).astype(float)
+        # gathered as Python floats: numpy.hstack of a dozen scalars and short vectors costs
+        # about 8 µs per step
+        vals = []
+        for name in self._input_ports:
+            v = getattr(self, name)
+            if isinstance(v, np.ndarray):
+                vals.extend(v.ravel().tolist())
+            else:
+                vals.append(v)
+        return np.array(vals, dtype=float)
 
     def _rhs(self, t, x, u):
         return self.model.derivatives(t, x, u)

@@ -88,7 +88,8 @@ class Stepper:
     whole_step : callable, optional
         ``whole_step(method, t0, x, h, n, u, name) -> x`` integrating ``n`` fixed sub-steps of
         ``RK4`` or ``DOP853-fixed`` in one call (the compiled kernel,
-        ``RobotModel.whole_step``), raising as the Python loops do; it returns None for a
+        ``RobotModel.whole_step``), raising as the Python loops do (a non-finite state raises, so
+        the state it returns is finite and is not tested again); it returns None for a
         method it does not cover, which then runs the Python loop. A step given a ``slope``
         (:meth:`step`) calls it with the keyword ``slope=`` as well: the input ramps as
         u(t) = u + (t − t0) slope over the step, which ``fun`` must then compute too.
@@ -167,6 +168,7 @@ class Stepper:
             raise IntegrationFailed(f"{self.name}: invalid step size h = {h!r}", t0)
         u = None if u is None else np.asarray(u, dtype=float)
         self._slope = None if slope is None else np.asarray(slope, dtype=float)
+        self._whole_done = False
         try:
             if self.method == "RK4":
                 x, h_abs = self._rk4(t0, h, u)
@@ -179,7 +181,7 @@ class Stepper:
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             raise IntegrationFailed(f"{self.name} ({self.method}): right-hand side failed: "
                                     f"{type(exc).__name__}: {exc}", t0) from exc
-        if not np.all(np.isfinite(x)):
+        if not self._whole_done and not np.all(np.isfinite(x)):
             raise IntegrationFailed(f"{self.name} ({self.method}): state became non-finite "
                                     f"over [{t0:.9g}, {t0 + h:.9g}] s", t0)
         self.t = t0 + h
@@ -189,8 +191,11 @@ class Stepper:
 
     def _whole(self, t0: float, h: float, n: int, u):
         if self._slope is None:
-            return self.whole_step(self.method, t0, self.x, h, n, u, self.name)
-        return self.whole_step(self.method, t0, self.x, h, n, u, self.name, slope=self._slope)
+            x = self.whole_step(self.method, t0, self.x, h, n, u, self.name)
+        else:
+            x = self.whole_step(self.method, t0, self.x, h, n, u, self.name, slope=self._slope)
+        self._whole_done = x is not None          # a whole step's state is finite (it raises otherwise)
+        return x
 
     def _rk4(self, t0: float, h: float, u):
         f = self.fun

@@ -46,7 +46,7 @@ import numpy as np
 from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter, SingularConfiguration
 from flexrobot.numerics.tableau import dop853
 
-__all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "SteinSolver", "select", "stein_solver", "load", "status",
+__all__ = ["KernelUnavailable", "KernelFallbackWarning", "PlanarKernel", "LawKernel", "select", "law_kernel", "load", "status",
            "library_path", "bundle_files", "max_coordinates", "ENV_KERNEL", "ENV_REQUIRE", "ABI_VERSION"]
 
 #: ``numpy`` forces the fallback; ``compiled`` or unset: the compiled kernel when it loads
@@ -155,7 +155,7 @@ def load():
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
-                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith"):
+                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith", "fr_local_guess"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{library_path()} cannot be loaded: {exc}"
@@ -302,13 +302,18 @@ def _f64(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
-def _dgemm_address() -> int | None:
-    """Address of the Fortran BLAS ``dgemm`` that scipy itself uses
-    (``scipy.linalg.cython_blas``, published as a PyCapsule), or None."""
-    try:
-        from scipy.linalg import cython_blas
+def _ADDRESS(a: np.ndarray) -> int:
+    """The data address of a C-contiguous array."""
+    return a.__array_interface__["data"][0]
 
-        cap = cython_blas.__pyx_capi__["dgemm"]
+
+def _capsule_address(module: str, name: str) -> int | None:
+    """Address of the Fortran BLAS or LAPACK routine ``name`` that scipy itself uses
+    (``scipy.linalg.cython_blas`` or ``cython_lapack``, published as PyCapsules), or None."""
+    try:
+        import importlib
+
+        cap = importlib.import_module(f"scipy.linalg.{module}").__pyx_capi__[name]
         api = ctypes.pythonapi
         api.PyCapsule_GetName.restype, api.PyCapsule_GetName.argtypes = ctypes.c_char_p, [ctypes.py_object]
         api.PyCapsule_GetPointer.restype = ctypes.c_void_p
@@ -318,31 +323,69 @@ def _dgemm_address() -> int | None:
         return None
 
 
-class SteinSolver:
-    """X = Acᵀ X Ac + W by Smith's doubling in the compiled library (``fr_stein_smith``), its
-    products by scipy's BLAS ``dgemm``: the same iteration, stopping test and product order as
-    the numpy reference :func:`flexrobot.controllers.docking.vibration.stein_smith`, without
-    numpy's cost per call (three 20 × 20 products per doubling, 15 doublings at ρ(Ac) = 0.999).
+class LawKernel:
+    """The vibration laws' compiled pieces (:mod:`flexrobot.controllers.docking.vibration`),
+    each the same steps as its numpy reference, their linear algebra by the BLAS and LAPACK
+    routines scipy itself uses (addresses from ``scipy.linalg.cython_blas`` / ``cython_lapack``):
 
-    Use :func:`stein_solver` to get one; the instance keeps its work arrays (not thread-safe:
-    one per controller).
+    - :meth:`stein`: X = Acᵀ X Ac + W by Smith's doubling (``fr_stein_smith``, products by
+      ``dgemm``), as ``stein_smith``: the same iteration, stopping test and product order,
+      without numpy's cost per call (three 20 × 20 products per doubling, 15 doublings at
+      ρ(Ac) = 0.999);
+    - :meth:`local`: the "local" warm start (``fr_local_guess``, its 4 × 4 solve by ``dgesv``),
+      as ``VibrationController._local``: about 20 numpy calls on 5 × 8 arrays in one.
+
+    Use :func:`law_kernel` to get one; the instance keeps work arrays (not thread-safe: one per
+    controller).
 
     Parameters
     ----------
     lib : ctypes.PyDLL
         The loaded planar library (:func:`load`).
-    dgemm : int
-        The address of the Fortran ``dgemm`` to call.
+    dgemm, dgesv : int
+        The addresses of the Fortran ``dgemm`` and ``dgesv`` to call.
     """
 
-    def __init__(self, lib, dgemm: int):
-        self._fn = lib.fr_stein_smith
-        self._dgemm = ctypes.c_void_p(dgemm)
+    def __init__(self, lib, dgemm: int, dgesv: int):
+        # function objects of their own, with argtypes: ctypes converts Python numbers and
+        # addresses in C (an array's address is read from __array_interface__, 1.1 µs, or once
+        # for the controller's persistent history arrays; ndarray.ctypes costs 1.8 µs each)
+        i, d, p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
+        self._stein = ctypes.CFUNCTYPE(i, i, p, p, d, i, p, p, p)(("fr_stein_smith", lib))
+        self._local = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, i, p, d, d, d, d, p, p)(("fr_local_guess", lib))
+        self._dgemm = dgemm
+        self._dgesv = dgesv
         self._n = 0
+        self._held: dict = {}                  # id -> (array, address) of the persistent arrays
 
-    def __call__(self, Ac, W, tol: float, maxit: int) -> np.ndarray:
-        """X, or ``numpy.linalg.LinAlgError`` when the sum diverges (ρ(Ac) ≥ 1) or has not
-        converged in ``maxit`` doublings (the reference's errors)."""
+    def _address(self, a: np.ndarray) -> int:
+        held = self._held.get(id(a))
+        if held is None or held[0] is not a:
+            held = self._held[id(a)] = (a, a.__array_interface__["data"][0])
+        return held[1]
+
+    def stein(self, Ac, W, tol: float, maxit: int) -> np.ndarray:
+        """X of X = Acᵀ X Ac + W.
+
+        Parameters
+        ----------
+        Ac, W : numpy.ndarray (n, n)
+            The closed-loop matrix (ρ < 1) and the constant term.
+        tol : float
+            Stop when ‖added term‖_F ≤ tol ‖X‖_F.
+        maxit : int
+            Most doublings.
+
+        Returns
+        -------
+        numpy.ndarray (n, n)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            The sum diverges (ρ(Ac) ≥ 1) or has not converged in ``maxit`` doublings (the
+            reference's errors).
+        """
         Ac = _f64(Ac)
         W = _f64(W)
         n = Ac.shape[0]
@@ -352,22 +395,60 @@ class SteinSolver:
             self._work = np.empty(3 * n * n)
             self._n = n
         X = np.empty((n, n))
-        r = self._fn(ctypes.c_int(n), ctypes.c_void_p(Ac.ctypes.data), ctypes.c_void_p(W.ctypes.data),
-                     ctypes.c_double(tol), ctypes.c_int(maxit), ctypes.c_void_p(X.ctypes.data),
-                     ctypes.c_void_p(self._work.ctypes.data), self._dgemm)
+        adr = _ADDRESS
+        r = self._stein(n, adr(Ac), adr(W), tol, maxit, adr(X), self._address(self._work), self._dgemm)
         if r > 0:
             return X
         if r == -3:
             raise ValueError(f"Stein equation: bad argument (n {n}, tol {tol}, maxit {maxit})")
         raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
 
+    def local(self, hu, ht, hP, m: int, k: int, u, t: float, scales, wmax: float):
+        """The local guess Σ w_j P_j from the first ``m`` stored samples, or None (see
+        ``VibrationController._local``).
 
-def stein_solver(kernel: str | None = None) -> "SteinSolver | None":
-    """A compiled :class:`SteinSolver`, or None for the numpy reference.
+        Parameters
+        ----------
+        hu : numpy.ndarray (≥ m, nu)
+            Stored design accelerations (C-contiguous float64).
+        ht : numpy.ndarray (≥ m,)
+            Their times, s.
+        hP : numpy.ndarray (≥ m, nx, nx)
+            Their Riccati solutions.
+        m, k : int
+            Samples to search, neighbours to combine.
+        u : numpy.ndarray (nu,)
+            This sample's design acceleration.
+        t : float
+            This sample's time, s.
+        scales : (float, float)
+            The acceleration and time scales of the fit.
+        wmax : float
+            The largest Σ|w_j| accepted.
+
+        Returns
+        -------
+        numpy.ndarray (nx, nx) or None
+        """
+        nn = hP.shape[1] * hP.shape[2]
+        u = _f64(u)
+        P = np.empty(hP.shape[1:])
+        hold, adr = self._address, _ADDRESS
+        r = self._local(m, hu.shape[1], k, hold(hu), hold(ht), hold(hP), nn, adr(u), t, scales[0], scales[1], wmax,
+                        adr(P), self._dgesv)
+        if r == 0:
+            return P
+        if r == -3:
+            raise ValueError(f"local guess: bad argument (m {m}, k {k}, nu {hu.shape[1]})")
+        return None
+
+
+def law_kernel(kernel: str | None = None) -> "LawKernel | None":
+    """A compiled :class:`LawKernel`, or None for the numpy reference.
 
     The planar kernel's rules (:func:`select`) decide, without a warning of its own (the
     model's kernel already warns): None when ``FLEXROBOT_KERNEL=numpy`` or ``kernel="numpy"``,
-    when the library does not load, or when scipy publishes no ``dgemm``.
+    when the library does not load, or when scipy publishes no ``dgemm`` or ``dgesv``.
 
     Parameters
     ----------
@@ -376,7 +457,7 @@ def stein_solver(kernel: str | None = None) -> "SteinSolver | None":
 
     Returns
     -------
-    SteinSolver or None
+    LawKernel or None
 
     Raises
     ------
@@ -388,13 +469,14 @@ def stein_solver(kernel: str | None = None) -> "SteinSolver | None":
     if choice == "numpy":
         return None
     lib = load()
-    dgemm = _dgemm_address() if lib is not None else None
-    if lib is None or dgemm is None:
+    dgemm = _capsule_address("cython_blas", "dgemm") if lib is not None else None
+    dgesv = _capsule_address("cython_lapack", "dgesv") if lib is not None else None
+    if lib is None or dgemm is None or dgesv is None:
         if require:
-            reason = _lib_error if lib is None else "scipy.linalg.cython_blas publishes no dgemm"
-            raise KernelUnavailable(f"the compiled Stein solver is required but unavailable: {reason}")
+            reason = _lib_error if lib is None else "scipy.linalg publishes no dgemm or dgesv"
+            raise KernelUnavailable(f"the compiled vibration-law kernel is required but unavailable: {reason}")
         return None
-    return SteinSolver(lib, dgemm)
+    return LawKernel(lib, dgemm, dgesv)
 
 
 class PlanarKernel:

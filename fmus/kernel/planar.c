@@ -49,6 +49,9 @@
  *                                     products by the host's BLAS dgemm (a pointer passed in:
  *                                     scipy.linalg.cython_blas's), so the doubling runs at BLAS
  *                                     speed without numpy's per-call cost
+ *   fr_local_guess                    the vibration laws' "local" warm start: the affine
+ *                                     combination of recent Riccati solutions, its small
+ *                                     least-squares solve by the host's LAPACK dgesv
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
@@ -56,7 +59,7 @@
  * the functions are reentrant and may be called from several threads at once.
  *
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
- * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith.
+ * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith, fr_local_guess.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -894,4 +897,90 @@ FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, 
         T = swap;
     }
     return -2;
+}
+
+/* ---- The "local" warm start of the vibration laws' Riccati solve ----
+ *
+ * flexrobot.controllers.docking.vibration.VibrationController._local (the numpy reference),
+ * step for step: among the m stored samples (design accelerations hu, m x nu row-major; times
+ * ht; Riccati solutions hP, m x nn), the k whose design acceleration is nearest to u (the first
+ * k of a stable sort of the squared distances); A (nu + 1 x k) = [(hu_j - u)/us; (ht_j - t)/ts];
+ * D = A[:, 1:] - A[:, :1]; G = D^T D with a ridge 1e-12 trace(G) + 1e-300 on its diagonal;
+ * z = G^-1 (-D^T A[:, 0]) by LAPACK dgesv (the address passed in:
+ * scipy.linalg.cython_lapack's, the LU numpy.linalg.solve also uses); w = [1 - sum z, z].
+ * Returns 0 with P = sum_j w_j hP_j; 1 when the weights are not finite or extrapolate
+ * (sum |w_j| > wmax), or dgesv finds G singular (the caller then has no local guess); -3 for
+ * a bad argument. */
+#define FR_LOCAL_MAX_K 16
+#define FR_LOCAL_MAX_NU 16
+typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int *lda, int *ipiv, double *b,
+                            const int *ldb, int *info);
+
+FR_API int fr_local_guess(int m, int nu, int k, const double *hu, const double *ht, const double *hP, int nn,
+                          const double *u, double t, double us, double ts, double wmax, double *P,
+                          void *dgesv_address)
+{
+    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
+    double d2[64], A[FR_LOCAL_MAX_NU + 1][FR_LOCAL_MAX_K], D[FR_LOCAL_MAX_NU + 1][FR_LOCAL_MAX_K];
+    double G[FR_LOCAL_MAX_K * FR_LOCAL_MAX_K], z[FR_LOCAL_MAX_K], w[FR_LOCAL_MAX_K], tr = 0.0, sw = 0.0;
+    int sel[FR_LOCAL_MAX_K], used[64], ipiv[FR_LOCAL_MAX_K];
+    int i, j, r, c, nz = k - 1, one = 1, info = 0;
+    const int rows = nu + 1;
+    if (m < k || m > 64 || k < 2 || k > FR_LOCAL_MAX_K || nu < 1 || nu > FR_LOCAL_MAX_NU || nn < 1 || !dgesv)
+        return -3;
+    for (i = 0; i < m; i++) {
+        double s = 0.0;
+        for (r = 0; r < nu; r++) {
+            const double d = hu[i * nu + r] - u[r];
+            s += d * d;
+        }
+        d2[i] = s;
+        used[i] = 0;
+    }
+    for (j = 0; j < k; j++) {              /* the first k of a stable sort: ties go to the lower slot */
+        int best = -1;
+        for (i = 0; i < m; i++)
+            if (!used[i] && (best < 0 || d2[i] < d2[best])) best = i;
+        used[best] = 1;
+        sel[j] = best;
+    }
+    for (j = 0; j < k; j++) {
+        for (r = 0; r < nu; r++) A[r][j] = (hu[sel[j] * nu + r] - u[r]) / us;
+        A[nu][j] = (ht[sel[j]] - t) / ts;
+    }
+    for (r = 0; r < rows; r++)
+        for (j = 0; j < nz; j++) D[r][j] = A[r][j + 1] - A[r][0];
+    for (i = 0; i < nz; i++) {             /* G = D^T D, symmetric; stored column-major for dgesv */
+        for (c = 0; c < nz; c++) {
+            double s = 0.0;
+            for (r = 0; r < rows; r++) s += D[r][i] * D[r][c];
+            G[c * nz + i] = s;
+        }
+        tr += G[i * nz + i];
+    }
+    for (i = 0; i < nz; i++) G[i * nz + i] += 1e-12 * tr + 1e-300;
+    for (i = 0; i < nz; i++) {
+        double s = 0.0;
+        for (r = 0; r < rows; r++) s += D[r][i] * A[r][0];
+        z[i] = -s;
+    }
+    dgesv(&nz, &one, G, &nz, ipiv, z, &nz, &info);
+    if (info != 0) return 1;
+    {
+        double sz = 0.0;
+        for (i = 0; i < nz; i++) sz += z[i];
+        w[0] = 1.0 - sz;
+    }
+    for (i = 0; i < nz; i++) w[i + 1] = z[i];
+    for (j = 0; j < k; j++) {
+        if (!isfinite(w[j])) return 1;
+        sw += fabs(w[j]);
+    }
+    if (sw > wmax) return 1;
+    for (i = 0; i < nn; i++) {
+        double s = 0.0;
+        for (j = 0; j < k; j++) s += w[j] * hP[(size_t)sel[j] * (size_t)nn + (size_t)i];
+        P[i] = s;
+    }
+    return 0;
 }

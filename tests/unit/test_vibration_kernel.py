@@ -78,11 +78,11 @@ def _stein_case(rho, seed):
 @needs_kernel
 @pytest.mark.parametrize("rho", [0.3, 0.9, 0.999])
 def test_the_compiled_stein_doubling_is_the_numpy_one(rho):
-    S = K.stein_solver()
+    S = K.law_kernel()
     assert S is not None
     for seed in range(3):
         A, W = _stein_case(rho, seed)
-        X0, X1 = V.stein_smith(A, W), S(A, W, 1e-14, 40)
+        X0, X1 = V.stein_smith(A, W), S.stein(A, W, 1e-14, 40)
         # the same products through the same BLAS dgemm, in the same order: equal to round-off
         # (measured: identical bits)
         assert np.linalg.norm(X1 - X0) <= 1e-13 * np.linalg.norm(X0)
@@ -91,25 +91,25 @@ def test_the_compiled_stein_doubling_is_the_numpy_one(rho):
 
 @needs_kernel
 def test_the_compiled_stein_doubling_reports_a_diverging_sum_as_the_numpy_one_does():
-    S = K.stein_solver()
+    S = K.law_kernel()
     A, W = _stein_case(1.01, 0)
     with pytest.raises(np.linalg.LinAlgError, match="did not converge"):
         V.stein_smith(A, W)
     with pytest.raises(np.linalg.LinAlgError, match="did not converge"):
-        S(A, W, 1e-14, 40)
+        S.stein(A, W, 1e-14, 40)
     A, W = _stein_case(0.9, 0)
     with pytest.raises(np.linalg.LinAlgError):        # too few doublings for the tolerance
-        S(A, W, 1e-14, 2)
+        S.stein(A, W, 1e-14, 2)
 
 
 def test_the_law_follows_its_models_kernel_for_the_stein_solve(models, monkeypatch):
     mc, mn = models
-    assert V.VibrationController(mn, V.VibrationParams(), 1e-3)._stein is None
+    assert V.VibrationController(mn, V.VibrationParams(), 1e-3)._law is None
     monkeypatch.setenv(K.ENV_KERNEL, "numpy")
-    assert K.stein_solver() is None
+    assert K.law_kernel() is None
     monkeypatch.delenv(K.ENV_KERNEL)
     if K.load() is not None:
-        assert isinstance(V.VibrationController(mc, V.VibrationParams(), 1e-3)._stein, K.SteinSolver)
+        assert isinstance(V.VibrationController(mc, V.VibrationParams(), 1e-3)._law, K.LawKernel)
 
 
 def _switching_inputs(n=60, seed=11):
@@ -179,6 +179,30 @@ def test_the_local_warm_start_needs_fewer_newton_steps_than_nearest_between_two_
     # measured: nearest 325, local 234, auto 259 Newton steps over 119 samples
     assert steps["local"] < 0.85 * steps["nearest"] and steps["auto"] < 0.9 * steps["nearest"], steps
     assert max(err.values()) < 1e-8, err
+
+
+@needs_kernel
+def test_the_compiled_local_guess_is_the_numpy_one(models):
+    mc, _ = models
+    vc = V.VibrationController(mc, V.VibrationParams(warm_start="local"), 1e-3)
+    assert vc._law is not None
+    z = np.zeros(mc.n - 6)
+    compared = 0
+    for k, (qr, qdr, ur) in enumerate(_clustered_inputs(80)):
+        if vc._hn >= V.LOCAL_NEIGHBOURS:
+            vc._design, vc._t = np.asarray(ur, float), k * 1e-3
+            compiled = vc._local()
+            law, vc._law = vc._law, None
+            reference = vc._local()
+            vc._law = law
+            assert (compiled is None) == (reference is None), k
+            if reference is not None:
+                # the same steps; G = DᵀD may be near-singular (the ridge), so the weights carry
+                # its conditioning: measured within 4e-9 on the scene's inputs
+                assert np.linalg.norm(compiled - reference) <= 1e-7 * np.linalg.norm(reference), k
+                compared += 1
+        vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+    assert compared > 50
 
 
 def test_the_warm_start_history_survives_a_state_round_trip(models):

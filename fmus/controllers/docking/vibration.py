@@ -456,7 +456,7 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
         Most Newton steps; after them a relative residual <= 1e-10 is still accepted.
     stein : callable, optional
         ``stein(Ac, W, tol, maxit)`` solving the Stein equation as :func:`stein_smith` does
-        (a compiled :class:`flexrobot.kernel.SteinSolver`); None: :func:`stein_smith`.
+        (a compiled :meth:`flexrobot.kernel.LawKernel.stein`); None: :func:`stein_smith`.
 
     Returns
     -------
@@ -483,16 +483,16 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
     raise np.linalg.LinAlgError(f"Newton-Kleinman did not converge in {maxit} steps (residual {res:.3e})")
 
 
-def _stein_for(model):
-    """The compiled Stein solver (:func:`flexrobot.kernel.stein_solver`) when ``model`` runs on
-    the compiled kernel (a planar model's ``_kernel``, a chain's ``kernel == "compiled"``),
-    else None: the law follows its model's choice of kernel."""
+def _law_kernel_for(model):
+    """The laws' compiled pieces (:func:`flexrobot.kernel.law_kernel`: the Smith doubling, the
+    local guess) when ``model`` runs on the compiled kernel (a planar model's ``_kernel``, a
+    chain's ``kernel == "compiled"``), else None: the law follows its model's choice of kernel."""
     compiled = getattr(model, "_kernel", None) is not None or getattr(model, "kernel", None) == "compiled"
     if not compiled:
         return None
     from flexrobot import kernel
 
-    return kernel.stein_solver()
+    return kernel.law_kernel()
 
 
 def elastic_energy(model, q, qd) -> float:
@@ -547,8 +547,8 @@ class VibrationController:
         self._t = 0.0                          # this sample's time
         self._miss = {"predict": 0.0, "nearest": 0.0, "local": 0.0}   # running mean of log10 of each guess's distance
         self._tried: dict = {}                 # this sample's guesses, by method
-        # the compiled Smith doubling when the model runs on the compiled kernel
-        self._stein = _stein_for(model)
+        # the compiled Smith doubling and local guess when the model runs on the compiled kernel
+        self._law = _law_kernel_for(model)
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)
         self.dphiA = np.asarray(model.modA.dphi_L, float)
@@ -626,6 +626,9 @@ class VibrationController:
         if self._hn < LOCAL_NEIGHBOURS or self._design is None:
             return None
         m = min(self._hn, LOCAL_WINDOW)            # the filled slots (their order does not matter)
+        if self._law is not None:                  # the same steps, compiled
+            return self._law.local(self._hu, self._ht, self._hP, m, LOCAL_NEIGHBOURS, self._design, self._t,
+                                   LOCAL_SCALES, LOCAL_MAX_WEIGHT)
         du = self._hu[:m] - self._design
         d2 = np.einsum("ij,ij->i", du, du)
         sel = np.argsort(d2, kind="stable")[:LOCAL_NEIGHBOURS]
@@ -672,7 +675,7 @@ class VibrationController:
             for P0, predicted in self._guesses():
                 try:
                     P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit,
-                                           self._stein)
+                                           None if self._law is None else self._law.stein)
                 except np.linalg.LinAlgError:
                     self.stats["predictions_rejected" if predicted else "fallbacks"] += 1
                     continue

@@ -7,7 +7,7 @@ import weakref
 
 import numpy as np
 
-from flexrobot.controllers.docking.vibration import (VibrationController, _stein_for, dare_exact, dare_newton,
+from flexrobot.controllers.docking.vibration import (VibrationController, _law_kernel_for, dare_exact, dare_newton,
                                                      discretize_zoh, lqr_model, q_r_eq76)
 from flexrobot.controllers.docking3d.tracker import rigidify
 from flexrobot.errors import InvalidParameter
@@ -307,7 +307,7 @@ class OutOfPlaneVibration:
         self._ix_zr = np.ix_(self.iz, np.arange(nvr))
         self._ix_zz = np.ix_(self.iz, self.iz)
         self.P = None
-        self._stein = _stein_for(model)
+        self._law = _law_kernel_for(model)
         self.stats = {"exact": 0, "newton": 0, "newton_iterations": 0, "fallbacks": 0}
 
     def get_state(self):
@@ -338,7 +338,8 @@ class OutOfPlaneVibration:
         P = None
         if self.P is not None:
             try:
-                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol, stein=self._stein)
+                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol,
+                                       stein=None if self._law is None else self._law.stein)
                 self.stats["newton"] += 1
                 self.stats["newton_iterations"] += it
             except np.linalg.LinAlgError:

@@ -7,7 +7,7 @@ controller's inputs ``controller.{q, qd, qdd, ur, M2, M3}``; then one
 them in one process, every sample stepping each controller in turn (so a drift of the host's
 speed falls on all of them alike), BLAS single-threaded. Each CONFIG is a comma-separated list
 of ``VibrationParams`` fields, e.g. ``warm_start=nearest`` or ``warm_start=local,riccati_tol=1e-7``;
-``kernel=numpy`` in a CONFIG runs that controller's Stein solves on numpy. Printed per
+``kernel=numpy`` in a CONFIG runs that controller's Stein solves and local guesses on numpy. Printed per
 configuration: mean and median CPU µs per sample, Newton steps per sample, rejected guesses, and
 the largest relative difference of its torques from the first configuration's.
 """
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
         kw, kernel = _config(text)
         vc = V.VibrationController(model, V.VibrationParams(delay_compensation="predict", **kw), 1e-3)
         if kernel == "numpy":
-            vc._stein = None
+            vc._law = None
         laws.append((text, vc))
     n = len(d["t"]) - 1                     # the last row is the stop time, not a sample
     cpu = np.zeros((len(laws), n))

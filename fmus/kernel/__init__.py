@@ -311,9 +311,9 @@ def _capsule_address(module: str, name: str) -> int | None:
     """Address of the Fortran BLAS or LAPACK routine ``name`` that scipy itself uses
     (``scipy.linalg.cython_blas`` or ``cython_lapack``, published as PyCapsules), or None."""
     try:
-        import importlib
+        from scipy.linalg import cython_blas, cython_lapack
 
-        cap = importlib.import_module(f"scipy.linalg.{module}").__pyx_capi__[name]
+        cap = {"cython_blas": cython_blas, "cython_lapack": cython_lapack}[module].__pyx_capi__[name]
         api = ctypes.pythonapi
         api.PyCapsule_GetName.restype, api.PyCapsule_GetName.argtypes = ctypes.c_char_p, [ctypes.py_object]
         api.PyCapsule_GetPointer.restype = ctypes.c_void_p

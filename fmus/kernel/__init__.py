@@ -155,7 +155,8 @@ def load():
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
-                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith", "fr_local_guess"):
+                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith", "fr_newton_kleinman",
+                     "fr_local_guess"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{library_path()} cannot be loaded: {exc}"
@@ -332,6 +333,9 @@ class LawKernel:
       ``dgemm``), as ``stein_smith``: the same iteration, stopping test and product order,
       without numpy's cost per call (three 20 × 20 products per doubling, 15 doublings at
       ρ(Ac) = 0.999);
+    - :meth:`newton`: the warm-started Newton–Kleinman iteration (``fr_newton_kleinman``), as
+      ``dare_newton``'s loop: each step's gain by ``dgesv``, its Stein equation by the doubling
+      above, without numpy's cost per call (about 20 µs per step);
     - :meth:`local`: the "local" warm start (``fr_local_guess``, its 4 × 4 solve by ``dgesv``),
       as ``VibrationController._local``: about 20 numpy calls on 5 × 8 arrays in one.
 
@@ -353,6 +357,8 @@ class LawKernel:
         i, d, p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
         self._stein = ctypes.CFUNCTYPE(i, i, p, p, d, i, p, p, p)(("fr_stein_smith", lib))
         self._local = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, i, p, d, d, d, d, p, p)(("fr_local_guess", lib))
+        self._newton = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, d, i, p, p, p, p)(("fr_newton_kleinman", lib))
+        self._nm = (0, 0)
         self._dgemm = dgemm
         self._dgesv = dgesv
         self._n = 0
@@ -402,6 +408,53 @@ class LawKernel:
         if r == -3:
             raise ValueError(f"Stein equation: bad argument (n {n}, tol {tol}, maxit {maxit})")
         raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
+
+    def newton(self, A, B, Q, R, P0, tol: float, maxit: int):
+        """Newton–Kleinman steps from ``P0``: ``(P, steps)``, steps 0 when ``maxit`` steps did not
+        reach ``tol`` (P the last iterate).
+
+        Parameters
+        ----------
+        A, B : numpy.ndarray (n, n), (n, m)
+            The discrete model Â, B̂.
+        Q, R : numpy.ndarray (n, n), (m, m)
+            The weights.
+        P0 : numpy.ndarray (n, n)
+            The warm start.
+        tol : float
+            Relative Frobenius norm of the Newton step at which to stop.
+        maxit : int
+            Most Newton steps.
+
+        Returns
+        -------
+        (numpy.ndarray, int)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            A Stein sum diverged (the guess or an iterate does not stabilize), or R + BᵀPB is
+            singular.
+        """
+        A, B, Q, R, P0 = _f64(A), _f64(B), _f64(Q), _f64(R), _f64(P0)
+        n, m = B.shape
+        if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m) or P0.shape != (n, n):
+            raise ValueError(f"Newton-Kleinman: A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape}, "
+                             f"P0 {P0.shape} do not fit")
+        if (n, m) != self._nm:
+            self._nwork = np.empty(6 * n * n + 4 * n * m + 2 * m * m)
+            self._nm = (n, m)
+        P = np.empty((n, n))
+        adr = _ADDRESS
+        r = self._newton(n, m, adr(A), adr(B), adr(Q), adr(R), adr(P0), tol, maxit, adr(P),
+                         self._address(self._nwork), self._dgemm, self._dgesv)
+        if r >= 0:
+            return P, r
+        if r == -1:
+            raise np.linalg.LinAlgError("Stein iteration did not converge in 40 doublings (ρ(A_c) ≥ 1?)")
+        if r == -2:
+            raise np.linalg.LinAlgError("Newton-Kleinman: R + BᵀPB is singular")
+        raise ValueError(f"Newton-Kleinman: bad argument (n {n}, m {m}, tol {tol}, maxit {maxit})")
 
     def local(self, hu, ht, hP, m: int, k: int, u, t: float, scales, wmax: float):
         """The local guess Σ w_j P_j from the first ``m`` stored samples, or None (see

@@ -49,6 +49,9 @@
  *                                     products by the host's BLAS dgemm (a pointer passed in:
  *                                     scipy.linalg.cython_blas's), so the doubling runs at BLAS
  *                                     speed without numpy's per-call cost
+ *   fr_newton_kleinman                the vibration laws' warm-started Newton-Kleinman DARE
+ *                                     (Eq. 62), its Stein equations by fr_stein_smith, its
+ *                                     products and solves by the host's dgemm and dgesv
  *   fr_local_guess                    the vibration laws' "local" warm start: the affine
  *                                     combination of recent Riccati solutions, its small
  *                                     least-squares solve by the host's LAPACK dgesv
@@ -59,7 +62,8 @@
  * the functions are reentrant and may be called from several threads at once.
  *
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
- * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith, fr_local_guess.
+ * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith, fr_newton_kleinman,
+ * fr_local_guess.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -899,6 +903,82 @@ FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, 
     return -2;
 }
 
+typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int *lda, int *ipiv, double *b,
+                            const int *ldb, int *info);
+
+/* ---- Newton-Kleinman (Hewer) for the DARE (paper 2, Eq. 62) ----
+ *
+ * flexrobot.controllers.docking.vibration.dare_newton (the numpy reference), step for step:
+ *
+ *     K = (R + B^T P B)^-1 B^T P A      (riccati_gain: dgesv on column-major copies, as
+ *                                        numpy.linalg.solve does)
+ *     A_c = A - B K,  W = Q + (K^T R) K,
+ *     P_new = Stein(A_c, W) (fr_stein_smith, tol 1e-14, 40 doublings), symmetrized,
+ *     step = ||P_new - P||_F / max(||P_new||_F, 1e-300),
+ *
+ * from P = P0, until step <= tol or maxit steps. Row-major A (n x n), B (n x m), Q (n x n),
+ * R (m x m). Returns the number of steps (> 0) with P converged; 0 after maxit steps without
+ * reaching tol (P holds the last iterate: the caller tests its residual); -1 when a Stein sum
+ * diverged (the guess or an iterate does not stabilize); -2 when dgesv found R + B^T P B
+ * singular; -3 for a bad argument. work: 6 n^2 + 4 n m + 2 m^2 doubles. */
+static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
+                    int ldx, const double *Y, int ldy, double beta, double *C)
+{
+    /* row-major C (p x q) = alpha op(X) op(Y) + beta C, asked of the column-major BLAS as
+     * C^T = op(Y)^T op(X)^T; ldx, ldy: the row lengths of X and Y as stored */
+    dgemm(&ty, &tx, &q, &p, &r, &alpha, Y, &ldy, X, &ldx, &beta, C, &q);
+}
+
+FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, const double *Q, const double *R,
+                              const double *P0, double tol, int maxit, double *P, double *work,
+                              void *dgemm_address, void *dgesv_address)
+{
+    fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
+    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
+    const int nn = n * n, nm = n * m;
+    double *BtP = work, *G = BtP + nm, *Gc = G + m * m, *H = Gc + m * m, *Kg = H + nm, *T1 = Kg + nm,
+           *Ac = T1 + nm, *W = Ac + nn, *Pn = W + nn, *sw = Pn + nn;     /* sw: 3 n^2 for the doubling */
+    int ipiv[64];
+    int it, i, j, info = 0;
+    if (n <= 0 || m <= 0 || m > 64 || maxit <= 0 || !dgemm || !dgesv || !(tol >= 0.0)) return -3;
+    memcpy(P, P0, sizeof(double) * (size_t)nn);
+    for (it = 1; it <= maxit; it++) {
+        double d2 = 0.0, p2 = 0.0;
+        int r;
+        fr_gemm(dgemm, 'T', 'N', m, n, n, 1.0, B, m, P, n, 0.0, BtP);          /* B^T P */
+        memcpy(G, R, sizeof(double) * (size_t)(m * m));
+        fr_gemm(dgemm, 'N', 'N', m, m, n, 1.0, BtP, n, B, m, 1.0, G);          /* R + B^T P B */
+        fr_gemm(dgemm, 'N', 'N', m, n, n, 1.0, BtP, n, A, n, 0.0, H);          /* B^T P A */
+        for (i = 0; i < m; i++)                                                 /* column-major copies */
+            for (j = 0; j < m; j++) Gc[j * m + i] = G[i * m + j];
+        for (i = 0; i < m; i++)
+            for (j = 0; j < n; j++) Kg[j * m + i] = H[i * n + j];
+        dgesv(&m, &n, Gc, &m, ipiv, Kg, &m, &info);
+        if (info != 0) return -2;
+        for (i = 0; i < m; i++)                                                 /* back to row-major */
+            for (j = 0; j < n; j++) H[i * n + j] = Kg[j * m + i];
+        memcpy(Kg, H, sizeof(double) * (size_t)nm);
+        memcpy(Ac, A, sizeof(double) * (size_t)nn);
+        fr_gemm(dgemm, 'N', 'N', n, n, m, -1.0, B, m, Kg, n, 1.0, Ac);         /* A - B K */
+        fr_gemm(dgemm, 'T', 'N', n, m, m, 1.0, Kg, n, R, m, 0.0, T1);          /* K^T R */
+        memcpy(W, Q, sizeof(double) * (size_t)nn);
+        fr_gemm(dgemm, 'N', 'N', n, n, m, 1.0, T1, m, Kg, n, 1.0, W);          /* Q + K^T R K */
+        r = fr_stein_smith(n, Ac, W, 1e-14, 40, Pn, sw, dgemm_address);
+        if (r < 0) return -1;
+        for (i = 0; i < n; i++)
+            for (j = 0; j < n; j++) {
+                const double x = 0.5 * (Pn[i * n + j] + Pn[j * n + i]);
+                d2 += (x - P[i * n + j]) * (x - P[i * n + j]);
+                p2 += x * x;
+                Ac[i * n + j] = x;                                              /* Ac: free now */
+            }
+        memcpy(P, Ac, sizeof(double) * (size_t)nn);
+        if (!isfinite(d2) || !isfinite(p2)) return -1;
+        if (sqrt(d2) / fmax(sqrt(p2), 1e-300) <= tol) return it;
+    }
+    return 0;
+}
+
 /* ---- The "local" warm start of the vibration laws' Riccati solve ----
  *
  * flexrobot.controllers.docking.vibration.VibrationController._local (the numpy reference),
@@ -913,8 +993,6 @@ FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, 
  * a bad argument. */
 #define FR_LOCAL_MAX_K 16
 #define FR_LOCAL_MAX_NU 16
-typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int *lda, int *ipiv, double *b,
-                            const int *ldb, int *info);
 
 FR_API int fr_local_guess(int m, int nu, int k, const double *hu, const double *ht, const double *hP, int nn,
                           const double *u, double t, double us, double ts, double wmax, double *P,

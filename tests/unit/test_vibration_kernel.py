@@ -102,6 +102,46 @@ def test_the_compiled_stein_doubling_reports_a_diverging_sum_as_the_numpy_one_do
         S.stein(A, W, 1e-14, 2)
 
 
+@needs_kernel
+@pytest.mark.parametrize("tol", [1e-6, 1e-12])
+def test_the_compiled_newton_kleinman_is_the_numpy_one(models, tol):
+    mc, _ = models
+    L = K.law_kernel()
+    vc = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    z = np.zeros(mc.n - 6)
+    compared = 0
+    for k, (qr, qdr, ur) in enumerate(_switching_inputs(12)):
+        if vc.P is not None:
+            Ad, Bd = V.discretize_zoh(*V.lqr_model(V.partition(mc, qr, qdr, ur), "eq67"), 1e-3)
+            try:
+                ref = V.dare_newton(Ad, Bd, vc.Q, vc.R, vc.P, tol, 8)
+            except np.linalg.LinAlgError:           # a guess that does not stabilize: both refuse it
+                with pytest.raises(np.linalg.LinAlgError):
+                    V.dare_newton(Ad, Bd, vc.Q, vc.R, vc.P, tol, 8, law=L)
+                continue
+            got = V.dare_newton(Ad, Bd, vc.Q, vc.R, vc.P, tol, 8, law=L)
+            # the same steps through the same BLAS and LAPACK: equal to round-off (measured:
+            # identical bits), and the same number of steps
+            assert got[1] == ref[1]
+            assert np.linalg.norm(got[0] - ref[0]) <= 1e-12 * np.linalg.norm(ref[0])
+            compared += 1
+        vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+    assert compared >= 8
+
+
+@needs_kernel
+def test_the_compiled_newton_kleinman_refuses_a_guess_that_does_not_stabilize(models):
+    mc, _ = models
+    vc = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    qr, qdr, ur = next(_switching_inputs(1))
+    Ad, Bd = V.discretize_zoh(*V.lqr_model(V.partition(mc, qr, qdr, ur), "eq67"), 1e-3)
+    zero = np.zeros((Ad.shape[0], Ad.shape[0]))      # K = 0: the open loop, ρ(Â) = 1 (undamped modes)
+    with pytest.raises(np.linalg.LinAlgError):
+        V.dare_newton(Ad, Bd, vc.Q, vc.R, zero, 1e-6, 8)
+    with pytest.raises(np.linalg.LinAlgError):
+        V.dare_newton(Ad, Bd, vc.Q, vc.R, zero, 1e-6, 8, law=K.law_kernel())
+
+
 def test_the_law_follows_its_models_kernel_for_the_stein_solve(models, monkeypatch):
     mc, mn = models
     assert V.VibrationController(mn, V.VibrationParams(), 1e-3)._law is None

@@ -436,7 +436,7 @@ def stein_smith(Ac, W, tol: float = 1e-14, maxit: int = 40):
     raise np.linalg.LinAlgError(f"Stein iteration did not converge in {maxit} doublings (ρ(A_c) ≥ 1?)")
 
 
-def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
+def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, law=None):
     """Newton-Kleinman (Hewer) iteration for the DARE from a stabilizing guess P0.
 
     Returns (P, iterations, relative residual); raises ``np.linalg.LinAlgError`` if the warm
@@ -454,9 +454,9 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
         Relative Frobenius norm of the Newton step at which to stop.
     maxit : int
         Most Newton steps; after them a relative residual <= 1e-10 is still accepted.
-    stein : callable, optional
-        ``stein(Ac, W, tol, maxit)`` solving the Stein equation as :func:`stein_smith` does
-        (a compiled :meth:`flexrobot.kernel.LawKernel.stein`); None: :func:`stein_smith`.
+    law : flexrobot.kernel.LawKernel, optional
+        The compiled iteration (:meth:`~flexrobot.kernel.LawKernel.newton`, the same steps);
+        None: the loop below, on numpy.
 
     Returns
     -------
@@ -464,19 +464,29 @@ def dare_newton(A, B, Q, R, P0, tol: float = 1e-12, maxit: int = 8, stein=None):
         P, the number of steps, and the relative residual (NaN when stopped by ``tol``,
         where it is not computed).
     """
+    if law is not None:
+        P, it = law.newton(A, B, Q, R, P0, tol, maxit)
+        if it:
+            return P, it, float("nan")
+        return _accept_unconverged(P, A, B, Q, R, maxit)
     P = P0
     for it in range(1, maxit + 1):
         Kg = riccati_gain(A, B, P, R)
         Ac = A - B @ Kg
         # a warm start that does not stabilize (ρ(A_c) ≥ 1) makes the doubling diverge, and
         # stein_smith raises: the caller falls back to the exact solve
-        W = Q + Kg.T @ R @ Kg
-        P_new = stein_smith(Ac, W) if stein is None else stein(Ac, W, 1e-14, 40)
+        P_new = stein_smith(Ac, Q + Kg.T @ R @ Kg)
         P_new = 0.5 * (P_new + P_new.T)
         step = np.linalg.norm(P_new - P) / max(np.linalg.norm(P_new), 1e-300)
         P = P_new
         if step <= tol:
             return P, it, float("nan")
+    return _accept_unconverged(P, A, B, Q, R, maxit)
+
+
+def _accept_unconverged(P, A, B, Q, R, maxit):
+    """After ``maxit`` Newton steps short of the step tolerance: P if its relative residual is
+    <= 1e-10, else ``numpy.linalg.LinAlgError``."""
     res = dare_residual(P, A, B, Q, R)
     if res <= 1e-10:
         return P, maxit, res
@@ -675,7 +685,7 @@ class VibrationController:
             for P0, predicted in self._guesses():
                 try:
                     P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, P0, self.p.riccati_tol, self.p.riccati_maxit,
-                                           None if self._law is None else self._law.stein)
+                                           self._law)
                 except np.linalg.LinAlgError:
                     self.stats["predictions_rejected" if predicted else "fallbacks"] += 1
                     continue

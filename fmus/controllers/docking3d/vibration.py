@@ -338,8 +338,7 @@ class OutOfPlaneVibration:
         P = None
         if self.P is not None:
             try:
-                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol,
-                                       stein=None if self._law is None else self._law.stein)
+                P, it, _ = dare_newton(Ad, Bd, self.Q, self.R, self.P, self.newton_tol, law=self._law)
                 self.stats["newton"] += 1
                 self.stats["newton_iterations"] += it
             except np.linalg.LinAlgError:

@@ -41,7 +41,9 @@ Riccati solver (``riccati``):
                  each step a Stein equation solved by Smith's doubling; it falls back to the
                  exact solve at the first sample, when the warm start is not stabilizing, or
                  when it has not converged (relative residual <= ``riccati_tol``) within
-                 ``riccati_maxit`` steps.
+                 ``riccati_maxit`` steps. With the model on the compiled kernel the iteration and
+                 the "local" guess run compiled (:class:`flexrobot.kernel.LawKernel`: the same
+                 steps over scipy's BLAS and LAPACK); the numpy code here is their reference.
 
 Warm start (``warm_start``):
     ``"predict"``  P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
@@ -494,8 +496,8 @@ def _accept_unconverged(P, A, B, Q, R, maxit):
 
 
 def _law_kernel_for(model):
-    """The laws' compiled pieces (:func:`flexrobot.kernel.law_kernel`: the Smith doubling, the
-    local guess) when ``model`` runs on the compiled kernel (a planar model's ``_kernel``, a
+    """The laws' compiled pieces (:func:`flexrobot.kernel.law_kernel`: the Newton–Kleinman
+    iteration with its Smith doubling, the local guess) when ``model`` runs on the compiled kernel (a planar model's ``_kernel``, a
     chain's ``kernel == "compiled"``), else None: the law follows its model's choice of kernel."""
     compiled = getattr(model, "_kernel", None) is not None or getattr(model, "kernel", None) == "compiled"
     if not compiled:
@@ -557,7 +559,7 @@ class VibrationController:
         self._t = 0.0                          # this sample's time
         self._miss = {"predict": 0.0, "nearest": 0.0, "local": 0.0}   # running mean of log10 of each guess's distance
         self._tried: dict = {}                 # this sample's guesses, by method
-        # the compiled Smith doubling and local guess when the model runs on the compiled kernel
+        # the compiled Newton-Kleinman iteration and local guess when the model runs compiled
         self._law = _law_kernel_for(model)
         self.G1inv = np.linalg.inv(model.G1)
         self.G2inv = np.linalg.inv(model.G2)

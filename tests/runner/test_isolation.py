@@ -21,7 +21,7 @@ import pytest
 
 from flexrobot.runner import isolation, outcome
 from flexrobot.runner.sspwriter import Comp, write_scene
-from _procs import env_with_tmpdir as _env
+from _procs import env_with_tmpdir as _env, live_in
 
 R = "Real"
 MOCKS = Path(__file__).parent / "mocks"
@@ -78,20 +78,7 @@ def survivors(tmpdir: Path) -> list[int]:
             except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
                 continue
         return found
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            env = (d / "environ").read_bytes().split(b"\0")
-            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if state == "Z":
-            continue
-        for item in env:
-            if item.startswith(b"TMPDIR=") and item[7:].decode(errors="replace").startswith(root):
-                found.append(int(d.name))
-    return found
+    return live_in(tmpdir)
 
 
 def assert_one_line(p, code: int, *needles) -> str:

@@ -105,3 +105,42 @@ def test_fmi2_fatal_then_free_instance_keeps_the_heap_intact(patched, tmp_path):
         assert "RAISED" in p.stdout
         # the fatal message reaches fmpy's logger although logging is off
         assert "[FATAL]" in p.stdout and "math domain error" in p.stdout, p.stdout[-1500:]
+
+
+_SHORT_GET = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path = sys.argv[1]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="short")
+s.instantiate()
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+s.setReal([vr["u"]], [2.5])
+s.doStep(0.0, 0.1)
+try:
+    print("VALUES", s.getReal([vr["u"], vr["y"]]))
+except Exception as exc:
+    print("RAISED", type(exc).__name__, exc)
+print("DONE")
+"""
+
+
+def test_a_get_real_answer_of_the_wrong_length_is_fatal_not_read_past(patched, tmp_path):
+    # the patched GetReal checks the slave's answer: a list of nvr values, else fmi2Fatal with the
+    # reason (pythonfmu's library indexes past the list and hands PyFloat_AsDouble a null pointer,
+    # leaving a Python error set and -1.0 in the host's array)
+    from pythonfmu.builder import FmuBuilder
+
+    upstream = Path(FmuBuilder.build_FMU(MOCKS / "flexrobot_mock_short_get.py", dest=tmp_path))
+    fmu = tmp_path / "patched.fmu"
+    shutil.copyfile(upstream, fmu)
+    assert replace_export_library(fmu) == "flexrobot"
+    p = _host(_SHORT_GET, fmu)
+    assert p.returncode == 0 and "DONE" in p.stdout, (p.returncode, p.stdout[-1500:], p.stderr[-1500:])
+    assert "VALUES" not in p.stdout and "RAISED" in p.stdout, p.stdout[-1500:]
+    assert "[FATAL]" in p.stdout and "get_real returned no list of 2 values" in p.stdout, p.stdout[-1500:]

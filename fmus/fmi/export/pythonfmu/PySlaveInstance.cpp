@@ -141,11 +141,12 @@ public:
     {
         clearLogStrBuffer();
 
-        PyObject* msgField = Py_BuildValue("s", "msg");
-        PyObject* categoryField = Py_BuildValue("s", "category");
-        PyObject* statusField = Py_BuildValue("s", "status");
-
-        if (pMessages_ != nullptr && PyList_Check(pMessages_)) {
+        // flexrobot: the field names are made once per instance (names_), and an empty queue, the
+        // usual case, costs one size test (upstream built three strings at every FMI call)
+        if (pMessages_ != nullptr && PyList_Check(pMessages_) && PyList_Size(pMessages_) > 0) {
+            PyObject* msgField = names_.msg;
+            PyObject* categoryField = names_.category;
+            PyObject* statusField = names_.status;
             const auto size = PyList_Size(pMessages_);
             for (auto i = 0; i < size; i++) {
                 PyObject* msg = PyList_GetItem(pMessages_, i);
@@ -176,10 +177,6 @@ public:
             }
             PyList_SetSlice(pMessages_, 0, size, nullptr);
         }
-
-        Py_DECREF(msgField);
-        Py_DECREF(categoryField);
-        Py_DECREF(statusField);
     }
 
     void initialize(PyGILState_STATE gilState)
@@ -200,6 +197,10 @@ public:
             handle_py_exception("[initialize] PyObject_Call", gilState);
         }
         pMessages_ = PyObject_CallMethod(pInstance_, "_get_log_queue", nullptr);
+        names_.make();
+        if (!names_.ok()) {
+            handle_py_exception("[initialize] PyUnicode_InternFromString", gilState);
+        }
     }
 
     void SetupExperiment(double startTime, std::optional<double> stop, std::optional<double> tolerance) override
@@ -249,7 +250,14 @@ public:
     {
         bool status;
         py_safe_run([this, &status, currentTime, stepSize](PyGILState_STATE gilState) {
-            auto f = PyObject_CallMethod(pInstance_, "do_step", "(dd)", currentTime, stepSize);
+            // flexrobot: the method by its interned name, the arguments made directly (upstream parsed
+            // a format string and looked the name up by a new string at every call)
+            PyObject* pyT = PyFloat_FromDouble(currentTime);
+            PyObject* pyH = PyFloat_FromDouble(stepSize);
+            PyObject* f = (pyT != nullptr && pyH != nullptr)
+                ? PyObject_CallMethodObjArgs(pInstance_, names_.do_step, pyT, pyH, nullptr) : nullptr;
+            Py_XDECREF(pyT);
+            Py_XDECREF(pyH);
             if (f == nullptr) {
                 handle_py_exception("[doStep] PyObject_CallMethod", gilState);
             }
@@ -283,16 +291,20 @@ public:
     void SetReal(const fmi2ValueReference* vr, std::size_t nvr, const fmi2Real* values) override
     {
         py_safe_run([this, &vr, nvr, &values](PyGILState_STATE gilState) {
-            PyObject* vrs = PyList_New(nvr);
-            PyObject* refs = PyList_New(nvr);
-            for (int i = 0; i < nvr; i++) {
-                PyList_SetItem(vrs, i, Py_BuildValue("i", vr[i]));
-                PyList_SetItem(refs, i, Py_BuildValue("d", values[i]));
+            // flexrobot: PyLong/PyFloat made directly and the method by its interned name (Py_BuildValue
+            // and PyObject_CallMethod parse a format string per value and per call); value
+            // references as unsigned (fmi2ValueReference), where "i" wrapped those above 2^31 - 1
+            PyObject* vrs = valueReferences(vr, nvr);
+            PyObject* refs = vrs != nullptr ? PyList_New(nvr) : nullptr;
+            for (std::size_t i = 0; refs != nullptr && i < nvr; i++) {
+                PyObject* v = PyFloat_FromDouble(values[i]);
+                if (v == nullptr || PyList_SetItem(refs, i, v) != 0) {
+                    Py_CLEAR(refs);
+                }
             }
-
-            auto f = PyObject_CallMethod(pInstance_, "set_real", "(OO)", vrs, refs);
-            Py_DECREF(vrs);
-            Py_DECREF(refs);
+            PyObject* f = refs != nullptr ? PyObject_CallMethodObjArgs(pInstance_, names_.set_real, vrs, refs, nullptr) : nullptr;
+            Py_XDECREF(vrs);
+            Py_XDECREF(refs);
             if (f == nullptr) {
                 handle_py_exception("[setReal] PyObject_CallMethod", gilState);
             }
@@ -367,22 +379,26 @@ public:
     void GetReal(const fmi2ValueReference* vr, std::size_t nvr, fmi2Real* values) const override
     {
         py_safe_run([this, &vr, nvr, &values](PyGILState_STATE gilState) {
-            PyObject* vrs = PyList_New(nvr);
-            for (int i = 0; i < nvr; i++) {
-                PyList_SetItem(vrs, i, Py_BuildValue("i", vr[i]));
+            // flexrobot: as SetReal; and the answer is checked to be a list of nvr floats (upstream read
+            // past a short list and handed PyFloat_AsDouble a null pointer)
+            PyObject* vrs = valueReferences(vr, nvr);
+            PyObject* refs = vrs != nullptr ? PyObject_CallMethodObjArgs(pInstance_, names_.get_real, vrs, nullptr) : nullptr;
+            Py_XDECREF(vrs);
+            if (refs != nullptr && !(PyList_Check(refs) && PyList_Size(refs) == static_cast<Py_ssize_t>(nvr))) {
+                Py_CLEAR(refs);
+                PyErr_Format(PyExc_TypeError, "get_real returned no list of %zu values", nvr);
             }
-
-            auto refs = PyObject_CallMethod(pInstance_, "get_real", "O", vrs);
-            Py_DECREF(vrs);
             if (refs == nullptr) {
                 handle_py_exception("[getReal] PyObject_CallMethod", gilState);
             }
 
-            for (int i = 0; i < nvr; i++) {
-                PyObject* value = PyList_GetItem(refs, i);
-                values[i] = PyFloat_AsDouble(value);
+            for (std::size_t i = 0; i < nvr; i++) {
+                values[i] = PyFloat_AsDouble(PyList_GetItem(refs, i));
             }
             Py_DECREF(refs);
+            if (PyErr_Occurred()) {
+                handle_py_exception("[getReal] PyFloat_AsDouble", gilState);
+            }
             clearLogBuffer();
         });
     }
@@ -475,6 +491,7 @@ public:
             if (f == nullptr) {
                 handle_py_exception("[_set_fmu_state] PyObject_CallMethod", gilState);
             }
+            Py_DECREF(f);        // flexrobot: upstream leaked the result (None) of every fmi2SetFMUstate
             clearLogBuffer();
         });
     }
@@ -555,6 +572,54 @@ private:
     mutable PyObject* pInstance_{};
     mutable PyObject* pMessages_{};
 
+    // flexrobot: the names the per-step calls use, interned once per instance (GIL held)
+    struct Names
+    {
+        PyObject* do_step{};
+        PyObject* set_real{};
+        PyObject* get_real{};
+        PyObject* msg{};
+        PyObject* category{};
+        PyObject* status{};
+
+        void make()
+        {
+            if (do_step == nullptr) do_step = PyUnicode_InternFromString("do_step");
+            if (set_real == nullptr) set_real = PyUnicode_InternFromString("set_real");
+            if (get_real == nullptr) get_real = PyUnicode_InternFromString("get_real");
+            if (msg == nullptr) msg = PyUnicode_InternFromString("msg");
+            if (category == nullptr) category = PyUnicode_InternFromString("category");
+            if (status == nullptr) status = PyUnicode_InternFromString("status");
+        }
+        bool ok() const
+        {
+            return do_step && set_real && get_real && msg && category && status;
+        }
+        void clear()
+        {
+            Py_CLEAR(do_step);
+            Py_CLEAR(set_real);
+            Py_CLEAR(get_real);
+            Py_CLEAR(msg);
+            Py_CLEAR(category);
+            Py_CLEAR(status);
+        }
+    };
+    mutable Names names_;
+
+    // a new list of the value references as Python ints, or null with the Python error set
+    static PyObject* valueReferences(const fmi2ValueReference* vr, std::size_t nvr)
+    {
+        PyObject* vrs = PyList_New(nvr);
+        for (std::size_t i = 0; vrs != nullptr && i < nvr; i++) {
+            PyObject* v = PyLong_FromUnsignedLong(vr[i]);
+            if (v == nullptr || PyList_SetItem(vrs, i, v) != 0) {
+                Py_CLEAR(vrs);
+            }
+        }
+        return vrs;
+    }
+
     mutable std::vector<PyObject*> strBuffer;
     mutable std::vector<PyObject*> logStrBuffer;
 
@@ -607,6 +672,7 @@ private:
         pInstance_ = nullptr;
         Py_XDECREF(pMessages_);
         pMessages_ = nullptr;
+        names_.clear();
     }
 
 

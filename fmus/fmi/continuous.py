@@ -40,6 +40,8 @@ Hooks
 
 from __future__ import annotations
 
+import math
+from contextlib import nullcontext
 from typing import ClassVar, Sequence
 
 import numpy as np
@@ -47,6 +49,8 @@ import numpy as np
 from flexrobot.errors import FlexrobotError, IntegrationFailed, InvalidParameter
 from flexrobot.fmi import STEP_REL_TOL, FlexrobotSlave, Port
 from flexrobot.numerics.integrator import METHODS, Stepper
+
+_NO_GUARD = nullcontext()       # reentrant and reusable: no numpy error state to set
 
 __all__ = ["ContinuousSlave", "ModelPlantSlave", "INPUT_HOLDS"]
 
@@ -95,6 +99,7 @@ class ContinuousSlave(FlexrobotSlave):
         raise NotImplementedError
 
     def _input_vector(self) -> np.ndarray:
+        """The inputs held over the step, as a fresh float array (the step keeps it)."""
         raise NotImplementedError
 
     def _rhs(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -105,6 +110,12 @@ class ContinuousSlave(FlexrobotSlave):
 
     def _publish(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
         raise NotImplementedError
+
+    def _publish_is_quiet(self) -> bool:
+        """True if :meth:`_publish` runs no numpy arithmetic that could overflow (a compiled
+        model's outputs): the step then skips ``numpy.errstate`` (about 1.8 µs). The
+        integration loops guard themselves (:class:`~flexrobot.numerics.integrator.Stepper`)."""
+        return False
 
     def _setup_model(self) -> None:
         """Heavy model construction (before the stepper is made)."""
@@ -141,6 +152,7 @@ class ContinuousSlave(FlexrobotSlave):
                                max_step=self.max_step, jac=jac, name=self.instance_name,
                                max_internal_steps=self.MAX_INTERNAL_STEPS, whole_step=whole_step)
         self.stepper.reset(self.start_time, self._x0())
+        self._quiet_publish = bool(self._publish_is_quiet())
         u = self._input_vector()
         self._publish(self.start_time, self.stepper.x, u)
 
@@ -172,15 +184,17 @@ class ContinuousSlave(FlexrobotSlave):
                            f"state at t = {st.t!r} s (restore an FMU state to go back)")
             return False
         st.t = t  # the master's time is authoritative (no accumulated round-off)
-        u = np.array(self._input_vector(), dtype=float)
+        u = np.asarray(self._input_vector(), dtype=float)     # a fresh array (the hook's contract)
         saved = (st.t, st.x, st.h_abs)  # step() replaces, never mutates, these
         first = self._first_hold
         if first:
             self._set_ramp(t, u)
         try:
             # overflow on the way to a non-finite state is detected and reported as a discard;
-            # numpy's RuntimeWarnings would only be noise on the host's stderr
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            # numpy's RuntimeWarnings would only be noise on the host's stderr (the stepper's
+            # loops guard themselves; a compiled step and publish run no numpy arithmetic)
+            with (_NO_GUARD if self._quiet_publish and not first
+                  else np.errstate(over="ignore", invalid="ignore", divide="ignore")):
                 x = st.step(h, u, slope=self._ramp[1] if first else None)
                 self._publish(t + h, x, self._ramped(t + h, u) if first else u)
             if first:
@@ -214,9 +228,8 @@ class ModelPlantSlave(ContinuousSlave):
     ``jacobian(t, x, u)`` (the planar and 3-D plants): the inputs are the Real input ports named
     in ``self._input_ports``, concatenated in order and held over the step."""
 
-    def _input_vector(self):
-        # gathered as Python floats: numpy.hstack of a dozen scalars and short vectors costs
-        # about 8 µs per step
+    def _gather(self) -> list:
+        # as Python floats: numpy.hstack of a dozen scalars and short vectors costs about 8 µs
         vals = []
         for name in self._input_ports:
             v = getattr(self, name)
@@ -224,7 +237,30 @@ class ModelPlantSlave(ContinuousSlave):
                 vals.extend(v.ravel().tolist())
             else:
                 vals.append(v)
-        return np.array(vals, dtype=float)
+        return vals
+
+    def _nonfinite_input(self):
+        # one pass over the inputs serves the check and the step: when they are exactly the Real
+        # inputs, a finite sum means every one is finite, and the step takes the values
+        # gathered here (a sum that overflows, or a non-finite value, goes to the exact test)
+        self.__dict__.pop("_checked_inputs", None)
+        if self._inputs_are_real_inputs():
+            vals = self._gather()
+            if math.isfinite(sum(vals)):
+                self._checked_inputs = vals
+                return None
+        return super()._nonfinite_input()
+
+    def _inputs_are_real_inputs(self) -> bool:
+        flag = self.__dict__.get("_ports_cover_inputs")
+        if flag is None:
+            names = [p.name for p in self._real_inputs]
+            flag = self._ports_cover_inputs = sorted(names) == sorted(self._input_ports)
+        return flag
+
+    def _input_vector(self):
+        vals = self.__dict__.pop("_checked_inputs", None)     # this step's, just checked
+        return np.array(self._gather() if vals is None else vals, dtype=float)
 
     def _rhs(self, t, x, u):
         return self.model.derivatives(t, x, u)

@@ -54,6 +54,14 @@ METHODS = _SCIPY + ("RK4", "DOP853-fixed")
 _FIXED_TABLEAUX = {"DOP853-fixed": dop853()[1:]}
 
 
+def _quiet():
+    """The numpy error state of the Python integration loops: overflow on the way to a
+    non-finite state is detected and reported (:class:`IntegrationFailed`); numpy's
+    RuntimeWarnings would only be noise on the host's stderr. (A compiled whole step runs no
+    numpy arithmetic and skips it: entering ``numpy.errstate`` costs about 1.8 µs.)"""
+    return np.errstate(over="ignore", invalid="ignore", divide="ignore")
+
+
 def _scipy_solver(name: str):
     """The ``scipy.integrate`` solver class of an adaptive method."""
     from scipy import integrate
@@ -198,7 +206,6 @@ class Stepper:
         return x
 
     def _rk4(self, t0: float, h: float, u):
-        f = self.fun
         n = 1 if self.max_step == 0.0 else max(1, math.ceil(h / self.max_step * (1 - 1e-12)))
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} (RK4): {n} sub-steps exceed max_internal_steps", t0)
@@ -207,6 +214,11 @@ class Stepper:
         if x is not None:
             self.n_internal_steps = n
             return x, dt
+        with _quiet():
+            return self._rk4_loop(t0, n, dt, u)
+
+    def _rk4_loop(self, t0: float, n: int, dt: float, u):
+        f = self.fun
         x = self.x.copy()
         for i in range(n):
             t = t0 + i * dt
@@ -224,7 +236,6 @@ class Stepper:
         return x, dt
 
     def _fixed_tableau(self, t0: float, h: float, u, A, B, C):
-        f = self.fun
         n = 1 if self.max_step == 0.0 else max(1, math.ceil(h / self.max_step * (1 - 1e-12)))
         if n > self.max_internal_steps:
             raise IntegrationFailed(f"{self.name} ({self.method}): {n} sub-steps exceed max_internal_steps", t0)
@@ -233,6 +244,11 @@ class Stepper:
         if x is not None:
             self.n_internal_steps = n
             return x, dt
+        with _quiet():
+            return self._tableau_loop(t0, n, dt, u, A, B, C)
+
+    def _tableau_loop(self, t0: float, n: int, dt: float, u, A, B, C):
+        f = self.fun
         x = self.x.copy()
         stages = len(B)
         K = np.empty((stages, x.size))
@@ -273,7 +289,10 @@ class Stepper:
             kwargs["first_step"] = min(self.h_abs, t_end - t0)
         if self.jac is not None and self.method in IMPLICIT_METHODS:
             kwargs["jac"] = (lambda t, x: self.jac(t, x, u))
-        solver = _scipy_solver(self.method)(fun, t0, self.x.copy(), t_end, **kwargs)
+        with _quiet():
+            return self._scipy_loop(_scipy_solver(self.method)(fun, t0, self.x.copy(), t_end, **kwargs), t0)
+
+    def _scipy_loop(self, solver, t0: float):
         n = 0
         last_h = None
         while solver.status == "running":

@@ -208,7 +208,8 @@ class PlantFmu(ModelPlantSlave):
         # only reached when normal lookup fails: a lazy output not computed since the last step
         lazy = self.__dict__.get("_lazy_state")
         if name in LAZY_OUTPUTS and lazy is not None:
-            q, qd = lazy
+            n = self._n
+            q, qd = lazy[:n], lazy[n:]
             bx, by = self.model.body_points(q)
             px, py, hz = self.model.momentum(q, qd)
             self.__dict__.update(body_x=bx, body_y=by, px=float(px), py=float(py), hz=float(hz),
@@ -216,22 +217,28 @@ class PlantFmu(ModelPlantSlave):
             return self.__dict__[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
+    def _publish_is_quiet(self):
+        # the compiled kernel's outputs are one C call and Python floats (it raises on failure)
+        return self.model.kernel == "compiled"
+
     def _publish(self, t, x, u):
         out = self.model.outputs(t, x, u, diagnostics=False)
-        if not out["energy"] <= float(self.energy_bound):
+        energy = out["energy"]
+        if not energy <= float(self.energy_bound):
             # the integrator accepted the step, but the state has left any physical range (an
             # explicit method beyond its stability limit, or a diverging closed loop)
-            raise IntegrationFailed(f"energy {out['energy']:.3g} J exceeds the divergence bound "
+            raise IntegrationFailed(f"energy {energy:.3g} J exceeds the divergence bound "
                                     f"energy_bound = {float(self.energy_bound):.3g} J", t)
-        self.q = np.array(out["q"], dtype=float)
-        self.qd = np.array(out["qd"], dtype=float)
-        self.qdd = np.array(out["qdd"], dtype=float)
+        d = self.__dict__           # plain attributes: pythonfmu's getters read them by name
+        # q, qd, qdd: fresh float arrays from either model (RobotModel.outputs, PlanarKernel.outputs)
+        d["q"], d["qd"], d["qdd"] = out["q"], out["qd"], out["qdd"]
         for k in SCALAR_OUTPUTS:
-            setattr(self, k, float(out[k]))
+            d[k] = float(out[k])
         for k in SHORTENING_OUTPUTS:          # absent from the paper's model (and the compiled kernel)
-            setattr(self, k, float(out.get(k, 0.0)))
-        self.energy = float(out["energy"])
-        # body points and momentum: computed from this state when first read (__getattr__)
+            d[k] = float(out.get(k, 0.0))
+        d["energy"] = float(energy)
+        # body points and momentum: computed from this state when first read (__getattr__);
+        # x is the stepper's state, which it replaces and never mutates
         for k in LAZY_OUTPUTS:
-            self.__dict__.pop(k, None)
-        self._lazy_state = (self.q.copy(), self.qd.copy())
+            d.pop(k, None)
+        d["_lazy_state"] = np.array(x, dtype=float) if x is not self.stepper.x else x

@@ -145,3 +145,50 @@ def test_drawing_points_and_momentum_are_of_the_current_state(lim_constants):
 def test_unknown_preset_fails_at_build_time():
     with pytest.raises((InvalidParameter, KeyError, ValueError)):
         PlantFmu.resolve_constants({"preset": "nope", "modes": 5, "family": "interleaved"})
+
+
+def _stepped_with(s, values: dict):
+    """Set the inputs ``values`` (name -> float) by value reference, step 0.01 s; (ok, u held)."""
+    s.set_real([vr(s, k) for k in values], list(values.values()))
+    held = []
+    real_step = s.stepper.step
+
+    def spy(h, u=None, slope=None):
+        held.append(np.array(u, float))
+        return real_step(h, u, slope)
+
+    s.stepper.step = spy
+    try:
+        ok = s.do_step(s.stepper.t, 0.01)
+    finally:
+        s.stepper.step = real_step
+    return ok, (held[0] if held else None)
+
+
+def test_the_step_holds_the_inputs_its_check_read(lim_constants):
+    # the finiteness check gathers the inputs once and the step takes them: each step must hold
+    # the values set before it, also after a refused step left nothing behind
+    s = make(lim_constants)
+    s.exit_initialization_mode()
+    names = s._input_ports
+    ok, u = _stepped_with(s, {"M1": 0.5, "M2": -0.25})
+    assert ok and u[names.index("M1")] == 0.5 and u[names.index("M2")] == -0.25
+    ok, u = _stepped_with(s, {"M1": float("nan")})
+    assert not ok and u is None
+    msg = [m.msg for m in s.log_queue if m.status == Fmi2Status.error][-1]
+    assert "input 'M1' = nan is not finite" in msg, msg
+    ok, u = _stepped_with(s, {"M1": 2.0})
+    assert ok and u[names.index("M1")] == 2.0 and u[names.index("M2")] == -0.25
+
+
+def test_finite_inputs_whose_sum_overflows_are_stepped(lim_constants):
+    # 1e308 + 1e308 is inf: the quick test fails, the exact test finds every value finite, and the
+    # step goes on with these values (the energy bound then refuses the state, not the inputs)
+    s = make(lim_constants)
+    s.exit_initialization_mode()
+    names = s._input_ports
+    assert _stepped_with(s, {"M3": 1.0})[0]       # an ordinary step first: nothing of it may be reused
+    ok, u = _stepped_with(s, {"M3": 1e308, "M4": 1e308})
+    assert u is not None and u[names.index("M3")] == 1e308 and u[names.index("M4")] == 1e308
+    errors = [m.msg for m in s.log_queue if m.status == Fmi2Status.error]
+    assert not any("is not finite" in m for m in errors), errors

@@ -110,6 +110,21 @@ def test_nonfinite_state_raises_with_time_and_leaves_state():
     assert st.get_state() == before
 
 
+@pytest.mark.parametrize("method", ["RK4", "DOP853-fixed", "RK45"])
+def test_overflow_in_the_python_loops_is_a_failure_not_a_warning(method):
+    # the stepper's own loops set numpy's error state (the FMU adapters no longer wrap a
+    # compiled step in numpy.errstate): overflow on the way to inf raises IntegrationFailed,
+    # and no RuntimeWarning reaches the host
+    import warnings
+
+    st = Stepper(lambda t, x, u: x ** 4, method=method, max_step=0.5)
+    st.reset(0.0, [1e100])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(IntegrationFailed, match="non-finite"):
+            st.step(1.0, None)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_rhs_returning_nan_fails_cleanly(method):
     # regression: scipy's initial step selection makes h = NaN from a NaN derivative and its

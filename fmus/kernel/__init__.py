@@ -54,7 +54,7 @@ ENV_KERNEL = "FLEXROBOT_KERNEL"
 #: ``1``: a missing compiled kernel is an error instead of a fallback
 ENV_REQUIRE = "FLEXROBOT_REQUIRE_KERNEL"
 #: the C library's ``fr_abi_version()`` this module speaks
-ABI_VERSION = 3
+ABI_VERSION = 4
 KERNELS = ("compiled", "numpy")
 
 _HERE = Path(__file__).resolve().parent
@@ -337,7 +337,12 @@ class LawKernel:
       ``dare_newton``'s loop: each step's gain by ``dgesv``, its Stein equation by the doubling
       above, without numpy's cost per call (about 20 µs per step);
     - :meth:`local`: the "local" warm start (``fr_local_guess``, its 4 × 4 solve by ``dgesv``),
-      as ``VibrationController._local``: about 20 numpy calls on 5 × 8 arrays in one.
+      as ``VibrationController._local``: about 20 numpy calls on 5 × 8 arrays in one;
+    - :meth:`gain`: the LQR gain (R + BᵀPB)⁻¹BᵀPA (``fr_riccati_gain``), as
+      :func:`flexrobot.numerics.lqr.riccati_gain`;
+    - :meth:`zoh_generator`: the design model of Eq. 56, 68 or 69 and the matrix whose
+      exponential is its zero-order hold (``fr_zoh_generator``), as ``lqr_model`` followed by
+      ``zoh_generator``: about 20 numpy calls on 10 × 10 blocks in one.
 
     Use :func:`law_kernel` to get one; the instance keeps work arrays (not thread-safe: one per
     controller).
@@ -358,6 +363,9 @@ class LawKernel:
         self._stein = ctypes.CFUNCTYPE(i, i, p, p, d, i, p, p, p)(("fr_stein_smith", lib))
         self._local = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, i, p, d, d, d, d, p, p)(("fr_local_guess", lib))
         self._newton = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, d, i, p, p, p, p)(("fr_newton_kleinman", lib))
+        self._gain = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, p, p, p)(("fr_riccati_gain", lib))
+        self._zoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p)(("fr_zoh_generator", lib))
+        self._gwork = np.empty(0)
         self._nm = (0, 0)
         self._dgemm = dgemm
         self._dgesv = dgesv
@@ -442,7 +450,7 @@ class LawKernel:
             raise ValueError(f"Newton-Kleinman: A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape}, "
                              f"P0 {P0.shape} do not fit")
         if (n, m) != self._nm:
-            self._nwork = np.empty(6 * n * n + 4 * n * m + 2 * m * m)
+            self._nwork = np.empty(6 * n * n + 5 * n * m + 2 * m * m)
             self._nm = (n, m)
         P = np.empty((n, n))
         adr = _ADDRESS
@@ -455,6 +463,91 @@ class LawKernel:
         if r == -2:
             raise np.linalg.LinAlgError("Newton-Kleinman: R + BᵀPB is singular")
         raise ValueError(f"Newton-Kleinman: bad argument (n {n}, m {m}, tol {tol}, maxit {maxit})")
+
+    def gain(self, A, B, P, R) -> np.ndarray:
+        """K = (R + BᵀPB)⁻¹BᵀPA (u = −K x).
+
+        Parameters
+        ----------
+        A, B : numpy.ndarray (n, n), (n, m)
+            The discrete model.
+        P : numpy.ndarray (n, n)
+            A Riccati solution.
+        R : numpy.ndarray (m, m)
+            The input weight.
+
+        Returns
+        -------
+        numpy.ndarray (m, n)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            R + BᵀPB is singular.
+        """
+        A, B, P, R = _f64(A), _f64(B), _f64(P), _f64(R)
+        n, m = B.shape
+        if A.shape != (n, n) or P.shape != (n, n) or R.shape != (m, m):
+            raise ValueError(f"riccati gain: A {A.shape}, B {B.shape}, P {P.shape}, R {R.shape} do not fit")
+        size = 3 * n * m + 2 * m * m
+        if self._gwork.size < size:
+            self._gwork = np.empty(size)
+        K = np.empty((m, n))
+        adr = _ADDRESS
+        r = self._gain(n, m, adr(A), adr(B), adr(P), adr(R), adr(K), self._address(self._gwork),
+                       self._dgemm, self._dgesv)
+        if r == 0:
+            return K
+        if r == -2:
+            raise np.linalg.LinAlgError("riccati gain: R + BᵀPB is singular")
+        raise ValueError(f"riccati gain: bad argument (n {n}, m {m})")
+
+    #: ``which`` of :meth:`zoh_generator`: the design models of ``lqr_model``
+    DESIGN_MODELS = {"eq56": 0, "eq69": 1, "eq67": 2, "eq68": 2}
+
+    def zoh_generator(self, M, Kfd, Ke, Ch, which: str, T: float) -> np.ndarray:
+        """Z = T [[0, I, 0], [−M*⁻¹K*, −M*⁻¹C*, M*⁻¹], [0, 0, 0]] of the design model ``which``
+        (``lqr_model``'s: ``eq56``, ``eq69``, else Eq. 68) built from the partition, as
+        ``zoh_generator(*lqr_model(part, which), T)``; ``expm(Z)`` holds Â and B̂ (Eq. 58).
+
+        Parameters
+        ----------
+        M : numpy.ndarray (n, n)
+            The mass matrix at q_e = 0 (the partition's).
+        Kfd : numpy.ndarray (n, n_e)
+            ∂(M q̈ + h)/∂q_e, rows r then e (K_M^e + K_C^e; its first 6 rows are K_re).
+        Ke : numpy.ndarray (n_e, n_e)
+            K^e + K_M^e + K_C^e (the partition's ``Ke``).
+        Ch : numpy.ndarray (n, n_e)
+            ∂h/∂q̇_e (its rows 6… are C_e, the first 6 C_re).
+        which : str
+            The design model.
+        T : float
+            Sample period, s.
+
+        Returns
+        -------
+        numpy.ndarray (3 n_e, 3 n_e)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            M_r or M* is singular.
+        """
+        M, Kfd, Ke, Ch = _f64(M), _f64(Kfd), _f64(Ke), _f64(Ch)
+        n = M.shape[0]
+        ne = n - 6
+        if M.shape != (n, n) or Kfd.shape != (n, ne) or Ke.shape != (ne, ne) or Ch.shape != (n, ne):
+            raise ValueError(f"zoh generator: M {M.shape}, Kfd {Kfd.shape}, Ke {Ke.shape}, Ch {Ch.shape} do not fit")
+        Z = np.empty((3 * ne, 3 * ne))
+        adr = _ADDRESS
+        r = self._zoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Z),
+                      self._dgemm, self._dgesv)
+        if r == 0:
+            return Z
+        if r == 1:
+            raise np.linalg.LinAlgError("zoh generator: M_r or the design mass matrix is singular")
+        raise ValueError(f"zoh generator: bad argument (n {n}, which {which!r}, T {T!r})")
 
     def local(self, hu, ht, hP, m: int, k: int, u, t: float, scales, wmax: float):
         """The local guess Σ w_j P_j from the first ``m`` stored samples, or None (see

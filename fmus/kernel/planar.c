@@ -55,6 +55,9 @@
  *   fr_local_guess                    the vibration laws' "local" warm start: the affine
  *                                     combination of recent Riccati solutions, its small
  *                                     least-squares solve by the host's LAPACK dgesv
+ *   fr_riccati_gain                   the laws' LQR gain (R + B^T P B)^-1 B^T P A
+ *   fr_zoh_generator                  the laws' design model (Eqs. 56, 68, 69) and the matrix
+ *                                     whose exponential is its zero-order hold (Eq. 58)
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
@@ -62,8 +65,9 @@
  * the functions are reentrant and may be called from several threads at once.
  *
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
- * and the input slope in fr_planar_step. ABI 3 (this file): fr_stein_smith, fr_newton_kleinman,
- * fr_local_guess.
+ * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
+ * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator; fr_newton_kleinman's
+ * work grew by n m doubles.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -79,7 +83,7 @@
 #define FR_API __attribute__((visibility("default")))
 #endif
 
-#define FR_ABI_VERSION 3
+#define FR_ABI_VERSION 4
 /* largest model: N = 6 + nA + nB coordinates */
 #define FR_MAX_N 48
 /* virtual points: 3 + (nA + 2) + (nB + 2) + 3 = N + 4 for the paper's model; with stiffening
@@ -920,13 +924,49 @@ typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int 
  * R (m x m). Returns the number of steps (> 0) with P converged; 0 after maxit steps without
  * reaching tol (P holds the last iterate: the caller tests its residual); -1 when a Stein sum
  * diverged (the guess or an iterate does not stabilize); -2 when dgesv found R + B^T P B
- * singular; -3 for a bad argument. work: 6 n^2 + 4 n m + 2 m^2 doubles. */
+ * singular; -3 for a bad argument. work: 6 n^2 + 5 n m + 2 m^2 doubles. */
 static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
                     int ldx, const double *Y, int ldy, double beta, double *C)
 {
     /* row-major C (p x q) = alpha op(X) op(Y) + beta C, asked of the column-major BLAS as
      * C^T = op(Y)^T op(X)^T; ldx, ldy: the row lengths of X and Y as stored */
     dgemm(&ty, &tx, &q, &p, &r, &alpha, Y, &ldy, X, &ldx, &beta, C, &q);
+}
+
+/* K = (R + B^T P B)^-1 B^T P A (row-major m x n), as flexrobot.numerics.lqr.riccati_gain
+ * computes it: the products by dgemm in numpy's order, the solve by dgesv on column-major
+ * copies (numpy.linalg.solve). work: 3 n m + 2 m^2 doubles. Returns 0, or -2 when dgesv finds
+ * R + B^T P B singular. */
+static int nk_gain(fr_dgemm_fn dgemm, fr_dgesv_fn dgesv, int n, int m, const double *A, const double *B,
+                   const double *P, const double *R, double *K, double *work)
+{
+    const int nm = n * m;
+    double *BtP = work, *G = BtP + nm, *Gc = G + m * m, *H = Gc + m * m, *Kc = H + nm;
+    int ipiv[64];
+    int i, j, info = 0;
+    fr_gemm(dgemm, 'T', 'N', m, n, n, 1.0, B, m, P, n, 0.0, BtP);              /* B^T P */
+    memcpy(G, R, sizeof(double) * (size_t)(m * m));
+    fr_gemm(dgemm, 'N', 'N', m, m, n, 1.0, BtP, n, B, m, 1.0, G);              /* R + B^T P B */
+    fr_gemm(dgemm, 'N', 'N', m, n, n, 1.0, BtP, n, A, n, 0.0, H);              /* B^T P A */
+    for (i = 0; i < m; i++)                                                     /* column-major copies */
+        for (j = 0; j < m; j++) Gc[j * m + i] = G[i * m + j];
+    for (i = 0; i < m; i++)
+        for (j = 0; j < n; j++) Kc[j * m + i] = H[i * n + j];
+    dgesv(&m, &n, Gc, &m, ipiv, Kc, &m, &info);
+    if (info != 0) return -2;
+    for (i = 0; i < m; i++)                                                     /* back to row-major */
+        for (j = 0; j < n; j++) K[i * n + j] = Kc[j * m + i];
+    return 0;
+}
+
+/* The discrete LQR gain of a Riccati solution P (riccati_gain), for the laws' final gain.
+ * Row-major A (n x n), B (n x m), P (n x n), R (m x m); K (m x n). work: 3 n m + 2 m^2
+ * doubles. Returns 0, -2 when R + B^T P B is singular, -3 for a bad argument. */
+FR_API int fr_riccati_gain(int n, int m, const double *A, const double *B, const double *P, const double *R,
+                           double *K, double *work, void *dgemm_address, void *dgesv_address)
+{
+    if (n <= 0 || m <= 0 || m > 64 || !dgemm_address || !dgesv_address) return -3;
+    return nk_gain((fr_dgemm_fn)dgemm_address, (fr_dgesv_fn)dgesv_address, n, m, A, B, P, R, K, work);
 }
 
 FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, const double *Q, const double *R,
@@ -936,28 +976,15 @@ FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, co
     fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
     fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
     const int nn = n * n, nm = n * m;
-    double *BtP = work, *G = BtP + nm, *Gc = G + m * m, *H = Gc + m * m, *Kg = H + nm, *T1 = Kg + nm,
-           *Ac = T1 + nm, *W = Ac + nn, *Pn = W + nn, *sw = Pn + nn;     /* sw: 3 n^2 for the doubling */
-    int ipiv[64];
-    int it, i, j, info = 0;
+    double *Kg = work, *T1 = Kg + nm, *Ac = T1 + nm, *W = Ac + nn, *Pn = W + nn, *sw = Pn + nn,
+           *gw = sw + 3 * nn;                         /* sw: 3 n^2 for the doubling; gw: the gain's */
+    int it, i, j;
     if (n <= 0 || m <= 0 || m > 64 || maxit <= 0 || !dgemm || !dgesv || !(tol >= 0.0)) return -3;
     memcpy(P, P0, sizeof(double) * (size_t)nn);
     for (it = 1; it <= maxit; it++) {
         double d2 = 0.0, p2 = 0.0;
         int r;
-        fr_gemm(dgemm, 'T', 'N', m, n, n, 1.0, B, m, P, n, 0.0, BtP);          /* B^T P */
-        memcpy(G, R, sizeof(double) * (size_t)(m * m));
-        fr_gemm(dgemm, 'N', 'N', m, m, n, 1.0, BtP, n, B, m, 1.0, G);          /* R + B^T P B */
-        fr_gemm(dgemm, 'N', 'N', m, n, n, 1.0, BtP, n, A, n, 0.0, H);          /* B^T P A */
-        for (i = 0; i < m; i++)                                                 /* column-major copies */
-            for (j = 0; j < m; j++) Gc[j * m + i] = G[i * m + j];
-        for (i = 0; i < m; i++)
-            for (j = 0; j < n; j++) Kg[j * m + i] = H[i * n + j];
-        dgesv(&m, &n, Gc, &m, ipiv, Kg, &m, &info);
-        if (info != 0) return -2;
-        for (i = 0; i < m; i++)                                                 /* back to row-major */
-            for (j = 0; j < n; j++) H[i * n + j] = Kg[j * m + i];
-        memcpy(Kg, H, sizeof(double) * (size_t)nm);
+        if (nk_gain(dgemm, dgesv, n, m, A, B, P, R, Kg, gw)) return -2;
         memcpy(Ac, A, sizeof(double) * (size_t)nn);
         fr_gemm(dgemm, 'N', 'N', n, n, m, -1.0, B, m, Kg, n, 1.0, Ac);         /* A - B K */
         fr_gemm(dgemm, 'T', 'N', n, m, m, 1.0, Kg, n, R, m, 0.0, T1);          /* K^T R */
@@ -1059,6 +1086,92 @@ FR_API int fr_local_guess(int m, int nu, int k, const double *hu, const double *
         double s = 0.0;
         for (j = 0; j < k; j++) s += w[j] * hP[(size_t)sel[j] * (size_t)nn + (size_t)i];
         P[i] = s;
+    }
+    return 0;
+}
+
+/* ---- The vibration laws' design model and its ZOH generator (paper 2, Eqs. 56-59, 66-69) ----
+ *
+ * flexrobot.controllers.docking.vibration.lqr_model followed by zoh_generator (the numpy
+ * reference), step for step, from the partition of fr_planar_partition:
+ *   M (n x n), Kfd (n x ne: the central differences K_M^e + K_C^e, rows r then e), Ke (ne x ne:
+ *   K^e + its rows of Kfd), Ch (n x ne: dh/dq'_e), all row-major, n = 6 + ne;
+ *   which 0 (Eq. 56): (M_e, C_e, K_e);
+ *         1 (Eq. 69): (M_e*, C_e, K_e), M_e* = M_e - M_re^T M_r^-1 M_re, symmetrized;
+ *         2 (Eq. 68): (M_e*, C_e*, K_e*), C_e* = C_e - M_re^T M_r^-1 C_re, K_e* likewise,
+ *   M_r^-1 [M_re | C_re | K_re] by one dgesv on column-major copies (numpy.linalg.solve), the
+ *   products M_re^T X by dgemm, and M*^-1 by dgesv against the identity (numpy.linalg.inv);
+ * then Z (3 ne x 3 ne, row-major) = T [[0, I, 0], [-M*^-1 K*, -M*^-1 C*, M*^-1], [0, 0, 0]],
+ * whose exponential holds A_hat and B_hat (Eq. 58, corrected). Returns 0; 1 when dgesv finds
+ * M_r or M* singular; -3 for a bad argument. */
+#define FR_DESIGN_MAX_E (FR_MAX_N - 6)
+
+FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd, const double *Ke,
+                            const double *Ch, double T, double *Z, void *dgemm_address, void *dgesv_address)
+{
+    fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
+    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
+    const int ne = n - 6, w = 3 * ne, six = 6, nz = 3 * ne;
+    double Mrc[36], Xc[6 * 3 * FR_DESIGN_MAX_E], X[6 * 3 * FR_DESIGN_MAX_E];
+    double Ms[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Cs[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
+           Ks[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Mc[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
+           Mi[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], MiK[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
+           MiC[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Mt[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E];
+    int ipiv[FR_MAX_N];
+    int i, j, info = 0;
+    if (ne < 1 || ne > FR_DESIGN_MAX_E || which < 0 || which > 2 || !dgemm || !dgesv || !(T > 0.0)) return -3;
+    for (i = 0; i < ne; i++)
+        for (j = 0; j < ne; j++) {
+            Ms[i * ne + j] = M[(6 + i) * n + 6 + j];
+            Cs[i * ne + j] = Ch[(6 + i) * ne + j];
+            Ks[i * ne + j] = Ke[i * ne + j];
+        }
+    if (which > 0) {
+        for (i = 0; i < 6; i++) {
+            for (j = 0; j < 6; j++) Mrc[j * 6 + i] = M[i * n + j];             /* column-major M_r */
+            for (j = 0; j < ne; j++) {                                          /* [M_re | C_re | K_re] */
+                Xc[j * 6 + i] = M[i * n + 6 + j];
+                Xc[(ne + j) * 6 + i] = Ch[i * ne + j];
+                Xc[(2 * ne + j) * 6 + i] = Kfd[i * ne + j];
+            }
+        }
+        dgesv(&six, &w, Mrc, &six, ipiv, Xc, &six, &info);
+        if (info != 0) return 1;
+        for (i = 0; i < 6; i++)
+            for (j = 0; j < w; j++) X[i * w + j] = Xc[j * 6 + i];              /* row-major X (6 x 3 ne) */
+        /* M_e* = M_e - M_re^T X[:, :ne]: M_re is M's rows 0-5, columns 6..n-1 (row length n) */
+        fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X, w, 0.0, Mt);
+        for (i = 0; i < ne * ne; i++) Ms[i] -= Mt[i];
+        for (i = 0; i < ne; i++)                                                /* 0.5 (M + M^T) */
+            for (j = 0; j < ne; j++) Mt[i * ne + j] = 0.5 * (Ms[i * ne + j] + Ms[j * ne + i]);
+        memcpy(Ms, Mt, sizeof(double) * (size_t)(ne * ne));
+        if (which == 2) {
+            fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X + ne, w, 0.0, Mt);
+            for (i = 0; i < ne * ne; i++) Cs[i] -= Mt[i];
+            fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X + 2 * ne, w, 0.0, Mt);
+            for (i = 0; i < ne * ne; i++) Ks[i] -= Mt[i];
+        }
+    }
+    /* M*^-1: dgesv of the column-major copy against the identity, as numpy.linalg.inv */
+    for (i = 0; i < ne; i++)
+        for (j = 0; j < ne; j++) {
+            Mc[j * ne + i] = Ms[i * ne + j];
+            Mi[j * ne + i] = i == j ? 1.0 : 0.0;
+        }
+    dgesv(&ne, &ne, Mc, &ne, ipiv, Mi, &ne, &info);
+    if (info != 0) return 1;
+    for (i = 0; i < ne; i++)                                                    /* back to row-major */
+        for (j = 0; j < ne; j++) Mt[i * ne + j] = Mi[j * ne + i];
+    fr_gemm(dgemm, 'N', 'N', ne, ne, ne, -1.0, Mt, ne, Ks, ne, 0.0, MiK);      /* -M^-1 K */
+    fr_gemm(dgemm, 'N', 'N', ne, ne, ne, -1.0, Mt, ne, Cs, ne, 0.0, MiC);      /* -M^-1 C */
+    memset(Z, 0, sizeof(double) * (size_t)(nz * nz));
+    for (i = 0; i < ne; i++) {
+        Z[i * nz + ne + i] = T;                                                 /* T I */
+        for (j = 0; j < ne; j++) {
+            Z[(ne + i) * nz + j] = MiK[i * ne + j] * T;
+            Z[(ne + i) * nz + ne + j] = MiC[i * ne + j] * T;
+            Z[(ne + i) * nz + 2 * ne + j] = Mt[i * ne + j] * T;
+        }
     }
     return 0;
 }

@@ -41,7 +41,7 @@ def test_the_compiled_partition_is_the_numpy_one(models):
             # K: central differences with s = 1e-3 amplify the summation-order round-off of
             # M q̈ + h (a few ulps of entries up to ~1e3 here) by 1/(2 s) = 500, against a K of
             # order 1e2 (measured up to 1.8e-11 relative); the other blocks are plain sums
-            tol = 1e-10 if k in ("Ke", "Kre") else 1e-13
+            tol = 1e-10 if k in ("Ke", "Kre", "Kfd") else 1e-13
             assert np.max(np.abs(pc[k] - pn[k])) <= tol * scale, (k, np.max(np.abs(pc[k] - pn[k])) / scale)
 
 
@@ -260,3 +260,59 @@ def test_the_warm_start_history_survives_a_state_round_trip(models):
         args = (k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
         assert np.array_equal(a.step(*args)["tau"], b.step(*args)["tau"])
     assert a.stats == b.stats
+
+
+@needs_kernel
+@pytest.mark.parametrize("which", ["eq56", "eq69", "eq67"])
+def test_the_compiled_design_model_and_its_zoh_generator_are_the_numpy_ones(models, which):
+    # fr_zoh_generator takes lqr_model's and zoh_generator's steps through the same dgesv and
+    # dgemm: equal to round-off (measured: identical bits) at random rigid states, for each design
+    # model; then Â, B̂ and the gain agree as well
+    mc, _ = models
+    L = K.law_kernel()
+    vc = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    for qr, qdr, acc in _states(10, seed=5):
+        part = V.partition(mc, qr, qdr, acc)
+        ref = V.zoh_generator(*V.lqr_model(part, which), 1e-3)
+        got = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, 1e-3)
+        assert np.max(np.abs(got - ref)) <= 1e-13 * np.max(np.abs(ref)), which
+        Ad, Bd = V.zoh_from_generator(ref)
+        P = V.dare_exact(Ad, Bd, vc.Q, vc.R)
+        g, r = L.gain(Ad, Bd, P, vc.R), V.riccati_gain(Ad, Bd, P, vc.R)
+        assert np.max(np.abs(g - r)) <= 1e-13 * np.max(np.abs(r))
+    # the design model of Eq. 68 is not Eq. 56's: the comparison above can tell them apart
+    part = V.partition(mc, *next(_states(1, seed=5)))
+    z56 = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], "eq56", 1e-3)
+    z68 = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], "eq67", 1e-3)
+    assert np.max(np.abs(z56 - z68)) > 1e-6 * np.max(np.abs(z68))
+
+
+@needs_kernel
+def test_the_compiled_gain_and_generator_refuse_what_numpy_refuses(models):
+    mc, _ = models
+    L = K.law_kernel()
+    part = V.partition(mc, *next(_states(1, seed=5)))
+    singular = np.zeros_like(part["M"])                    # M_r = 0: no design model
+    with pytest.raises(np.linalg.LinAlgError):
+        L.zoh_generator(singular, part["Kfd"], part["Ke"], part["Ch"], "eq67", 1e-3)
+    with pytest.raises(ValueError, match="do not fit"):
+        L.zoh_generator(part["M"][:-1, :-1], part["Kfd"], part["Ke"], part["Ch"], "eq67", 1e-3)
+    n, m = 4, 2
+    with pytest.raises(np.linalg.LinAlgError):              # R + BᵀPB = 0
+        L.gain(np.eye(n), np.zeros((n, m)), np.eye(n), np.zeros((m, m)))
+
+
+@needs_kernel
+def test_the_law_on_the_compiled_design_gives_the_numpy_designs_torques(models):
+    # the whole law, 40 samples of a switching command: compiled design model, generator and gain
+    # against the numpy ones in the same law (the Riccati solve compiled in both)
+    mc, _ = models
+    a = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    b = V.VibrationController(mc, V.VibrationParams(), 1e-3)
+    b._design_zoh = lambda part, which: V.discretize_zoh(*V.lqr_model(part, which), b.T)
+    b._gain = lambda Ad, Bd, P: V.riccati_gain(Ad, Bd, P, b.R)
+    z = np.zeros(mc.n - 6)
+    for k, (qr, qdr, ur) in enumerate(_switching_inputs(40)):
+        args = (k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
+        ta, tb = a.step(*args)["tau"], b.step(*args)["tau"]
+        assert np.max(np.abs(ta - tb)) <= 1e-12 * max(np.max(np.abs(tb)), 1e-300), k

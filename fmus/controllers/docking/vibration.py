@@ -98,7 +98,7 @@ from flexrobot.errors import InvalidParameter
 from flexrobot.numerics.lqr import riccati_gain
 from flexrobot.params import param
 
-__all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "dare_exact", "dare_newton", "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
+__all__ = ["VibrationParams", "partition", "lqr_model", "discretize_zoh", "zoh_generator", "zoh_from_generator", "dare_exact", "dare_newton", "stein_smith", "VibrationController", "elastic_energy", "q_r_eq76"]
 
 COMPENSATIONS = ("modified", "naive", "none")
 
@@ -304,11 +304,13 @@ def partition(model, qr, qdr, acc_r, fd_step: float = 1e-3) -> dict:
 
 
 def _blocks(model, M, h0, Kfull, Cfull, acc_r) -> dict:
-    """The dict of :func:`partition` from M, h at q_e = 0, ∂(M q̈ + h)/∂q_e and ∂h/∂q̇_e."""
+    """The dict of :func:`partition` from M, h at q_e = 0, ∂(M q̈ + h)/∂q_e and ∂h/∂q̇_e
+    (kept whole as ``M``, ``Kfd`` and ``Ch`` too, for the compiled design model)."""
     Mr, Mre, Me = M[:6, :6], M[:6, 6:], M[6:, 6:]
     return {"Mr": Mr, "Mre": Mre, "Me": Me, "hr0": h0[:6], "he0": h0[6:],
             "dr": Mre.T @ np.asarray(acc_r, float) + h0[6:],
-            "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6]}
+            "Ce": Cfull[6:], "Cre": Cfull[:6], "Ke": model.K[6:, 6:] + Kfull[6:], "Kre": Kfull[:6],
+            "M": M, "Kfd": Kfull, "Ch": Cfull}
 
 
 def lqr_model(part: dict, which: str):
@@ -353,6 +355,24 @@ def discretize_zoh(M, C, K, T: float):
     Ahat, Bhat : numpy.ndarray (2 n_e, 2 n_e), (2 n_e, n_e)
         e^{AT} and ∫₀ᵀ e^{As} ds B for x = [ξ, ξ̇].
     """
+    return zoh_from_generator(zoh_generator(M, C, K, T))
+
+
+def zoh_generator(M, C, K, T: float) -> np.ndarray:
+    """Z = T [[0, I, 0], [−M⁻¹K, −M⁻¹C, M⁻¹], [0, 0, 0]]: e^Z = [[Â, B̂], [0, I]] (Eq. 58,
+    corrected), the augmented exponential of :func:`discretize_zoh`.
+
+    Parameters
+    ----------
+    M, C, K : array_like (n_e, n_e)
+        The elastic design model (:func:`lqr_model`); M invertible.
+    T : float
+        Sample period, s.
+
+    Returns
+    -------
+    numpy.ndarray (3 n_e, 3 n_e)
+    """
     ne = M.shape[0]
     Minv = np.linalg.inv(M)
     Z = np.zeros((3 * ne, 3 * ne))
@@ -360,7 +380,23 @@ def discretize_zoh(M, C, K, T: float):
     Z[ne:2 * ne, :ne] = -Minv @ K
     Z[ne:2 * ne, ne:2 * ne] = -Minv @ C
     Z[ne:2 * ne, 2 * ne:] = Minv
-    E = sla.expm(Z * T)
+    return Z * T
+
+
+def zoh_from_generator(Z):
+    """(Â, B̂) from the generator of :func:`zoh_generator`: the blocks of ``scipy.linalg.expm(Z)``.
+
+    Parameters
+    ----------
+    Z : numpy.ndarray (3 n_e, 3 n_e)
+        The generator.
+
+    Returns
+    -------
+    Ahat, Bhat : numpy.ndarray (2 n_e, 2 n_e), (2 n_e, n_e)
+    """
+    ne = Z.shape[0] // 3
+    E = sla.expm(Z)
     return E[:2 * ne, :2 * ne], E[:2 * ne, 2 * ne:]
 
 
@@ -710,6 +746,20 @@ class VibrationController:
         if self.p.warm_start in ("nearest", "local", "auto") and self._design is not None:
             self._store(self._t, self._design, P)       # after the misses: it may overwrite a guess's slot
 
+    def _design_zoh(self, part: dict, which: str):
+        """Â, B̂ of the design model ``which`` (:func:`lqr_model`, :func:`discretize_zoh`); the
+        model and the generator compiled when the law is (the same steps, one call)."""
+        if self._law is not None:
+            Z = self._law.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, self.T)
+            Ad, Bd = zoh_from_generator(Z)
+            # contiguous once here: the compiled Riccati solve and gain take them as they are
+            return np.ascontiguousarray(Ad), np.ascontiguousarray(Bd)
+        return discretize_zoh(*lqr_model(part, which), self.T)
+
+    def _gain(self, Ad, Bd, P):
+        """The LQR gain of P (:func:`~flexrobot.numerics.lqr.riccati_gain`; compiled with the law)."""
+        return riccati_gain(Ad, Bd, P, self.R) if self._law is None else self._law.gain(Ad, Bd, P, self.R)
+
     def step(self, t, q, qd, qdd_meas, ur, M2, M3) -> dict:
         p, m = self.p, self.model
         q = np.asarray(q, float)
@@ -725,14 +775,13 @@ class VibrationController:
         self._design = acc.copy() if p.warm_start in ("nearest", "local", "auto") else None
         self._t = float(t)
         Qer = part["dr"] if p.compensation != "none" else np.zeros(m.n - 6)
-        Mx, Cx, Kx = lqr_model(part, p.resolved_model)
-        Ad, Bd = discretize_zoh(Mx, Cx, Kx, self.T)
+        Ad, Bd = self._design_zoh(part, p.resolved_model)
         P = self.solve_riccati(Ad, Bd)
         self._remember(P)
-        Lg = riccati_gain(Ad, Bd, P, self.R)
+        Lg = self._gain(Ad, Bd, P)
         if p.audit_every and self._k % p.audit_every == 0:
             Pe = dare_exact(Ad, Bd, self.Q, self.R)
-            Le = riccati_gain(Ad, Bd, Pe, self.R)
+            Le = self._gain(Ad, Bd, Pe)
             st = self.stats
             st["audits"] += 1
             st["audit_max_rel_err_P"] = max(st["audit_max_rel_err_P"],

@@ -347,7 +347,7 @@ class OutOfPlaneVibration:
             self.stats["exact"] += 1
             P = dare_exact(Ad, Bd, self.Q, self.R)
         self.P = P
-        L = riccati_gain(Ad, Bd, P, self.R)
+        L = riccati_gain(Ad, Bd, P, self.R) if self._law is None else self._law.gain(Ad, Bd, P, self.R)
         xz = np.concatenate([q[self.iz_q], v[iz]])
         Qee = -L @ xz
         tau_er = self.Gz_inv @ Qer

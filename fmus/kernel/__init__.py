@@ -342,7 +342,13 @@ class LawKernel:
       :func:`flexrobot.numerics.lqr.riccati_gain`;
     - :meth:`zoh_generator`: the design model of Eq. 56, 68 or 69 and the matrix whose
       exponential is its zero-order hold (``fr_zoh_generator``), as ``lqr_model`` followed by
-      ``zoh_generator``: about 20 numpy calls on 10 × 10 blocks in one.
+      ``zoh_generator``: about 20 numpy calls on 10 × 10 blocks in one;
+    - :meth:`expm`: the matrix exponential by scaling and squaring with a Padé approximant of
+      degree 3 to 13 (``fr_expm``; Higham 2005), against ``scipy.linalg.expm`` (the 2009
+      refinement of the same method), whose cost at 30 × 30 is mostly its Python logic;
+    - :meth:`design_zoh`: Â, B̂ of the design model in one call (``fr_design_zoh``): the
+      generator, its blocks scaled by powers of two (exact) so that it needs no squaring, then
+      :meth:`expm`.
 
     Use :func:`law_kernel` to get one; the instance keeps work arrays (not thread-safe: one per
     controller).
@@ -365,6 +371,9 @@ class LawKernel:
         self._newton = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, d, i, p, p, p, p)(("fr_newton_kleinman", lib))
         self._gain = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, p, p, p)(("fr_riccati_gain", lib))
         self._zoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p)(("fr_zoh_generator", lib))
+        self._expm = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_expm", lib))
+        self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p, p)(("fr_design_zoh", lib))
+        self._ework = np.empty(0)
         self._gwork = np.empty(0)
         self._nm = (0, 0)
         self._dgemm = dgemm
@@ -548,6 +557,78 @@ class LawKernel:
         if r == 1:
             raise np.linalg.LinAlgError("zoh generator: M_r or the design mass matrix is singular")
         raise ValueError(f"zoh generator: bad argument (n {n}, which {which!r}, T {T!r})")
+
+    def _expm_work(self, nz: int) -> int:
+        if self._ework.size < 10 * nz * nz:
+            self._ework = np.empty(10 * nz * nz)
+        return self._address(self._ework)
+
+    def expm(self, A) -> np.ndarray:
+        """e^A (``fr_expm``: scaling and squaring, Padé degree 3 to 13 by the 1-norm).
+
+        Parameters
+        ----------
+        A : numpy.ndarray (n, n)
+            A finite square matrix (n ≤ 144).
+
+        Returns
+        -------
+        numpy.ndarray (n, n)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            The Padé denominator is singular.
+        """
+        A = _f64(A)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ValueError(f"expm: A {A.shape} is not square")
+        E = np.empty((n, n))
+        r = self._expm(n, _ADDRESS(A), _ADDRESS(E), self._expm_work(n), self._dgemm, self._dgesv)
+        if r >= 1000:
+            raise np.linalg.LinAlgError("expm: the Padé denominator is singular")
+        if r < 0:
+            raise ValueError(f"expm: bad argument (n {n}, or a non-finite entry)")
+        return E
+
+    def design_zoh(self, M, Kfd, Ke, Ch, which: str, T: float):
+        """(Â, B̂) of the design model ``which`` under a zero-order hold of T, as
+        ``discretize_zoh(*lqr_model(part, which), T)``: :meth:`zoh_generator`, its blocks scaled
+        by powers of two, :meth:`expm`, unscaled (``fr_design_zoh``).
+
+        Parameters
+        ----------
+        M, Kfd, Ke, Ch : numpy.ndarray
+            The partition's blocks (see :meth:`zoh_generator`).
+        which : str
+            The design model.
+        T : float
+            Sample period, s.
+
+        Returns
+        -------
+        Ahat, Bhat : numpy.ndarray (2 n_e, 2 n_e), (2 n_e, n_e)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            M_r, M* or the Padé denominator is singular.
+        """
+        M, Kfd, Ke, Ch = _f64(M), _f64(Kfd), _f64(Ke), _f64(Ch)
+        n = M.shape[0]
+        ne = n - 6
+        if M.shape != (n, n) or Kfd.shape != (n, ne) or Ke.shape != (ne, ne) or Ch.shape != (n, ne):
+            raise ValueError(f"design zoh: M {M.shape}, Kfd {Kfd.shape}, Ke {Ke.shape}, Ch {Ch.shape} do not fit")
+        Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
+        adr = _ADDRESS
+        r = self._dzoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Ad), adr(Bd),
+                       self._expm_work(3 * ne), self._dgemm, self._dgesv)
+        if r >= 0:
+            return Ad, Bd
+        if r in (-1, -2):
+            raise np.linalg.LinAlgError("design zoh: M_r, the design mass matrix or the Padé denominator is singular")
+        raise ValueError(f"design zoh: bad argument (n {n}, which {which!r}, T {T!r})")
 
     def local(self, hu, ht, hP, m: int, k: int, u, t: float, scales, wmax: float):
         """The local guess Σ w_j P_j from the first ``m`` stored samples, or None (see

@@ -51,13 +51,17 @@
  *                                     speed without numpy's per-call cost
  *   fr_newton_kleinman                the vibration laws' warm-started Newton-Kleinman DARE
  *                                     (Eq. 62), its Stein equations by fr_stein_smith, its
- *                                     products and solves by the host's dgemm and dgesv
+ *                                     products by the host's dgemm, its solves by small_solve
  *   fr_local_guess                    the vibration laws' "local" warm start: the affine
  *                                     combination of recent Riccati solutions, its small
  *                                     least-squares solve by the host's LAPACK dgesv
  *   fr_riccati_gain                   the laws' LQR gain (R + B^T P B)^-1 B^T P A
  *   fr_zoh_generator                  the laws' design model (Eqs. 56, 68, 69) and the matrix
  *                                     whose exponential is its zero-order hold (Eq. 58)
+ *   fr_expm                           the matrix exponential: scaling and squaring, Pade
+ *                                     degree 3 to 13 (Higham 2005), by dgemm and small_solve
+ *   fr_design_zoh                     the laws' A_hat, B_hat: fr_zoh_generator, its blocks
+ *                                     scaled by powers of two, fr_expm
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
@@ -66,8 +70,8 @@
  *
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
  * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
- * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator; fr_newton_kleinman's
- * work grew by n m doubles.
+ * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator, fr_expm,
+ * fr_design_zoh; fr_newton_kleinman's work grew by n m doubles.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -914,8 +918,7 @@ typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int 
  *
  * flexrobot.controllers.docking.vibration.dare_newton (the numpy reference), step for step:
  *
- *     K = (R + B^T P B)^-1 B^T P A      (riccati_gain: dgesv on column-major copies, as
- *                                        numpy.linalg.solve does)
+ *     K = (R + B^T P B)^-1 B^T P A      (riccati_gain, by nk_gain)
  *     A_c = A - B K,  W = Q + (K^T R) K,
  *     P_new = Stein(A_c, W) (fr_stein_smith, tol 1e-14, 40 doublings), symmetrized,
  *     step = ||P_new - P||_F / max(||P_new||_F, 1e-300),
@@ -923,7 +926,7 @@ typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int 
  * from P = P0, until step <= tol or maxit steps. Row-major A (n x n), B (n x m), Q (n x n),
  * R (m x m). Returns the number of steps (> 0) with P converged; 0 after maxit steps without
  * reaching tol (P holds the last iterate: the caller tests its residual); -1 when a Stein sum
- * diverged (the guess or an iterate does not stabilize); -2 when dgesv found R + B^T P B
+ * diverged (the guess or an iterate does not stabilize); -2 when R + B^T P B was found
  * singular; -3 for a bad argument. work: 6 n^2 + 5 n m + 2 m^2 doubles. */
 static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
                     int ldx, const double *Y, int ldy, double beta, double *C)
@@ -933,30 +936,73 @@ static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, do
     dgemm(&ty, &tx, &q, &p, &r, &alpha, Y, &ldy, X, &ldx, &beta, C, &q);
 }
 
+/* A X = B for a small dense A: LU with partial pivoting (LAPACK's dgetf2, the pivot the first
+ * entry of largest magnitude, as idamax), the right-hand sides eliminated alongside, then back
+ * substitution. Row-major A (n x n, overwritten by its factors) and B (n x nrhs, overwritten by
+ * X). Returns 0, or k + 1 when the k-th pivot is exactly zero (dgesv's info). The laws' solves
+ * are 6 x 6 to 30 x 30 with up to 30 right-hand sides, where OpenBLAS's dgesv costs several
+ * times the arithmetic (21 us for 30 x 30 with 30 right-hand sides, about 6 us here). */
+static int small_solve(int n, int nrhs, double *A, double *B)
+{
+    int i, j, k, r, p;
+    for (k = 0; k < n; k++) {
+        double best = fabs(A[k * n + k]), piv;
+        p = k;
+        for (i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > best) {
+                best = fabs(A[i * n + k]);
+                p = i;
+            }
+        if (p != k) {
+            for (j = 0; j < n; j++) {
+                const double t = A[k * n + j];
+                A[k * n + j] = A[p * n + j];
+                A[p * n + j] = t;
+            }
+            for (r = 0; r < nrhs; r++) {
+                const double t = B[k * nrhs + r];
+                B[k * nrhs + r] = B[p * nrhs + r];
+                B[p * nrhs + r] = t;
+            }
+        }
+        piv = A[k * n + k];
+        if (piv == 0.0) return k + 1;
+        for (i = k + 1; i < n; i++) {
+            const double l = A[i * n + k] / piv;
+            double *ai = A + i * n, *bi = B + i * nrhs;
+            const double *ak = A + k * n, *bk = B + k * nrhs;
+            ai[k] = l;
+            for (j = k + 1; j < n; j++) ai[j] -= l * ak[j];
+            for (r = 0; r < nrhs; r++) bi[r] -= l * bk[r];
+        }
+    }
+    for (i = n - 1; i >= 0; i--) {
+        double *bi = B + i * nrhs;
+        const double d = A[i * n + i];
+        for (j = i + 1; j < n; j++) {
+            const double a = A[i * n + j];
+            const double *bj = B + j * nrhs;
+            for (r = 0; r < nrhs; r++) bi[r] -= a * bj[r];
+        }
+        for (r = 0; r < nrhs; r++) bi[r] /= d;
+    }
+    return 0;
+}
+
 /* K = (R + B^T P B)^-1 B^T P A (row-major m x n), as flexrobot.numerics.lqr.riccati_gain
- * computes it: the products by dgemm in numpy's order, the solve by dgesv on column-major
- * copies (numpy.linalg.solve). work: 3 n m + 2 m^2 doubles. Returns 0, or -2 when dgesv finds
- * R + B^T P B singular. */
-static int nk_gain(fr_dgemm_fn dgemm, fr_dgesv_fn dgesv, int n, int m, const double *A, const double *B,
+ * computes it: the products by dgemm in numpy's order, the solve by small_solve (numpy: LAPACK's
+ * dgesv; the two agree to round-off). work: n m + m^2 doubles. Returns 0, or -2 when
+ * R + B^T P B is singular. */
+static int nk_gain(fr_dgemm_fn dgemm, int n, int m, const double *A, const double *B,
                    const double *P, const double *R, double *K, double *work)
 {
     const int nm = n * m;
-    double *BtP = work, *G = BtP + nm, *Gc = G + m * m, *H = Gc + m * m, *Kc = H + nm;
-    int ipiv[64];
-    int i, j, info = 0;
+    double *BtP = work, *G = BtP + nm;
     fr_gemm(dgemm, 'T', 'N', m, n, n, 1.0, B, m, P, n, 0.0, BtP);              /* B^T P */
     memcpy(G, R, sizeof(double) * (size_t)(m * m));
     fr_gemm(dgemm, 'N', 'N', m, m, n, 1.0, BtP, n, B, m, 1.0, G);              /* R + B^T P B */
-    fr_gemm(dgemm, 'N', 'N', m, n, n, 1.0, BtP, n, A, n, 0.0, H);              /* B^T P A */
-    for (i = 0; i < m; i++)                                                     /* column-major copies */
-        for (j = 0; j < m; j++) Gc[j * m + i] = G[i * m + j];
-    for (i = 0; i < m; i++)
-        for (j = 0; j < n; j++) Kc[j * m + i] = H[i * n + j];
-    dgesv(&m, &n, Gc, &m, ipiv, Kc, &m, &info);
-    if (info != 0) return -2;
-    for (i = 0; i < m; i++)                                                     /* back to row-major */
-        for (j = 0; j < n; j++) K[i * n + j] = Kc[j * m + i];
-    return 0;
+    fr_gemm(dgemm, 'N', 'N', m, n, n, 1.0, BtP, n, A, n, 0.0, K);              /* B^T P A */
+    return small_solve(m, n, G, K) ? -2 : 0;
 }
 
 /* The discrete LQR gain of a Riccati solution P (riccati_gain), for the laws' final gain.
@@ -966,7 +1012,7 @@ FR_API int fr_riccati_gain(int n, int m, const double *A, const double *B, const
                            double *K, double *work, void *dgemm_address, void *dgesv_address)
 {
     if (n <= 0 || m <= 0 || m > 64 || !dgemm_address || !dgesv_address) return -3;
-    return nk_gain((fr_dgemm_fn)dgemm_address, (fr_dgesv_fn)dgesv_address, n, m, A, B, P, R, K, work);
+    return nk_gain((fr_dgemm_fn)dgemm_address, n, m, A, B, P, R, K, work);
 }
 
 FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, const double *Q, const double *R,
@@ -984,7 +1030,7 @@ FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, co
     for (it = 1; it <= maxit; it++) {
         double d2 = 0.0, p2 = 0.0;
         int r;
-        if (nk_gain(dgemm, dgesv, n, m, A, B, P, R, Kg, gw)) return -2;
+        if (nk_gain(dgemm, n, m, A, B, P, R, Kg, gw)) return -2;
         memcpy(Ac, A, sizeof(double) * (size_t)nn);
         fr_gemm(dgemm, 'N', 'N', n, n, m, -1.0, B, m, Kg, n, 1.0, Ac);         /* A - B K */
         fr_gemm(dgemm, 'T', 'N', n, m, m, 1.0, Kg, n, R, m, 0.0, T1);          /* K^T R */
@@ -1099,10 +1145,10 @@ FR_API int fr_local_guess(int m, int nu, int k, const double *hu, const double *
  *   which 0 (Eq. 56): (M_e, C_e, K_e);
  *         1 (Eq. 69): (M_e*, C_e, K_e), M_e* = M_e - M_re^T M_r^-1 M_re, symmetrized;
  *         2 (Eq. 68): (M_e*, C_e*, K_e*), C_e* = C_e - M_re^T M_r^-1 C_re, K_e* likewise,
- *   M_r^-1 [M_re | C_re | K_re] by one dgesv on column-major copies (numpy.linalg.solve), the
- *   products M_re^T X by dgemm, and M*^-1 by dgesv against the identity (numpy.linalg.inv);
+ *   M_r^-1 [M_re | C_re | K_re] by one small_solve (numpy.linalg.solve: LAPACK's dgesv), the
+ *   products M_re^T X by dgemm, and M*^-1 by small_solve against the identity (numpy.linalg.inv);
  * then Z (3 ne x 3 ne, row-major) = T [[0, I, 0], [-M*^-1 K*, -M*^-1 C*, M*^-1], [0, 0, 0]],
- * whose exponential holds A_hat and B_hat (Eq. 58, corrected). Returns 0; 1 when dgesv finds
+ * whose exponential holds A_hat and B_hat (Eq. 58, corrected). Returns 0; 1 when small_solve finds
  * M_r or M* singular; -3 for a bad argument. */
 #define FR_DESIGN_MAX_E (FR_MAX_N - 6)
 
@@ -1111,14 +1157,14 @@ FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd
 {
     fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
     fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
-    const int ne = n - 6, w = 3 * ne, six = 6, nz = 3 * ne;
-    double Mrc[36], Xc[6 * 3 * FR_DESIGN_MAX_E], X[6 * 3 * FR_DESIGN_MAX_E];
+    const int ne = n - 6, w = 3 * ne, nz = 3 * ne;
+    double Mrc[36], X[6 * 3 * FR_DESIGN_MAX_E];
     double Ms[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Cs[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
            Ks[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Mc[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
-           Mi[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], MiK[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
-           MiC[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Mt[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E];
-    int ipiv[FR_MAX_N];
-    int i, j, info = 0;
+           MiK[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], MiC[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
+           Mt[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E];
+    int i, j;
+    (void)dgesv;
     if (ne < 1 || ne > FR_DESIGN_MAX_E || which < 0 || which > 2 || !dgemm || !dgesv || !(T > 0.0)) return -3;
     for (i = 0; i < ne; i++)
         for (j = 0; j < ne; j++) {
@@ -1128,17 +1174,14 @@ FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd
         }
     if (which > 0) {
         for (i = 0; i < 6; i++) {
-            for (j = 0; j < 6; j++) Mrc[j * 6 + i] = M[i * n + j];             /* column-major M_r */
+            for (j = 0; j < 6; j++) Mrc[i * 6 + j] = M[i * n + j];             /* M_r */
             for (j = 0; j < ne; j++) {                                          /* [M_re | C_re | K_re] */
-                Xc[j * 6 + i] = M[i * n + 6 + j];
-                Xc[(ne + j) * 6 + i] = Ch[i * ne + j];
-                Xc[(2 * ne + j) * 6 + i] = Kfd[i * ne + j];
+                X[i * w + j] = M[i * n + 6 + j];
+                X[i * w + ne + j] = Ch[i * ne + j];
+                X[i * w + 2 * ne + j] = Kfd[i * ne + j];
             }
         }
-        dgesv(&six, &w, Mrc, &six, ipiv, Xc, &six, &info);
-        if (info != 0) return 1;
-        for (i = 0; i < 6; i++)
-            for (j = 0; j < w; j++) X[i * w + j] = Xc[j * 6 + i];              /* row-major X (6 x 3 ne) */
+        if (small_solve(6, w, Mrc, X)) return 1;                                /* X = M_r^-1 [...] (6 x 3 ne) */
         /* M_e* = M_e - M_re^T X[:, :ne]: M_re is M's rows 0-5, columns 6..n-1 (row length n) */
         fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X, w, 0.0, Mt);
         for (i = 0; i < ne * ne; i++) Ms[i] -= Mt[i];
@@ -1152,16 +1195,11 @@ FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd
             for (i = 0; i < ne * ne; i++) Ks[i] -= Mt[i];
         }
     }
-    /* M*^-1: dgesv of the column-major copy against the identity, as numpy.linalg.inv */
+    /* M*^-1: solved against the identity, as numpy.linalg.inv */
+    memcpy(Mc, Ms, sizeof(double) * (size_t)(ne * ne));
     for (i = 0; i < ne; i++)
-        for (j = 0; j < ne; j++) {
-            Mc[j * ne + i] = Ms[i * ne + j];
-            Mi[j * ne + i] = i == j ? 1.0 : 0.0;
-        }
-    dgesv(&ne, &ne, Mc, &ne, ipiv, Mi, &ne, &info);
-    if (info != 0) return 1;
-    for (i = 0; i < ne; i++)                                                    /* back to row-major */
-        for (j = 0; j < ne; j++) Mt[i * ne + j] = Mi[j * ne + i];
+        for (j = 0; j < ne; j++) Mt[i * ne + j] = i == j ? 1.0 : 0.0;
+    if (small_solve(ne, ne, Mc, Mt)) return 1;
     fr_gemm(dgemm, 'N', 'N', ne, ne, ne, -1.0, Mt, ne, Ks, ne, 0.0, MiK);      /* -M^-1 K */
     fr_gemm(dgemm, 'N', 'N', ne, ne, ne, -1.0, Mt, ne, Cs, ne, 0.0, MiC);      /* -M^-1 C */
     memset(Z, 0, sizeof(double) * (size_t)(nz * nz));
@@ -1174,4 +1212,159 @@ FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd
         }
     }
     return 0;
+}
+
+/* ---- The matrix exponential (the laws' zero-order hold) ----
+ *
+ * Scaling and squaring with a diagonal Pade approximant of degree 3, 5, 7, 9 or 13 chosen by
+ * the 1-norm (N. J. Higham, "The scaling and squaring method for the matrix exponential
+ * revisited", SIAM J. Matrix Anal. Appl. 26 (2005) 1179-1193, Algorithm 2.3, with its theta_m
+ * and Pade coefficients): E = r_m(A / 2^s)^(2^s), r_m = (V - U)^-1 (V + U). Row-major A (n x n);
+ * the products by dgemm, the solve by small_solve. work:
+ * 8 n^2 doubles. Returns s (>= 0), 1000 + info when dgesv finds V - U singular, -3 for a bad
+ * argument. The numpy reference is scipy.linalg.expm (Al-Mohy and Higham's 2009 refinement
+ * of the same method: it may choose a smaller s; the two agree to round-off). */
+static const double fr_pade3[] = {120.0, 60.0, 12.0, 1.0};
+static const double fr_pade5[] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
+static const double fr_pade7[] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0};
+static const double fr_pade9[] = {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0,
+                                  2162160.0, 110880.0, 3960.0, 90.0, 1.0};
+static const double fr_pade13[] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                   1187353796428800.0, 129060195264000.0, 10559470521600.0,
+                                   670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0,
+                                   16380.0, 182.0, 1.0};
+
+static double norm1(int n, const double *A)
+{
+    double best = 0.0;
+    int i, j;
+    for (j = 0; j < n; j++) {
+        double s = 0.0;
+        for (i = 0; i < n; i++) s += fabs(A[i * n + j]);
+        if (s > best || s != s) best = s;
+    }
+    return best;
+}
+
+FR_API int fr_expm(int n, const double *A, double *E, double *work, void *dgemm_address, void *dgesv_address)
+{
+    fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
+    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
+    const int nn = n * n;
+    double *As = work, *A2 = As + nn, *A4 = A2 + nn, *A6 = A4 + nn, *A8 = A6 + nn, *U = A8 + nn, *V = U + nn,
+           *T = V + nn;
+    const double *b;
+    double eta, scale = 1.0;
+    int i, k, m, s = 0, info = 0;
+    (void)dgesv;
+    if (n < 1 || n > 3 * FR_MAX_N || !dgemm || !dgesv) return -3;
+    eta = norm1(n, A);
+    if (!isfinite(eta)) return -3;
+    if (eta <= 1.495585217958292e-2) m = 3;
+    else if (eta <= 2.539398330063230e-1) m = 5;
+    else if (eta <= 9.504178996162932e-1) m = 7;
+    else if (eta <= 2.097847961257068e0) m = 9;
+    else {
+        m = 13;
+        s = (int)ceil(log2(eta / 5.371920351148152e0));
+        if (s < 0) s = 0;
+        scale = ldexp(1.0, -s);                                  /* exact: a power of two */
+    }
+    b = m == 3 ? fr_pade3 : m == 5 ? fr_pade5 : m == 7 ? fr_pade7 : m == 9 ? fr_pade9 : fr_pade13;
+    for (i = 0; i < nn; i++) As[i] = A[i] * scale;
+    fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, As, n, As, n, 0.0, A2);
+    if (m >= 5) fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, A2, n, A2, n, 0.0, A4);
+    if (m >= 7) fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, A4, n, A2, n, 0.0, A6);
+    if (m == 9) fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, A6, n, A2, n, 0.0, A8);
+    if (m == 13) {
+        /* U = A [A6 (b13 A6 + b11 A4 + b9 A2) + b7 A6 + b5 A4 + b3 A2 + b1 I],
+         * V = A6 (b12 A6 + b10 A4 + b8 A2) + b6 A6 + b4 A4 + b2 A2 + b0 I */
+        for (i = 0; i < nn; i++) T[i] = b[13] * A6[i] + b[11] * A4[i] + b[9] * A2[i];
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, A6, n, T, n, 0.0, V);            /* V: scratch */
+        for (i = 0; i < nn; i++) V[i] += b[7] * A6[i] + b[5] * A4[i] + b[3] * A2[i];
+        for (i = 0; i < n; i++) V[i * n + i] += b[1];
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, As, n, V, n, 0.0, U);
+        for (i = 0; i < nn; i++) T[i] = b[12] * A6[i] + b[10] * A4[i] + b[8] * A2[i];
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, A6, n, T, n, 0.0, V);
+        for (i = 0; i < nn; i++) V[i] += b[6] * A6[i] + b[4] * A4[i] + b[2] * A2[i];
+        for (i = 0; i < n; i++) V[i * n + i] += b[0];
+    } else {
+        /* U = A (sum of the odd terms b_{2k+1} A^{2k}), V = sum of the even terms b_{2k} A^{2k} */
+        const double *P[5];
+        P[0] = NULL; P[1] = A2; P[2] = A4; P[3] = A6; P[4] = A8;
+        for (i = 0; i < nn; i++) {
+            double u = 0.0, v = 0.0;
+            for (k = 1; 2 * k <= m; k++) {
+                u += b[2 * k + 1] * P[k][i];
+                v += b[2 * k] * P[k][i];
+            }
+            T[i] = u;
+            V[i] = v;
+        }
+        for (i = 0; i < n; i++) {
+            T[i * n + i] += b[1];
+            V[i * n + i] += b[0];
+        }
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, As, n, T, n, 0.0, U);
+    }
+    /* (V - U) R = V + U, in T and E */
+    for (i = 0; i < nn; i++) {
+        T[i] = V[i] - U[i];
+        E[i] = V[i] + U[i];
+    }
+    info = small_solve(n, n, T, E);
+    if (info != 0) return 1000 + info;
+    for (k = 0; k < s; k++) {
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, E, n, E, n, 0.0, T);
+        memcpy(E, T, sizeof(double) * (size_t)nn);
+    }
+    return s;
+}
+
+/* The zero-order hold of the design model (lqr_model + discretize_zoh, Eqs. 56-59), in one
+ * call: Z of fr_zoh_generator, its blocks scaled by powers of two, D^-1 Z D with
+ * D = diag(I, a I, g I) (exact), a making the coupling blocks T I and -T M*^-1 K* alike in
+ * norm (Z's 1-norm is about (omega_max)^2 T otherwise: 1.5e4 at paper 2's robot, 12 squarings;
+ * about 4 scaled, none), g bringing the input block T M*^-1 to the same size; then
+ * fr_expm, and A_hat = E_11 (unscaled), B_hat = E_12 (unscaled), row-major (2 ne x 2 ne),
+ * (2 ne x ne). work: 10 (3 ne)^2 doubles. Returns the squarings (>= 0), -1 when M_r or M* is
+ * singular, -2 when the Pade denominator is, -3 for a bad argument. */
+FR_API int fr_design_zoh(int n, int which, const double *M, const double *Kfd, const double *Ke, const double *Ch,
+                         double T, double *Ad, double *Bd, double *work, void *dgemm_address, void *dgesv_address)
+{
+    const int ne = n - 6, nz = 3 * ne, n2 = 2 * ne;
+    double *Z = work, *E = Z + nz * nz, *w8 = E + nz * nz;
+    double d[3 * FR_MAX_N], n10 = 0.0, n12 = 0.0, a = 1.0, g = 1.0;
+    int i, j, r;
+    r = fr_zoh_generator(n, which, M, Kfd, Ke, Ch, T, Z, dgemm_address, dgesv_address);
+    if (r != 0) return r == 1 ? -1 : -3;
+    for (j = 0; j < ne; j++) {                               /* the blocks' 1-norms (T I: T) */
+        double s10 = 0.0, s12 = 0.0;
+        for (i = 0; i < ne; i++) {
+            s10 += fabs(Z[(ne + i) * nz + j]);
+            s12 += fabs(Z[(ne + i) * nz + n2 + j]);
+        }
+        if (s10 > n10) n10 = s10;
+        if (s12 > n12) n12 = s12;
+    }
+    if (n10 > 0.0 && isfinite(n10)) {
+        const double rr = sqrt(n10 * T);                     /* the coupling blocks' size, scaled */
+        a = exp2(rint(log2(sqrt(n10 / T))));
+        if (n12 > 0.0 && isfinite(n12)) g = exp2(rint(log2(a * rr / n12)));
+    }
+    for (i = 0; i < ne; i++) {
+        d[i] = 1.0;
+        d[ne + i] = a;
+        d[n2 + i] = g;
+    }
+    for (i = 0; i < nz; i++)                                 /* (D^-1 Z D)_ij = Z_ij d_j / d_i */
+        for (j = 0; j < nz; j++) Z[i * nz + j] = Z[i * nz + j] * d[j] / d[i];
+    r = fr_expm(nz, Z, E, w8, dgemm_address, dgesv_address);
+    if (r < 0) return -3;
+    if (r >= 1000) return -2;
+    for (i = 0; i < n2; i++) {                               /* e^Z = D e^(D^-1 Z D) D^-1 */
+        for (j = 0; j < n2; j++) Ad[i * n2 + j] = E[i * nz + j] * d[i] / d[j];
+        for (j = 0; j < ne; j++) Bd[i * ne + j] = E[i * nz + n2 + j] * d[i] / d[n2 + j];
+    }
+    return r;
 }

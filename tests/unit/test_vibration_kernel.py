@@ -120,10 +120,13 @@ def test_the_compiled_newton_kleinman_is_the_numpy_one(models, tol):
                     V.dare_newton(Ad, Bd, vc.Q, vc.R, vc.P, tol, 8, law=L)
                 continue
             got = V.dare_newton(Ad, Bd, vc.Q, vc.R, vc.P, tol, 8, law=L)
-            # the same steps through the same BLAS and LAPACK: equal to round-off (measured:
-            # identical bits), and the same number of steps
-            assert got[1] == ref[1]
-            assert np.linalg.norm(got[0] - ref[0]) <= 1e-12 * np.linalg.norm(ref[0])
+            # the same steps, the products through the same BLAS, the gain's solve by the kernel's
+            # LU (numpy: LAPACK's): equal to round-off. The Newton step's own round-off floor is
+            # 5e-13 to 2e-12 here (cond(R + BᵀPB) = 3.4e6), so at tol = 1e-12 the step count is
+            # decided by round-off on both paths; well above it, the counts agree
+            if tol >= 1e-9:
+                assert got[1] == ref[1]
+            assert np.linalg.norm(got[0] - ref[0]) <= 1e-11 * np.linalg.norm(ref[0])
             compared += 1
         vc.step(k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
     assert compared >= 8
@@ -265,26 +268,58 @@ def test_the_warm_start_history_survives_a_state_round_trip(models):
 @needs_kernel
 @pytest.mark.parametrize("which", ["eq56", "eq69", "eq67"])
 def test_the_compiled_design_model_and_its_zoh_generator_are_the_numpy_ones(models, which):
-    # fr_zoh_generator takes lqr_model's and zoh_generator's steps through the same dgesv and
-    # dgemm: equal to round-off (measured: identical bits) at random rigid states, for each design
-    # model; then Â, B̂ and the gain agree as well
+    # fr_zoh_generator takes lqr_model's and zoh_generator's steps, its products through the same
+    # dgemm and its solves by the kernel's LU (numpy: LAPACK's): equal to round-off, which the
+    # inverse of the design mass matrix amplifies by its condition number (1e4 to 1e6 here), at
+    # random rigid states, for each design model; then Â, B̂ (fr_design_zoh: the scaled generator
+    # and the kernel's expm, against scipy.linalg.expm) and the gain agree as well
     mc, _ = models
     L = K.law_kernel()
     vc = V.VibrationController(mc, V.VibrationParams(), 1e-3)
     for qr, qdr, acc in _states(10, seed=5):
         part = V.partition(mc, qr, qdr, acc)
-        ref = V.zoh_generator(*V.lqr_model(part, which), 1e-3)
+        Ms, Cs, Ks = V.lqr_model(part, which)
+        ref = V.zoh_generator(Ms, Cs, Ks, 1e-3)
         got = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, 1e-3)
-        assert np.max(np.abs(got - ref)) <= 1e-13 * np.max(np.abs(ref)), which
+        tol = 10 * np.finfo(float).eps * np.linalg.cond(Ms)
+        assert np.max(np.abs(got - ref)) <= tol * np.max(np.abs(ref)), which
         Ad, Bd = V.zoh_from_generator(ref)
+        Ac, Bc = L.design_zoh(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, 1e-3)
+        for c, r in ((Ac, Ad), (Bc, Bd)):
+            assert np.max(np.abs(c - r)) <= tol * np.max(np.abs(r)), which
         P = V.dare_exact(Ad, Bd, vc.Q, vc.R)
         g, r = L.gain(Ad, Bd, P, vc.R), V.riccati_gain(Ad, Bd, P, vc.R)
-        assert np.max(np.abs(g - r)) <= 1e-13 * np.max(np.abs(r))
+        G = vc.R + Bd.T @ P @ Bd
+        assert np.max(np.abs(g - r)) <= 10 * np.finfo(float).eps * np.linalg.cond(G) * np.max(np.abs(r))
     # the design model of Eq. 68 is not Eq. 56's: the comparison above can tell them apart
     part = V.partition(mc, *next(_states(1, seed=5)))
     z56 = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], "eq56", 1e-3)
     z68 = L.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], "eq67", 1e-3)
     assert np.max(np.abs(z56 - z68)) > 1e-6 * np.max(np.abs(z68))
+
+
+@needs_kernel
+@pytest.mark.parametrize("norm", [1e-3, 0.1, 0.5, 1.5, 4.0, 20.0, 300.0, "design"])
+def test_the_compiled_expm_is_scipys(models, norm):
+    # every Padé degree (3 to 13, chosen by the 1-norm) and scaling with up to 12 squarings (the
+    # law's unscaled ZOH generator, 1-norm about 1e4): scipy.linalg.expm to round-off (its 2009
+    # refinement may square fewer times)
+    import scipy.linalg as sla
+
+    L = K.law_kernel()
+    if norm == "design":
+        part = V.partition(models[0], *next(_states(1, seed=5)))
+        A = V.zoh_generator(*V.lqr_model(part, "eq67"), 1e-3)
+        norm = float(np.linalg.norm(A, 1))
+        assert norm > 5e3             # 11 to 12 squarings unscaled
+    else:
+        rng = np.random.default_rng(int(norm * 1000) % 2**31)
+        A = rng.normal(size=(30, 30))
+        A *= norm / np.linalg.norm(A, 1)
+    ref = sla.expm(A)
+    got = L.expm(A)
+    # round-off of e^A grows with its norm (squaring doubles it each time): 1e-13 up to 20, 1e-12 beyond
+    assert np.max(np.abs(got - ref)) <= (1e-13 if norm <= 20 else 1e-11) * np.max(np.abs(ref))
 
 
 @needs_kernel
@@ -300,6 +335,10 @@ def test_the_compiled_gain_and_generator_refuse_what_numpy_refuses(models):
     n, m = 4, 2
     with pytest.raises(np.linalg.LinAlgError):              # R + BᵀPB = 0
         L.gain(np.eye(n), np.zeros((n, m)), np.eye(n), np.zeros((m, m)))
+    with pytest.raises(np.linalg.LinAlgError):
+        L.design_zoh(singular, part["Kfd"], part["Ke"], part["Ch"], "eq67", 1e-3)
+    with pytest.raises(ValueError, match="non-finite"):
+        L.expm(np.full((3, 3), np.nan))
 
 
 @needs_kernel
@@ -315,4 +354,5 @@ def test_the_law_on_the_compiled_design_gives_the_numpy_designs_torques(models):
     for k, (qr, qdr, ur) in enumerate(_switching_inputs(40)):
         args = (k * 1e-3, np.concatenate([qr, z]), np.concatenate([qdr, z]), np.zeros(mc.n), ur, 0.0, 0.0)
         ta, tb = a.step(*args)["tau"], b.step(*args)["tau"]
-        assert np.max(np.abs(ta - tb)) <= 1e-12 * max(np.max(np.abs(tb)), 1e-300), k
+        # the design's round-off (amplified by cond(M*), about 1e5) reaches the torques through P
+        assert np.max(np.abs(ta - tb)) <= 1e-8 * max(np.max(np.abs(tb)), 1e-300), k

@@ -750,10 +750,9 @@ class VibrationController:
         """Â, B̂ of the design model ``which`` (:func:`lqr_model`, :func:`discretize_zoh`); the
         model and the generator compiled when the law is (the same steps, one call)."""
         if self._law is not None:
-            Z = self._law.zoh_generator(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, self.T)
-            Ad, Bd = zoh_from_generator(Z)
-            # contiguous once here: the compiled Riccati solve and gain take them as they are
-            return np.ascontiguousarray(Ad), np.ascontiguousarray(Bd)
+            # the generator's blocks scaled by powers of two, then the compiled exponential
+            # (LawKernel.design_zoh); Â, B̂ agree with scipy.linalg.expm's to round-off
+            return self._law.design_zoh(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, self.T)
         return discretize_zoh(*lqr_model(part, which), self.T)
 
     def _gain(self, Ad, Bd, P):

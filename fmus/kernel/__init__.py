@@ -346,9 +346,11 @@ class LawKernel:
     - :meth:`expm`: the matrix exponential by scaling and squaring with a Padé approximant of
       degree 3 to 13 (``fr_expm``; Higham 2005), against ``scipy.linalg.expm`` (the 2009
       refinement of the same method), whose cost at 30 × 30 is mostly its Python logic;
+    - :meth:`zoh_from_generator`: Â, B̂ from a ZOH generator (``fr_zoh_from_generator``): its
+      blocks scaled by powers of two (exact) so that it needs no squaring, :meth:`expm`,
+      unscaled, as ``vibration.zoh_from_generator`` (scipy's expm of the generator);
     - :meth:`design_zoh`: Â, B̂ of the design model in one call (``fr_design_zoh``): the
-      generator, its blocks scaled by powers of two (exact) so that it needs no squaring, then
-      :meth:`expm`.
+      generator, then :meth:`zoh_from_generator`.
 
     Use :func:`law_kernel` to get one; the instance keeps work arrays (not thread-safe: one per
     controller).
@@ -373,6 +375,7 @@ class LawKernel:
         self._zoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p)(("fr_zoh_generator", lib))
         self._expm = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_expm", lib))
         self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p, p)(("fr_design_zoh", lib))
+        self._gzoh = ctypes.CFUNCTYPE(i, i, p, p, p, p, p, p)(("fr_zoh_from_generator", lib))
         self._ework = np.empty(0)
         self._gwork = np.empty(0)
         self._nm = (0, 0)
@@ -591,6 +594,38 @@ class LawKernel:
         if r < 0:
             raise ValueError(f"expm: bad argument (n {n}, or a non-finite entry)")
         return E
+
+    def zoh_from_generator(self, Z):
+        """(Â, B̂) from the ZOH generator ``Z`` (``vibration.zoh_generator``'s layout): its
+        blocks scaled by powers of two, :meth:`expm`, unscaled (``fr_zoh_from_generator``).
+
+        Parameters
+        ----------
+        Z : numpy.ndarray (3 n_e, 3 n_e)
+            T [[0, I, 0], [−M⁻¹K, −M⁻¹C, M⁻¹], [0, 0, 0]].
+
+        Returns
+        -------
+        Ahat, Bhat : numpy.ndarray (2 n_e, 2 n_e), (2 n_e, n_e)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            The Padé denominator is singular.
+        """
+        Z = np.array(Z, dtype=np.float64, order="C")          # a copy: the call scales it in place
+        nz = Z.shape[0]
+        if Z.shape != (nz, nz) or nz % 3:
+            raise ValueError(f"zoh from generator: Z {Z.shape} is not 3 n_e square")
+        ne = nz // 3
+        Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
+        adr = _ADDRESS
+        r = self._gzoh(ne, adr(Z), adr(Ad), adr(Bd), self._expm_work(nz), self._dgemm, self._dgesv)
+        if r >= 0:
+            return Ad, Bd
+        if r == -2:
+            raise np.linalg.LinAlgError("zoh from generator: the Padé denominator is singular")
+        raise ValueError(f"zoh from generator: bad argument (n_e {ne}, or a non-finite entry)")
 
     def design_zoh(self, M, Kfd, Ke, Ch, which: str, T: float):
         """(Â, B̂) of the design model ``which`` under a zero-order hold of T, as

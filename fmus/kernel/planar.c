@@ -60,8 +60,10 @@
  *                                     whose exponential is its zero-order hold (Eq. 58)
  *   fr_expm                           the matrix exponential: scaling and squaring, Pade
  *                                     degree 3 to 13 (Higham 2005), by dgemm and small_solve
- *   fr_design_zoh                     the laws' A_hat, B_hat: fr_zoh_generator, its blocks
- *                                     scaled by powers of two, fr_expm
+ *   fr_zoh_from_generator             A_hat, B_hat from a ZOH generator: its blocks scaled
+ *                                     by powers of two, fr_expm, unscaled
+ *   fr_design_zoh                     the laws' A_hat, B_hat: fr_zoh_generator, then
+ *                                     fr_zoh_from_generator
  * A positive return value of the solving functions is the Cholesky pivot (1-based) that was
  * not positive, as LAPACK's info.
  *
@@ -71,7 +73,7 @@
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
  * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
  * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator, fr_expm,
- * fr_design_zoh; fr_newton_kleinman's work grew by n m doubles.
+ * fr_zoh_from_generator, fr_design_zoh; fr_newton_kleinman's work grew by n m doubles.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -1321,35 +1323,36 @@ FR_API int fr_expm(int n, const double *A, double *E, double *work, void *dgemm_
     return s;
 }
 
-/* The zero-order hold of the design model (lqr_model + discretize_zoh, Eqs. 56-59), in one
- * call: Z of fr_zoh_generator, its blocks scaled by powers of two, D^-1 Z D with
- * D = diag(I, a I, g I) (exact), a making the coupling blocks T I and -T M*^-1 K* alike in
- * norm (Z's 1-norm is about (omega_max)^2 T otherwise: 1.5e4 at paper 2's robot, 12 squarings;
- * about 4 scaled, none), g bringing the input block T M*^-1 to the same size; then
- * fr_expm, and A_hat = E_11 (unscaled), B_hat = E_12 (unscaled), row-major (2 ne x 2 ne),
- * (2 ne x ne). work: 10 (3 ne)^2 doubles. Returns the squarings (>= 0), -1 when M_r or M* is
- * singular, -2 when the Pade denominator is, -3 for a bad argument. */
-FR_API int fr_design_zoh(int n, int which, const double *M, const double *Kfd, const double *Ke, const double *Ch,
-                         double T, double *Ad, double *Bd, double *work, void *dgemm_address, void *dgesv_address)
+/* A_hat, B_hat from a ZOH generator Z = T [[0, I, 0], [-M^-1 K, -M^-1 C, M^-1], [0, 0, 0]]
+ * (3 ne x 3 ne, row-major; fr_zoh_generator's, or zoh_generator's): its blocks scaled by powers
+ * of two, D^-1 Z D with D = diag(I, a I, g I) (exact), a making the coupling blocks T I and
+ * -T M^-1 K alike in norm (Z's 1-norm is about omega_max^2 T otherwise: 1e4 at paper 2's robot,
+ * 12 squarings; about 4 scaled, none), g bringing the input block T M^-1 to the same size;
+ * then fr_expm, and A_hat = E_11, B_hat = E_12, unscaled: row-major (2 ne x 2 ne), (2 ne x ne).
+ * Z is overwritten. work: 9 (3 ne)^2 doubles. Returns the squarings (>= 0), -2 when the Pade
+ * denominator is singular, -3 for a bad argument. */
+FR_API int fr_zoh_from_generator(int ne, double *Z, double *Ad, double *Bd, double *work, void *dgemm_address,
+                                 void *dgesv_address)
 {
-    const int ne = n - 6, nz = 3 * ne, n2 = 2 * ne;
-    double *Z = work, *E = Z + nz * nz, *w8 = E + nz * nz;
-    double d[3 * FR_MAX_N], n10 = 0.0, n12 = 0.0, a = 1.0, g = 1.0;
+    const int nz = 3 * ne, n2 = 2 * ne;
+    double *E = work, *w8 = E + nz * nz;
+    double d[3 * FR_MAX_N], n01 = 0.0, n10 = 0.0, n12 = 0.0, a = 1.0, g = 1.0;
     int i, j, r;
-    r = fr_zoh_generator(n, which, M, Kfd, Ke, Ch, T, Z, dgemm_address, dgesv_address);
-    if (r != 0) return r == 1 ? -1 : -3;
-    for (j = 0; j < ne; j++) {                               /* the blocks' 1-norms (T I: T) */
-        double s10 = 0.0, s12 = 0.0;
+    if (ne < 1 || ne > FR_MAX_N) return -3;
+    for (j = 0; j < ne; j++) {                               /* the blocks' 1-norms */
+        double s01 = 0.0, s10 = 0.0, s12 = 0.0;
         for (i = 0; i < ne; i++) {
+            s01 += fabs(Z[i * nz + ne + j]);
             s10 += fabs(Z[(ne + i) * nz + j]);
             s12 += fabs(Z[(ne + i) * nz + n2 + j]);
         }
+        if (s01 > n01) n01 = s01;
         if (s10 > n10) n10 = s10;
         if (s12 > n12) n12 = s12;
     }
-    if (n10 > 0.0 && isfinite(n10)) {
-        const double rr = sqrt(n10 * T);                     /* the coupling blocks' size, scaled */
-        a = exp2(rint(log2(sqrt(n10 / T))));
+    if (n01 > 0.0 && n10 > 0.0 && isfinite(n01) && isfinite(n10)) {
+        const double rr = sqrt(n10 * n01);                   /* the coupling blocks' size, scaled */
+        a = exp2(rint(log2(sqrt(n10 / n01))));
         if (n12 > 0.0 && isfinite(n12)) g = exp2(rint(log2(a * rr / n12)));
     }
     for (i = 0; i < ne; i++) {
@@ -1367,4 +1370,18 @@ FR_API int fr_design_zoh(int n, int which, const double *M, const double *Kfd, c
         for (j = 0; j < ne; j++) Bd[i * ne + j] = E[i * nz + n2 + j] * d[i] / d[n2 + j];
     }
     return r;
+}
+
+/* The zero-order hold of the design model (lqr_model + discretize_zoh, Eqs. 56-59), in one
+ * call: fr_zoh_generator, then fr_zoh_from_generator. work: 10 (3 ne)^2 doubles. Returns the
+ * squarings (>= 0), -1 when M_r or M* is singular, -2 when the Pade denominator is, -3 for a
+ * bad argument. */
+FR_API int fr_design_zoh(int n, int which, const double *M, const double *Kfd, const double *Ke, const double *Ch,
+                         double T, double *Ad, double *Bd, double *work, void *dgemm_address, void *dgesv_address)
+{
+    const int ne = n - 6, nz = 3 * ne;
+    double *Z = work;
+    int r = fr_zoh_generator(n, which, M, Kfd, Ke, Ch, T, Z, dgemm_address, dgesv_address);
+    if (r != 0) return r == 1 ? -1 : -3;
+    return fr_zoh_from_generator(ne, Z, Ad, Bd, work + nz * nz, dgemm_address, dgesv_address);
 }

@@ -42,6 +42,7 @@ refuses a numerically singular basis (condition number above :data:`MAX_CONDITIO
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -233,10 +234,33 @@ class ModalIntegrals:
     condition: float
 
 
+@functools.lru_cache(maxsize=None)
+def gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the n-point Gauss–Legendre rule on [−1, 1]: ``numpy``'s
+    ``leggauss``, computed once per n and returned read-only (a 96-point rule costs about 2 ms:
+    an eigenvalue problem and a polynomial refinement; a scene's models asked for it about a
+    hundred times each run).
+
+    Parameters
+    ----------
+    n : int
+        Number of points.
+
+    Returns
+    -------
+    x, w : numpy.ndarray (n,)
+        Nodes and weights (not writeable).
+    """
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.flags.writeable = False
+    w.flags.writeable = False
+    return x, w
+
+
 def modal_integrals(basis: Basis, rho: float, EI: float, where: str = "arm") -> ModalIntegrals:
     """Gauss–Legendre evaluation of the modal integrals of a uniform beam."""
     L = basis.L
-    xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+    xg, wg = gauss_legendre(N_QUAD)
     x = 0.5 * L * (xg + 1.0)
     w = 0.5 * L * wg
     phi = basis.eval(x)            # (Q, n)

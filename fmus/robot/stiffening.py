@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .shapes import Basis
+from .shapes import Basis, gauss_legendre
 
 #: Gauss–Legendre points of the outer (along the arm) and inner (∫₀ˣ) rules for D(x)
 N_QUAD_OUTER = 96
@@ -85,7 +85,7 @@ def shortening_matrix(basis: Basis, x) -> np.ndarray:
     ndarray, shape x.shape + (n, n)
     """
     x = np.asarray(x, float)
-    xg, wg = np.polynomial.legendre.leggauss(N_QUAD_INNER)
+    xg, wg = gauss_legendre(N_QUAD_INNER)
     s = 0.5 * (xg + 1.0)                                   # nodes on [0, 1]
     xi = x[..., None] * s                                  # (…, Q)
     d1 = basis.eval(xi, 1)                                 # (…, Q, n)
@@ -115,7 +115,7 @@ class Foreshortening:
         self.wp = np.where(self.iu == self.ju, 1.0, 2.0)
         self.P = len(self.iu)
         L = basis.L
-        xg, wg = np.polynomial.legendre.leggauss(N_QUAD_OUTER)
+        xg, wg = gauss_legendre(N_QUAD_OUTER)
         x = 0.5 * L * (xg + 1.0)
         w = 0.5 * L * wg * rho
         phi = basis.eval(x)                                   # (Q, n)

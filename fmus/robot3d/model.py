@@ -91,7 +91,7 @@ from scipy.linalg import lapack
 from flexrobot import __version__
 from flexrobot.kernel import chain3d as _chain3d
 from flexrobot.errors import InvalidParameter, SingularConfiguration
-from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, make_basis
+from flexrobot.robot.shapes import ELASTIC_UNIT_NORMALIZED, gauss_legendre, make_basis
 from flexrobot.robot3d.rotations import euler_D, euler_matrix, parse_sequence, quat_matrix, quat_rates, rot
 from flexrobot.robot3d.spec import Chain3D, FlexibleBody3D, RigidBody3D
 
@@ -242,7 +242,7 @@ class _FlexData:
         the centre line is u_x(x) = −½ q_eᵀ S(x) q_e (Gauss–Legendre on [0, x], N_QUAD points;
         exact for polynomial bases, to round-off for the beam functions)."""
         x = np.asarray(x, float)
-        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        xg, wg = gauss_legendre(N_QUAD)
         xf = x.reshape(-1)
         xi = 0.5 * xf[:, None] * (xg + 1.0)                 # (m, Q)
         w = 0.5 * xf[:, None] * wg
@@ -255,7 +255,7 @@ class _FlexData:
         """K = ∫ (strain map)ᵀ (rigidity) (strain map) dx (paper 3, Eq. 26)."""
         b = self.body
         L = b.length
-        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        xg, wg = gauss_legendre(N_QUAD)
         x = 0.5 * L * (xg + 1.0)
         w = 0.5 * L * wg
         F0 = self.fields(x, 0)
@@ -280,7 +280,7 @@ class _FlexData:
         Without it ``self.Hx`` is None and the points are those of the linear model."""
         b = self.body
         L = b.length
-        xg, wg = np.polynomial.legendre.leggauss(N_QUAD)
+        xg, wg = gauss_legendre(N_QUAD)
         x = 0.5 * L * (xg + 1.0)
         w = 0.5 * L * wg
         F = self.fields(x, 0)                  # (Q, 5, n)

@@ -102,3 +102,14 @@ def test_building_a_model_does_not_import_scipy_optimize():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_the_gauss_legendre_rule_is_numpys_made_once_and_read_only():
+    from flexrobot.robot.shapes import gauss_legendre
+
+    x, w = gauss_legendre(96)
+    xr, wr = np.polynomial.legendre.leggauss(96)
+    assert np.array_equal(x, xr) and np.array_equal(w, wr)
+    assert gauss_legendre(96)[0] is x                     # cached: every model shares it
+    with pytest.raises(ValueError):
+        x[0] = 0.0                                       # nobody may change the shared rule

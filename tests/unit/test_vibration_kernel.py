@@ -285,7 +285,8 @@ def test_the_compiled_design_model_and_its_zoh_generator_are_the_numpy_ones(mode
         assert np.max(np.abs(got - ref)) <= tol * np.max(np.abs(ref)), which
         Ad, Bd = V.zoh_from_generator(ref)
         Ac, Bc = L.design_zoh(part["M"], part["Kfd"], part["Ke"], part["Ch"], which, 1e-3)
-        for c, r in ((Ac, Ad), (Bc, Bd)):
+        Ag, Bg = L.zoh_from_generator(ref)                 # the generator of numpy's design model
+        for c, r in ((Ac, Ad), (Bc, Bd), (Ag, Ad), (Bg, Bd)):
             assert np.max(np.abs(c - r)) <= tol * np.max(np.abs(r)), which
         P = V.dare_exact(Ad, Bd, vc.Q, vc.R)
         g, r = L.gain(Ad, Bd, P, vc.R), V.riccati_gain(Ad, Bd, P, vc.R)

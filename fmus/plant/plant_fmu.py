@@ -208,12 +208,16 @@ class PlantFmu(ModelPlantSlave):
         # only reached when normal lookup fails: a lazy output not computed since the last step
         lazy = self.__dict__.get("_lazy_state")
         if name in LAZY_OUTPUTS and lazy is not None:
+            # the drawing points and the momentum each when first asked for (a scene that draws
+            # the robot reads body_x and body_y at every step, and rarely the momentum)
             n = self._n
             q, qd = lazy[:n], lazy[n:]
-            bx, by = self.model.body_points(q)
-            px, py, hz = self.model.momentum(q, qd)
-            self.__dict__.update(body_x=bx, body_y=by, px=float(px), py=float(py), hz=float(hz),
-                                 _lazy_state=None)
+            if name in ("body_x", "body_y"):
+                bx, by = self.model.body_points(q)
+                self.__dict__.update(body_x=bx, body_y=by)
+            else:
+                px, py, hz = self.model.momentum(q, qd)
+                self.__dict__.update(px=float(px), py=float(py), hz=float(hz))
             return self.__dict__[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 

@@ -192,3 +192,23 @@ def test_finite_inputs_whose_sum_overflows_are_stepped(lim_constants):
     assert u is not None and u[names.index("M3")] == 1e308 and u[names.index("M4")] == 1e308
     errors = [m.msg for m in s.log_queue if m.status == Fmi2Status.error]
     assert not any("is not finite" in m for m in errors), errors
+
+
+def test_the_drawing_points_do_not_compute_the_momentum(lim_constants, monkeypatch):
+    # a scene that draws the robot reads body_x/body_y at every step: the momentum (the costlier
+    # of the two) is computed only when px, py or hz is read, and then of the same state
+    s = make(lim_constants)
+    s.q0[6:] = 1e-3
+    s.qd0[2:6] = 0.1
+    s.exit_initialization_mode()
+    m = s.model
+    calls = []
+    real = m.momentum
+    monkeypatch.setattr(m, "momentum", lambda q, qd: calls.append(1) or real(q, qd))
+    assert s.do_step(0.0, 0.01)
+    bx = s.get_real([vr(s, "body_x[1]"), vr(s, "body_y[2]")])
+    assert len(bx) == 2 and not calls
+    x = s.stepper.x
+    assert s.get_real([vr(s, "hz")]) == [real(x[:m.n], x[m.n:])[2]] and len(calls) == 1
+    s.get_real([vr(s, "px"), vr(s, "py")])
+    assert len(calls) == 1                                 # computed once per step

@@ -830,6 +830,8 @@ class PlanarKernel:
         self._rhs, self._qdd, self._mh = lib.fr_planar_rhs, lib.fr_planar_qdd, lib.fr_planar_mass_h
         self._outputs, self._step = lib.fr_planar_outputs, lib.fr_planar_step
         self._partition = lib.fr_planar_partition
+        d, p = ctypes.c_double, ctypes.c_void_p
+        self._jac = ctypes.CFUNCTYPE(ctypes.c_int, p, p, p, p, d, ctypes.c_int, p)(("fr_planar_jacobian", lib))
         ne = N - 6
         self._part = {"M": np.zeros((N, N)), "h0": np.zeros(N), "K": np.zeros((N, ne)), "Ch": np.zeros((N, ne)),
                       "in": np.zeros(18)}
@@ -958,6 +960,44 @@ class PlanarKernel:
         if info:
             raise self._singular(info, self._x[:self.n].copy(), t)
         return self._out[:self.n].copy()
+
+    def jacobian(self, t, x, u, eps: float = 1e-6, Qext=None, central: bool = True) -> np.ndarray:
+        """∂ẋ/∂x by finite differences of q̈ (``RobotModel.jacobian``: the same steps, in one call).
+
+        Parameters
+        ----------
+        t : float
+            Time, s (messages only).
+        x : ndarray (2N,)
+            State [q, q̇].
+        u : ndarray (n_inputs,)
+            Inputs, held.
+        eps : float
+            Relative step: d = eps max(1, |x_j|).
+        Qext : ndarray (N,), optional
+            Extra generalized forces.
+        central : bool
+            Central differences (else forward).
+
+        Returns
+        -------
+        ndarray (2N, 2N)
+        """
+        N = self.n
+        self._set_x(x)
+        self._set_u(u)
+        pext = None
+        if Qext is not None:
+            if len(Qext) != N:
+                raise ValueError(f"Qext must have N = {N} entries")
+            self._buf["qext"][:] = Qext
+            pext = self._ptr["qext"].value
+        J = np.empty((2 * N, 2 * N))
+        info = self._jac(self._handle, self._px.value, self._pu.value, pext, eps, 1 if central else 0,
+                         J.__array_interface__["data"][0])
+        if info:
+            raise self._singular(info, self._x[:N].copy(), t)
+        return J
 
     def derivatives(self, t, x, u) -> np.ndarray:
         """ẋ = [q̇, q̈] (``RobotModel.derivatives``).

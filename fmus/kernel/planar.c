@@ -38,6 +38,7 @@
  *   fr_planar_mass_h                  M (N x N, full) and, given q', h
  *   fr_planar_qdd                     q'' by a Cholesky factorization of the SPD M
  *   fr_planar_rhs                     x' = [q', q''] for x = [q, q']
+ *   fr_planar_jacobian                d x'/dx by finite differences (RobotModel.jacobian)
  *   fr_planar_outputs                 q'', end-effector pose and rate, tip deflections and
  *                                     their rates and accelerations, energy
  *   fr_planar_step                    n fixed sub-steps of RK4 or of an explicit tableau
@@ -73,7 +74,8 @@
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
  * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
  * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator, fr_expm,
- * fr_zoh_from_generator, fr_design_zoh; fr_newton_kleinman's work grew by n m doubles.
+ * fr_zoh_from_generator, fr_design_zoh, fr_planar_jacobian; fr_newton_kleinman's work grew by
+ * n m doubles.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -571,6 +573,37 @@ FR_API int fr_planar_qdd(const fr_planar *m, const double *q, const double *qd, 
                          const double *qext, double *qdd)
 {
     return solve_qdd(m, q, qd, F, qext, qdd, NULL, NULL);
+}
+
+/* The Jacobian d[q', q'']/d[q, q'] (row-major 2n x 2n) as RobotModel.jacobian computes it: the
+ * q' block is I; the columns of X and Y (0 and 1) are zero; every other column j a finite
+ * difference of q'' with the relative step d = eps max(1, |x_j|): central, (q''(x + d e_j) -
+ * q''(x - d e_j)) / (2 d), or forward, (q''(x + d e_j) - q''(x)) / d. qext may be NULL.
+ * Returns 0 or the Cholesky pivot that failed (as fr_planar_qdd). */
+FR_API int fr_planar_jacobian(const fr_planar *m, const double *x, const double *F, const double *qext,
+                              double eps, int central, double *J)
+{
+    const int n = m->n, n2 = 2 * n;
+    double xp[2 * FR_MAX_N], f0[FR_MAX_N], fp[FR_MAX_N], fm[FR_MAX_N];
+    int i, j, info;
+    memset(J, 0, sizeof(double) * (size_t)(n2 * n2));
+    for (i = 0; i < n; i++) J[i * n2 + n + i] = 1.0;
+    if (!central && (info = solve_qdd(m, x, x + n, F, qext, f0, NULL, NULL))) return info;
+    memcpy(xp, x, sizeof(double) * (size_t)n2);
+    for (j = 2; j < n2; j++) {
+        const double d = eps * fmax(1.0, fabs(x[j]));
+        xp[j] = x[j] + d;
+        if ((info = solve_qdd(m, xp, xp + n, F, qext, fp, NULL, NULL))) return info;
+        if (central) {
+            xp[j] = x[j] - d;
+            if ((info = solve_qdd(m, xp, xp + n, F, qext, fm, NULL, NULL))) return info;
+            for (i = 0; i < n; i++) J[(n + i) * n2 + j] = (fp[i] - fm[i]) / (2 * d);
+        } else {
+            for (i = 0; i < n; i++) J[(n + i) * n2 + j] = (fp[i] - f0[i]) / d;
+        }
+        xp[j] = x[j];
+    }
+    return 0;
 }
 
 FR_API int fr_planar_rhs(const fr_planar *m, const double *x, const double *F, double *xdot)

@@ -689,22 +689,29 @@ class RobotModel:
         Columns of X and Y are exactly zero (they appear nowhere in the equations). The other
         columns are finite differences with a relative step: central (default; exact for the
         q̇ columns, since h is quadratic in q̇, up to round-off) or forward (half the cost,
-        error O(eps), used by offline designs that linearize at many points).
+        error O(eps), used by offline designs that linearize at many points). On the compiled
+        kernel the same steps run in one call (:meth:`flexrobot.kernel.PlanarKernel.jacobian`).
         """
-        N = self.n
         x = np.asarray(x, float)
+        if self._kernel is not None:
+            return self._kernel.jacobian(t, x, u, eps, Qext, central)
+        return self._jacobian_fd(self.qdd, t, x, u, eps, Qext, central)
+
+    def _jacobian_fd(self, qdd, t, x, u, eps, Qext, central):
+        """The finite-difference loop of :meth:`jacobian` over a q̈ function."""
+        N = self.n
         Jm = np.zeros((2 * N, 2 * N))
         Jm[:N, N:] = np.eye(N)
-        f0 = None if central else self.qdd(x[:N], x[N:], u, t, Qext)
+        f0 = None if central else qdd(x[:N], x[N:], u, t, Qext)
         for j in range(2, 2 * N):
             d = eps * max(1.0, abs(x[j]))
             xp = x.copy()
             xp[j] += d
-            fp = self.qdd(xp[:N], xp[N:], u, t, Qext)
+            fp = qdd(xp[:N], xp[N:], u, t, Qext)
             if central:
                 xm = x.copy()
                 xm[j] -= d
-                Jm[N:, j] = (fp - self.qdd(xm[:N], xm[N:], u, t, Qext)) / (2 * d)
+                Jm[N:, j] = (fp - qdd(xm[:N], xm[N:], u, t, Qext)) / (2 * d)
             else:
                 Jm[N:, j] = (fp - f0) / d
         return Jm

@@ -275,3 +275,25 @@ def test_plant_adapter_refuses_an_unknown_kernel():
     s.exit_initialization_mode()
     assert s.failure and "kernel" in s.failure and "fortran" in s.failure
     assert s.do_step(0.0, 0.01) is False
+
+
+@pytest.mark.parametrize("variant", VARIANTS[:4], ids=IDS[:4])
+@pytest.mark.parametrize("central", [True, False])
+def test_the_compiled_jacobian_takes_the_numpy_loops_steps(variant, central):
+    # fr_planar_jacobian runs RobotModel.jacobian's finite differences over the kernel's own q̈:
+    # the same bits as that loop over PlanarKernel.qdd (what a compiled model's jacobian computed
+    # before), and the numpy reference's Jacobian to within the differences' amplification of the
+    # two q̈'s disagreement: cond(M) ε |q̈| (cond(M) about 1e6 for chen1993) over a step of 1e-6,
+    # 1.7e-5 of the largest entry measured
+    ref, comp = _pair(_params(*variant))
+    rng = np.random.default_rng(4)
+    for q, qd, F in _states(ref, 3):
+        x = np.concatenate([q, qd])
+        Qext = rng.standard_normal(ref.n)
+        J = comp.jacobian(0.0, x, F, Qext=Qext, central=central)
+        loop = comp._jacobian_fd(comp._kernel.qdd, 0.0, x, F, 1e-6, Qext, central)
+        assert np.array_equal(J, loop)
+        Jn = ref.jacobian(0.0, x, F, Qext=Qext, central=central)
+        scale = np.abs(Jn).max()
+        assert np.max(np.abs(J - Jn)) <= 1e-4 * scale, np.max(np.abs(J - Jn)) / scale
+        assert np.array_equal(J[:ref.n, ref.n:], np.eye(ref.n)) and not J[:, :2].any()

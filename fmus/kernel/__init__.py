@@ -376,6 +376,7 @@ class LawKernel:
         self._expm = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_expm", lib))
         self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p, p)(("fr_design_zoh", lib))
         self._gzoh = ctypes.CFUNCTYPE(i, i, p, p, p, p, p, p)(("fr_zoh_from_generator", lib))
+        self._bzoh = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, p, p, p, p, d, p, p)(("fr_zoh_generator_blocks", lib))
         self._ework = np.empty(0)
         self._gwork = np.empty(0)
         self._nm = (0, 0)
@@ -595,7 +596,45 @@ class LawKernel:
             raise ValueError(f"expm: bad argument (n {n}, or a non-finite entry)")
         return E
 
-    def zoh_from_generator(self, Z):
+    def zoh_generator_blocks(self, part: dict, which: str, T: float) -> np.ndarray:
+        """:meth:`zoh_generator` from the partition's blocks (``lqr_model``'s dict: ``Mr``,
+        ``Mre``, ``Me``, ``Ce``, ``Cre``, ``Ke``, ``Kre``), for any number of rigid coordinates
+        (``fr_zoh_generator_blocks``; the 3-D out-of-plane law's).
+
+        Parameters
+        ----------
+        part : dict
+            The blocks: M_r (n_r × n_r), M_re, C_re, K_re (n_r × n_e), M_e, C_e, K_e (n_e × n_e).
+        which : str
+            The design model.
+        T : float
+            Sample period, s.
+
+        Returns
+        -------
+        numpy.ndarray (3 n_e, 3 n_e)
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            M_r or M* is singular.
+        """
+        b = {k: _f64(part[k]) for k in ("Mr", "Mre", "Me", "Ce", "Cre", "Ke", "Kre")}
+        nr, ne = b["Mre"].shape
+        shapes = {"Mr": (nr, nr), "Me": (ne, ne), "Ce": (ne, ne), "Cre": (nr, ne), "Ke": (ne, ne), "Kre": (nr, ne)}
+        if any(b[k].shape != sh for k, sh in shapes.items()):
+            raise ValueError(f"zoh generator: blocks {({k: v.shape for k, v in b.items()})} do not fit")
+        Z = np.empty((3 * ne, 3 * ne))
+        adr = _ADDRESS
+        r = self._bzoh(nr, ne, self.DESIGN_MODELS.get(which, 2), *(adr(b[k]) for k in ("Mr", "Mre", "Me", "Ce", "Cre",
+                       "Ke", "Kre")), T, adr(Z), self._dgemm)
+        if r == 0:
+            return Z
+        if r == 1:
+            raise np.linalg.LinAlgError("zoh generator: M_r or the design mass matrix is singular")
+        raise ValueError(f"zoh generator: bad argument (n_r {nr}, n_e {ne}, which {which!r}, T {T!r})")
+
+    def zoh_from_generator(self, Z, overwrite: bool = False):
         """(Â, B̂) from the ZOH generator ``Z`` (``vibration.zoh_generator``'s layout): its
         blocks scaled by powers of two, :meth:`expm`, unscaled (``fr_zoh_from_generator``).
 
@@ -603,6 +642,8 @@ class LawKernel:
         ----------
         Z : numpy.ndarray (3 n_e, 3 n_e)
             T [[0, I, 0], [−M⁻¹K, −M⁻¹C, M⁻¹], [0, 0, 0]].
+        overwrite : bool
+            Z (C-contiguous float64) may be scaled in place instead of copied.
 
         Returns
         -------
@@ -613,7 +654,8 @@ class LawKernel:
         numpy.linalg.LinAlgError
             The Padé denominator is singular.
         """
-        Z = np.array(Z, dtype=np.float64, order="C")          # a copy: the call scales it in place
+        if not (overwrite and isinstance(Z, np.ndarray) and Z.dtype == np.float64 and Z.flags.c_contiguous):
+            Z = np.array(Z, dtype=np.float64, order="C")      # a copy: the call scales it in place
         nz = Z.shape[0]
         if Z.shape != (nz, nz) or nz % 3:
             raise ValueError(f"zoh from generator: Z {Z.shape} is not 3 n_e square")

@@ -61,6 +61,8 @@
  *                                     whose exponential is its zero-order hold (Eq. 58)
  *   fr_expm                           the matrix exponential: scaling and squaring, Pade
  *                                     degree 3 to 13 (Higham 2005), by dgemm and small_solve
+ *   fr_zoh_generator_blocks           the same from the partition's blocks (any number of
+ *                                     rigid coordinates: the 3-D out-of-plane law)
  *   fr_zoh_from_generator             A_hat, B_hat from a ZOH generator: its blocks scaled
  *                                     by powers of two, fr_expm, unscaled
  *   fr_design_zoh                     the laws' A_hat, B_hat: fr_zoh_generator, then
@@ -74,8 +76,8 @@
  * ABI 2: the stiffening constants in fr_planar_new, a12 and a23 in fr_planar_outputs, t0
  * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
  * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator, fr_expm,
- * fr_zoh_from_generator, fr_design_zoh, fr_planar_jacobian; fr_newton_kleinman's work grew by
- * n m doubles.
+ * fr_zoh_generator_blocks, fr_zoh_from_generator, fr_design_zoh, fr_planar_jacobian;
+ * fr_newton_kleinman's work grew by n m doubles.
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -1187,46 +1189,49 @@ FR_API int fr_local_guess(int m, int nu, int k, const double *hu, const double *
  * M_r or M* singular; -3 for a bad argument. */
 #define FR_DESIGN_MAX_E (FR_MAX_N - 6)
 
-FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd, const double *Ke,
-                            const double *Ch, double T, double *Z, void *dgemm_address, void *dgesv_address)
+/* The core of fr_zoh_generator on the partition's blocks, each row-major with its own row
+ * length (ld): M_r (nr x nr), M_re (nr x ne), M_e, K_e (ne x ne); C_e (ne x ne), C_re, K_re
+ * (nr x ne) may be NULL (zero). */
+static int zoh_generator_blocks(int nr, int ne, int which, const double *Mr, int ldmr, const double *Mre, int ldmre,
+                                const double *Me, int ldme, const double *Ce, int ldce, const double *Cre,
+                                int ldcre, const double *Ke, int ldke, const double *Kre, int ldkre, double T,
+                                double *Z, fr_dgemm_fn dgemm)
 {
-    fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
-    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
-    const int ne = n - 6, w = 3 * ne, nz = 3 * ne;
-    double Mrc[36], X[6 * 3 * FR_DESIGN_MAX_E];
+    const int w = 3 * ne, nz = 3 * ne;
+    double Mrc[FR_MAX_N * FR_MAX_N], X[FR_MAX_N * 3 * FR_DESIGN_MAX_E];
     double Ms[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Cs[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
            Ks[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], Mc[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
            MiK[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E], MiC[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E],
            Mt[FR_DESIGN_MAX_E * FR_DESIGN_MAX_E];
     int i, j;
-    (void)dgesv;
-    if (ne < 1 || ne > FR_DESIGN_MAX_E || which < 0 || which > 2 || !dgemm || !dgesv || !(T > 0.0)) return -3;
+    if (ne < 1 || ne > FR_DESIGN_MAX_E || nr < 1 || nr > FR_MAX_N || which < 0 || which > 2 || !dgemm ||
+        !(T > 0.0))
+        return -3;
     for (i = 0; i < ne; i++)
         for (j = 0; j < ne; j++) {
-            Ms[i * ne + j] = M[(6 + i) * n + 6 + j];
-            Cs[i * ne + j] = Ch[(6 + i) * ne + j];
-            Ks[i * ne + j] = Ke[i * ne + j];
+            Ms[i * ne + j] = Me[i * ldme + j];
+            Cs[i * ne + j] = Ce ? Ce[i * ldce + j] : 0.0;
+            Ks[i * ne + j] = Ke[i * ldke + j];
         }
     if (which > 0) {
-        for (i = 0; i < 6; i++) {
-            for (j = 0; j < 6; j++) Mrc[i * 6 + j] = M[i * n + j];             /* M_r */
+        for (i = 0; i < nr; i++) {
+            for (j = 0; j < nr; j++) Mrc[i * nr + j] = Mr[i * ldmr + j];       /* M_r */
             for (j = 0; j < ne; j++) {                                          /* [M_re | C_re | K_re] */
-                X[i * w + j] = M[i * n + 6 + j];
-                X[i * w + ne + j] = Ch[i * ne + j];
-                X[i * w + 2 * ne + j] = Kfd[i * ne + j];
+                X[i * w + j] = Mre[i * ldmre + j];
+                X[i * w + ne + j] = Cre ? Cre[i * ldcre + j] : 0.0;
+                X[i * w + 2 * ne + j] = Kre ? Kre[i * ldkre + j] : 0.0;
             }
         }
-        if (small_solve(6, w, Mrc, X)) return 1;                                /* X = M_r^-1 [...] (6 x 3 ne) */
-        /* M_e* = M_e - M_re^T X[:, :ne]: M_re is M's rows 0-5, columns 6..n-1 (row length n) */
-        fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X, w, 0.0, Mt);
+        if (small_solve(nr, w, Mrc, X)) return 1;                               /* X = M_r^-1 [...] (nr x 3 ne) */
+        fr_gemm(dgemm, 'T', 'N', ne, ne, nr, 1.0, Mre, ldmre, X, w, 0.0, Mt);   /* M_e* = M_e - M_re^T X_1 */
         for (i = 0; i < ne * ne; i++) Ms[i] -= Mt[i];
         for (i = 0; i < ne; i++)                                                /* 0.5 (M + M^T) */
             for (j = 0; j < ne; j++) Mt[i * ne + j] = 0.5 * (Ms[i * ne + j] + Ms[j * ne + i]);
         memcpy(Ms, Mt, sizeof(double) * (size_t)(ne * ne));
         if (which == 2) {
-            fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X + ne, w, 0.0, Mt);
+            fr_gemm(dgemm, 'T', 'N', ne, ne, nr, 1.0, Mre, ldmre, X + ne, w, 0.0, Mt);
             for (i = 0; i < ne * ne; i++) Cs[i] -= Mt[i];
-            fr_gemm(dgemm, 'T', 'N', ne, ne, 6, 1.0, M + 6, n, X + 2 * ne, w, 0.0, Mt);
+            fr_gemm(dgemm, 'T', 'N', ne, ne, nr, 1.0, Mre, ldmre, X + 2 * ne, w, 0.0, Mt);
             for (i = 0; i < ne * ne; i++) Ks[i] -= Mt[i];
         }
     }
@@ -1247,6 +1252,26 @@ FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd
         }
     }
     return 0;
+}
+
+FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd, const double *Ke,
+                            const double *Ch, double T, double *Z, void *dgemm_address, void *dgesv_address)
+{
+    const int ne = n - 6;
+    if (ne < 1 || !dgesv_address) return -3;
+    return zoh_generator_blocks(6, ne, which, M, n, M + 6, n, M + 6 * n + 6, n, Ch + 6 * ne, ne, Ch, ne, Ke, ne,
+                                Kfd, ne, T, Z, (fr_dgemm_fn)dgemm_address);
+}
+
+/* fr_zoh_generator for a partition given as blocks (any number nr of rigid coordinates: the
+ * 3-D out-of-plane law's), each contiguous row-major: M_r (nr x nr), M_re (nr x ne), M_e, K_e
+ * (ne x ne); C_e (ne x ne), C_re and K_re (nr x ne) may be NULL (zero). */
+FR_API int fr_zoh_generator_blocks(int nr, int ne, int which, const double *Mr, const double *Mre, const double *Me,
+                                   const double *Ce, const double *Cre, const double *Ke, const double *Kre,
+                                   double T, double *Z, void *dgemm_address)
+{
+    return zoh_generator_blocks(nr, ne, which, Mr, nr, Mre, ne, Me, ne, Ce, ne, Cre, ne, Ke, ne, Kre, ne, T, Z,
+                                (fr_dgemm_fn)dgemm_address);
 }
 
 /* ---- The matrix exponential (the laws' zero-order hold) ----

@@ -8,7 +8,7 @@ import weakref
 import numpy as np
 
 from flexrobot.controllers.docking.vibration import (VibrationController, _law_kernel_for, dare_exact, dare_newton,
-                                                     discretize_zoh, lqr_model, q_r_eq76, zoh_generator)
+                                                     discretize_zoh, lqr_model, q_r_eq76)
 from flexrobot.controllers.docking3d.tracker import rigidify
 from flexrobot.errors import InvalidParameter
 from flexrobot.numerics.lqr import riccati_gain
@@ -333,11 +333,11 @@ class OutOfPlaneVibration:
         nz = len(iz)
         part = {"Mr": M[:nr, :nr], "Mre": Mzr.T, "Me": M[self._ix_zz], "Ce": np.zeros((nz, nz)),
                 "Ke": self.Kz, "Cre": np.zeros((nr, nz)), "Kre": np.zeros((nr, nz))}
-        Ms, Cs, Ks = lqr_model(part, "eq69")
         if self._law is None:
-            Ad, Bd = discretize_zoh(Ms, Cs, Ks, self.T)
-        else:                       # the scaled generator through the compiled exponential
-            Ad, Bd = self._law.zoh_from_generator(zoh_generator(Ms, Cs, Ks, self.T))
+            Ad, Bd = discretize_zoh(*lqr_model(part, "eq69"), self.T)
+        else:                       # Eq. 69's model and its scaled generator, compiled
+            Z = self._law.zoh_generator_blocks(part, "eq69", self.T)
+            Ad, Bd = self._law.zoh_from_generator(Z, overwrite=True)
         P = None
         if self.P is not None:
             try:

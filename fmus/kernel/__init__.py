@@ -303,6 +303,17 @@ def _f64(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def _partition_blocks(M, Kfd, Ke, Ch, what: str):
+    """The partition's M (n × n), Kfd (n × n_e), Ke (n_e × n_e), Ch (n × n_e) as C-contiguous
+    float64, with n and n_e = n − 6; ValueError naming ``what`` if they do not fit."""
+    M, Kfd, Ke, Ch = _f64(M), _f64(Kfd), _f64(Ke), _f64(Ch)
+    n = M.shape[0]
+    ne = n - 6
+    if M.shape != (n, n) or Kfd.shape != (n, ne) or Ke.shape != (ne, ne) or Ch.shape != (n, ne):
+        raise ValueError(f"{what}: M {M.shape}, Kfd {Kfd.shape}, Ke {Ke.shape}, Ch {Ch.shape} do not fit")
+    return M, Kfd, Ke, Ch, n, ne
+
+
 def _ADDRESS(a: np.ndarray) -> int:
     """The data address of a C-contiguous array."""
     return a.__array_interface__["data"][0]
@@ -547,11 +558,7 @@ class LawKernel:
         numpy.linalg.LinAlgError
             M_r or M* is singular.
         """
-        M, Kfd, Ke, Ch = _f64(M), _f64(Kfd), _f64(Ke), _f64(Ch)
-        n = M.shape[0]
-        ne = n - 6
-        if M.shape != (n, n) or Kfd.shape != (n, ne) or Ke.shape != (ne, ne) or Ch.shape != (n, ne):
-            raise ValueError(f"zoh generator: M {M.shape}, Kfd {Kfd.shape}, Ke {Ke.shape}, Ch {Ch.shape} do not fit")
+        M, Kfd, Ke, Ch, n, ne = _partition_blocks(M, Kfd, Ke, Ch, "zoh generator")
         Z = np.empty((3 * ne, 3 * ne))
         adr = _ADDRESS
         r = self._zoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Z),
@@ -692,11 +699,7 @@ class LawKernel:
         numpy.linalg.LinAlgError
             M_r, M* or the Padé denominator is singular.
         """
-        M, Kfd, Ke, Ch = _f64(M), _f64(Kfd), _f64(Ke), _f64(Ch)
-        n = M.shape[0]
-        ne = n - 6
-        if M.shape != (n, n) or Kfd.shape != (n, ne) or Ke.shape != (ne, ne) or Ch.shape != (n, ne):
-            raise ValueError(f"design zoh: M {M.shape}, Kfd {Kfd.shape}, Ke {Ke.shape}, Ch {Ch.shape} do not fit")
+        M, Kfd, Ke, Ch, n, ne = _partition_blocks(M, Kfd, Ke, Ch, "design zoh")
         Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
         adr = _ADDRESS
         r = self._dzoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Ad), adr(Bd),

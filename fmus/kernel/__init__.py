@@ -337,15 +337,17 @@ def _capsule_address(module: str, name: str) -> int | None:
 
 class LawKernel:
     """The vibration laws' compiled pieces (:mod:`flexrobot.controllers.docking.vibration`),
-    each the same steps as its numpy reference, their linear algebra by the BLAS and LAPACK
-    routines scipy itself uses (addresses from ``scipy.linalg.cython_blas`` / ``cython_lapack``):
+    each the same steps as its numpy reference: the products by the ``dgemm`` scipy itself uses
+    (its address from ``scipy.linalg.cython_blas``), the small solves by the kernel's own LU
+    with partial pivoting (``small_solve``, as LAPACK's ``dgetf2``), the local guess's by
+    ``cython_lapack``'s ``dgesv``:
 
     - :meth:`stein`: X = Acᵀ X Ac + W by Smith's doubling (``fr_stein_smith``, products by
       ``dgemm``), as ``stein_smith``: the same iteration, stopping test and product order,
       without numpy's cost per call (three 20 × 20 products per doubling, 15 doublings at
       ρ(Ac) = 0.999);
     - :meth:`newton`: the warm-started Newton–Kleinman iteration (``fr_newton_kleinman``), as
-      ``dare_newton``'s loop: each step's gain by ``dgesv``, its Stein equation by the doubling
+      ``dare_newton``'s loop: each step's gain (as :meth:`gain`), its Stein equation by the doubling
       above, without numpy's cost per call (about 20 µs per step);
     - :meth:`local`: the "local" warm start (``fr_local_guess``, its 4 × 4 solve by ``dgesv``),
       as ``VibrationController._local``: about 20 numpy calls on 5 × 8 arrays in one;
@@ -381,12 +383,12 @@ class LawKernel:
         i, d, p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
         self._stein = ctypes.CFUNCTYPE(i, i, p, p, d, i, p, p, p)(("fr_stein_smith", lib))
         self._local = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, i, p, d, d, d, d, p, p)(("fr_local_guess", lib))
-        self._newton = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, d, i, p, p, p, p)(("fr_newton_kleinman", lib))
-        self._gain = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, p, p, p)(("fr_riccati_gain", lib))
-        self._zoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p)(("fr_zoh_generator", lib))
-        self._expm = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_expm", lib))
-        self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p, p)(("fr_design_zoh", lib))
-        self._gzoh = ctypes.CFUNCTYPE(i, i, p, p, p, p, p, p)(("fr_zoh_from_generator", lib))
+        self._newton = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, d, i, p, p, p)(("fr_newton_kleinman", lib))
+        self._gain = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, p, p, p)(("fr_riccati_gain", lib))
+        self._zoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p)(("fr_zoh_generator", lib))
+        self._expm = ctypes.CFUNCTYPE(i, i, p, p, p, p)(("fr_expm", lib))
+        self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p)(("fr_design_zoh", lib))
+        self._gzoh = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_zoh_from_generator", lib))
         self._bzoh = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, p, p, p, p, d, p, p)(("fr_zoh_generator_blocks", lib))
         self._ework = np.empty(0)
         self._gwork = np.empty(0)
@@ -479,7 +481,7 @@ class LawKernel:
         P = np.empty((n, n))
         adr = _ADDRESS
         r = self._newton(n, m, adr(A), adr(B), adr(Q), adr(R), adr(P0), tol, maxit, adr(P),
-                         self._address(self._nwork), self._dgemm, self._dgesv)
+                         self._address(self._nwork), self._dgemm)
         if r >= 0:
             return P, r
         if r == -1:
@@ -519,7 +521,7 @@ class LawKernel:
         K = np.empty((m, n))
         adr = _ADDRESS
         r = self._gain(n, m, adr(A), adr(B), adr(P), adr(R), adr(K), self._address(self._gwork),
-                       self._dgemm, self._dgesv)
+                       self._dgemm)
         if r == 0:
             return K
         if r == -2:
@@ -562,7 +564,7 @@ class LawKernel:
         Z = np.empty((3 * ne, 3 * ne))
         adr = _ADDRESS
         r = self._zoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Z),
-                      self._dgemm, self._dgesv)
+                      self._dgemm)
         if r == 0:
             return Z
         if r == 1:
@@ -596,7 +598,7 @@ class LawKernel:
         if A.shape != (n, n):
             raise ValueError(f"expm: A {A.shape} is not square")
         E = np.empty((n, n))
-        r = self._expm(n, _ADDRESS(A), _ADDRESS(E), self._expm_work(n), self._dgemm, self._dgesv)
+        r = self._expm(n, _ADDRESS(A), _ADDRESS(E), self._expm_work(n), self._dgemm)
         if r >= 1000:
             raise np.linalg.LinAlgError("expm: the Padé denominator is singular")
         if r < 0:
@@ -669,7 +671,7 @@ class LawKernel:
         ne = nz // 3
         Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
         adr = _ADDRESS
-        r = self._gzoh(ne, adr(Z), adr(Ad), adr(Bd), self._expm_work(nz), self._dgemm, self._dgesv)
+        r = self._gzoh(ne, adr(Z), adr(Ad), adr(Bd), self._expm_work(nz), self._dgemm)
         if r >= 0:
             return Ad, Bd
         if r == -2:
@@ -703,7 +705,7 @@ class LawKernel:
         Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
         adr = _ADDRESS
         r = self._dzoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Ad), adr(Bd),
-                       self._expm_work(3 * ne), self._dgemm, self._dgesv)
+                       self._expm_work(3 * ne), self._dgemm)
         if r >= 0:
             return Ad, Bd
         if r in (-1, -2):

@@ -1046,23 +1046,22 @@ static int nk_gain(fr_dgemm_fn dgemm, int n, int m, const double *A, const doubl
  * Row-major A (n x n), B (n x m), P (n x n), R (m x m); K (m x n). work: 3 n m + 2 m^2
  * doubles. Returns 0, -2 when R + B^T P B is singular, -3 for a bad argument. */
 FR_API int fr_riccati_gain(int n, int m, const double *A, const double *B, const double *P, const double *R,
-                           double *K, double *work, void *dgemm_address, void *dgesv_address)
+                           double *K, double *work, void *dgemm_address)
 {
-    if (n <= 0 || m <= 0 || m > 64 || !dgemm_address || !dgesv_address) return -3;
+    if (n <= 0 || m <= 0 || m > 64 || !dgemm_address) return -3;
     return nk_gain((fr_dgemm_fn)dgemm_address, n, m, A, B, P, R, K, work);
 }
 
 FR_API int fr_newton_kleinman(int n, int m, const double *A, const double *B, const double *Q, const double *R,
                               const double *P0, double tol, int maxit, double *P, double *work,
-                              void *dgemm_address, void *dgesv_address)
+                              void *dgemm_address)
 {
     fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
-    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
     const int nn = n * n, nm = n * m;
     double *Kg = work, *T1 = Kg + nm, *Ac = T1 + nm, *W = Ac + nn, *Pn = W + nn, *sw = Pn + nn,
            *gw = sw + 3 * nn;                         /* sw: 3 n^2 for the doubling; gw: the gain's */
     int it, i, j;
-    if (n <= 0 || m <= 0 || m > 64 || maxit <= 0 || !dgemm || !dgesv || !(tol >= 0.0)) return -3;
+    if (n <= 0 || m <= 0 || m > 64 || maxit <= 0 || !dgemm || !(tol >= 0.0)) return -3;
     memcpy(P, P0, sizeof(double) * (size_t)nn);
     for (it = 1; it <= maxit; it++) {
         double d2 = 0.0, p2 = 0.0;
@@ -1255,10 +1254,10 @@ static int zoh_generator_blocks(int nr, int ne, int which, const double *Mr, int
 }
 
 FR_API int fr_zoh_generator(int n, int which, const double *M, const double *Kfd, const double *Ke,
-                            const double *Ch, double T, double *Z, void *dgemm_address, void *dgesv_address)
+                            const double *Ch, double T, double *Z, void *dgemm_address)
 {
     const int ne = n - 6;
-    if (ne < 1 || !dgesv_address) return -3;
+    if (ne < 1) return -3;
     return zoh_generator_blocks(6, ne, which, M, n, M + 6, n, M + 6 * n + 6, n, Ch + 6 * ne, ne, Ch, ne, Ke, ne,
                                 Kfd, ne, T, Z, (fr_dgemm_fn)dgemm_address);
 }
@@ -1281,7 +1280,7 @@ FR_API int fr_zoh_generator_blocks(int nr, int ne, int which, const double *Mr, 
  * revisited", SIAM J. Matrix Anal. Appl. 26 (2005) 1179-1193, Algorithm 2.3, with its theta_m
  * and Pade coefficients): E = r_m(A / 2^s)^(2^s), r_m = (V - U)^-1 (V + U). Row-major A (n x n);
  * the products by dgemm, the solve by small_solve. work:
- * 8 n^2 doubles. Returns s (>= 0), 1000 + info when dgesv finds V - U singular, -3 for a bad
+ * 8 n^2 doubles. Returns s (>= 0), 1000 + info when V - U is singular, -3 for a bad
  * argument. The numpy reference is scipy.linalg.expm (Al-Mohy and Higham's 2009 refinement
  * of the same method: it may choose a smaller s; the two agree to round-off). */
 static const double fr_pade3[] = {120.0, 60.0, 12.0, 1.0};
@@ -1306,18 +1305,16 @@ static double norm1(int n, const double *A)
     return best;
 }
 
-FR_API int fr_expm(int n, const double *A, double *E, double *work, void *dgemm_address, void *dgesv_address)
+FR_API int fr_expm(int n, const double *A, double *E, double *work, void *dgemm_address)
 {
     fr_dgemm_fn dgemm = (fr_dgemm_fn)dgemm_address;
-    fr_dgesv_fn dgesv = (fr_dgesv_fn)dgesv_address;
     const int nn = n * n;
     double *As = work, *A2 = As + nn, *A4 = A2 + nn, *A6 = A4 + nn, *A8 = A6 + nn, *U = A8 + nn, *V = U + nn,
            *T = V + nn;
     const double *b;
     double eta, scale = 1.0;
     int i, k, m, s = 0, info = 0;
-    (void)dgesv;
-    if (n < 1 || n > 3 * FR_MAX_N || !dgemm || !dgesv) return -3;
+    if (n < 1 || n > 3 * FR_MAX_N || !dgemm) return -3;
     eta = norm1(n, A);
     if (!isfinite(eta)) return -3;
     if (eta <= 1.495585217958292e-2) m = 3;
@@ -1389,8 +1386,7 @@ FR_API int fr_expm(int n, const double *A, double *E, double *work, void *dgemm_
  * then fr_expm, and A_hat = E_11, B_hat = E_12, unscaled: row-major (2 ne x 2 ne), (2 ne x ne).
  * Z is overwritten. work: 9 (3 ne)^2 doubles. Returns the squarings (>= 0), -2 when the Pade
  * denominator is singular, -3 for a bad argument. */
-FR_API int fr_zoh_from_generator(int ne, double *Z, double *Ad, double *Bd, double *work, void *dgemm_address,
-                                 void *dgesv_address)
+FR_API int fr_zoh_from_generator(int ne, double *Z, double *Ad, double *Bd, double *work, void *dgemm_address)
 {
     const int nz = 3 * ne, n2 = 2 * ne;
     double *E = work, *w8 = E + nz * nz;
@@ -1420,7 +1416,7 @@ FR_API int fr_zoh_from_generator(int ne, double *Z, double *Ad, double *Bd, doub
     }
     for (i = 0; i < nz; i++)                                 /* (D^-1 Z D)_ij = Z_ij d_j / d_i */
         for (j = 0; j < nz; j++) Z[i * nz + j] = Z[i * nz + j] * d[j] / d[i];
-    r = fr_expm(nz, Z, E, w8, dgemm_address, dgesv_address);
+    r = fr_expm(nz, Z, E, w8, dgemm_address);
     if (r < 0) return -3;
     if (r >= 1000) return -2;
     for (i = 0; i < n2; i++) {                               /* e^Z = D e^(D^-1 Z D) D^-1 */
@@ -1435,11 +1431,11 @@ FR_API int fr_zoh_from_generator(int ne, double *Z, double *Ad, double *Bd, doub
  * squarings (>= 0), -1 when M_r or M* is singular, -2 when the Pade denominator is, -3 for a
  * bad argument. */
 FR_API int fr_design_zoh(int n, int which, const double *M, const double *Kfd, const double *Ke, const double *Ch,
-                         double T, double *Ad, double *Bd, double *work, void *dgemm_address, void *dgesv_address)
+                         double T, double *Ad, double *Bd, double *work, void *dgemm_address)
 {
     const int ne = n - 6, nz = 3 * ne;
     double *Z = work;
-    int r = fr_zoh_generator(n, which, M, Kfd, Ke, Ch, T, Z, dgemm_address, dgesv_address);
+    int r = fr_zoh_generator(n, which, M, Kfd, Ke, Ch, T, Z, dgemm_address);
     if (r != 0) return r == 1 ? -1 : -3;
-    return fr_zoh_from_generator(ne, Z, Ad, Bd, work + nz * nz, dgemm_address, dgesv_address);
+    return fr_zoh_from_generator(ne, Z, Ad, Bd, work + nz * nz, dgemm_address);
 }

@@ -41,9 +41,10 @@ Riccati solver (``riccati``):
                  each step a Stein equation solved by Smith's doubling; it falls back to the
                  exact solve at the first sample, when the warm start is not stabilizing, or
                  when it has not converged (relative residual <= ``riccati_tol``) within
-                 ``riccati_maxit`` steps. With the model on the compiled kernel the iteration and
-                 the "local" guess run compiled (:class:`flexrobot.kernel.LawKernel`: the same
-                 steps over scipy's BLAS and LAPACK); the numpy code here is their reference.
+                 ``riccati_maxit`` steps. With the model on the compiled kernel the iteration, the
+                 "local" guess, the design model, its zero-order hold and the gain run compiled
+                 (:class:`flexrobot.kernel.LawKernel`: the same steps, the products by scipy's
+                 BLAS); the numpy code here is their reference.
 
 Warm start (``warm_start``):
     ``"predict"``  P̂_k = P_{k-1} + 2P_{k-2} − 2P_{k-3} − P_{k-4} + P_{k-5}, the
@@ -533,8 +534,9 @@ def _accept_unconverged(P, A, B, Q, R, maxit):
 
 def _law_kernel_for(model):
     """The laws' compiled pieces (:func:`flexrobot.kernel.law_kernel`: the Newton–Kleinman
-    iteration with its Smith doubling, the local guess) when ``model`` runs on the compiled kernel (a planar model's ``_kernel``, a
-    chain's ``kernel == "compiled"``), else None: the law follows its model's choice of kernel."""
+    iteration with its Smith doubling, the local guess, the design model, its zero-order hold and
+    the gain) when ``model`` runs on the compiled kernel (a planar model's ``_kernel``, a chain's
+    ``kernel == "compiled"``), else None: the law follows its model's choice of kernel."""
     compiled = getattr(model, "_kernel", None) is not None or getattr(model, "kernel", None) == "compiled"
     if not compiled:
         return None

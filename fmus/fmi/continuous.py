@@ -239,27 +239,26 @@ class ModelPlantSlave(ContinuousSlave):
                 vals.append(v)
         return vals
 
+    def _initialize(self):
+        # when the input ports are exactly the Real inputs (every plant here), one gather of them
+        # serves the finiteness check and the step (see _nonfinite_input)
+        self._gather_checks = sorted(p.name for p in self._real_inputs) == sorted(self._input_ports)
+        self._checked_inputs = None
+        super()._initialize()
+
     def _nonfinite_input(self):
-        # one pass over the inputs serves the check and the step: when they are exactly the Real
-        # inputs, a finite sum means every one is finite, and the step takes the values
-        # gathered here (a sum that overflows, or a non-finite value, goes to the exact test)
-        self.__dict__.pop("_checked_inputs", None)
-        if self._inputs_are_real_inputs():
+        # a finite sum means every input is finite, and the step takes the values gathered here;
+        # a sum that overflows, or a non-finite value, goes to the exact test
+        self._checked_inputs = None
+        if self._gather_checks:
             vals = self._gather()
             if math.isfinite(sum(vals)):
                 self._checked_inputs = vals
                 return None
         return super()._nonfinite_input()
 
-    def _inputs_are_real_inputs(self) -> bool:
-        flag = self.__dict__.get("_ports_cover_inputs")
-        if flag is None:
-            names = [p.name for p in self._real_inputs]
-            flag = self._ports_cover_inputs = sorted(names) == sorted(self._input_ports)
-        return flag
-
     def _input_vector(self):
-        vals = self.__dict__.pop("_checked_inputs", None)     # this step's, just checked
+        vals, self._checked_inputs = self._checked_inputs, None     # this step's, just checked
         return np.array(self._gather() if vals is None else vals, dtype=float)
 
     def _rhs(self, t, x, u):

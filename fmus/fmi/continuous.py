@@ -109,6 +109,8 @@ class ContinuousSlave(FlexrobotSlave):
         return None
 
     def _publish(self, t: float, x: np.ndarray, u: np.ndarray) -> None:
+        """Set the outputs from the state x at t (the stepper's own state array, which it
+        replaces and never mutates: it may be kept) and the input u held over the step."""
         raise NotImplementedError
 
     def _publish_is_quiet(self) -> bool:

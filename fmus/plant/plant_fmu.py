@@ -242,7 +242,8 @@ class PlantFmu(ModelPlantSlave):
             d[k] = float(out.get(k, 0.0))
         d["energy"] = float(energy)
         # body points and momentum: computed from this state when first read (__getattr__);
-        # x is the stepper's state, which it replaces and never mutates
+        # x is the stepper's state (ContinuousSlave publishes nothing else), which the stepper
+        # replaces and never mutates
         for k in LAZY_OUTPUTS:
             d.pop(k, None)
-        d["_lazy_state"] = np.array(x, dtype=float) if x is not self.stepper.x else x
+        d["_lazy_state"] = x

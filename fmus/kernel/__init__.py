@@ -155,8 +155,7 @@ def load():
         lib.fr_planar_free.restype = None
         lib.fr_planar_free.argtypes = [ctypes.c_void_p]
         for name in ("fr_planar_mass_h", "fr_planar_qdd", "fr_planar_rhs", "fr_planar_outputs",
-                     "fr_planar_step", "fr_planar_partition", "fr_stein_smith", "fr_newton_kleinman",
-                     "fr_local_guess"):
+                     "fr_planar_step", "fr_planar_partition"):
             getattr(lib, name).restype = ctypes.c_int      # hot paths: no argtypes (prebuilt c_void_p)
     except (OSError, AttributeError) as exc:
         _lib_error = f"{library_path()} cannot be loaded: {exc}"
@@ -390,13 +389,19 @@ class LawKernel:
         self._dzoh = ctypes.CFUNCTYPE(i, i, i, p, p, p, p, d, p, p, p, p)(("fr_design_zoh", lib))
         self._gzoh = ctypes.CFUNCTYPE(i, i, p, p, p, p, p)(("fr_zoh_from_generator", lib))
         self._bzoh = ctypes.CFUNCTYPE(i, i, i, i, p, p, p, p, p, p, p, d, p, p)(("fr_zoh_generator_blocks", lib))
-        self._ework = np.empty(0)
-        self._gwork = np.empty(0)
-        self._nm = (0, 0)
         self._dgemm = dgemm
         self._dgesv = dgesv
-        self._n = 0
+        self._work = np.empty(0)               # the calls' scratch space (see _scratch)
+        self._work_address = 0
         self._held: dict = {}                  # id -> (array, address) of the persistent arrays
+
+    def _scratch(self, size: int) -> int:
+        """Address of a work array of at least ``size`` doubles: one per instance, grown when a
+        call needs more (each call uses it only while it runs)."""
+        if self._work.size < size:
+            self._work = np.empty(size)
+            self._work_address = _ADDRESS(self._work)
+        return self._work_address
 
     def _address(self, a: np.ndarray) -> int:
         held = self._held.get(id(a))
@@ -431,12 +436,9 @@ class LawKernel:
         n = Ac.shape[0]
         if Ac.shape != (n, n) or W.shape != (n, n):
             raise ValueError(f"Stein equation: Ac {Ac.shape} and W {W.shape} must be square and alike")
-        if n != self._n:
-            self._work = np.empty(3 * n * n)
-            self._n = n
         X = np.empty((n, n))
         adr = _ADDRESS
-        r = self._stein(n, adr(Ac), adr(W), tol, maxit, adr(X), self._address(self._work), self._dgemm)
+        r = self._stein(n, adr(Ac), adr(W), tol, maxit, adr(X), self._scratch(3 * n * n), self._dgemm)
         if r > 0:
             return X
         if r == -3:
@@ -475,13 +477,10 @@ class LawKernel:
         if A.shape != (n, n) or Q.shape != (n, n) or R.shape != (m, m) or P0.shape != (n, n):
             raise ValueError(f"Newton-Kleinman: A {A.shape}, B {B.shape}, Q {Q.shape}, R {R.shape}, "
                              f"P0 {P0.shape} do not fit")
-        if (n, m) != self._nm:
-            self._nwork = np.empty(6 * n * n + 5 * n * m + 2 * m * m)
-            self._nm = (n, m)
         P = np.empty((n, n))
         adr = _ADDRESS
         r = self._newton(n, m, adr(A), adr(B), adr(Q), adr(R), adr(P0), tol, maxit, adr(P),
-                         self._address(self._nwork), self._dgemm)
+                         self._scratch(6 * n * n + 3 * n * m + m * m), self._dgemm)
         if r >= 0:
             return P, r
         if r == -1:
@@ -515,12 +514,9 @@ class LawKernel:
         n, m = B.shape
         if A.shape != (n, n) or P.shape != (n, n) or R.shape != (m, m):
             raise ValueError(f"riccati gain: A {A.shape}, B {B.shape}, P {P.shape}, R {R.shape} do not fit")
-        size = 3 * n * m + 2 * m * m
-        if self._gwork.size < size:
-            self._gwork = np.empty(size)
         K = np.empty((m, n))
         adr = _ADDRESS
-        r = self._gain(n, m, adr(A), adr(B), adr(P), adr(R), adr(K), self._address(self._gwork),
+        r = self._gain(n, m, adr(A), adr(B), adr(P), adr(R), adr(K), self._scratch(n * m + m * m),
                        self._dgemm)
         if r == 0:
             return K
@@ -571,11 +567,6 @@ class LawKernel:
             raise np.linalg.LinAlgError("zoh generator: M_r or the design mass matrix is singular")
         raise ValueError(f"zoh generator: bad argument (n {n}, which {which!r}, T {T!r})")
 
-    def _expm_work(self, nz: int) -> int:
-        if self._ework.size < 10 * nz * nz:
-            self._ework = np.empty(10 * nz * nz)
-        return self._address(self._ework)
-
     def expm(self, A) -> np.ndarray:
         """e^A (``fr_expm``: scaling and squaring, Padé degree 3 to 13 by the 1-norm).
 
@@ -598,7 +589,7 @@ class LawKernel:
         if A.shape != (n, n):
             raise ValueError(f"expm: A {A.shape} is not square")
         E = np.empty((n, n))
-        r = self._expm(n, _ADDRESS(A), _ADDRESS(E), self._expm_work(n), self._dgemm)
+        r = self._expm(n, _ADDRESS(A), _ADDRESS(E), self._scratch(8 * n * n), self._dgemm)
         if r >= 1000:
             raise np.linalg.LinAlgError("expm: the Padé denominator is singular")
         if r < 0:
@@ -671,7 +662,7 @@ class LawKernel:
         ne = nz // 3
         Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
         adr = _ADDRESS
-        r = self._gzoh(ne, adr(Z), adr(Ad), adr(Bd), self._expm_work(nz), self._dgemm)
+        r = self._gzoh(ne, adr(Z), adr(Ad), adr(Bd), self._scratch(9 * nz * nz), self._dgemm)
         if r >= 0:
             return Ad, Bd
         if r == -2:
@@ -705,7 +696,7 @@ class LawKernel:
         Ad, Bd = np.empty((2 * ne, 2 * ne)), np.empty((2 * ne, ne))
         adr = _ADDRESS
         r = self._dzoh(n, self.DESIGN_MODELS.get(which, 2), adr(M), adr(Kfd), adr(Ke), adr(Ch), T, adr(Ad), adr(Bd),
-                       self._expm_work(3 * ne), self._dgemm)
+                       self._scratch(90 * ne * ne), self._dgemm)
         if r >= 0:
             return Ad, Bd
         if r in (-1, -2):

@@ -77,7 +77,7 @@
  * and the input slope in fr_planar_step. ABI 3: fr_stein_smith, fr_newton_kleinman,
  * fr_local_guess. ABI 4 (this file): fr_riccati_gain, fr_zoh_generator, fr_expm,
  * fr_zoh_generator_blocks, fr_zoh_from_generator, fr_design_zoh, fr_planar_jacobian;
- * fr_newton_kleinman's work grew by n m doubles.
+ * fr_newton_kleinman takes no dgesv any more (its work: 6 n^2 + 3 n m + m^2 doubles).
  *
  * Compile with -ffp-contract=off (setup.py does): no fused multiply-adds, so the rounding
  * follows the C source, as numpy's does.
@@ -964,7 +964,7 @@ typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int 
  * R (m x m). Returns the number of steps (> 0) with P converged; 0 after maxit steps without
  * reaching tol (P holds the last iterate: the caller tests its residual); -1 when a Stein sum
  * diverged (the guess or an iterate does not stabilize); -2 when R + B^T P B was found
- * singular; -3 for a bad argument. work: 6 n^2 + 5 n m + 2 m^2 doubles. */
+ * singular; -3 for a bad argument. work: 6 n^2 + 3 n m + m^2 doubles. */
 static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
                     int ldx, const double *Y, int ldy, double beta, double *C)
 {
@@ -1043,7 +1043,7 @@ static int nk_gain(fr_dgemm_fn dgemm, int n, int m, const double *A, const doubl
 }
 
 /* The discrete LQR gain of a Riccati solution P (riccati_gain), for the laws' final gain.
- * Row-major A (n x n), B (n x m), P (n x n), R (m x m); K (m x n). work: 3 n m + 2 m^2
+ * Row-major A (n x n), B (n x m), P (n x n), R (m x m); K (m x n). work: n m + m^2
  * doubles. Returns 0, -2 when R + B^T P B is singular, -3 for a bad argument. */
 FR_API int fr_riccati_gain(int n, int m, const double *A, const double *B, const double *P, const double *R,
                            double *K, double *work, void *dgemm_address)

@@ -901,10 +901,12 @@ typedef void (*fr_dgemm_fn)(const char *transa, const char *transb, const int *m
                             const double *alpha, const double *a, const int *lda, const double *b,
                             const int *ldb, const double *beta, double *c, const int *ldc);
 
-static void fr_mm(fr_dgemm_fn dgemm, int n, char ta, char tb, const double *A, const double *B, double *C)
+static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
+                    int ldx, const double *Y, int ldy, double beta, double *C)
 {
-    const double one = 1.0, zero = 0.0;
-    dgemm(&tb, &ta, &n, &n, &n, &one, B, &n, A, &n, &zero, C, &n);   /* row-major C = op(A) op(B) */
+    /* row-major C (p x q) = alpha op(X) op(Y) + beta C, asked of the column-major BLAS as
+     * C^T = op(Y)^T op(X)^T; ldx, ldy: the row lengths of X and Y as stored */
+    dgemm(&ty, &tx, &q, &p, &r, &alpha, Y, &ldy, X, &ldx, &beta, C, &q);
 }
 
 FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, int maxit, double *X,
@@ -922,8 +924,8 @@ FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, 
     nx = sqrt(nx);                                     /* an upper bound of ||X||_F */
     for (it = 0; it < maxit; it++) {
         double d2 = 0.0, nd;
-        fr_mm(dgemm, n, 'T', 'N', Ak, X, T);           /* (A_k^T X) A_k, numpy's order */
-        fr_mm(dgemm, n, 'N', 'N', T, Ak, dX);
+        fr_gemm(dgemm, 'T', 'N', n, n, n, 1.0, Ak, n, X, n, 0.0, T);   /* (A_k^T X) A_k, numpy's order */
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, T, n, Ak, n, 0.0, dX);
         for (i = 0; i < nn; i++) {
             X[i] += dX[i];
             d2 += dX[i] * dX[i];
@@ -940,7 +942,7 @@ FR_API int fr_stein_smith(int n, const double *Ac, const double *W, double tol, 
         } else {
             nx += nd;
         }
-        fr_mm(dgemm, n, 'N', 'N', Ak, Ak, T);
+        fr_gemm(dgemm, 'N', 'N', n, n, n, 1.0, Ak, n, Ak, n, 0.0, T);
         swap = Ak;
         Ak = T;
         T = swap;
@@ -965,13 +967,6 @@ typedef void (*fr_dgesv_fn)(const int *n, const int *nrhs, double *a, const int 
  * reaching tol (P holds the last iterate: the caller tests its residual); -1 when a Stein sum
  * diverged (the guess or an iterate does not stabilize); -2 when R + B^T P B was found
  * singular; -3 for a bad argument. work: 6 n^2 + 3 n m + m^2 doubles. */
-static void fr_gemm(fr_dgemm_fn dgemm, char tx, char ty, int p, int q, int r, double alpha, const double *X,
-                    int ldx, const double *Y, int ldy, double beta, double *C)
-{
-    /* row-major C (p x q) = alpha op(X) op(Y) + beta C, asked of the column-major BLAS as
-     * C^T = op(Y)^T op(X)^T; ldx, ldy: the row lengths of X and Y as stored */
-    dgemm(&ty, &tx, &q, &p, &r, &alpha, Y, &ldy, X, &ldx, &beta, C, &q);
-}
 
 /* A X = B for a small dense A: LU with partial pivoting (LAPACK's dgetf2, the pivot the first
  * entry of largest magnitude, as idamax), the right-hand sides eliminated alongside, then back

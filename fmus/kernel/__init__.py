@@ -406,7 +406,7 @@ class LawKernel:
     def _address(self, a: np.ndarray) -> int:
         held = self._held.get(id(a))
         if held is None or held[0] is not a:
-            held = self._held[id(a)] = (a, a.__array_interface__["data"][0])
+            held = self._held[id(a)] = (a, _ADDRESS(a))
         return held[1]
 
     def stein(self, Ac, W, tol: float, maxit: int) -> np.ndarray:
@@ -1032,7 +1032,7 @@ class PlanarKernel:
             pext = self._ptr["qext"].value
         J = np.empty((2 * N, 2 * N))
         info = self._jac(self._handle, self._px.value, self._pu.value, pext, eps, 1 if central else 0,
-                         J.__array_interface__["data"][0])
+                         _ADDRESS(J))
         if info:
             raise self._singular(info, self._x[:N].copy(), t)
         return J

@@ -23,6 +23,16 @@ import flexrobot.runner.commands  # noqa: E402
 
 flexrobot.runner.commands.IN_PROCESS = True
 
+# a suite started as a background job (``cmd &`` in a non-interactive shell) or under nohup
+# inherits SIGINT ignored, and every process it starts would ignore it too: the Ctrl-C tests
+# (tests/runner/test_reliability.py, test_isolation.py, test_signal_matrix.py, ...) would then see
+# their commands sail through the interrupt. A Python handler is reset to the default at exec,
+# so the commands the tests start get Python's usual KeyboardInterrupt, as from a terminal.
+import signal  # noqa: E402
+
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _single_blas_thread():
